@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from collections.abc import Callable, Sequence
 
-from urdf_gen.errors import UrdfGenError
-
 from taskctl.errors import TaskctlError
+from urdf_gen.errors import UrdfGenError
 
 EXIT_OK = 0
 EXIT_NOT_CONVERGED = 1
@@ -71,14 +71,250 @@ def _register_info(sub: argparse._SubParsersAction[_Parser]) -> None:
     p.set_defaults(handler=handler)
 
 
+def _register_check_config(sub: argparse._SubParsersAction[_Parser]) -> None:
+    p = sub.add_parser(
+        "check-config",
+        help="validate a Zenoh JSON5 (router or session) or serve TOML config",
+        description="Exit 0 if every file is valid (warnings allowed), 2 otherwise.",
+    )
+    p.add_argument("files", nargs="+", metavar="FILE", help="a .json5/.json/.yaml or .toml file")
+    p.add_argument(
+        "--allow-multicast", action="store_true", help="accept multicast scouting if it is on"
+    )
+    p.add_argument("--strict", action="store_true", help="treat warnings as errors")
+    p.add_argument(
+        "--cfg",
+        action="append",
+        default=[],
+        metavar="KEY:VALUE",
+        help="override a Zenoh config key first, as zenohd --cfg does (VALUE is JSON5)",
+    )
+
+    def handler(args: argparse.Namespace) -> int:
+        from taskctl.check_config import check_config_command
+
+        return check_config_command(args)
+
+    p.set_defaults(handler=handler)
+
+
+def _add_endpoint_args(p: argparse.ArgumentParser, *, listen: bool = True) -> None:
+    """--listen/--connect EP (repeatable) and --zenoh-config FILE.json5."""
+    if listen:
+        p.add_argument(
+            "--listen", action="append", metavar="EP", help="listen on a Zenoh endpoint"
+        )
+    p.add_argument(
+        "--connect",
+        action="append",
+        metavar="EP",
+        help="connect to a Zenoh endpoint (default: tcp/127.0.0.1:7447)",
+    )
+    p.add_argument(
+        "--zenoh-config", metavar="FILE", help="a standard Zenoh JSON5 config (flags override)"
+    )
+
+
+def _register_serve(sub: argparse._SubParsersAction[_Parser]) -> None:
+    p = sub.add_parser(
+        "serve",
+        help="the controller daemon: goals in, commands and status out, over Zenoh",
+        description="With no endpoint flags it listens on tcp/127.0.0.1:7447 (loopback only).",
+    )
+    p.add_argument("robot_files", nargs="*", metavar="ROBOT_FILE", help="robot files to serve")
+    p.add_argument("--config", metavar="FILE", help="serve config (.toml, or Zenoh .json5)")
+    _add_endpoint_args(p)
+    p.add_argument("--rate", type=float, metavar="HZ", help="control rate (default 500)")
+    p.add_argument("--status-rate", type=float, metavar="HZ", help="status rate (default 20)")
+    p.add_argument("--solver", help="hqp (default), weighted or pinv")
+    p.add_argument("--record", metavar="FILE.rrd", help="record to this Rerun file")
+    p.add_argument(
+        "--state-timeout", type=float, metavar="S", help="hold when state is older (default 0.2)"
+    )
+
+    def handler(args: argparse.Namespace) -> int:
+        from taskctl.service import serve_command
+
+        return serve_command(args)
+
+    p.set_defaults(handler=handler)
+
+
+def _register_robot(sub: argparse._SubParsersAction[_Parser]) -> None:
+    p = sub.add_parser("robot", help="a simulated robot process behind Zenoh")
+    p.add_argument("robot_file")
+    p.add_argument("--sim", action="store_true", help="simulate the robot (required)")
+    _add_endpoint_args(p)
+    p.add_argument("--rate", type=float, default=500.0, metavar="HZ", help="default 500")
+    p.add_argument(
+        "--watchdog",
+        type=float,
+        default=0.1,
+        metavar="S",
+        help="stop the joints after this long without a command (default 0.1)",
+    )
+
+    def handler(args: argparse.Namespace) -> int:
+        from taskctl.robot_process import robot_command
+
+        return robot_command(args)
+
+    p.set_defaults(handler=handler)
+
+
+def _register_goal(sub: argparse._SubParsersAction[_Parser]) -> None:
+    p = sub.add_parser("goal", help="publish one goal for a robot")
+    p.add_argument("robot", help="robot name (as in taskctl/<robot>/goal)")
+    p.add_argument("x", type=float)
+    p.add_argument("y", type=float)
+    p.add_argument("z", type=float)
+    rot = p.add_mutually_exclusive_group()
+    rot.add_argument("--rpy", type=float, nargs=3, metavar=("R", "P", "Y"), help="[rad]")
+    rot.add_argument("--quat", type=float, nargs=4, metavar=("X", "Y", "Z", "W"))
+    p.add_argument("--velocity", type=float, nargs=3, metavar="V", help="linear [m/s]")
+    p.add_argument("--angular-velocity", type=float, nargs=3, metavar="W", help="angular [rad/s]")
+    p.add_argument(
+        "--wait", type=float, default=2.0, metavar="S", help="wait for a subscriber (default 2)"
+    )
+    _add_endpoint_args(p, listen=False)
+
+    def handler(args: argparse.Namespace) -> int:
+        from taskctl.clients import goal_command
+
+        return goal_command(args)
+
+    p.set_defaults(handler=handler)
+
+
+def _register_status(sub: argparse._SubParsersAction[_Parser]) -> None:
+    p = sub.add_parser("status", help="print a robot's status, one JSON object per line")
+    p.add_argument("robot")
+    p.add_argument("--count", type=int, metavar="N", help="exit after N lines")
+    p.add_argument("--timeout", type=float, metavar="S", help="exit after S seconds")
+    _add_endpoint_args(p, listen=False)
+
+    def handler(args: argparse.Namespace) -> int:
+        from taskctl.clients import status_command
+
+        return status_command(args)
+
+    p.set_defaults(handler=handler)
+
+
+def _register_router(sub: argparse._SubParsersAction[_Parser]) -> None:
+    p = sub.add_parser("router", help="a Zenoh router (for machines without zenohd)")
+    p.add_argument("--listen", action="append", metavar="EP", help="default tcp/127.0.0.1:7447")
+    p.add_argument("--connect", action="append", metavar="EP", help="another router")
+    p.add_argument("--config", metavar="FILE.json5", help="a Zenoh router config (zenohd's)")
+
+    def handler(args: argparse.Namespace) -> int:
+        from taskctl.clients import router_command
+
+        return router_command(args)
+
+    p.set_defaults(handler=handler)
+
+
+def _register_run(sub: argparse._SubParsersAction[_Parser]) -> None:
+    p = sub.add_parser(
+        "run",
+        help="run the controller on a simulated robot in-process until converged",
+        description="Exit 0 when converged, 1 when not within --duration, 2 on bad input.",
+    )
+    p.add_argument("robot_file", help="a .dh or .toml robot file")
+    p.add_argument(
+        "--goal",
+        type=float,
+        nargs=3,
+        required=True,
+        metavar=("X", "Y", "Z"),
+        help="goal position [m], base frame",
+    )
+    rot = p.add_mutually_exclusive_group()
+    rot.add_argument(
+        "--rpy",
+        type=float,
+        nargs=3,
+        metavar=("R", "P", "Y"),
+        help="goal orientation [rad], fixed-axis XYZ: Rz(Y)·Ry(P)·Rx(R)",
+    )
+    rot.add_argument(
+        "--quat",
+        type=float,
+        nargs=4,
+        metavar=("X", "Y", "Z", "W"),
+        help="goal orientation as a unit quaternion (normalised)",
+    )
+    p.add_argument(
+        "--goal-velocity",
+        type=float,
+        nargs=6,
+        metavar=("VX", "VY", "VZ", "WX", "WY", "WZ"),
+        help="goal feed-forward twist [m/s, rad/s]",
+    )
+    p.add_argument(
+        "--solver", choices=("hqp", "weighted", "pinv"), default="hqp", help="default hqp"
+    )
+    p.add_argument("--qp-solver", metavar="NAME", help="qpsolvers backend (weighted solver)")
+    p.add_argument("--dt", type=float, default=0.01, metavar="S", help="tick [s] (default 0.01)")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="simulated time budget [s] (default 30)",
+    )
+    p.add_argument(
+        "--mode", choices=("run", "sim", "real", "all"), help="default: the robot file's mode"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+    def handler(args: argparse.Namespace) -> int:
+        from taskctl.run import run_command
+
+        return run_command(args)
+
+    p.set_defaults(handler=handler)
+
+
+def _register_view(sub: argparse._SubParsersAction[_Parser]) -> None:
+    p = sub.add_parser(
+        "view",
+        help="open a recording (.rrd) in the Rerun viewer",
+        description="Exit 0 when the viewer ran, 2 for a missing or non-.rrd file, 3 when "
+        "the viewer cannot start (e.g. no display: the message says how to open it elsewhere).",
+    )
+    p.add_argument("recording", metavar="FILE.rrd", help="a recording written by --record")
+    p.add_argument("--web", action="store_true", help="serve the web viewer on 127.0.0.1 instead")
+    p.add_argument("--web-port", type=int, default=9090, help="web viewer HTTP port (9090)")
+    p.add_argument("--grpc-port", type=int, default=9876, help="viewer data port (9876)")
+
+    def handler(args: argparse.Namespace) -> int:
+        from taskctl.view import view_command
+
+        return view_command(args)
+
+    p.set_defaults(handler=handler)
+
+
 _REGISTRARS: list[Callable[[argparse._SubParsersAction[_Parser]], None]] = [
     _register_urdf,
     _register_info,
+    _register_check_config,
+    _register_serve,
+    _register_robot,
+    _register_goal,
+    _register_status,
+    _register_router,
+    _register_run,
+    _register_view,
 ]
 
 
 def _configure_logging(verbosity: int) -> None:
-    level = logging.WARNING if verbosity == 0 else logging.INFO if verbosity == 1 else logging.DEBUG
+    level = (
+        logging.WARNING if verbosity == 0 else logging.INFO if verbosity == 1 else logging.DEBUG
+    )
     logging.basicConfig(
         level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr
     )
@@ -97,6 +333,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        # stdout closed early (`taskctl info x.dh | head`): not an error of ours.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_OK
 
 
 if __name__ == "__main__":

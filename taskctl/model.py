@@ -9,10 +9,9 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from taskctl.errors import ModelError
 from urdf_gen.emit import emit_urdf
 from urdf_gen.robot_file import RobotFile, load_robot_file
-
-from taskctl.errors import ModelError
 
 FloatArray = NDArray[np.float64]
 
@@ -136,8 +135,10 @@ class RobotModel:
             text = emit_urdf(rf)
             source = str(rf.path)
             initial = np.array([j.initial_position for j in rf.joints], dtype=float)
-            defaults = [DEFAULT_VELOCITY_LIMIT if j.velocity_limit is None else j.velocity_limit
-                        for j in rf.joints]
+            defaults = [
+                DEFAULT_VELOCITY_LIMIT if j.velocity_limit is None else j.velocity_limit
+                for j in rf.joints
+            ]
             vel = np.array(defaults, dtype=float)
         rest = None if rf.rest_q is None else np.array(rf.rest_q, dtype=float)
         return cls.from_urdf(

@@ -1,0 +1,210 @@
+"""RobotFile (DH table) to URDF text: one serial chain whose link frames are the DH frames.
+
+Naming contract (other modules and tests rely on it):
+
+- `base_link` is DH frame 0. With a base transform the root is `world`, joined to `base_link`
+  by the fixed joint `base_joint`; without one `base_link` is the root.
+- `link{i}` (i = 1..n) is exactly DH frame i.
+- Movable joint i is named from the robot file (default `joint{i}`), in chain order, type
+  revolute or prismatic (never continuous), with <limit lower upper effort velocity>.
+- Standard DH: ^{i-1}T_i = Rz(θ)Tz(d)Tx(a)Rx(α) is split as Motion(q)·Post. Joint i moves
+  `link{i}_motion` relative to `link{i-1}` (origin identity, axis z: Rz(q) for revolute, Tz(q)
+  for prismatic); the fixed joint `joint{i}_fixed` carries Post (Tz(d)Tx(a)Rx(α) for revolute,
+  Rz(θ)Tx(a)Rx(α) for prismatic) from `link{i}_motion` to `link{i}`.
+- Modified (Craig) DH: joint i's origin is Rx(α)Tx(a)Tz(d) (revolute) or Rx(α)Tx(a)Rz(θ)
+  (prismatic) from `link{i-1}`, motion about z, child `link{i}` directly.
+- The end effector is the leaf link rf.end_effector_frame (default `ee_link`), fixed to
+  `link{n}` by `ee_joint` with origin = end-effector DH transform (same convention) · tool.
+
+Floats are written with repr(), so the URDF reproduces the transforms to the last bit of the
+xyz/rpy values. Every link gets an <inertial> (positive mass, positive-definite inertia) and
+simple visuals: a cylinder along each joint axis and a cylinder along each segment between
+successive frame origins.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from urdf_gen.dh import dh_transform, modified_dh_transform, rpy_from_rotation
+from urdf_gen.errors import UrdfGenError
+from urdf_gen.robot_file import RobotFile
+
+FloatArray = NDArray[np.float64]
+
+DEFAULT_VELOCITY = 2.0
+"""Velocity limit [rad/s or m/s] written when the robot file gives none."""
+DEFAULT_EFFORT = 100.0
+"""Effort limit [N·m or N] written in every <limit> (the controller does not use it)."""
+LINK_MASS = 0.5
+"""Mass [kg] of every generated link: a placeholder so viewers and dynamics accept the URDF."""
+LINK_INERTIA = 1e-3
+"""Diagonal inertia [kg·m²] of every generated link."""
+
+
+@dataclass(frozen=True)
+class UrdfJoint:
+    """One joint of the emitted chain: parent → child with a fixed origin, motion about z."""
+
+    name: str
+    type: str
+    """'revolute', 'prismatic' or 'fixed'."""
+    parent: str
+    child: str
+    origin: FloatArray
+    lower: float = 0.0
+    upper: float = 0.0
+    velocity: float = DEFAULT_VELOCITY
+
+
+def chain(rf: RobotFile) -> tuple[list[str], list[UrdfJoint]]:
+    """Return the links (root first) and joints (chain order) of the URDF for `rf`."""
+    if rf.urdf is not None:
+        raise UrdfGenError(f"{rf.path}: is urdf input ({rf.urdf}); there is no dh table to emit")
+    links: list[str] = []
+    joints: list[UrdfJoint] = []
+    if rf.base is not None:
+        links.append("world")
+        joints.append(UrdfJoint("base_joint", "fixed", "world", "base_link", np.array(rf.base)))
+    links.append("base_link")
+    parent = "base_link"
+    for i, spec in enumerate(rf.joints, start=1):
+        dh = spec.dh
+        velocity = DEFAULT_VELOCITY if spec.velocity_limit is None else spec.velocity_limit
+        limits = {"lower": spec.lower, "upper": spec.upper, "velocity": velocity}
+        link = f"link{i}"
+        if rf.convention == "standard":
+            motion = f"link{i}_motion"
+            if spec.type == "revolute":
+                post = dh_transform(0.0, dh.d, dh.a, dh.alpha)
+            else:
+                post = dh_transform(dh.theta, 0.0, dh.a, dh.alpha)
+            joints.append(UrdfJoint(spec.name, spec.type, parent, motion, np.eye(4), **limits))
+            joints.append(UrdfJoint(f"joint{i}_fixed", "fixed", motion, link, post))
+            links += [motion, link]
+        else:
+            if spec.type == "revolute":
+                origin = modified_dh_transform(0.0, dh.d, dh.a, dh.alpha)
+            else:
+                origin = modified_dh_transform(dh.theta, 0.0, dh.a, dh.alpha)
+            joints.append(UrdfJoint(spec.name, spec.type, parent, link, origin, **limits))
+            links.append(link)
+        parent = link
+    ee = rf.end_effector
+    transform = dh_transform if rf.convention == "standard" else modified_dh_transform
+    ee_origin = transform(ee.theta, ee.d, ee.a, ee.alpha)
+    if rf.tool is not None:
+        ee_origin = ee_origin @ np.array(rf.tool)
+    joints.append(UrdfJoint("ee_joint", "fixed", parent, rf.end_effector_frame, ee_origin))
+    links.append(rf.end_effector_frame)
+    return links, joints
+
+
+def emit_urdf(rf: RobotFile) -> str:
+    """Return the URDF (XML text) of the DH robot `rf`; see the module docstring for names."""
+    links, joints = chain(rf)
+    reach = sum(float(np.linalg.norm(j.origin[:3, 3])) for j in joints)
+    radius = min(max(reach / 40.0, 0.005), 0.04)
+
+    robot = ET.Element("robot", name=rf.name)
+    for name, rgba in (("joint", "0.9 0.5 0.1 1"), ("segment", "0.6 0.6 0.65 1")):
+        ET.SubElement(ET.SubElement(robot, "material", name=name), "color", rgba=rgba)
+    link_elements = {}
+    for name in links:
+        element = ET.SubElement(robot, "link", name=name)
+        _inertial(element)
+        link_elements[name] = element
+    for joint in joints:
+        offset = joint.origin[:3, 3]
+        if float(np.linalg.norm(offset)) > 1e-6:
+            _segment(link_elements[joint.parent], offset, radius)
+        if joint.type != "fixed":
+            _joint_cylinder(link_elements[joint.child], radius, joint.type)
+    for joint in joints:
+        element = ET.SubElement(robot, "joint", name=joint.name, type=joint.type)
+        ET.SubElement(element, "parent", link=joint.parent)
+        ET.SubElement(element, "child", link=joint.child)
+        _origin(element, joint.origin)
+        if joint.type != "fixed":
+            ET.SubElement(element, "axis", xyz="0 0 1")
+            ET.SubElement(
+                element,
+                "limit",
+                lower=_f(joint.lower),
+                upper=_f(joint.upper),
+                effort=_f(DEFAULT_EFFORT),
+                velocity=_f(joint.velocity),
+            )
+    ET.indent(robot)
+    return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"
+
+
+def _f(value: float) -> str:
+    """A float as text that parses back to the same float."""
+    return repr(float(value) + 0.0)  # + 0.0 turns -0.0 into 0.0
+
+
+def _origin(parent: ET.Element, T: FloatArray) -> None:
+    roll, pitch, yaw = rpy_from_rotation(T)
+    ET.SubElement(
+        parent,
+        "origin",
+        xyz=" ".join(_f(v) for v in T[:3, 3]),
+        rpy=" ".join(_f(v) for v in (roll, pitch, yaw)),
+    )
+
+
+def _inertial(link: ET.Element) -> None:
+    inertial = ET.SubElement(link, "inertial")
+    ET.SubElement(inertial, "origin", xyz="0 0 0", rpy="0 0 0")
+    ET.SubElement(inertial, "mass", value=_f(LINK_MASS))
+    i = _f(LINK_INERTIA)
+    ET.SubElement(inertial, "inertia", ixx=i, ixy="0", ixz="0", iyy=i, iyz="0", izz=i)
+
+
+def _joint_cylinder(link: ET.Element, radius: float, kind: str) -> None:
+    """A cylinder along the joint axis (z of `link`) at its origin."""
+    visual = ET.SubElement(link, "visual", name=f"{link.get('name')}_axis")
+    T = np.eye(4)
+    _origin(visual, T)
+    geometry = ET.SubElement(visual, "geometry")
+    if kind == "revolute":
+        ET.SubElement(geometry, "cylinder", radius=_f(1.6 * radius), length=_f(4.0 * radius))
+    else:
+        side = _f(2.4 * radius)
+        ET.SubElement(geometry, "box", size=f"{side} {side} {_f(5.0 * radius)}")
+    ET.SubElement(visual, "material", name="joint")
+
+
+def _segment(link: ET.Element, offset: FloatArray, radius: float) -> None:
+    """A cylinder in `link` from its origin to the point `offset` [m]."""
+    length = float(np.linalg.norm(offset))
+    z = offset / length
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    T[:3, 3] = offset / 2.0
+    visual = ET.SubElement(link, "visual")
+    _origin(visual, T)
+    geometry = ET.SubElement(visual, "geometry")
+    ET.SubElement(geometry, "cylinder", radius=_f(radius), length=_f(length))
+    ET.SubElement(visual, "material", name="segment")
+
+
+def robot_urdf(rf: RobotFile) -> str:
+    """The URDF of any robot file: emitted for a DH table, read from disk for URDF input."""
+    if rf.urdf is None:
+        return emit_urdf(rf)
+    try:
+        return rf.urdf.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UrdfGenError(f"{rf.path}: cannot read urdf {rf.urdf}: {exc}") from exc
+
+
+__all__ = ["UrdfJoint", "chain", "emit_urdf", "robot_urdf"]

@@ -1,0 +1,555 @@
+"""The richer robot file format (TOML): DH tables with names, velocities, base/tool, or a URDF.
+
+See docs/robot-files.md for the format. Every error is a RobotFileError naming the TOML file
+and the line of the offending key (the table's header line if the key is missing, 0 if neither
+can be found).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from urdf_gen.dh import xyz_rpy_transform
+from urdf_gen.errors import RobotFileError
+from urdf_gen.robot_file import (
+    KNOWN_TASKS,
+    MAX_JOINTS,
+    MAX_TASKS,
+    Convention,
+    DhParameters,
+    JointSpec,
+    JointType,
+    Matrix4,
+    RobotFile,
+    TaskSpec,
+    check_initial,
+    check_limits,
+    check_mode,
+    check_name,
+    check_task,
+)
+
+_ROBOT_KEYS = (
+    "name",
+    "mode",
+    "convention",
+    "end_effector",
+    "end_effector_frame",
+    "base",
+    "tool",
+    "rest_q",
+    "urdf",
+    "initial_q",
+)
+_JOINT_KEYS = ("name", "type", "theta", "d", "a", "alpha", "lower", "upper", "velocity")
+_TASK_KEYS = ("name", "gain", "weight")
+_PLACEMENT_KEYS = ("xyz", "rpy")
+_DH_UNITS = {"theta": "radians", "d": "metres", "a": "metres", "alpha": "radians"}
+
+RESERVED_NAMES = re.compile(
+    r"world|base_link|base_joint|ee_joint|link\d+(_motion)?|joint\d+_fixed"
+)
+"""Names the URDF emitter generates; user joint and frame names must not take them."""
+
+_TOML_POSITION = re.compile(r"\s*\(at line (\d+), column (\d+)\)|\s*\(at end of document\)")
+
+
+class _KeyLines:
+    """Line numbers of keys and table headers in TOML text, found by a line scan."""
+
+    _ARRAY = re.compile(r"\s*\[\[\s*([A-Za-z0-9_.-]+)\s*\]\]")
+    _TABLE = re.compile(r"\s*\[\s*([A-Za-z0-9_.-]+)\s*\]")
+    _KEY = re.compile(r"\s*([A-Za-z0-9_-]+(?:\s*\.\s*[A-Za-z0-9_-]+)*)\s*=")
+
+    def __init__(self, text: str) -> None:
+        self.keys: dict[tuple[str, int, str], int] = {}
+        self.headers: dict[tuple[str, int], int] = {}
+        counts: dict[str, int] = {}
+        section: tuple[str, int] = ("", 0)
+        for number, raw in enumerate(text.splitlines(), start=1):
+            if m := self._ARRAY.match(raw):
+                name = m.group(1)
+                section = (name, counts.get(name, 0))
+                counts[name] = section[1] + 1
+                self.headers.setdefault(section, number)
+            elif m := self._TABLE.match(raw):
+                section = (m.group(1), 0)
+                self.headers.setdefault(section, number)
+            elif m := self._KEY.match(raw):
+                key = re.sub(r"\s+", "", m.group(1))
+                parts = key.split(".")
+                for k in range(1, len(parts) + 1):
+                    self.keys.setdefault((section[0], section[1], ".".join(parts[:k])), number)
+
+    def line(self, section: str, index: int = 0, key: str | None = None) -> int:
+        """Line of `key` in table `section` (array element `index`), else of the table."""
+        if key is not None:
+            if (found := self.keys.get((section, index, key))) is not None:
+                return found
+            head, _, rest = section.partition(".")
+            if rest and (found := self.keys.get((head, 0, f"{rest}.{key}"))) is not None:
+                return found
+            if rest and (found := self.keys.get((head, 0, rest))) is not None:
+                return found
+        if (found := self.headers.get((section, index))) is not None:
+            return found
+        head, _, rest = section.partition(".")
+        return self.keys.get((head, 0, rest), 0) if rest else 0
+
+
+class _Ctx:
+    """The file being parsed, for error messages."""
+
+    def __init__(self, path: Path, text: str) -> None:
+        self.path = path
+        self.lines = _KeyLines(text)
+
+    def fail(self, section: str, index: int, key: str | None, message: str) -> RobotFileError:
+        """Build the error for `key` of `section`[index]."""
+        return RobotFileError(self.path, self.lines.line(section, index, key), message)
+
+    def table(
+        self, value: object, section: str, index: int, what: str, allowed: Sequence[str]
+    ) -> Mapping[str, Any]:
+        """Check that `value` is a table with only `allowed` keys."""
+        if not isinstance(value, dict):
+            raise self.fail(section, index, None, f"{what} must be a table")
+        for key in value:
+            if key not in allowed:
+                raise self.fail(
+                    section,
+                    index,
+                    key,
+                    f"{what}: unknown key {key!r}; expected one of {', '.join(allowed)}",
+                )
+        return value
+
+    def number(
+        self, table: Mapping[str, Any], section: str, index: int, key: str, what: str, unit: str
+    ) -> float:
+        """Return table[key] as a finite float."""
+        value = table[key]
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.fail(
+                section, index, key, f"{what} must be a number in {unit}, got {value!r}"
+            )
+        if not math.isfinite(value):
+            raise self.fail(
+                section, index, key, f"{what} must be a finite number in {unit}, got {value!r}"
+            )
+        return float(value)
+
+    def string(
+        self, table: Mapping[str, Any], section: str, index: int, key: str, what: str
+    ) -> str:
+        """Return table[key], which must be a string."""
+        value = table[key]
+        if not isinstance(value, str):
+            raise self.fail(section, index, key, f"{what} must be a string, got {value!r}")
+        return value
+
+    def numbers(
+        self,
+        table: Mapping[str, Any],
+        section: str,
+        key: str,
+        what: str,
+        count: int,
+        unit: str,
+    ) -> tuple[float, ...]:
+        """Return table[key] as a tuple of `count` finite floats."""
+        value = table[key]
+        ok = isinstance(value, list) and len(value) == count
+        if ok:
+            ok = all(
+                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                for v in value
+            )
+        if not ok:
+            raise self.fail(
+                section, 0, key, f"{what} must be {count} finite numbers in {unit}, got {value!r}"
+            )
+        return tuple(float(v) for v in value)
+
+
+def parse_toml(path: Path, text: str) -> RobotFile:
+    """Parse the TOML robot format (docs/robot-files.md) from `text` read from `path`."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        message = str(exc)
+        m = _TOML_POSITION.search(message)
+        line = text.count("\n") + 1
+        if m and m.group(1):
+            line = int(m.group(1))
+        detail = _TOML_POSITION.sub("", message)
+        detail = detail[:1].lower() + detail[1:]
+        raise RobotFileError(path, line, f"invalid toml: {detail}") from exc
+    ctx = _Ctx(path, text)
+    for key in data:
+        if key not in ("robot", "joints", "tasks"):
+            raise ctx.fail(
+                "", 0, key, f"unknown table {key!r}; expected one of robot, joints, tasks"
+            )
+    if "robot" not in data:
+        raise RobotFileError(path, 1, "missing [robot] table (name, mode, ...)")
+    robot = ctx.table(data["robot"], "robot", 0, "[robot]", _ROBOT_KEYS)
+    if "name" not in robot:
+        raise ctx.fail("robot", 0, None, "[robot]: missing key 'name'")
+    name = check_name(
+        path,
+        ctx.lines.line("robot", 0, "name"),
+        "robot name",
+        ctx.string(robot, "robot", 0, "name", "robot name"),
+    )
+    mode_line = ctx.lines.line("robot", 0, "mode")
+    mode = "run"
+    if "mode" in robot:
+        mode = ctx.string(robot, "robot", 0, "mode", "mode")
+    tasks = _parse_tasks(ctx, data.get("tasks", []))
+    if "urdf" in robot:
+        return _parse_urdf_input(ctx, robot, name, check_mode(path, mode_line, mode), tasks)
+
+    convention: Convention = "standard"
+    if "convention" in robot:
+        value = ctx.string(robot, "robot", 0, "convention", "convention")
+        if value not in ("standard", "modified"):
+            raise ctx.fail(
+                "robot",
+                0,
+                "convention",
+                f"unknown convention {value!r}; expected standard or modified",
+            )
+        convention = "standard" if value == "standard" else "modified"
+    if "initial_q" in robot:
+        raise ctx.fail(
+            "robot",
+            0,
+            "initial_q",
+            "initial_q is for urdf input; a dh joint's theta (revolute) or d (prismatic) "
+            "is its initial position",
+        )
+    joints = _parse_joints(ctx, data.get("joints"))
+    end_effector = DhParameters(0.0, 0.0, 0.0, 0.0)
+    if "end_effector" in robot:
+        end_effector = _parse_ee_row(ctx, robot["end_effector"])
+    ee_frame = "ee_link"
+    if "end_effector_frame" in robot:
+        ee_frame = _frame_name(ctx, robot)
+        if ee_frame in {j.name for j in joints}:
+            raise ctx.fail(
+                "robot",
+                0,
+                "end_effector_frame",
+                f"end_effector_frame {ee_frame!r} is also a joint name",
+            )
+    base = _placement(ctx, robot, "base") if "base" in robot else None
+    tool = _placement(ctx, robot, "tool") if "tool" in robot else None
+    rest_q = None
+    if "rest_q" in robot:
+        rest_q = ctx.numbers(robot, "robot", "rest_q", "rest_q", len(joints), "radians or metres")
+        for i, (q, joint) in enumerate(zip(rest_q, joints, strict=True), start=1):
+            if not joint.lower <= q <= joint.upper:
+                raise ctx.fail(
+                    "robot",
+                    0,
+                    "rest_q",
+                    f"rest_q: joint {i}: {q!r} is outside its limits "
+                    f"[{joint.lower!r}, {joint.upper!r}]",
+                )
+    return RobotFile(
+        path=path,
+        name=name,
+        joints=joints,
+        end_effector=end_effector,
+        tasks=tasks,
+        mode=check_mode(path, mode_line, mode),
+        convention=convention,
+        base=base,
+        tool=tool,
+        end_effector_frame=ee_frame,
+        rest_q=rest_q,
+    )
+
+
+def _frame_name(ctx: _Ctx, robot: Mapping[str, Any]) -> str:
+    line = ctx.lines.line("robot", 0, "end_effector_frame")
+    value = ctx.string(robot, "robot", 0, "end_effector_frame", "end_effector_frame")
+    check_name(ctx.path, line, "end_effector_frame", value)
+    if RESERVED_NAMES.fullmatch(value):
+        raise RobotFileError(
+            ctx.path, line, f"end_effector_frame {value!r} is a name the urdf emitter generates"
+        )
+    return value
+
+
+def _parse_ee_row(ctx: _Ctx, value: object) -> DhParameters:
+    what = "end_effector"
+    if isinstance(value, list):
+        values = ctx.numbers({what: value}, "robot", what, what, 4, "theta d a alpha")
+        return DhParameters(*values)
+    if isinstance(value, dict):
+        table = ctx.table(value, "robot.end_effector", 0, what, tuple(_DH_UNITS))
+        row = [
+            ctx.number(table, "robot.end_effector", 0, k, f"{what}: {k}", unit)
+            if k in table
+            else 0.0
+            for k, unit in _DH_UNITS.items()
+        ]
+        return DhParameters(*row)
+    raise ctx.fail(
+        "robot",
+        0,
+        what,
+        f"end_effector must be a dh row [theta, d, a, alpha] or a table, got {value!r} "
+        "(a frame name is only for urdf input)",
+    )
+
+
+def _placement(ctx: _Ctx, robot: Mapping[str, Any], key: str) -> Matrix4:
+    section = f"robot.{key}"
+    table = ctx.table(robot[key], section, 0, key, _PLACEMENT_KEYS)
+    xyz = (0.0, 0.0, 0.0)
+    rpy = (0.0, 0.0, 0.0)
+    if "xyz" in table:
+        x, y, z = ctx.numbers(table, section, "xyz", f"{key}.xyz", 3, "metres")
+        xyz = (x, y, z)
+    if "rpy" in table:
+        r, p, yaw = ctx.numbers(table, section, "rpy", f"{key}.rpy", 3, "radians")
+        rpy = (r, p, yaw)
+    T = xyz_rpy_transform(xyz, rpy)
+    return tuple((float(r[0]), float(r[1]), float(r[2]), float(r[3])) for r in T)
+
+
+def _parse_joints(ctx: _Ctx, value: object) -> tuple[JointSpec, ...]:
+    if value is None:
+        raise RobotFileError(ctx.path, 0, "missing [[joints]]: expected 1 to 64 joint tables")
+    if not isinstance(value, list):
+        raise ctx.fail("", 0, "joints", "joints must be an array of tables ([[joints]])")
+    if not 1 <= len(value) <= MAX_JOINTS:
+        raise ctx.fail("joints", 0, None, f"expected 1 to {MAX_JOINTS} joints, got {len(value)}")
+    joints: list[JointSpec] = []
+    names: set[str] = set()
+    for index, item in enumerate(value):
+        i = index + 1
+        table = ctx.table(item, "joints", index, f"joint {i}", _JOINT_KEYS)
+        name = f"joint{i}"
+        if "name" in table:
+            line = ctx.lines.line("joints", index, "name")
+            name = check_name(
+                ctx.path,
+                line,
+                f"joint {i}: name",
+                ctx.string(table, "joints", index, "name", "name"),
+            )
+            if RESERVED_NAMES.fullmatch(name) and name != f"joint{i}":
+                raise RobotFileError(
+                    ctx.path,
+                    line,
+                    f"joint {i}: name {name!r} is a name the urdf emitter generates",
+                )
+        if name in names:
+            raise ctx.fail("joints", index, "name", f"joint {i}: name {name!r} is used twice")
+        names.add(name)
+        kind: JointType = "revolute"
+        if "type" in table:
+            text = ctx.string(table, "joints", index, "type", f"joint {i}: type")
+            if text not in ("revolute", "prismatic"):
+                raise ctx.fail(
+                    "joints",
+                    index,
+                    "type",
+                    f"joint {i}: unknown type {text!r}; expected revolute or prismatic",
+                )
+            kind = "revolute" if text == "revolute" else "prismatic"
+        unit = "radians" if kind == "revolute" else "metres"
+        row = []
+        for key, dh_unit in _DH_UNITS.items():
+            row.append(
+                ctx.number(table, "joints", index, key, f"joint {i}: {key}", dh_unit)
+                if key in table
+                else 0.0
+            )
+        limits = []
+        for key in ("lower", "upper"):
+            if key not in table:
+                raise ctx.fail("joints", index, None, f"joint {i}: missing key {key!r} ({unit})")
+            limits.append(ctx.number(table, "joints", index, key, f"joint {i}: {key}", unit))
+        check_limits(ctx.path, ctx.lines.line("joints", index, "upper"), i, *limits)
+        velocity = None
+        if "velocity" in table:
+            velocity = ctx.number(
+                table, "joints", index, "velocity", f"joint {i}: velocity", f"{unit}/s"
+            )
+            if velocity <= 0.0:
+                raise ctx.fail(
+                    "joints",
+                    index,
+                    "velocity",
+                    f"joint {i}: velocity must be > 0, got {velocity!r}",
+                )
+        joint = JointSpec(name, kind, DhParameters(*row), limits[0], limits[1], velocity)
+        check_initial(
+            ctx.path,
+            ctx.lines.line("joints", index, "theta" if kind == "revolute" else "d"),
+            joint,
+            i,
+        )
+        joints.append(joint)
+    return tuple(joints)
+
+
+def _parse_tasks(ctx: _Ctx, value: object) -> tuple[TaskSpec, ...]:
+    if not isinstance(value, list):
+        raise ctx.fail("", 0, "tasks", "tasks must be an array of tables ([[tasks]])")
+    if len(value) > MAX_TASKS:
+        raise ctx.fail("tasks", 0, None, f"expected at most {MAX_TASKS} tasks, got {len(value)}")
+    tasks: list[TaskSpec] = []
+    seen: set[str] = set()
+    for index, item in enumerate(value):
+        table = ctx.table(item, "tasks", index, f"task {index + 1}", _TASK_KEYS)
+        if "name" not in table:
+            raise ctx.fail("tasks", index, None, f"task {index + 1}: missing key 'name'")
+        name = ctx.string(table, "tasks", index, "name", f"task {index + 1}: name")
+        gain = 1.0
+        if "gain" in table:
+            gain = ctx.number(table, "tasks", index, "gain", f"task {name!r}: gain", "1/s")
+        weight = 1.0
+        if "weight" in table:
+            weight = ctx.number(table, "tasks", index, "weight", f"task {name!r}: weight", "units")
+            if weight <= 0.0:
+                raise ctx.fail(
+                    "tasks", index, "weight", f"task {name!r}: weight must be > 0, got {weight!r}"
+                )
+        line = ctx.lines.line("tasks", index, "name")
+        if name in KNOWN_TASKS and name not in seen:
+            check_task(ctx.path, ctx.lines.line("tasks", index, "gain"), name, gain, seen)
+        else:
+            check_task(ctx.path, line, name, gain, seen)
+        tasks.append(TaskSpec(name, gain, line, weight))
+    return tuple(tasks)
+
+
+def _parse_urdf_input(
+    ctx: _Ctx, robot: Mapping[str, Any], name: str, mode: Any, tasks: tuple[TaskSpec, ...]
+) -> RobotFile:
+    for key in ("convention", "base", "tool", "end_effector_frame"):
+        if key in robot:
+            raise ctx.fail(
+                "robot",
+                0,
+                key,
+                f"{key} is not used with urdf input; name the end effector with "
+                'end_effector = "<frame>" and put fixed offsets in the urdf',
+            )
+    rel = ctx.string(robot, "robot", 0, "urdf", "urdf")
+    urdf_line = ctx.lines.line("robot", 0, "urdf")
+    urdf_path = ctx.path.parent / rel
+    if not urdf_path.is_file():
+        raise RobotFileError(ctx.path, urdf_line, f"urdf file {str(urdf_path)!r} does not exist")
+    try:
+        root = ET.fromstring(urdf_path.read_bytes())
+    except (OSError, ET.ParseError) as exc:
+        raise RobotFileError(
+            ctx.path, urdf_line, f"cannot read urdf {str(urdf_path)!r}: {exc}"
+        ) from exc
+    links = [str(link.get("name")) for link in root.iter("link")]
+    movable: list[tuple[str, float, float]] = []
+    for joint in _chain_order(root):
+        jtype = joint.get("type")
+        jname = str(joint.get("name"))
+        if jtype == "fixed":
+            continue
+        if jtype not in ("revolute", "prismatic"):
+            raise RobotFileError(
+                ctx.path,
+                urdf_line,
+                f"{urdf_path}: joint {jname!r} is {jtype}; expected revolute or prismatic "
+                "joints with limits (a continuous joint needs a <limit> and type revolute)",
+            )
+        limit = joint.find("limit")
+        try:
+            lower = float(limit.get("lower", "nan")) if limit is not None else math.nan
+            upper = float(limit.get("upper", "nan")) if limit is not None else math.nan
+        except ValueError:
+            lower = upper = math.nan
+        if not (math.isfinite(lower) and math.isfinite(upper)):
+            raise RobotFileError(
+                ctx.path,
+                urdf_line,
+                f"{urdf_path}: joint {jname!r} needs finite <limit lower upper>",
+            )
+        movable.append((jname, lower, upper))
+    if "end_effector" not in robot:
+        raise ctx.fail("robot", 0, None, '[robot]: urdf input needs end_effector = "<link>"')
+    ee = robot["end_effector"]
+    if not isinstance(ee, str) or ee not in links:
+        raise ctx.fail(
+            "robot",
+            0,
+            "end_effector",
+            f"end_effector {ee!r} is not a link of {urdf_path.name}; links: {links}",
+        )
+    vectors: dict[str, tuple[float, ...]] = {}
+    for key in ("initial_q", "rest_q"):
+        if key not in robot:
+            continue
+        values = ctx.numbers(robot, "robot", key, key, len(movable), "radians or metres")
+        for (jname, lower, upper), q in zip(movable, values, strict=True):
+            if not lower <= q <= upper:
+                raise ctx.fail(
+                    "robot",
+                    0,
+                    key,
+                    f"{key}: joint {jname!r}: {q!r} is outside its limits [{lower!r}, {upper!r}]",
+                )
+        vectors[key] = values
+    return RobotFile(
+        path=ctx.path,
+        name=name,
+        joints=(),
+        end_effector=DhParameters(0.0, 0.0, 0.0, 0.0),
+        tasks=tasks,
+        mode=mode,
+        urdf=urdf_path,
+        end_effector_frame=ee,
+        initial_q=vectors.get("initial_q"),
+        rest_q=vectors.get("rest_q"),
+    )
+
+
+def _chain_order(root: ET.Element) -> list[ET.Element]:
+    """The URDF's joints depth first from the root link, as Pinocchio numbers them."""
+    joints = list(root.iter("joint"))
+    children: dict[str, list[ET.Element]] = {}
+    child_links = set()
+    for joint in joints:
+        parent, child = joint.find("parent"), joint.find("child")
+        parent_name = "" if parent is None else str(parent.get("link"))
+        children.setdefault(parent_name, []).append(joint)
+        if child is not None:
+            child_links.add(str(child.get("link")))
+    roots = [str(link.get("name")) for link in root.iter("link")]
+    roots = [name for name in roots if name not in child_links]
+    ordered: list[ET.Element] = []
+    visited: set[str] = set()
+
+    def visit(link: str) -> None:
+        if link in visited:  # a cycle: Pinocchio rejects it later
+            return
+        visited.add(link)
+        for joint in children.get(link, []):
+            ordered.append(joint)
+            child = joint.find("child")
+            visit("" if child is None else str(child.get("link")))
+
+    for name in roots:
+        visit(name)
+    seen = {id(j) for j in ordered}
+    return ordered + [j for j in joints if id(j) not in seen]
