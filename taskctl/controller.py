@@ -5,10 +5,23 @@ TickResult is the contract that the service, the recorder and `taskctl run` read
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from taskctl.configuration import Configuration
+from taskctl.errors import SolverError, TaskDefinitionError
+from taskctl.limits import JointPositionLimit, Limit, VelocityLimit, intersect_bounds
+from taskctl.messages import Goal
+from taskctl.model import RobotModel
+from taskctl.spec import build_tasks
+from taskctl.stack import SOLVERS, LevelProblem, Solver, StackProblem, make_solver
+from taskctl.tasks import AlignmentTask, PositionTask, PostureTask, Task, quat_xyzw_to_matrix
+from urdf_gen.robot_file import RobotFile, TaskSpec
 
 FloatArray = NDArray[np.float64]
 
@@ -38,3 +51,163 @@ class TickResult:
     solve_time_us: float
     found: bool = True
     message: str = ""
+
+
+class Controller:
+    """Task-priority IK: from q and a goal, one tick's q̇ (pure: no I/O, no clock but timing).
+
+    Priorities follow `tasks` (a robot file's TaskSpecs): each task is one level in the file's
+    order, posture always last. Limits are always on: joint position limits (velocity damper
+    `limit_gain`, activation `limit_margin` [rad or m]) and the robot's velocity limits.
+    solver: "hqp" (strict priorities, default) | "weighted" (soft; `qp_solver` names any
+    qpsolvers backend) | "pinv" (SVO pseudo-inverse, clips at limits). damping: ‖q̇‖² weight
+    (hqp, weighted). Converged: position error < position_tolerance [m] and, with an active
+    alignment task, orientation error < orientation_tolerance [rad].
+    Extra keyword options go to the solver (e.g. eps, fast_path, svo_threshold).
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        tasks: Sequence[TaskSpec],
+        *,
+        solver: str = "hqp",
+        dt: float = 0.002,
+        damping: float = 1e-6,
+        qp_solver: str | None = None,
+        limit_gain: float = 0.5,
+        limit_margin: float = 0.02,
+        max_linear_velocity: float | None = None,
+        max_angular_velocity: float | None = None,
+        position_tolerance: float = 1e-4,
+        orientation_tolerance: float = 1e-3,
+        **solver_options: Any,
+    ) -> None:
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise TaskDefinitionError(f"dt must be a positive number of seconds, got {dt}")
+        if solver not in SOLVERS:
+            raise SolverError(f"unknown solver {solver!r}; solvers: {list(SOLVERS)}")
+        if qp_solver is not None:
+            if solver != "weighted":
+                raise SolverError(
+                    f"qp_solver {qp_solver!r} applies to the 'weighted' solver only, "
+                    f"not {solver!r}"
+                )
+            solver_options["qp_solver"] = qp_solver
+        self.robot = robot
+        self.dt = float(dt)
+        self.solver_name = solver
+        self.position_tolerance = position_tolerance
+        self.orientation_tolerance = orientation_tolerance
+        self.tasks: list[Task] = build_tasks(
+            robot,
+            tasks,
+            max_linear_velocity=max_linear_velocity,
+            max_angular_velocity=max_angular_velocity,
+        )
+        self.distance: PositionTask | None = next(
+            (t for t in self.tasks if isinstance(t, PositionTask)), None
+        )
+        self.alignment: AlignmentTask | None = next(
+            (t for t in self.tasks if isinstance(t, AlignmentTask)), None
+        )
+        self.has_alignment: bool = self.alignment is not None
+        self._position_limit = JointPositionLimit(robot, gain=limit_gain, margin=limit_margin)
+        self.limits: list[Limit] = [self._position_limit, VelocityLimit(robot)]
+        self.solver: Solver = make_solver(solver, damping=damping, **solver_options)
+        self.configuration = Configuration(robot)
+        self._ee = robot.end_effector_id
+        self._zeros = np.zeros(robot.nq)
+        self._zeros.setflags(write=False)
+
+    @classmethod
+    def from_robot_file(
+        cls, rf: RobotFile, robot: RobotModel | None = None, **kw: Any
+    ) -> Controller:
+        """Controller for a parsed robot file (builds the model unless given)."""
+        return cls(robot or RobotModel.from_robot_file(rf), rf.tasks, **kw)
+
+    def _hold(self, q: FloatArray, message: str, found: bool = True) -> TickResult:
+        q_next = np.clip(q, self.robot.lower, self.robot.upper)
+        pose = self.configuration.end_effector_transform.homogeneous
+        return TickResult(
+            qdot=np.zeros(self.robot.nq),
+            q_next=q_next,
+            position_error=math.nan,
+            orientation_error=None,
+            converged=False,
+            task_errors={},
+            active_limits=self._position_limit.active(q_next),
+            end_effector=np.array(pose),
+            solve_time_us=0.0,
+            found=found,
+            message=message,
+        )
+
+    def tick(self, q: FloatArray, goal: Goal | None, dt: float | None = None) -> TickResult:
+        """One control step at joint positions q toward `goal` (None: hold, q̇ = 0)."""
+        step = self.dt if dt is None else float(dt)
+        if not (math.isfinite(step) and step > 0.0):
+            raise TaskDefinitionError(f"dt must be a positive number of seconds, got {dt}")
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.robot.nq,):
+            raise TaskDefinitionError(f"q has shape {q.shape}, expected ({self.robot.nq},)")
+        if not np.all(np.isfinite(q)):
+            return self._hold(q, "q has non-finite entries; holding", found=False)
+        cfg = self.configuration
+        cfg.update(q)
+        if goal is None:
+            return self._hold(q, "no goal; holding")
+        orientation = goal.quat_xyzw is not None and self.alignment is not None
+        if self.distance is not None:
+            self.distance.set_target(goal.position, goal.linear_velocity)
+        if orientation and self.alignment is not None and goal.quat_xyzw is not None:
+            self.alignment.set_target(quat_xyzw_to_matrix(goal.quat_xyzw), goal.angular_velocity)
+        levels: list[LevelProblem] = []
+        errors: dict[str, FloatArray] = {}
+        for task in self.tasks:
+            if task is self.alignment and not orientation:
+                continue
+            e = task.compute_error(cfg)
+            errors[task.name] = np.array(e)
+            J = task.compute_jacobian(cfg)
+            v = task.target_velocity_from_error(e)
+            if task.weight != 1.0:
+                s = math.sqrt(task.weight)
+                J, v = s * J, s * v
+            levels.append(LevelProblem(J=J, v=v, identity=isinstance(task, PostureTask)))
+        lower, upper = intersect_bounds(self.limits, cfg, step)
+        solution = self.solver.solve_problem(
+            StackProblem(levels=tuple(levels), lower=lower, upper=upper)
+        )
+        pose = cfg.end_effector_transform
+        eta = np.asarray(goal.position, dtype=float) - pose.translation
+        position_error = float(np.linalg.norm(eta))
+        orientation_error: float | None = None
+        if orientation:
+            orientation_error = float(np.linalg.norm(errors["alignment"]))
+        converged = position_error < self.position_tolerance and (
+            orientation_error is None or orientation_error < self.orientation_tolerance
+        )
+        dq = solution.dq if solution.found else np.zeros(self.robot.nq)
+        q_next = np.clip(q + dq * step, self.robot.lower, self.robot.upper)
+        at_bound = (dq <= lower + 1e-9) | (dq >= upper - 1e-9)
+        return TickResult(
+            qdot=np.array(dq),
+            q_next=q_next,
+            position_error=position_error,
+            orientation_error=orientation_error,
+            converged=converged,
+            task_errors=errors,
+            active_limits=self._position_limit.active(q) | at_bound,
+            end_effector=np.array(pose.homogeneous),
+            solve_time_us=solution.solve_time * 1e6,
+            found=solution.found,
+            message=solution.message,
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"Controller(robot={self.robot.name!r}, tasks={[t.name for t in self.tasks]}, "
+            f"solver={self.solver!r}, dt={self.dt})"
+        )

@@ -1,0 +1,1 @@
+"""taskctl's benchmark suite: `make bench` (python -m benchmarks.run)."""

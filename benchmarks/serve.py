@@ -1,0 +1,330 @@
+"""Section 5: `taskctl serve` at 1 kHz with `taskctl robot --sim`, measured from a Zenoh client.
+
+Three processes on this machine: the controller (`taskctl serve --rate 1000 --record`), the
+simulated robot (`taskctl robot --sim --rate 1000`) and this client, all on
+tcp/127.0.0.1:<free port> with multicast scouting off. The client publishes a new goal every
+`goal_period` s (cycling through random reachable poses) and records every command it receives.
+
+- Tick lateness: the service does not export its scheduler's lateness or overrun count, so
+  both are reconstructed from the commands' stamps (the service's time.time() when it
+  publishes, i.e. after the tick's computation): the service's Ticker is replayed on them
+  (tick k due one period after tick k−1; when the previous tick ended more than a period past
+  the new deadline, the schedule restarts there, which is counted as an overrun). Lateness =
+  stamp − deadline: the wake-up delay plus the tick's compute time, an upper bound on the
+  tick-start lateness.
+- Inter-arrival: gaps between commands at the client (includes the transport).
+- Goal latency: from the client's put of a goal to the arrival of the first command computed
+  with it. A command "reflects" the new goal when its q̇ is closer to what a local Controller
+  computes for the new goal than for the old one, at the q the service saw (q = q_next − q̇·dt).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from benchmarks.breakdown import free_port, zenoh_config
+from benchmarks.goals import ARMS, load_arm, random_goals
+from benchmarks.stats import Summary, summarize
+from taskctl.controller import Controller
+from taskctl.messages import decode_command, decode_status, encode_goal
+
+FloatArray = NDArray[np.float64]
+
+RATE_HZ = 1000.0
+
+
+@dataclass
+class ServeResult:
+    """What the serve section measured (or why it did not)."""
+
+    measured: bool
+    reason: str = ""
+    robot: str = ""
+    duration_s: float = 0.0
+    commands: int = 0
+    lateness: Summary | None = None
+    overruns: int = 0
+    achieved_rate_hz: float = math.nan
+    ticks: int = 0
+    seq_gaps: int = 0
+    inter_arrival: Summary | None = None
+    goal_latency: Summary | None = None
+    goal_to_publish: Summary | None = None
+    goals_sent: int = 0
+    goals_matched: int = 0
+    status_rate_hz: list[float] = field(default_factory=list)
+    exit_codes: dict[str, int | None] = field(default_factory=dict)
+    lateness_samples_us: FloatArray | None = None
+    latency_samples_us: FloatArray | None = None
+    recording: str = ""
+
+
+def _taskctl() -> list[str]:
+    exe = Path(sys.executable).with_name("taskctl")
+    if exe.exists():
+        return [str(exe)]
+    found = shutil.which("taskctl")
+    if found:
+        return [found]
+    return [sys.executable, "-m", "taskctl.cli"]
+
+
+def serve_available() -> str:
+    """'' when `taskctl serve --help` works, else the reason it does not."""
+    try:
+        proc = subprocess.run(
+            [*_taskctl(), "serve", "--help"], capture_output=True, text=True, timeout=60
+        )
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return f"`taskctl serve --help` failed: {exc}"
+    if proc.returncode != 0:
+        return f"`taskctl serve --help` exited {proc.returncode}: {proc.stderr.strip()[:200]}"
+    return ""
+
+
+def _stop(proc: subprocess.Popen[bytes], timeout: float = 15.0) -> int | None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5.0)
+    return proc.returncode
+
+
+def replay_ticker(
+    stamps: FloatArray, seq: NDArray[np.int64], period: float
+) -> tuple[FloatArray, int]:
+    """Lateness [s] of each publish against the service's Ticker replayed on the stamps.
+
+    Returns (stamp − deadline per command, number of schedule restarts = overruns).
+    """
+    late = np.zeros(stamps.size)
+    deadline = float(stamps[0])
+    overruns = 0
+    for k in range(1, stamps.size):
+        deadline += period * float(seq[k] - seq[k - 1])
+        if float(stamps[k - 1]) - deadline > period:
+            deadline = float(stamps[k - 1])
+            overruns += 1
+        late[k] = float(stamps[k]) - deadline
+    return late, overruns
+
+
+def bench_serve(
+    arm: str = "iiwa14", *, duration: float = 30.0, goal_period: float = 0.1
+) -> ServeResult:
+    """Run the three processes for `duration` s of goals and measure."""
+    reason = serve_available()
+    if reason:
+        return ServeResult(measured=False, reason=reason)
+    try:
+        import zenoh
+    except ImportError as exc:
+        return ServeResult(measured=False, reason=f"zenoh not importable: {exc}")
+    robot, rf = load_arm(arm)
+    goals = random_goals(robot, 12, salt=5)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    tmp = Path(tempfile.mkdtemp(prefix="taskctl-bench-"))
+    rrd = tmp / "serve.rrd"
+    robot_file = str(ARMS[arm])
+    logs = {name: (tmp / f"{name}.log").open("wb") for name in ("serve", "robot")}
+    serve = subprocess.Popen(
+        [
+            *_taskctl(),
+            "serve",
+            robot_file,
+            "--listen",
+            endpoint,
+            "--rate",
+            f"{RATE_HZ:g}",
+            "--record",
+            str(rrd),
+        ],
+        stdout=logs["serve"],
+        stderr=subprocess.STDOUT,
+    )
+    procs: dict[str, subprocess.Popen[bytes]] = {"serve": serve}
+    commands: list[tuple[float, bytes]] = []
+    statuses: list[dict[str, Any]] = []
+    lock = threading.Lock()
+    result = ServeResult(measured=False, robot=arm)
+    try:
+
+        def on_command(sample: Any) -> None:
+            t = time.perf_counter()
+            with lock:
+                commands.append((t, bytes(sample.payload.to_bytes())))
+
+        def on_status(sample: Any) -> None:
+            try:
+                statuses.append(decode_status(bytes(sample.payload.to_bytes())))
+            except Exception:  # a status we cannot read is not what we measure
+                return
+
+        deadline = time.monotonic() + 30.0
+        session = None
+        while session is None:
+            try:
+                session = zenoh.open(zenoh_config(connect=endpoint))
+            except Exception as exc:
+                if time.monotonic() > deadline or serve.poll() is not None:
+                    raise RuntimeError(f"cannot connect to taskctl serve: {exc}") from exc
+                time.sleep(0.2)
+        with session:
+            keys = f"taskctl/{robot.name}"
+            sub_cmd = session.declare_subscriber(f"{keys}/command", on_command)
+            sub_status = session.declare_subscriber(f"{keys}/status", on_status)
+            goal_pub = session.declare_publisher(f"{keys}/goal")
+            procs["robot"] = subprocess.Popen(
+                [
+                    *_taskctl(),
+                    "robot",
+                    robot_file,
+                    "--sim",
+                    "--connect",
+                    endpoint,
+                    "--rate",
+                    f"{RATE_HZ:g}",
+                ],
+                stdout=logs["robot"],
+                stderr=subprocess.STDOUT,
+            )
+            goal_pub.put(encode_goal(goals[0].goal))
+            deadline = time.monotonic() + 30.0
+            while True:
+                with lock:
+                    n = len(commands)
+                if n > 200:
+                    break
+                if time.monotonic() > deadline or any(
+                    p.poll() is not None for p in procs.values()
+                ):
+                    raise RuntimeError("no commands from taskctl serve within 30 s")
+                goal_pub.put(encode_goal(goals[0].goal))
+                time.sleep(0.05)
+            time.sleep(0.5)
+            with lock:
+                commands.clear()
+            sent: list[tuple[float, float, int]] = []  # (perf_counter, wall time, goal index)
+            start = time.perf_counter()
+            k = 0
+            while time.perf_counter() - start < duration:
+                k += 1
+                gi = k % len(goals)
+                payload = encode_goal(goals[gi].goal)
+                sent.append((time.perf_counter(), time.time(), gi))
+                goal_pub.put(payload)
+                next_t = start + k * goal_period
+                time.sleep(max(0.0, next_t - time.perf_counter()))
+            time.sleep(0.2)
+            del sub_cmd, sub_status, goal_pub  # undeclared when the session closes
+            elapsed = time.perf_counter() - start
+    except Exception as exc:
+        for p in procs.values():
+            _stop(p)
+        for f in logs.values():
+            f.close()
+        tail = (tmp / "serve.log").read_text(errors="replace")[-400:]
+        return ServeResult(measured=False, robot=arm, reason=f"{exc}; serve log: {tail!r}")
+    result.exit_codes = {name: _stop(p) for name, p in procs.items()}
+    for f in logs.values():
+        f.close()
+    result.recording = f"{rrd} ({rrd.stat().st_size / 1e6:.1f} MB)" if rrd.exists() else "none"
+    _analyse(result, robot, rf, goals, commands, sent, statuses, elapsed)
+    shutil.rmtree(tmp, ignore_errors=True)
+    return result
+
+
+def _analyse(
+    result: ServeResult,
+    robot: Any,
+    rf: Any,
+    goals: list[Any],
+    commands: list[tuple[float, bytes]],
+    sent: list[tuple[float, float, int]],
+    statuses: list[dict[str, Any]],
+    elapsed: float,
+) -> None:
+    period = 1.0 / RATE_HZ
+    decoded = [(t, decode_command(p, nq=robot.nq)) for t, p in commands]
+    arrival = np.array([t for t, _ in decoded])
+    seq = np.array([c.seq for _, c in decoded], dtype=np.int64)
+    stamp = np.array([c.stamp for _, c in decoded])
+    result.measured = True
+    result.duration_s = elapsed
+    result.commands = len(decoded)
+    result.goals_sent = len(sent)
+    if len(decoded) < 10:
+        result.reason = "too few commands received"
+        return
+    result.ticks = int(seq[-1] - seq[0] + 1)
+    result.seq_gaps = int(np.sum(np.diff(seq) - 1))
+    late, overruns = replay_ticker(stamp, seq, period)
+    lateness = late[1:] * 1e6
+    result.lateness = summarize(lateness)
+    result.lateness_samples_us = lateness
+    result.overruns = overruns
+    result.achieved_rate_hz = (len(decoded) - 1) / float(stamp[-1] - stamp[0])
+    result.inter_arrival = summarize(np.diff(arrival) * 1e6)
+    result.status_rate_hz = [float(s["rate_hz"]) for s in statuses if s.get("rate_hz")]
+
+    # goal latency: first command (after the put) computed with the new goal
+    local = Controller.from_robot_file(rf, robot, solver="hqp", dt=period)
+    latencies: list[float] = []
+    to_publish: list[float] = []
+    j = 0
+    for s_i, (t_put, wall_put, gi) in enumerate(sent):
+        old = goals[sent[s_i - 1][2]].goal if s_i > 0 else None
+        new = goals[gi].goal
+        next_put = sent[s_i + 1][0] if s_i + 1 < len(sent) else math.inf
+        while j < len(decoded) and decoded[j][0] < t_put:
+            j += 1
+        for t_arr, cmd in decoded[j : j + 50]:
+            if t_arr >= next_put:
+                break
+            q = np.asarray(cmd.q) - np.asarray(cmd.qdot) * period
+            d_new = float(np.linalg.norm(local.tick(q, new, period).qdot - cmd.qdot))
+            d_old = (
+                math.inf
+                if old is None
+                else float(np.linalg.norm(local.tick(q, old, period).qdot - cmd.qdot))
+            )
+            if d_new < d_old and d_new < 1e-3 * (1.0 + float(np.linalg.norm(cmd.qdot))):
+                latencies.append((t_arr - t_put) * 1e6)
+                to_publish.append((cmd.stamp - wall_put) * 1e6)
+                break
+    result.goals_matched = len(latencies)
+    result.goal_latency = summarize(latencies)
+    result.latency_samples_us = np.array(latencies)
+    result.goal_to_publish = summarize(to_publish)
+
+
+def result_json(result: ServeResult) -> dict[str, Any]:
+    """JSON-able summary."""
+    out: dict[str, Any] = {
+        k: v
+        for k, v in vars(result).items()
+        if not isinstance(v, np.ndarray | Summary) and v is not None
+    }
+    for k in ("lateness", "inter_arrival", "goal_latency", "goal_to_publish"):
+        s = getattr(result, k)
+        if s is not None:
+            out[k] = s.as_dict()
+    cleaned: dict[str, Any] = json.loads(json.dumps(out, default=str))
+    return cleaned

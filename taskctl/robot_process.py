@@ -1,0 +1,156 @@
+"""`taskctl robot ROBOT_FILE --sim`: a simulated robot behind Zenoh.
+
+At `rate_hz` it integrates the latest command's joint velocities (velocity control: the
+command's `qdot` is applied to the simulator's own q; the command's `q` target is for
+position-controlled hardware and is not used here), then publishes its joint state on
+`taskctl/<robot>/state`. It declares the liveliness token `taskctl/<robot>/alive/robot`.
+
+Watchdog: when no valid command has arrived for `watchdog_s` (default 0.1 s), the joints stop
+(qdot = 0) until commands come back. SIGINT/SIGTERM: stop, close the session, exit 0.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from taskctl.errors import ConfigError, MessageError
+from taskctl.link import Link, LinkSettings, Role, robot_keys
+from taskctl.messages import Command, FloatArray, JointState, decode_command, encode_joint_state
+from taskctl.model import load_robot
+from taskctl.service import EXIT_OK, ProblemLog, Ticker, run_with_signals
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_RATE_HZ = 500.0
+DEFAULT_WATCHDOG_S = 0.1
+
+
+@dataclass(frozen=True)
+class RobotProcessConfig:
+    """Settings of `taskctl robot`: the robot file, rate [Hz], watchdog [s], Zenoh link."""
+
+    robot_file: Path
+    rate_hz: float = DEFAULT_RATE_HZ
+    watchdog_s: float = DEFAULT_WATCHDOG_S
+    link: LinkSettings = field(default_factory=LinkSettings)
+
+    def validate(self) -> RobotProcessConfig:
+        """Return self or raise ConfigError."""
+        if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 10_000.0):
+            raise ConfigError(f"--rate must be in [1, 10000] Hz, got {self.rate_hz}")
+        if not (math.isfinite(self.watchdog_s) and self.watchdog_s > 0.0):
+            raise ConfigError(
+                f"--watchdog must be a positive number of seconds, got {self.watchdog_s}"
+            )
+        return self
+
+
+class CommandInbox:
+    """The latest valid command and when it arrived (perf_counter); Zenoh threads write it."""
+
+    def __init__(self, key: str, nq: int) -> None:
+        self.key = key
+        self.nq = nq
+        self._problems = ProblemLog()
+        self._lock = threading.Lock()
+        self.command: Command | None = None
+        self.received_at = -math.inf
+        self.rejected = 0
+
+    def on_payload(self, payload: bytes) -> None:
+        """Decode one command; keep it if valid."""
+        try:
+            command = decode_command(payload, self.key, self.nq)
+        except MessageError as exc:
+            with self._lock:
+                self.rejected += 1
+            self._problems.report(self.key, exc.field, f"command rejected: {exc}")
+            return
+        now = time.perf_counter()
+        with self._lock:
+            self.command = command
+            self.received_at = now
+
+    def latest(self) -> tuple[Command | None, float]:
+        """(command, arrival time) of the latest valid command."""
+        with self._lock:
+            return self.command, self.received_at
+
+
+def run_robot(config: RobotProcessConfig, stop: threading.Event) -> int:
+    """Run the simulated robot until `stop` is set; return the exit status."""
+    from taskctl.sim import SimulatedRobot
+
+    robot, _ = load_robot(config.robot_file)
+    keys = robot_keys(robot.name)
+    sim = SimulatedRobot(robot)
+    zeros: FloatArray = np.zeros(robot.nq)
+    inbox = CommandInbox(keys.command, robot.nq)
+    role: Role = "listen" if config.link.listen else "connect"
+    with Link.open(config.link, role, wait_s=math.inf, stop=stop) as link:
+        state_pub = link.publisher(keys.state)
+        link.subscribe(keys.command, inbox.on_payload)
+        link.declare_token(keys.alive_robot)
+        where = ", ".join(link.listen or config.link.connect) or "the Zenoh config's endpoints"
+        print(
+            f"taskctl robot: {robot.name} (simulated, {robot.nq} joints) at "
+            f"{config.rate_hz:g} Hz, watchdog {config.watchdog_s:g} s, {link.mode} "
+            f"{'listening on' if link.listen else 'connected to'} {where}",
+            file=sys.stderr,
+            flush=True,
+        )
+        ticker = Ticker(config.rate_hz)
+        last = time.perf_counter()
+        stopped_by_watchdog = True
+        while not stop.is_set():
+            now = ticker.wait()
+            dt = min(now - last, 5.0 * ticker.period)
+            last = now
+            command, received_at = inbox.latest()
+            fresh = command is not None and now - received_at <= config.watchdog_s
+            if fresh and command is not None:
+                qdot = command.qdot
+                if stopped_by_watchdog:
+                    logger.info("commands arrive: moving")
+                stopped_by_watchdog = False
+            else:
+                qdot = zeros
+                if not stopped_by_watchdog:
+                    logger.warning(
+                        "no command for %.3f s (watchdog %g s): joints stopped",
+                        now - received_at,
+                        config.watchdog_s,
+                    )
+                stopped_by_watchdog = True
+            q = sim.step(qdot, dt)
+            state_pub.put(encode_joint_state(JointState(q=np.asarray(q), stamp=time.time())))
+    return EXIT_OK
+
+
+def robot_command(args: Any) -> int:
+    """The `taskctl robot` handler."""
+    if not args.sim:
+        raise ConfigError(
+            "taskctl robot drives the simulator only: give --sim (a real arm needs its own "
+            "bridge speaking docs/protocol.md)"
+        )
+    config = RobotProcessConfig(
+        robot_file=Path(args.robot_file),
+        rate_hz=args.rate,
+        watchdog_s=args.watchdog,
+        link=LinkSettings(
+            listen=tuple(args.listen or ()),
+            connect=tuple(args.connect or ()),
+            config_file=None if args.zenoh_config is None else Path(args.zenoh_config),
+        ),
+    ).validate()
+    return run_with_signals(lambda stop: run_robot(config, stop), "taskctl robot")

@@ -1,0 +1,25 @@
+"""Rotation conversions shared by the CLI, the clients and the recorder."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def rpy_to_quat_xyzw(roll: float, pitch: float, yaw: float) -> FloatArray:
+    """Quaternion (x, y, z, w) of R = Rz(yaw)·Ry(pitch)·Rx(roll) (fixed-axis XYZ, URDF) [rad]."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return np.array(
+        [
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy,
+        ]
+    )

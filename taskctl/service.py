@@ -1,0 +1,566 @@
+"""`taskctl serve`: the controller daemon. One Zenoh session, one controller per robot.
+
+Each robot ticks at `rate_hz` on the latest joint state (absolute-deadline scheduling on
+time.perf_counter, so the rate does not drift), publishes a command every tick and a status at
+`status_rate_hz`. Subscriber callbacks decode and keep only the latest value: a flood of
+messages costs CPU time on Zenoh's threads, never memory. A bad goal is logged once per key and
+field, counted and reported in status; the last valid goal stays in force.
+
+Holding (zero velocity): with no state received yet nothing is commanded (the robot's watchdog
+keeps it still); with a state older than `state_timeout_s`, or when a solver fails, the command
+is qdot = 0 at the last measured q. SIGINT/SIGTERM stop at a tick boundary: a zero-velocity
+command and a "stopped" status are published, the recording is closed, the session is closed
+and the process exits 0. A second SIGINT forces exit (status 130).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import numpy as np
+
+from taskctl.config import ServeConfig
+from taskctl.controller import Controller, TickResult
+from taskctl.errors import LinkError, MessageError
+from taskctl.link import Link, Publisher, RobotKeys, robot_keys
+from taskctl.messages import (
+    SCHEMA_VERSION,
+    Command,
+    FloatArray,
+    Goal,
+    JointState,
+    Status,
+    StatusState,
+    decode_goal,
+    decode_joint_state,
+    encode_command,
+    encode_status,
+)
+from taskctl.model import RobotModel, load_robot
+
+logger = logging.getLogger(__name__)
+
+EXIT_OK = 0
+EXIT_STARTUP_FAILURE = 3
+EXIT_FORCED = 130
+RECENT_PROBLEM_S = 2.0
+"""A rejected goal stays in status `error` this long [s]."""
+MAX_LOGGED_PROBLEMS = 256
+"""Distinct (key, field) pairs logged; later new pairs are counted but not logged."""
+
+
+# --- signals -----------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def capture_signals(stop: threading.Event, name: str = "taskctl") -> Iterator[None]:
+    """Set `stop` on the first SIGINT/SIGTERM; a second SIGINT exits at once (status 130)."""
+    received: list[int] = []
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        received.append(signum)
+        if len(received) > 1 and signum == signal.SIGINT:
+            os.write(2, f"{name}: second interrupt, exiting now\n".encode())
+            os._exit(EXIT_FORCED)
+        stop.set()
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+class Ticker:
+    """Absolute-deadline scheduling: tick k is due at start + k·period (perf_counter).
+
+    When a tick overruns by more than a whole period, the schedule restarts from now rather
+    than bursting to catch up.
+    """
+
+    def __init__(self, rate_hz: float) -> None:
+        self.period = 1.0 / rate_hz
+        self.next = time.perf_counter()
+        self.overruns = 0
+
+    def wait(self) -> float:
+        """Sleep until the next deadline; return the time then (perf_counter seconds)."""
+        self.next += self.period
+        delay = self.next - time.perf_counter()
+        if delay > 0.0:
+            time.sleep(delay)
+        elif delay < -self.period:
+            self.overruns += 1
+            self.next = time.perf_counter()
+        return time.perf_counter()
+
+
+class ProblemLog:
+    """Log a bad message once per (key, field); count every one."""
+
+    def __init__(self) -> None:
+        self._seen: set[tuple[str, str]] = set()
+        self._lock = threading.Lock()
+
+    def report(self, key: str, field_name: str, text: str, level: int = logging.WARNING) -> None:
+        """Log `text` if (key, field_name) was not logged before."""
+        with self._lock:
+            if (key, field_name) in self._seen or len(self._seen) >= MAX_LOGGED_PROBLEMS:
+                return
+            self._seen.add((key, field_name))
+        logger.log(level, "%s (logged once per key and field)", text)
+
+
+# --- inboxes: what Zenoh callbacks write, what the loop reads -----------------------------------
+
+
+class GoalInbox:
+    """The latest valid goal on one key, plus counts; written on Zenoh threads."""
+
+    def __init__(self, key: str, problems: ProblemLog) -> None:
+        self.key = key
+        self._problems = problems
+        self._lock = threading.Lock()
+        self.goal: Goal | None = None
+        self.accepted = 0
+        self.rejected = 0
+        self.normalised = 0
+        self.last_rejection: str | None = None
+        self.last_rejection_at = -math.inf
+        self.last_note: str | None = None
+
+    def on_payload(self, payload: bytes) -> None:
+        """Decode one goal; keep it if valid, else count and report the reason."""
+        notes: list[str] = []
+        try:
+            goal = decode_goal(payload, self.key, notes)
+        except MessageError as exc:
+            text = f"goal rejected: {exc}"
+            with self._lock:
+                self.rejected += 1
+                self.last_rejection = text
+                self.last_rejection_at = time.perf_counter()
+            self._problems.report(self.key, exc.field, text)
+            return
+        with self._lock:
+            self.goal = goal
+            self.accepted += 1
+            if notes:
+                self.normalised += 1
+                self.last_note = notes[0]
+        if notes:
+            self._problems.report(self.key, "quat_xyzw/normalised", notes[0], logging.INFO)
+
+    def latest(self) -> Goal | None:
+        """The goal in force (None before the first valid one)."""
+        with self._lock:
+            return self.goal
+
+
+class StateInbox:
+    """The latest valid joint state and when it arrived (perf_counter)."""
+
+    def __init__(self, key: str, nq: int, problems: ProblemLog) -> None:
+        self.key = key
+        self.nq = nq
+        self._problems = problems
+        self._lock = threading.Lock()
+        self.state: JointState | None = None
+        self.received_at = -math.inf
+        self.rejected = 0
+
+    def on_payload(self, payload: bytes) -> None:
+        """Decode one joint state; keep it if valid (q of length nq)."""
+        try:
+            state = decode_joint_state(payload, self.key, self.nq)
+        except MessageError as exc:
+            with self._lock:
+                self.rejected += 1
+            self._problems.report(self.key, exc.field, f"state rejected: {exc}")
+            return
+        now = time.perf_counter()
+        with self._lock:
+            self.state = state
+            self.received_at = now
+
+    def latest(self) -> tuple[JointState | None, float]:
+        """(state, arrival time) of the latest valid state."""
+        with self._lock:
+            return self.state, self.received_at
+
+
+# --- one robot ---------------------------------------------------------------------------------
+
+
+@dataclass
+class _Report:
+    state: StatusState = "holding"
+    hold_reason: str | None = "no state received yet"
+    result: TickResult | None = None
+    error: str | None = None
+
+
+class RobotService:
+    """One robot's controller, inboxes, publishers and status, on a shared Link."""
+
+    def __init__(
+        self,
+        link: Link,
+        robot: RobotModel,
+        controller: Controller,
+        config: ServeConfig,
+        tasks_info: list[dict[str, Any]],
+        recorder: Any = None,
+    ) -> None:
+        self.robot = robot
+        self.name = robot.name
+        self.keys: RobotKeys = robot_keys(robot.name)
+        self.controller = controller
+        self.config = config
+        self.dt = 1.0 / config.rate_hz
+        self.recorder = recorder
+        self.problems = ProblemLog()
+        self.goals = GoalInbox(self.keys.goal, self.problems)
+        self.states = StateInbox(self.keys.state, robot.nq, self.problems)
+        self.link = link
+        self.command_pub: Publisher = link.publisher(self.keys.command)
+        self.status_pub: Publisher = link.publisher(self.keys.status)
+        self.tick_count = 0
+        self.status_seq = 0
+        self.report = _Report()
+        self.robot_alive: bool | None = None
+        self.last_q: FloatArray | None = None
+        self._status_period = 1.0 / config.status_rate_hz
+        self._next_status = time.perf_counter()
+        self._window = (time.perf_counter(), 0)
+        self._rate_hz: float | None = None
+        self._tick_failure_logged = False
+        self._start = time.perf_counter()
+        self._recorded_goal: Goal | None = None
+        self._last_state: StatusState | None = None
+        self._info = json.dumps(
+            {
+                "schema": SCHEMA_VERSION,
+                "robot": robot.name,
+                "urdf": robot.urdf,
+                "joint_names": list(robot.joint_names),
+                "lower": robot.lower.tolist(),
+                "upper": robot.upper.tolist(),
+                "velocity_limit": robot.velocity_limit.tolist(),
+                "end_effector_frame": robot.end_effector_frame,
+                "tasks": tasks_info,
+                "solver": config.solver,
+                "rate_hz": config.rate_hz,
+            }
+        ).encode()
+        link.subscribe(self.keys.goal, self.goals.on_payload)
+        link.subscribe(self.keys.state, self.states.on_payload)
+        link.watch_liveliness(self.keys.alive_robot, self._on_robot_liveliness)
+        link.serve(self.keys.info, lambda: self._info)
+        link.declare_token(self.keys.alive_controller)
+
+    def _on_robot_liveliness(self, key: str, alive: bool) -> None:
+        if alive != self.robot_alive:
+            logger.info("robot %s %s", self.name, "appeared" if alive else "vanished")
+        self.robot_alive = alive
+
+    def tick(self, now: float) -> None:
+        """One control tick on the latest state and goal; publish the command."""
+        self.tick_count += 1
+        self._tick(now)
+        state = self.report.state
+        moving = {state, self._last_state} <= {"tracking", "converged"}
+        if state != self._last_state and not moving:
+            reason = self.report.hold_reason
+            text = state if reason is None else f"{state}: {reason}"
+            self.event(now, "WARN" if state == "holding" else "INFO", text)
+        self._last_state = state
+
+    def _tick(self, now: float) -> None:
+        state, received_at = self.states.latest()
+        if state is None:
+            self.report = _Report("holding", "no state received yet")
+            return
+        self.last_q = state.q
+        age = now - received_at
+        if age > self.config.state_timeout_s:
+            reason = (
+                f"state is {age:.3f} s old (timeout {self.config.state_timeout_s:g} s); holding"
+            )
+            self.report = _Report("holding", reason)
+            self._publish_hold(state.q)
+            return
+        goal = self.goals.latest()
+        try:
+            result = self.controller.tick(state.q, goal, self.dt)
+        except Exception as exc:  # a controller bug must not stop the daemon: hold, report
+            if not self._tick_failure_logged:
+                logger.exception("controller tick failed for %s; holding", self.name)
+                self._tick_failure_logged = True
+            self.report = _Report("holding", f"controller failed: {exc}; holding")
+            self._publish_hold(state.q)
+            return
+        if goal is None:
+            self.report = _Report("idle", None, result)
+        elif not result.found:
+            self.report = _Report("holding", result.message or "solver failed; holding", result)
+        else:
+            self.report = _Report("converged" if result.converged else "tracking", None, result)
+        command = Command(
+            q=result.q_next, qdot=result.qdot, stamp=time.time(), seq=self.tick_count
+        )
+        self.command_pub.put(encode_command(command))
+        if self.recorder is not None:
+            self._record(now, state, goal, result)
+
+    def _record(
+        self, now: float, state: JointState, goal: Goal | None, result: TickResult
+    ) -> None:
+        """Log the tick (and a goal change) to this robot's Recorder (taskctl.recording)."""
+        t = now - self._start
+        try:
+            if goal is not None and goal is not self._recorded_goal:
+                self.recorder.log_goal(t, goal)
+                self._recorded_goal = goal
+            self.recorder.log_tick(t, state.q, result)
+        except Exception:
+            logger.exception("recording failed; recording stops for %s", self.name)
+            self.recorder = None
+
+    def event(self, now: float, level: str, text: str) -> None:
+        """Log an event (hold, resume, idle) and record it when recording."""
+        log_level = logging.WARNING if level == "WARN" else logging.INFO
+        logger.log(log_level, "%s: %s", self.name, text)
+        if self.recorder is not None:
+            try:
+                self.recorder.log_event(now - self._start, level, text)
+            except Exception:
+                logger.exception("recording failed; recording stops for %s", self.name)
+                self.recorder = None
+
+    def _publish_hold(self, q: FloatArray, *, reliable: bool = False) -> None:
+        command = Command(
+            q=q, qdot=np.zeros(self.robot.nq), stamp=time.time(), seq=self.tick_count
+        )
+        if reliable:
+            self.link.put(self.keys.command, encode_command(command), reliable=True)
+        else:
+            self.command_pub.put(encode_command(command))
+
+    def maybe_status(self, now: float) -> None:
+        """Publish a status if one is due."""
+        if now < self._next_status:
+            return
+        self._next_status += self._status_period
+        if self._next_status < now:
+            self._next_status = now + self._status_period
+        self.publish_status(now)
+
+    def publish_status(self, now: float, state: StatusState | None = None) -> None:
+        """Publish the status of the latest tick (state overrides the tick's state)."""
+        start, count = self._window
+        if now - start >= 0.5:
+            self._rate_hz = (self.tick_count - count) / (now - start)
+            self._window = (now, self.tick_count)
+        report = self.report
+        result = report.result
+        goals = self.goals
+        error = report.hold_reason
+        if error is None and result is not None and not result.found:
+            error = result.message or "solver failed"
+        with goals._lock:
+            accepted, rejected, normalised = goals.accepted, goals.rejected, goals.normalised
+            last_rejection, rejected_at = goals.last_rejection, goals.last_rejection_at
+            note, goal = goals.last_note, goals.goal
+        if error is None and last_rejection is not None and now - rejected_at < RECENT_PROBLEM_S:
+            error = last_rejection
+        _, received_at = self.states.latest()
+        self.status_seq += 1
+        status = Status(
+            robot=self.name,
+            state=state or report.state,
+            seq=self.status_seq,
+            tick=self.tick_count,
+            stamp=time.time(),
+            position_error=None if result is None else _finite(result.position_error),
+            orientation_error=None if result is None else result.orientation_error,
+            converged=bool(result is not None and result.converged and goal is not None),
+            tasks={}
+            if result is None
+            else {k: [float(x) for x in v] for k, v in result.task_errors.items()},
+            solve_time_us=None if result is None else float(result.solve_time_us),
+            hold_reason=report.hold_reason,
+            error=error,
+            rejected_goals=rejected,
+            accepted_goals=accepted,
+            normalised_goals=normalised,
+            last_rejection=last_rejection,
+            last_note=note,
+            goal=None
+            if goal is None
+            else {
+                "position": goal.position.tolist(),
+                "quat_xyzw": None if goal.quat_xyzw is None else goal.quat_xyzw.tolist(),
+            },
+            rate_hz=self._rate_hz,
+            state_age_s=None if math.isinf(received_at) else now - received_at,
+            rejected_states=self.states.rejected,
+            robot_alive=self.robot_alive,
+        )
+        self.status_pub.put(encode_status(status))
+
+    def shutdown(self) -> None:
+        """Publish a zero-velocity command (reliably) and a final "stopped" status."""
+        if self.last_q is not None:
+            self._publish_hold(self.last_q, reliable=True)
+        self.report = _Report("stopped", "shutting down", self.report.result)
+        self.publish_status(time.perf_counter(), "stopped")
+
+
+def _finite(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+# --- the daemon --------------------------------------------------------------------------------
+
+
+def recording_paths(config: ServeConfig, names: list[str]) -> dict[str, Path]:
+    """One .rrd file per robot.
+
+    `record` itself for one robot, `<stem>-<robot>.rrd` beside it for several; with
+    `recording_dir`, `<dir>/<robot>_<time>.rrd`.
+    """
+    if config.record is not None:
+        if len(names) == 1:
+            return {names[0]: config.record}
+        rec = config.record
+        return {n: rec.with_name(f"{rec.stem}-{n}{rec.suffix}") for n in names}
+    if config.recording_dir is not None:
+        from taskctl.recording import recording_path_for
+
+        start = datetime.now()
+        return {n: recording_path_for(config.recording_dir, n, start) for n in names}
+    return {}
+
+
+def _open_recorders(config: ServeConfig, robots: list[RobotModel]) -> dict[str, Any]:
+    """A taskctl.recording.Recorder per robot when recording is asked for."""
+    paths = recording_paths(config, [r.name for r in robots])
+    if not paths:
+        return {}
+    from taskctl.recording import Recorder
+
+    recorders: dict[str, Any] = {}
+    try:
+        for robot in robots:
+            path = paths[robot.name]
+            path.parent.mkdir(parents=True, exist_ok=True)
+            recorders[robot.name] = Recorder(robot, path=path)
+    except BaseException:
+        for recorder in recorders.values():
+            recorder.close()
+        raise
+    return recorders
+
+
+def run_serve(config: ServeConfig, stop: threading.Event) -> int:
+    """Build every robot's controller, open the session, tick until `stop` is set.
+
+    Raise TaskctlError/UrdfGenError for bad robot files (exit 2), LinkError when the session
+    cannot be opened (exit 3).
+    """
+    loaded = []
+    for path in config.robots:
+        robot, rf = load_robot(path)
+        controller = Controller.from_robot_file(
+            rf, robot, solver=config.solver, dt=1 / config.rate_hz
+        )
+        tasks_info = [{"name": t.name, "gain": t.gain, "weight": t.weight} for t in rf.tasks]
+        loaded.append((robot, controller, tasks_info))
+    names = [robot.name for robot, _, _ in loaded]
+    if len(set(names)) != len(names):
+        from taskctl.errors import ConfigError
+
+        raise ConfigError(f"{config.source}: two robot files name the same robot: {names}")
+    for name in names:
+        robot_keys(name)
+    recorders = _open_recorders(config, [robot for robot, _, _ in loaded])
+    try:
+        with Link.open(config.link, "listen", wait_s=math.inf, stop=stop) as link:
+            services = [
+                RobotService(link, robot, controller, config, info, recorders.get(robot.name))
+                for robot, controller, info in loaded
+            ]
+            where = ", ".join(link.listen) or ", ".join(config.link.connect) or "zenoh"
+            logger.info("serving %s at %g Hz on %s", ", ".join(names), config.rate_hz, where)
+            print(
+                f"taskctl serve: {', '.join(names)} at {config.rate_hz:g} Hz "
+                f"({link.mode}, {'listening on' if link.listen else 'connected to'} {where})",
+                file=sys.stderr,
+                flush=True,
+            )
+            _loop(services, config.rate_hz, stop)
+            for service in services:
+                service.shutdown()
+    finally:
+        for name, recorder in recorders.items():
+            recorder.close()
+            logger.info("recording of %s closed: %s", name, recorder.path)
+    return EXIT_OK
+
+
+def _loop(services: list[RobotService], rate_hz: float, stop: threading.Event) -> None:
+    ticker = Ticker(rate_hz)
+    now = time.perf_counter()
+    while not stop.is_set():
+        for service in services:
+            service.tick(now)
+            service.maybe_status(now)
+        now = ticker.wait()
+
+
+def serve_command(args: Any) -> int:
+    """The `taskctl serve` handler: config from file and flags, signals, exit status."""
+    from taskctl.config import load_serve_config
+
+    config = load_serve_config(
+        args.config,
+        robots=args.robot_files,
+        rate_hz=args.rate,
+        solver=args.solver,
+        state_timeout_s=args.state_timeout,
+        status_rate_hz=args.status_rate,
+        record=args.record,
+        listen=args.listen,
+        connect=args.connect,
+        zenoh_config=args.zenoh_config,
+    )
+    return run_with_signals(lambda stop: run_serve(config, stop), "taskctl serve")
+
+
+def run_with_signals(body: Callable[[threading.Event], int], name: str) -> int:
+    """Run `body(stop)` with SIGINT/SIGTERM captured; LinkError → one line, exit 3."""
+    stop = threading.Event()
+    with capture_signals(stop, name):
+        try:
+            return body(stop)
+        except LinkError as exc:
+            if stop.is_set():
+                return EXIT_OK
+            print(f"{name}: error: {exc}", file=sys.stderr)
+            return EXIT_STARTUP_FAILURE

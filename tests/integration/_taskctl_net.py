@@ -1,0 +1,292 @@
+"""Helpers for the Zenoh integration tests: processes, a plain Zenoh client, independent FK.
+
+The client here is written from docs/protocol.md with `zenoh` directly (not taskctl.link):
+client mode, one connect endpoint, multicast scouting off, JSON payloads with the encoding
+"application/json".
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+from numpy.typing import NDArray
+
+from urdf_gen.robot_file import DhParameters, load_robot_file
+
+REPO = Path(__file__).resolve().parents[2]
+ROBOTS = REPO / "robots"
+DEPLOY = REPO / "deploy"
+TASKCTL = [sys.executable, "-m", "taskctl.cli"]
+
+FloatArray = NDArray[np.float64]
+
+
+def free_endpoint() -> str:
+    """A loopback TCP endpoint on a port that was free a moment ago."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
+
+
+def wait_until(condition: Callable[[], bool], timeout_s: float, poll_s: float = 0.02) -> bool:
+    """Poll `condition` until it holds (True) or `timeout_s` passes (False)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if condition():
+            return True
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(poll_s)
+
+
+class Proc:
+    """A taskctl subprocess; stop() sends SIGINT and waits, kill() is SIGKILL."""
+
+    def __init__(self, args: Sequence[str], log: Path) -> None:
+        self.args = list(args)
+        self.log_path = log
+        self._log = log.open("wb")
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.popen = subprocess.Popen(
+            [*TASKCTL, *self.args], cwd=REPO, stdout=self._log, stderr=subprocess.STDOUT, env=env
+        )
+
+    def signal(self, sig: int) -> None:
+        """Send `sig` if the process is still running."""
+        if self.popen.poll() is None:
+            self.popen.send_signal(sig)
+
+    def wait(self, timeout_s: float) -> int | None:
+        """The exit status, or None if still running after `timeout_s`."""
+        try:
+            return self.popen.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def stop(self, timeout_s: float = 5.0) -> int:
+        """SIGINT, wait; SIGKILL if it does not exit in time. Returns the exit status."""
+        self.signal(signal.SIGINT)
+        rc = self.wait(timeout_s)
+        if rc is None:
+            self.popen.kill()
+            rc = self.popen.wait()
+        self._log.close()
+        return rc
+
+    def kill(self) -> None:
+        """SIGKILL and reap."""
+        if self.popen.poll() is None:
+            self.popen.kill()
+        self.popen.wait()
+
+    def output(self) -> str:
+        """Everything the process printed so far."""
+        self._log.flush()
+        return self.log_path.read_text(errors="replace")
+
+    def rss_kib(self) -> int:
+        """Resident set size from /proc [KiB]."""
+        for line in Path(f"/proc/{self.popen.pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+        raise AssertionError("no VmRSS in /proc status")
+
+
+class Procs:
+    """Start taskctl processes into a test's tmp_path; stop_all() in teardown."""
+
+    def __init__(self, tmp_path: Path) -> None:
+        self.tmp_path = tmp_path
+        self.running: list[Proc] = []
+
+    def start(self, *args: str) -> Proc:
+        """Start `taskctl ARGS...`."""
+        proc = Proc(args, self.tmp_path / f"{len(self.running)}-{args[0]}.log")
+        self.running.append(proc)
+        return proc
+
+    def stop_all(self) -> None:
+        """Stop every process (SIGINT, then SIGKILL)."""
+        for proc in reversed(self.running):
+            if proc.popen.poll() is None:
+                proc.stop()
+            elif not proc._log.closed:
+                proc._log.close()
+
+
+class Watch:
+    """The latest JSON value (and a bounded history) of one key, with arrival times."""
+
+    def __init__(self, maxlen: int = 5000) -> None:
+        self.lock = threading.Lock()
+        self.latest: dict[str, Any] | None = None
+        self.history: deque[tuple[float, dict[str, Any]]] = deque(maxlen=maxlen)
+        self.encodings: set[str] = set()
+        self.count = 0
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        """Store the sample's JSON value and its encoding."""
+        value = json.loads(sample.payload.to_bytes())
+        with self.lock:
+            self.latest = value
+            self.history.append((time.monotonic(), value))
+            self.encodings.add(str(sample.encoding))
+            self.count += 1
+
+    def get(self, name: str, default: Any = None) -> Any:
+        """A field of the latest value."""
+        with self.lock:
+            return default if self.latest is None else self.latest.get(name, default)
+
+    def snapshot(self) -> dict[str, Any] | None:
+        """The latest value."""
+        with self.lock:
+            return None if self.latest is None else dict(self.latest)
+
+
+class PlainClient:
+    """A plain Zenoh client of the taskctl protocol (docs/protocol.md), for the tests."""
+
+    def __init__(self, endpoint: str, timeout_s: float = 15.0) -> None:
+        config = zenoh.Config()
+        config.insert_json5("mode", '"client"')
+        config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        config.insert_json5("scouting/multicast/enabled", "false")
+        deadline = time.monotonic() + timeout_s
+        while True:  # the listener may still be starting
+            try:
+                self.session = zenoh.open(config)
+                break
+            except zenoh.ZError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.05)
+        self._entities: list[Any] = []
+
+    def watch(self, key: str) -> Watch:
+        """Subscribe to `key`; return its Watch."""
+        w = Watch()
+        self._entities.append(self.session.declare_subscriber(key, w.on_sample))
+        return w
+
+    def put(self, key: str, payload: bytes | dict[str, Any], *, block: bool = True) -> None:
+        """Put JSON (a dict is serialised) with the JSON encoding."""
+        data = json.dumps(payload).encode() if isinstance(payload, dict) else payload
+        self.session.put(
+            key,
+            data,
+            encoding="application/json",
+            congestion_control=zenoh.CongestionControl.BLOCK
+            if block
+            else zenoh.CongestionControl.DROP,
+        )
+
+    def alive(self, key: str) -> bool:
+        """True if a liveliness token matches `key`."""
+        replies = list(self.session.liveliness().get(key, timeout=1.0))
+        return any(r.ok is not None for r in replies)
+
+    def close(self) -> None:
+        """Close the session."""
+        self.session.close()  # type: ignore[no-untyped-call]  # untyped in zenoh's stub
+
+
+# --- independent forward kinematics: a hand-written DH product -----------------------------------
+
+
+def _dh(p: DhParameters, theta: float, d: float) -> FloatArray:
+    """Standard DH: Rz(θ)·Tz(d)·Tx(a)·Rx(α)."""
+    ct, st = math.cos(theta), math.sin(theta)
+    ca, sa = math.cos(p.alpha), math.sin(p.alpha)
+    return np.array(
+        [
+            [ct, -st * ca, st * sa, p.a * ct],
+            [st, ct * ca, -ct * sa, p.a * st],
+            [0.0, sa, ca, d],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+
+
+class DhArm:
+    """FK of a standard-DH robot file, computed without urdf_gen.emit or Pinocchio."""
+
+    def __init__(self, path: Path) -> None:
+        self.rf = load_robot_file(path)
+        if self.rf.convention != "standard" or self.rf.base or self.rf.tool:
+            raise AssertionError("DhArm handles standard DH without base/tool only")
+        self.name = self.rf.name
+        self.q0 = np.array([j.initial_position for j in self.rf.joints])
+
+    def pose(self, q: Sequence[float] | FloatArray) -> FloatArray:
+        """World pose (4×4) of the end effector at q."""
+        T = np.eye(4)
+        for joint, qi in zip(self.rf.joints, q, strict=True):
+            if joint.type == "revolute":
+                T = T @ _dh(joint.dh, float(qi), joint.dh.d)
+            else:
+                T = T @ _dh(joint.dh, joint.dh.theta, float(qi))
+        ee = self.rf.end_effector
+        return T @ _dh(ee, ee.theta, ee.d)
+
+    def position(self, q: Sequence[float] | FloatArray) -> FloatArray:
+        """End-effector position [m] at q."""
+        return self.pose(q)[:3, 3]
+
+
+def quat_xyzw(R: FloatArray) -> list[float]:
+    """Unit quaternion (x, y, z, w) of a rotation matrix (Shepperd's method)."""
+    t = float(np.trace(R))
+    if t > 0:
+        s = math.sqrt(t + 1.0) * 2
+        w, x, y, z = (
+            0.25 * s,
+            (R[2, 1] - R[1, 2]) / s,
+            (R[0, 2] - R[2, 0]) / s,
+            (R[1, 0] - R[0, 1]) / s,
+        )
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2
+        w, x, y, z = (
+            (R[2, 1] - R[1, 2]) / s,
+            0.25 * s,
+            (R[0, 1] + R[1, 0]) / s,
+            (R[0, 2] + R[2, 0]) / s,
+        )
+    elif R[1, 1] > R[2, 2]:
+        s = math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2
+        w, x, y, z = (
+            (R[0, 2] - R[2, 0]) / s,
+            (R[0, 1] + R[1, 0]) / s,
+            0.25 * s,
+            (R[1, 2] + R[2, 1]) / s,
+        )
+    else:
+        s = math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2
+        w, x, y, z = (
+            (R[1, 0] - R[0, 1]) / s,
+            (R[0, 2] + R[2, 0]) / s,
+            (R[1, 2] + R[2, 1]) / s,
+            0.25 * s,
+        )
+    return [x, y, z, w]
+
+
+def rotation_angle(Ra: FloatArray, Rb: FloatArray) -> float:
+    """Angle [rad] of the rotation from Ra to Rb."""
+    c = (float(np.trace(Ra.T @ Rb)) - 1.0) / 2.0
+    return math.acos(max(-1.0, min(1.0, c)))

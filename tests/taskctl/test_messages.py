@@ -1,0 +1,207 @@
+"""JSON codecs of taskctl.messages: round trips, strict validation, and fuzzing."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from taskctl.errors import MessageError
+from taskctl.messages import (
+    MAX_PAYLOAD_BYTES,
+    SCHEMA_VERSION,
+    Command,
+    Goal,
+    JointState,
+    Status,
+    decode_command,
+    decode_goal,
+    decode_joint_state,
+    decode_status,
+    encode_command,
+    encode_goal,
+    encode_joint_state,
+    encode_status,
+)
+
+KEY = "taskctl/ur5/goal"
+
+
+def test_goal_round_trip_keeps_every_field() -> None:
+    """encode_goal then decode_goal gives back the same goal."""
+    goal = Goal(
+        position=np.array([0.4, -0.1, 0.3]),
+        quat_xyzw=np.array([0.0, 0.0, math.sin(0.3), math.cos(0.3)]),
+        linear_velocity=np.array([0.1, 0.0, 0.0]),
+        angular_velocity=np.array([0.0, 0.0, 0.2]),
+    )
+    back = decode_goal(encode_goal(goal), KEY)
+    np.testing.assert_allclose(back.position, goal.position)
+    assert back.quat_xyzw is not None and goal.quat_xyzw is not None
+    np.testing.assert_allclose(back.quat_xyzw, goal.quat_xyzw)
+    np.testing.assert_allclose(back.linear_velocity, goal.linear_velocity)
+    np.testing.assert_allclose(back.angular_velocity, goal.angular_velocity)
+
+
+def test_goal_with_position_only_has_free_orientation_and_zero_twist() -> None:
+    """A goal of just a position leaves orientation None and the twist zero."""
+    goal = decode_goal(b'{"position": [1, 2, 3]}', KEY)
+    np.testing.assert_array_equal(goal.position, [1.0, 2.0, 3.0])
+    assert goal.quat_xyzw is None
+    np.testing.assert_array_equal(goal.linear_velocity, np.zeros(3))
+    np.testing.assert_array_equal(goal.angular_velocity, np.zeros(3))
+
+
+def test_goal_quaternion_near_unit_is_normalised_with_a_note() -> None:
+    """A quaternion of norm 1.05 is scaled to unit norm and the normalisation is noted."""
+    notes: list[str] = []
+    goal = decode_goal(b'{"position": [0, 0, 0], "quat_xyzw": [0, 0, 0, 1.05]}', KEY, notes)
+    assert goal.quat_xyzw is not None
+    assert np.linalg.norm(goal.quat_xyzw) == pytest.approx(1.0)
+    assert notes and "normalised" in notes[0] and KEY in notes[0]
+
+
+@pytest.mark.parametrize(
+    ("payload", "field_name", "match"),
+    [
+        (b"not json", "<payload>", "not JSON"),
+        (b"[1, 2, 3]", "<payload>", "expected a JSON object"),
+        (b"\xff\xfe", "<payload>", "not UTF-8"),
+        (b"{}", "position", "missing"),
+        (b'{"position": [1, 2]}', "position", "expected 3 numbers, got 2"),
+        (b'{"position": [1, 2, NaN]}', "<payload>", "not JSON"),
+        (b'{"position": [1, 2, 1e999]}', "position", "finite"),
+        (b'{"position": [1, "2", 3]}', "position", "item 1: expected a number"),
+        (b'{"position": [1, true, 3]}', "position", "item 1: expected a number"),
+        (b'{"position": [1, 2, 3], "quat_xyzw": [0, 0, 0, 2]}', "quat_xyzw", "norm 2"),
+        (b'{"position": [1, 2, 3], "quat_xyzw": [0, 0, 0]}', "quat_xyzw", "expected 4"),
+        (b'{"position": [1, 2, 3], "linear_velocity": [0]}', "linear_velocity", "expected 3"),
+        (b'{"position": [1, 2, 3], "colour": "red"}', "colour", "unknown field"),
+        (b'{"position": [1, 2, 3], "schema": 2}', "schema", "not supported"),
+        (b"[" * 100_000, "<payload>", "larger than"),
+        (b"[" * 50_000, "<payload>", "nested too deeply|not JSON"),
+    ],
+)
+def test_bad_goal_raises_message_error_naming_key_and_field(
+    payload: bytes, field_name: str, match: str
+) -> None:
+    """Each malformed goal raises MessageError with the key and the offending field."""
+    with pytest.raises(MessageError, match=match) as info:
+        decode_goal(payload, KEY)
+    assert info.value.field == field_name
+    assert info.value.key == KEY
+    assert KEY in str(info.value)
+
+
+def test_one_megabyte_of_garbage_is_rejected_by_size() -> None:
+    """1 MB of random bytes is rejected before any parsing."""
+    payload = np.random.default_rng(0).bytes(1 << 20)
+    with pytest.raises(MessageError, match=f"larger than the {MAX_PAYLOAD_BYTES}"):
+        decode_goal(payload, KEY)
+
+
+def test_joint_state_round_trip_and_length_check() -> None:
+    """A joint state survives a round trip; a wrong length for the robot is rejected."""
+    state = JointState(q=np.array([0.1, -0.2, 0.3]), stamp=12.5)
+    back = decode_joint_state(encode_joint_state(state), "s", nq=3)
+    np.testing.assert_allclose(back.q, state.q)
+    assert back.stamp == 12.5
+    with pytest.raises(MessageError, match="'q': expected 6 numbers, got 3"):
+        decode_joint_state(encode_joint_state(state), "s", nq=6)
+    with pytest.raises(MessageError, match="stamp"):
+        decode_joint_state(b'{"q": [1]}', "s")
+
+
+def test_command_round_trip_and_validation() -> None:
+    """A command survives a round trip; q and qdot of different lengths are rejected."""
+    command = Command(q=np.array([0.1, 0.2]), qdot=np.array([0.0, -1.0]), stamp=3.0, seq=7)
+    back = decode_command(encode_command(command), "c", nq=2)
+    np.testing.assert_allclose(back.q, command.q)
+    np.testing.assert_allclose(back.qdot, command.qdot)
+    assert (back.stamp, back.seq) == (3.0, 7)
+    with pytest.raises(MessageError, match="'qdot': expected 2 numbers, got 1"):
+        decode_command(b'{"q": [1, 2], "qdot": [0], "stamp": 0, "seq": 1}', "c")
+    with pytest.raises(MessageError, match="'seq'"):
+        decode_command(b'{"q": [1], "qdot": [0], "stamp": 0, "seq": -1}', "c")
+
+
+def test_status_encodes_nan_as_null_and_decodes() -> None:
+    """A status with NaN errors is valid JSON with nulls, and decodes back."""
+    status = Status(
+        robot="ur5",
+        state="holding",
+        seq=3,
+        tick=100,
+        stamp=1.0,
+        position_error=float("nan"),
+        tasks={"distance": [0.1, float("nan")]},
+        hold_reason="no state received yet",
+        error="no state received yet",
+    )
+    payload = encode_status(status)
+    obj = json.loads(payload)
+    assert obj["schema"] == SCHEMA_VERSION
+    assert obj["position_error"] is None
+    assert obj["tasks"] == {"distance": [0.1, None]}
+    assert decode_status(payload)["hold_reason"] == "no state received yet"
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=2048))
+def test_any_bytes_decode_to_a_goal_or_a_message_error(payload: bytes) -> None:
+    """Arbitrary bytes give a Goal or MessageError, never another exception."""
+    try:
+        goal = decode_goal(payload, KEY)
+    except MessageError:
+        return
+    assert goal.position.shape == (3,) and np.all(np.isfinite(goal.position))
+
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=8),
+    lambda children: (
+        st.lists(children, max_size=5)
+        | st.dictionaries(
+            st.sampled_from(["position", "quat_xyzw", "linear_velocity", "q", "x"]),
+            children,
+            max_size=4,
+        )
+    ),
+    max_leaves=20,
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(json_values)
+def test_any_json_decodes_to_a_value_or_a_message_error(value: object) -> None:
+    """Arbitrary JSON values give a value or MessageError for every decoder."""
+    payload = json.dumps(value).encode()
+    for decode in (decode_goal, decode_joint_state, decode_command, decode_status):
+        try:
+            decode(payload)
+        except MessageError:
+            pass
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.floats(-10, 10), min_size=3, max_size=3),
+    st.lists(st.floats(-1, 1), min_size=4, max_size=4),
+)
+def test_valid_goals_decode_with_unit_quaternion_or_rejection(
+    position: list[float], quat: list[float]
+) -> None:
+    """A finite goal either decodes with a unit quaternion or is rejected for its norm."""
+    payload = json.dumps({"position": position, "quat_xyzw": quat}).encode()
+    norm = float(np.linalg.norm(quat))
+    try:
+        goal = decode_goal(payload, KEY)
+    except MessageError as exc:
+        assert exc.field == "quat_xyzw" and not 0.9 <= norm <= 1.1
+        return
+    assert goal.quat_xyzw is not None
+    assert np.linalg.norm(goal.quat_xyzw) == pytest.approx(1.0)
