@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 
 from taskctl.configuration import Configuration
 from taskctl.errors import SolverError, TaskDefinitionError
+from taskctl.global_ik import IkSettings, StallRecovery
 from taskctl.limits import JointPositionLimit, Limit, VelocityLimit, intersect_bounds
 from taskctl.messages import Goal
 from taskctl.model import RobotModel
@@ -63,6 +64,11 @@ class Controller:
     qpsolvers backend) | "pinv" (SVO pseudo-inverse, clips at limits). damping: ‖q̇‖² weight
     (hqp, weighted). Converged: position error < position_tolerance [m] and, with an active
     alignment task, orientation error < orientation_tolerance [rad].
+    global_ik: when a goal's error stalls for `stall_time` seconds of ticks (a local minimum or
+    a joint limit), find the goal's configuration by multi-start IK (taskctl.global_ik) and
+    track it in joint space (gain `approach_gain` [1/s], limits still on), then hand back to
+    the task stack at the goal pose. Needs a distance task. ik_in_background: search on a
+    worker thread (fixed-rate loops), so a tick never waits for it.
     Extra keyword options go to the solver (e.g. eps, fast_path, svo_threshold).
     """
 
@@ -81,6 +87,11 @@ class Controller:
         max_angular_velocity: float | None = None,
         position_tolerance: float = 1e-4,
         orientation_tolerance: float = 1e-3,
+        global_ik: bool = True,
+        stall_time: float = 1.0,
+        approach_gain: float = 2.0,
+        ik_settings: IkSettings | None = None,
+        ik_in_background: bool = False,
         **solver_options: Any,
     ) -> None:
         if not (math.isfinite(dt) and dt > 0.0):
@@ -119,6 +130,15 @@ class Controller:
         self._ee = robot.end_effector_id
         self._zeros = np.zeros(robot.nq)
         self._zeros.setflags(write=False)
+        self.approach_gain = approach_gain
+        self.recovery: StallRecovery | None = (
+            StallRecovery(
+                robot, stall_time=stall_time, settings=ik_settings, background=ik_in_background
+            )
+            if global_ik and self.distance is not None
+            else None
+        )
+        self._eye = np.eye(robot.nq)
 
     @classmethod
     def from_robot_file(
@@ -176,10 +196,6 @@ class Controller:
                 s = math.sqrt(task.weight)
                 J, v = s * J, s * v
             levels.append(LevelProblem(J=J, v=v, identity=isinstance(task, PostureTask)))
-        lower, upper = intersect_bounds(self.limits, cfg, step)
-        solution = self.solver.solve_problem(
-            StackProblem(levels=tuple(levels), lower=lower, upper=upper)
-        )
         pose = cfg.end_effector_transform
         eta = np.asarray(goal.position, dtype=float) - pose.translation
         position_error = float(np.linalg.norm(eta))
@@ -188,6 +204,26 @@ class Controller:
             orientation_error = float(np.linalg.norm(errors["alignment"]))
         converged = position_error < self.position_tolerance and (
             orientation_error is None or orientation_error < self.orientation_tolerance
+        )
+        message = ""
+        moving = bool(np.any(goal.linear_velocity) or np.any(goal.angular_velocity))
+        if self.recovery is not None and not moving:
+            rotation = self.alignment.target if orientation and self.alignment else None
+            target = self.recovery.target(
+                q,
+                goal.position,
+                rotation,
+                position_error + 0.1 * (orientation_error or 0.0),
+                converged,
+                step,
+            )
+            if target is not None:
+                message = "recovering: joint-space approach to a global IK solution"
+                v = self.approach_gain * (target - q)
+                levels = [LevelProblem(J=self._eye, v=v, identity=True)]
+        lower, upper = intersect_bounds(self.limits, cfg, step)
+        solution = self.solver.solve_problem(
+            StackProblem(levels=tuple(levels), lower=lower, upper=upper)
         )
         dq = solution.dq if solution.found else np.zeros(self.robot.nq)
         q_next = np.clip(q + dq * step, self.robot.lower, self.robot.upper)
@@ -203,8 +239,13 @@ class Controller:
             end_effector=np.array(pose.homogeneous),
             solve_time_us=solution.solve_time * 1e6,
             found=solution.found,
-            message=solution.message,
+            message=solution.message or message,
         )
+
+    def close(self) -> None:
+        """Release the background IK worker, if any (the controller still ticks after)."""
+        if self.recovery is not None:
+            self.recovery.close()
 
     def __repr__(self) -> str:
         return (

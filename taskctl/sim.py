@@ -15,6 +15,21 @@ FloatArray = NDArray[np.float64]
 TWO_PI = 2.0 * math.pi
 
 
+def joint_window(robot: RobotModel) -> tuple[FloatArray, FloatArray]:
+    """The range each joint of the simulated robot actually takes: [lo, hi] [rad or m].
+
+    A revolute joint spanning more than one turn is wrapped into a 2π-wide window
+    (see SimulatedRobot); every other joint keeps its limits.
+    """
+    lower = np.array(robot.lower, dtype=float)
+    upper = np.array(robot.upper, dtype=float)
+    wrapped = np.asarray(robot.revolute, dtype=bool) & (upper - lower > TWO_PI + 1e-9)
+    center = np.clip(0.0, lower + math.pi, upper - math.pi)
+    lo = np.where(wrapped, center - math.pi, lower)
+    hi = np.where(wrapped, center + math.pi, upper)
+    return lo, hi
+
+
 class SimulatedRobot:
     """A kinematic robot: q ← q + q̇·dt, saturated at [lower, upper], revolute angles wrapped.
 

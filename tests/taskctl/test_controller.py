@@ -133,38 +133,19 @@ def test_joint_starting_outside_its_limits_is_driven_back() -> None:
     assert np.all(r.q_next <= robot.upper) and np.all(r.q_next >= robot.lower)
 
 
-BELOW_90 = {
-    "puma560.dh": "135/200",
-    "stanford.dh": "148/200",
-    "ur5.dh": "177/200",
-    "panda.toml": "165/200",
-    "ur5_urdf.toml": "same arm as ur5.dh",
-}
-"""Arms where the purely local controller (hqp, no global IK) was measured below 90% on this
-protocol (seed 0 of the measurement script; see the report): stalls at joint limits and at the
-elbow's stretch singularity when the goal needs the other elbow/wrist branch. Strict xfail: an
-improvement that passes turns the xfail into a failure, so remove the entry then."""
-
-
-def _arm_files() -> list[object]:
+def _arm_files() -> list[Path]:
     files = sorted([*ROBOTS.glob("*.dh"), *ROBOTS.glob("*.toml")])
-    arms = [f for f in files if load_robot(f)[0].nq in (6, 7)]
-    return [
-        pytest.param(
-            f,
-            id=f.name,
-            marks=[pytest.mark.xfail(reason=f"local controller: {BELOW_90[f.name]}", strict=True)]
-            if f.name in BELOW_90
-            else [],
-        )
-        for f in arms
-    ]
+    return [f for f in files if load_robot(f)[0].nq in (6, 7)]
 
 
 @pytest.mark.timeout(600)
-@pytest.mark.parametrize("path", _arm_files())
+@pytest.mark.parametrize("path", _arm_files(), ids=lambda p: p.name)
 def test_random_reachable_pose_goals_converge(path: Path) -> None:
-    """>= 90% of 200 reachable full-pose goals converge from the initial q within 30 s."""
+    """>= 99% of 200 reachable full-pose goals converge from the initial q within 30 s.
+
+    The issue's bar is 90% (the performance issue's 99%); with the stall recovery (global IK)
+    all 200 converged on every arm when measured.
+    """
     robot, rf = load_robot(path)
     c = Controller.from_robot_file(rf, robot, dt=0.01)
     assert c.has_alignment
@@ -175,4 +156,4 @@ def test_random_reachable_pose_goals_converge(path: Path) -> None:
         ok, _, within, _ = _run(c, goal, robot.initial_q, 0.01, 30.0)
         assert within
         converged += ok
-    assert converged >= 180, f"{path.name}: {converged}/200 converged"
+    assert converged >= 198, f"{path.name}: {converged}/200 converged"
