@@ -1,9 +1,10 @@
 """Section 2: where one taskctl step's time goes, the recording cost and a cProfile.
 
 The parts are timed from outside: the real Controller.tick runs with its collaborators wrapped
-by timers (Configuration.update, the limits' box, the solver, its closed-form fast path, each
-level's active-set solve and OSQP solve, the residuals). What is left of the tick is task
-assembly (errors, Jacobians, target velocities) plus the result's bookkeeping and integration.
+by timers (Configuration.update, the limits' box, the tasks' errors, Jacobians and target
+velocities, the global-IK stall check, the solver, its closed-form fast path, each level's QP
+on daqp and the fallbacks, the residuals). What is left of the tick is its bookkeeping, the
+inequality rows, the integration and the TickResult.
 Each wrapper adds a fraction of a µs; the instrumented tick's total is shown beside the plain one.
 """
 
@@ -101,6 +102,18 @@ def _level_names(controller: Controller, q: FloatArray, goal: PoseGoal) -> dict[
     return names
 
 
+ASSEMBLY = "task assembly (errors, Jacobians, target velocities)"
+RECOVERY = "global-IK stall check (StallRecovery.target)"
+TOP_LEVEL = (
+    "FK + Jacobians (Configuration.update)",
+    "limits box (intersect_bounds)",
+    ASSEMBLY,
+    RECOVERY,
+    "solver total",
+)
+"""The parts timed directly inside the tick (not nested); the rest of the tick is the remainder."""
+
+
 @contextmanager
 def _instrumented(
     controller: Controller, timers: _Timers, levels: dict[int, str]
@@ -111,10 +124,16 @@ def _instrumented(
         return levels.get(m_higher, f"level (m_higher={m_higher})")
 
     def as_label(J: FloatArray, v: FloatArray, C: FloatArray | None, *rest: Any) -> str:
-        return f"{level_of(0 if C is None else C.shape[0])}: active-set QP"
+        return f"{level_of(0 if C is None else C.shape[0])}: SVD active set (fallback)"
+
+    def daqp_label(H: FloatArray, g: FloatArray, E: FloatArray | None, *rest: Any) -> str:
+        return f"{level_of(0 if E is None else E.shape[0])}: QP (daqp)"
+
+    def kkt_label(H: FloatArray, g: FloatArray, E: FloatArray | None, *rest: Any) -> str:
+        return f"{level_of(0 if E is None else E.shape[0])}: KKT active set (fallback)"
 
     def osqp_label(qp: Any, *rest: Any) -> str:
-        return f"{level_of(qp.m_higher)}: OSQP"
+        return f"{level_of(qp.m_higher)}: OSQP (fallback)"
 
     cfg = controller.configuration
     solver = controller.solver
@@ -134,9 +153,18 @@ def _instrumented(
             timers.wrap(bounds, "limits box (intersect_bounds)"),
         ),
         (stack_module, "_level_active_set", timers.wrap(stack_module._level_active_set, as_label)),
+        (stack_module, "_daqp_level", timers.wrap(stack_module._daqp_level, daqp_label)),
+        (stack_module, "_kkt_level", timers.wrap(stack_module._kkt_level, kkt_label)),
+        (stack_module, "_joint_kkt", timers.wrap(stack_module._joint_kkt, "joint KKT")),
         (stack_module._LevelQP, "solve", timers.wrap(stack_module._LevelQP.solve, osqp_label)),
         (stack_module, "residuals_of", timers.wrap(stack_module.residuals_of, "residuals")),
     ]
+    for task in controller.tasks:
+        for method in ("compute_error", "compute_jacobian", "target_velocity_from_error"):
+            patches.append((task, method, timers.wrap(getattr(task, method), ASSEMBLY)))
+    if controller.recovery is not None:
+        recovery = controller.recovery
+        patches.append((recovery, "target", timers.wrap(recovery.target, RECOVERY)))
     saved = [(obj, attr, vars(obj).get(attr), attr in vars(obj)) for obj, attr, _ in patches]
     for obj, attr, fn in patches:
         setattr(obj, attr, fn)
@@ -228,15 +256,13 @@ def breakdown(name: str, *, steps: int, switch_every: int = 500) -> Breakdown:
                 per_tick_mean=float(np.mean(arr)) / 1e3,
             )
         )
-    timed = (
-        per_part.get("FK + Jacobians (Configuration.update)", np.zeros(steps, dtype=np.int64))
-        + per_part.get("limits box (intersect_bounds)", np.zeros(steps, dtype=np.int64))
-        + per_part.get("solver total", np.zeros(steps, dtype=np.int64))
-    )
+    timed = np.zeros(steps, dtype=np.int64)
+    for top in TOP_LEVEL:
+        timed += per_part.get(top, np.zeros(steps, dtype=np.int64))
     rest = ns_to_us(total_ns - timed)
     parts.append(
         Part(
-            name="task assembly + bookkeeping + integration (remainder of tick)",
+            name="bookkeeping + inequality rows + integration + TickResult (remainder of tick)",
             ran=1.0,
             calls_per_tick=1.0,
             when_run=summarize(rest),

@@ -23,7 +23,15 @@ ARMS: dict[str, Path] = {
     "panda": ROBOTS_DIR / "panda.toml",
     "ur5": ROBOTS_DIR / "ur5.dh",
 }
-"""The arms of the step and convergence sections: two 7-DOF, one 6-DOF."""
+"""The arms of the step section: two 7-DOF, one 6-DOF."""
+
+CONVERGENCE_ARMS: dict[str, Path] = {
+    **ARMS,
+    "puma560": ROBOTS_DIR / "puma560.dh",
+    "stanford": ROBOTS_DIR / "stanford.dh",
+    "ur5_urdf": ROBOTS_DIR / "ur5_urdf.toml",
+}
+"""Every 6/7-DOF arm in robots/: the convergence section."""
 
 GOAL_SEED = 20261206
 """Base seed of every goal set; each robot adds a hash of its name (stable across runs)."""
@@ -44,8 +52,8 @@ class PoseGoal:
 
 
 def load_arm(name: str) -> tuple[RobotModel, RobotFile]:
-    """Model and robot file of one of ARMS."""
-    return load_robot(ARMS[name])
+    """Model and robot file of one of CONVERGENCE_ARMS (ARMS included)."""
+    return load_robot(CONVERGENCE_ARMS[name])
 
 
 def seed_for(name: str, salt: int = 0) -> int:

@@ -300,7 +300,15 @@ def step_section(res: Results, figure: str) -> str:
         "random reachable goals (a new goal every 500 steps, dt = 2 ms), methods interleaved "
         "in blocks of 250 steps; timed with `time.perf_counter_ns`. "
         "'limits active' is the fraction of steps with a joint within 0.02 rad of a limit "
-        "(taskctl: as reported by the tick, including velocity bounds reached).",
+        "(taskctl: as reported by the tick, including velocity bounds reached). "
+        "How taskctl hqp solves a step: when the last step had no active constraint, the "
+        "closed form (one Cholesky factorisation of the stacked task Jacobians; exact when "
+        "every level's solution is inside the box); otherwise, or when it leaves the box, "
+        "each level's QP on daqp (dual active set, C), equalities holding the levels above; "
+        "a Python KKT active-set method, an SVD variant and OSQP (one problem per level, set "
+        "up once) are the fallbacks. BLAS/LAPACK run single-threaded in this process "
+        "(`taskctl.stack.limit_blas_threads`, for Pink too): OpenBLAS's thread pool cost "
+        "milliseconds per tiny LAPACK call on this shared 2-core machine.",
         "",
         f"![step times]({figure})",
         "",
@@ -357,9 +365,11 @@ def breakdown_section(res: Results, figure: str) -> str:
         "## 2. Where the time goes",
         "",
         "The real `Controller.tick` (hqp) along the same trajectory, with its collaborators "
-        "wrapped by timers from outside (`Configuration.update`, `intersect_bounds`, "
-        "`solve_problem`, the closed-form fast path, each level's active-set solve and OSQP "
-        "solve, `residuals_of`). 'ran' is the share of ticks in which a part ran; 'mean per "
+        "wrapped by timers from outside (`Configuration.update`, `intersect_bounds`, the tasks' "
+        "`compute_error`/`compute_jacobian`/`target_velocity_from_error`, the global-IK stall "
+        "check, `solve_problem`, the closed-form fast path, each level's QP on daqp and the "
+        "fallbacks: Python KKT active set, SVD active set, OSQP; `residuals_of` is lazy and "
+        "not called by the tick). 'ran' is the share of ticks in which a part ran; 'mean per "
         "tick' spreads its cost over all ticks, so those add up (to the instrumented tick, "
         "which carries the timers' overhead) — parts nested in 'solver total' are indented "
         "with their level names.",
@@ -371,7 +381,7 @@ def breakdown_section(res: Results, figure: str) -> str:
         rows = []
         for p in b.parts:
             name = p.name
-            if name.startswith("level") or name.startswith("closed form") or name == "residuals":
+            if name.startswith(("level", "closed form", "joint KKT")) or name == "residuals":
                 name = "  └ " + name
             rows.append(
                 [
@@ -431,16 +441,19 @@ def breakdown_section(res: Results, figure: str) -> str:
         ):
             if s is not None:
                 rows.append([label, fmt_us(s.median), fmt_us(s.p99), fmt_us(s.mean)])
-        extra = math.nan
+        extra = extra_median = math.nan
         if rec.step_with is not None and rec.tick_without is not None:
             extra = rec.step_with.mean - rec.tick_without.mean
+            extra_median = rec.step_with.median - rec.tick_without.median
         out += [
             rec.note + " Blocks of 250 ticks with and without recording are interleaved.",
             "",
             markdown_table(["", "median µs", "p99 µs", "mean µs"], rows),
             "",
-            f"Cost of recording to the control thread (mean tick + log_tick with, minus mean "
-            f"tick without): {fmt_us(extra)} µs per tick.",
+            f"Cost of recording to the control thread: log_tick itself (the row above), and "
+            f"tick + log_tick with recording minus tick without: {fmt_us(extra_median)} µs "
+            f"(medians), {fmt_us(extra)} µs (means; the means carry the load spikes of this "
+            f"shared machine, so the difference can even come out negative).",
             "",
         ]
     prof = res.profile
@@ -821,12 +834,12 @@ def plot_serve(sv: ServeResult | None, path: Path) -> None:
 
 
 FIGURES = {
-    "step": "bench_step.png",
-    "breakdown": "bench_breakdown.png",
-    "convergence": "bench_convergence.png",
-    "joints": "bench_scaling_joints.png",
-    "levels": "bench_scaling_levels.png",
-    "serve": "bench_serve.png",
+    "step": "bench-step.png",
+    "breakdown": "bench-breakdown.png",
+    "convergence": "bench-convergence.png",
+    "joints": "bench-scaling-joints.png",
+    "levels": "bench-scaling-levels.png",
+    "serve": "bench-serve.png",
 }
 
 

@@ -22,7 +22,7 @@ from typing import Any, TypeVar
 
 from benchmarks import breakdown as bd
 from benchmarks.convergence import convergence
-from benchmarks.goals import ARMS
+from benchmarks.goals import ARMS, CONVERGENCE_ARMS
 from benchmarks.report import OURS, PEER_FAST, PEER_OSQP, Results, write_report
 from benchmarks.scaling import joints_sweep, levels_sweep
 from benchmarks.serve import bench_serve, result_json
@@ -47,7 +47,7 @@ class Sizes:
 
 
 FULL = Sizes(
-    steps=2000, breakdown_steps=2000, profile_steps=1000, goals=200, scaling_steps=600, serve_s=30
+    steps=2000, breakdown_steps=2000, profile_steps=1000, goals=200, scaling_steps=600, serve_s=60
 )
 QUICK = Sizes(
     steps=300, breakdown_steps=300, profile_steps=200, goals=20, scaling_steps=100, serve_s=5
@@ -122,7 +122,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         res.convergence = _timed(
             res,
             "convergence",
-            lambda: convergence(arms, res.n_goals, workers=args.workers),
+            lambda: convergence(
+                list(CONVERGENCE_ARMS) if not args.quick else arms,
+                res.n_goals,
+                workers=args.workers,
+            ),
         )
     if "scaling" in only:
 

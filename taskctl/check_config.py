@@ -16,8 +16,10 @@ parse time (some it makes only when a session opens, some never):
 - private keys and password files readable by other users are flagged.
 
 A serve config (``.toml``, or a Zenoh file with ``metadata.taskctl``) is loaded with
-`taskctl.config.load_serve_config`, exactly as ``taskctl serve --config`` loads it; the Zenoh
-file it names (``[zenoh] config``) is then checked as above.
+`taskctl.config.load_serve_config`, exactly as ``taskctl serve --config`` loads it (so its
+``[envelope.<robot>]`` tables and goal rate limits are validated, and each envelope must name a
+robot of its robot files); the Zenoh file it names (``[zenoh] config``) is then checked as
+above.
 
 Every finding is one line, ``FILE: error: ...`` or ``FILE: warning: ...``, on stderr. Exit
 status: 0 when there is no error (warnings allowed; ``--strict`` makes them errors), 2 otherwise.
@@ -188,12 +190,32 @@ def check_serve_config(path: Path, *, allow_multicast: bool = False) -> list[Fin
         config = load_serve_config(path)
     except TaskctlError as exc:
         return [_error(_strip_prefix(str(exc), path))]
+    findings = _check_envelope_names(config)
     zenoh_file = config.link.config_file
     if zenoh_file is None or zenoh_file == path:
-        return []
-    return [
+        return findings
+    return findings + [
         Finding(f.severity, f"zenoh.config {zenoh_file}: {f.message}")
         for f in check_zenoh_config(zenoh_file, allow_multicast=allow_multicast)
+    ]
+
+
+def _check_envelope_names(config: Any) -> list[Finding]:
+    """An [envelope.<robot>] table must name a robot served (as `taskctl serve` requires)."""
+    from taskctl.config import ALL_ROBOTS
+    from urdf_gen.errors import UrdfGenError
+    from urdf_gen.robot_file import load_robot_file
+
+    names = []
+    for robot_file in config.robots:
+        try:
+            names.append(load_robot_file(robot_file).name)
+        except UrdfGenError as exc:
+            return [_error(f"robot file: {exc}")]
+    return [
+        _error(f"envelope.{name} names no robot served; robots: {', '.join(names)}")
+        for name in config.envelopes
+        if name != ALL_ROBOTS and name not in names
     ]
 
 

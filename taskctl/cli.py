@@ -129,6 +129,9 @@ def _register_serve(sub: argparse._SubParsersAction[_Parser]) -> None:
     p.add_argument("--solver", help="hqp (default), weighted or pinv")
     p.add_argument("--record", metavar="FILE.rrd", help="record to this Rerun file")
     p.add_argument(
+        "--spawn", action="store_true", help="also stream to a newly spawned Rerun viewer"
+    )
+    p.add_argument(
         "--state-timeout", type=float, metavar="S", help="hold when state is older (default 0.2)"
     )
 
@@ -173,6 +176,7 @@ def _register_goal(sub: argparse._SubParsersAction[_Parser]) -> None:
     rot.add_argument("--quat", type=float, nargs=4, metavar=("X", "Y", "Z", "W"))
     p.add_argument("--velocity", type=float, nargs=3, metavar="V", help="linear [m/s]")
     p.add_argument("--angular-velocity", type=float, nargs=3, metavar="W", help="angular [rad/s]")
+    p.add_argument("--source", help="this sender's name (goals are rate-limited per source)")
     p.add_argument(
         "--wait", type=float, default=2.0, metavar="S", help="wait for a subscriber (default 2)"
     )
@@ -182,6 +186,27 @@ def _register_goal(sub: argparse._SubParsersAction[_Parser]) -> None:
         from taskctl.clients import goal_command
 
         return goal_command(args)
+
+    p.set_defaults(handler=handler)
+
+
+def _register_estop(sub: argparse._SubParsersAction[_Parser]) -> None:
+    p = sub.add_parser(
+        "estop", help="engage a robot's e-stop (latched hold), or release it with --release"
+    )
+    p.add_argument("robot", help="robot name (as in taskctl/<robot>/estop)")
+    p.add_argument("--release", action="store_true", help="release instead of engage")
+    p.add_argument("--reason", help="why (shown in status)")
+    p.add_argument("--source", help="this sender's name")
+    p.add_argument(
+        "--wait", type=float, default=2.0, metavar="S", help="wait for a subscriber (default 2)"
+    )
+    _add_endpoint_args(p, listen=False)
+
+    def handler(args: argparse.Namespace) -> int:
+        from taskctl.clients import estop_command
+
+        return estop_command(args)
 
     p.set_defaults(handler=handler)
 
@@ -218,8 +243,9 @@ def _register_router(sub: argparse._SubParsersAction[_Parser]) -> None:
 def _register_run(sub: argparse._SubParsersAction[_Parser]) -> None:
     p = sub.add_parser(
         "run",
-        help="run the controller on a simulated robot in-process until converged",
-        description="Exit 0 when converged, 1 when not within --duration, 2 on bad input.",
+        help="drive one robot (simulated in-process, or over Zenoh) to a goal until converged",
+        description="Exit 0 when converged, 1 when not within --duration, 2 on bad input, "
+        "3 when the robot cannot be reached over Zenoh (real, all).",
     )
     p.add_argument("robot_file", help="a .dh or .toml robot file")
     p.add_argument(
@@ -262,12 +288,34 @@ def _register_run(sub: argparse._SubParsersAction[_Parser]) -> None:
         type=float,
         default=30.0,
         metavar="S",
-        help="simulated time budget [s] (default 30)",
+        help="time budget [s]: simulated, or wall clock from the first state (default 30)",
     )
     p.add_argument(
-        "--mode", choices=("run", "sim", "real", "all"), help="default: the robot file's mode"
+        "--mode",
+        choices=("run", "sim", "real", "all"),
+        help="run: in-process sim; sim: the same with a viewer; real: the robot over Zenoh; "
+        "all: real with a viewer (default: the robot file's mode)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--record", metavar="FILE.rrd", help="record the session to this Rerun file")
+    p.add_argument("--spawn", action="store_true", help="stream the session to a new viewer")
+    p.add_argument(
+        "--connect",
+        action="append",
+        metavar="EP|URL",
+        help="a Zenoh endpoint for real/all (default tcp/127.0.0.1:7447), or a Rerun viewer "
+        "URL (rerun+http://127.0.0.1:9876/proxy) to stream the session to",
+    )
+    p.add_argument(
+        "--zenoh-config", metavar="FILE", help="a standard Zenoh JSON5 config (real/all)"
+    )
+    p.add_argument(
+        "--wait",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="real/all: wait this long for the robot's first joint state (default 10)",
+    )
 
     def handler(args: argparse.Namespace) -> int:
         from taskctl.run import run_command
@@ -303,6 +351,7 @@ _REGISTRARS: list[Callable[[argparse._SubParsersAction[_Parser]], None]] = [
     _register_check_config,
     _register_serve,
     _register_robot,
+    _register_estop,
     _register_goal,
     _register_status,
     _register_router,

@@ -15,9 +15,17 @@ import numpy as np
 
 from taskctl.errors import ConfigError, MessageError
 from taskctl.link import Link, LinkSettings, robot_keys
-from taskctl.messages import Goal, decode_status, encode_goal
+from taskctl.messages import (
+    EStop,
+    Goal,
+    decode_estop,
+    decode_goal,
+    decode_status,
+    encode_estop,
+    encode_goal,
+)
 from taskctl.rotations import rpy_to_quat_xyzw
-from taskctl.service import EXIT_OK, run_with_signals
+from taskctl.service import EXIT_OK, estop_key, run_with_signals
 
 EXIT_NOBODY = 1
 """`goal`: no subscriber matched; `status`: no status arrived before the timeout."""
@@ -44,35 +52,54 @@ def goal_command(args: Any) -> int:
     angular = (
         np.zeros(3) if args.angular_velocity is None else np.array(args.angular_velocity, float)
     )
-    payload = encode_goal(
-        Goal(position=position, quat_xyzw=quat, linear_velocity=linear, angular_velocity=angular)
+    goal = Goal(
+        position=position,
+        quat_xyzw=quat,
+        linear_velocity=linear,
+        angular_velocity=angular,
+        source=getattr(args, "source", None),
     )
+    payload = encode_goal(goal)
     # Validate as the controller will, so a bad goal fails here with the same message.
-    from taskctl.messages import decode_goal
-
     try:
         decode_goal(payload, keys.goal)
     except MessageError as exc:
         raise ConfigError(f"bad goal: {exc}") from exc
+    return _publish_once(args, keys.goal, payload, "goal")
+
+
+def estop_command(args: Any) -> int:
+    """Engage (default) or, with --release, release a robot's e-stop; exit 1 if nobody heard."""
+    key = estop_key(args.robot)
+    payload = encode_estop(EStop(engage=not args.release, reason=args.reason, source=args.source))
+    try:
+        decode_estop(payload, key)
+    except MessageError as exc:
+        raise ConfigError(f"bad e-stop: {exc}") from exc
+    return _publish_once(args, key, payload, "estop")
+
+
+def _publish_once(args: Any, key: str, payload: bytes, name: str) -> int:
+    """Put `payload` on `key` once (reliable); exit 1 after publishing if nobody subscribes."""
 
     def body(stop: threading.Event) -> int:
         with Link.open(_settings(args), "connect") as link:
-            pub = link.publisher(keys.goal, reliable=True)
+            pub = link.publisher(key, reliable=True)
             matched = pub.wait_matched(args.wait)
             pub.put(payload)
             if not matched:
                 print(
-                    f"taskctl goal: nobody subscribes to {keys.goal} (is `taskctl serve` "
+                    f"taskctl {name}: nobody subscribes to {key} (is `taskctl serve` "
                     f"running for {args.robot!r}?); published anyway",
                     file=sys.stderr,
                 )
                 return EXIT_NOBODY
-            print(f"{keys.goal} {payload.decode()}")
+            print(f"{key} {payload.decode()}")
             # Give the sample time to leave before the session closes (best effort).
             stop.wait(0.05)
         return EXIT_OK
 
-    return run_with_signals(body, "taskctl goal")
+    return run_with_signals(body, f"taskctl {name}")
 
 
 def status_command(args: Any) -> int:

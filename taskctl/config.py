@@ -8,6 +8,18 @@ A TOML file (see deploy/serve.toml)::
     solver = "hqp"             # hqp | weighted | pinv
     state_timeout_s = 0.2      # hold when the latest state is older than this
     recording_dir = "recordings"   # a serve-<time>.rrd per run (`record` names one file)
+    goal_rate_hz = 500         # goals per second per source (0: no rate limit)
+    goal_burst = 100           # goals a source may send at once before the rate applies
+    goal_total_rate_hz = 2000  # goals per second per robot, all sources together
+
+    [envelope."*"]             # safety envelope of every robot without a table of its own
+    max_goal_step_m = 0.5      # farthest a goal may be from the goal in force [m]
+
+    [envelope.ur5]             # the envelope of robot "ur5" (replaces "*", not merged)
+    workspace_box = { lower = [-0.9, -0.9, -0.1], upper = [0.9, 0.9, 1.0] }  # [m], base frame
+    workspace_sphere = { center = [0, 0, 0.09], radius = 0.95 }              # [m], base frame
+    max_goal_step_m = 0.3
+    max_joint_acceleration = 20.0  # [rad/s² or m/s²]; one number, or a list with one per joint
 
     [zenoh]
     config = "router.json5"    # optional standard Zenoh JSON5 file, relative to this file
@@ -18,17 +30,21 @@ A TOML file (see deploy/serve.toml)::
 The same settings can come from a standard Zenoh JSON5 file given as `--config FILE.json5`:
 its `metadata.taskctl` object holds the keys above (without `[zenoh]`), and the file itself is
 the session's Zenoh config. Flags override the file; unknown keys are rejected.
+
+Every envelope key is optional; a goal outside the workspace (in every shape given) or farther
+than max_goal_step_m from the goal in force is rejected with its reason in status, and the
+goal in force stays. See taskctl.envelope and docs/security.md.
 """
 
 from __future__ import annotations
 
 import math
-import time
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from taskctl.envelope import Box, Envelope, Sphere
 from taskctl.errors import ConfigError
 from taskctl.link import MODES, LinkSettings, Mode, read_zenoh_file
 
@@ -41,8 +57,20 @@ TOP_KEYS = (
     "state_timeout_s",
     "record",
     "recording_dir",
+    "goal_rate_hz",
+    "goal_burst",
+    "goal_total_rate_hz",
+    "envelope",
     "zenoh",
 )
+ENVELOPE_KEYS = (
+    "workspace_box",
+    "workspace_sphere",
+    "max_goal_step_m",
+    "max_joint_acceleration",
+)
+ALL_ROBOTS = "*"
+"""The envelope table that applies to every robot without a table of its own."""
 ZENOH_KEYS = ("config", "mode", "listen", "connect")
 ZENOH_SUFFIXES = (".json5", ".json", ".yaml", ".yml")
 
@@ -54,7 +82,12 @@ class ServeConfig:
     robots: robot files, one controller each. rate_hz: control ticks per second [Hz];
     status_rate_hz: status messages per second [Hz]; state_timeout_s: hold when the latest
     joint state is older [s]. record: a .rrd file; recording_dir: a folder for one
-    serve-<UTC time>.rrd per run (record wins). link: Zenoh session settings.
+    <robot>_<YYYYmmdd-HHMMSS>.rrd per robot and run (record wins). viewer_spawn /
+    viewer_connect: also stream to a spawned Rerun viewer / a viewer at that URL
+    (rerun+http://...). link: Zenoh session settings.
+    goal_rate_hz / goal_burst: the token bucket of each goal source (0 Hz: no rate limit);
+    goal_total_rate_hz: all sources of one robot together. envelopes: the safety envelope by
+    robot name ("*": every other robot), see `envelope_for`.
     """
 
     robots: tuple[Path, ...] = ()
@@ -66,15 +99,16 @@ class ServeConfig:
     recording_dir: Path | None = None
     link: LinkSettings = field(default_factory=LinkSettings)
     source: str = "<flags>"
+    goal_rate_hz: float = 500.0
+    goal_burst: float = 100.0
+    goal_total_rate_hz: float = 2000.0
+    envelopes: dict[str, Envelope] = field(default_factory=dict)
+    viewer_spawn: bool = False
+    viewer_connect: str | None = None
 
-    def recording_path(self) -> Path | None:
-        """The recording file for this run, or None if nothing is recorded."""
-        if self.record is not None:
-            return self.record
-        if self.recording_dir is not None:
-            stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-            return self.recording_dir / f"serve-{stamp}.rrd"
-        return None
+    def envelope_for(self, robot: str) -> Envelope:
+        """The envelope of `robot`: its own table, else the "*" table, else none (all off)."""
+        return self.envelopes.get(robot, self.envelopes.get(ALL_ROBOTS, Envelope()))
 
     def validate(self) -> ServeConfig:
         """Return self, or raise ConfigError naming the setting and what was expected."""
@@ -101,6 +135,22 @@ class ServeConfig:
             raise ConfigError(
                 f"{where}: unknown solver {self.solver!r}; solvers: {', '.join(SOLVERS)}"
             )
+        if not (math.isfinite(self.goal_rate_hz) and self.goal_rate_hz >= 0.0):
+            raise ConfigError(
+                f"{where}: goal_rate_hz must be a number >= 0 [goals/s] (0: no limit), "
+                f"got {self.goal_rate_hz}"
+            )
+        if self.goal_rate_hz > 0.0:
+            if not (math.isfinite(self.goal_burst) and self.goal_burst >= 1.0):
+                raise ConfigError(f"{where}: goal_burst must be >= 1 goal, got {self.goal_burst}")
+            if not (
+                math.isfinite(self.goal_total_rate_hz)
+                and self.goal_total_rate_hz >= self.goal_rate_hz
+            ):
+                raise ConfigError(
+                    f"{where}: goal_total_rate_hz must be a number >= goal_rate_hz "
+                    f"({self.goal_rate_hz:g}), got {self.goal_total_rate_hz}"
+                )
         return self
 
 
@@ -190,7 +240,14 @@ def _from_table(table: dict[str, Any], path: Path, prefix: str) -> ServeConfig:
         if not (isinstance(robots, list) and all(isinstance(r, str) for r in robots)):
             raise ConfigError(f"{path}: {prefix}robots must be a list of file paths")
         out["robots"] = tuple(_resolve(base, r) for r in robots)
-    for name in ("rate_hz", "status_rate_hz", "state_timeout_s"):
+    for name in (
+        "rate_hz",
+        "status_rate_hz",
+        "state_timeout_s",
+        "goal_rate_hz",
+        "goal_burst",
+        "goal_total_rate_hz",
+    ):
         if name in table:
             value = table[name]
             if isinstance(value, bool) or not isinstance(value, int | float):
@@ -205,10 +262,85 @@ def _from_table(table: dict[str, Any], path: Path, prefix: str) -> ServeConfig:
             if not isinstance(table[name], str):
                 raise ConfigError(f"{path}: {prefix}{name} must be a path")
             out[name] = _resolve(base, table[name])
+    if "envelope" in table:
+        out["envelopes"] = _envelopes_from_table(table["envelope"], path, prefix)
     link = LinkSettings()
     if "zenoh" in table:
         link = _link_from_table(table["zenoh"], path, base)
     return ServeConfig(link=link, **out)
+
+
+def _envelopes_from_table(table: object, path: Path, prefix: str) -> dict[str, Envelope]:
+    if not isinstance(table, dict):
+        raise ConfigError(
+            f"{path}: {prefix}envelope must be a table of robot names ([envelope.<robot>])"
+        )
+    envelopes: dict[str, Envelope] = {}
+    for robot, sub in table.items():
+        where = f"{path}: {prefix}envelope.{robot}"
+        if not isinstance(sub, dict):
+            raise ConfigError(f"{where} must be a table; keys: {', '.join(ENVELOPE_KEYS)}")
+        unknown = [k for k in sub if k not in ENVELOPE_KEYS]
+        if unknown:
+            raise ConfigError(
+                f"{where}: unknown key {unknown[0]!r}; keys: {', '.join(ENVELOPE_KEYS)}"
+            )
+        try:
+            envelopes[robot] = _envelope(sub, where)
+        except ConfigError as exc:
+            if str(exc).startswith(where):
+                raise
+            raise ConfigError(f"{where}: {exc}") from exc
+    return envelopes
+
+
+def _envelope(table: dict[str, Any], where: str) -> Envelope:
+    box = sphere = None
+    if "workspace_box" in table:
+        value = table["workspace_box"]
+        if not (isinstance(value, dict) and set(value) == {"lower", "upper"}):
+            raise ConfigError(
+                f"{where}: workspace_box must be {{ lower = [x, y, z], upper = [x, y, z] }} [m]"
+            )
+        lower = _point(value["lower"], where, "workspace_box.lower")
+        box = Box(lower, _point(value["upper"], where, "workspace_box.upper"))
+    if "workspace_sphere" in table:
+        value = table["workspace_sphere"]
+        if not (isinstance(value, dict) and set(value) == {"center", "radius"}):
+            raise ConfigError(
+                f"{where}: workspace_sphere must be {{ center = [x, y, z], radius = r }} [m]"
+            )
+        radius = _config_number(value["radius"], where, "workspace_sphere.radius")
+        sphere = Sphere(_point(value["center"], where, "workspace_sphere.center"), radius)
+    step = None
+    if "max_goal_step_m" in table:
+        step = _config_number(table["max_goal_step_m"], where, "max_goal_step_m")
+    acceleration: float | tuple[float, ...] | None = None
+    if "max_joint_acceleration" in table:
+        value = table["max_joint_acceleration"]
+        if isinstance(value, list):
+            acceleration = tuple(
+                _config_number(v, where, f"max_joint_acceleration[{i}]")
+                for i, v in enumerate(value)
+            )
+        else:
+            acceleration = _config_number(value, where, "max_joint_acceleration")
+    return Envelope(
+        box=box, sphere=sphere, max_goal_step=step, max_joint_acceleration=acceleration
+    )
+
+
+def _config_number(value: object, where: str, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"{where}: {name} must be a number, got {value!r}")
+    return float(value)
+
+
+def _point(value: object, where: str, name: str) -> tuple[float, float, float]:
+    if not (isinstance(value, list) and len(value) == 3):
+        raise ConfigError(f"{where}: {name} must be 3 numbers [m], got {value!r}")
+    x, y, z = (_config_number(v, where, name) for v in value)
+    return (x, y, z)
 
 
 def _link_from_table(table: object, path: Path, base: Path) -> LinkSettings:

@@ -16,7 +16,15 @@ from numpy.typing import NDArray
 from taskctl.configuration import Configuration
 from taskctl.errors import SolverError, TaskDefinitionError
 from taskctl.global_ik import IkSettings, StallRecovery
-from taskctl.limits import JointPositionLimit, Limit, VelocityLimit, intersect_bounds
+from taskctl.limits import (
+    AccelerationLimit,
+    EndEffectorSpeedLimit,
+    JointPositionLimit,
+    Limit,
+    VelocityLimit,
+    inequality_rows,
+    intersect_bounds,
+)
 from taskctl.messages import Goal
 from taskctl.model import RobotModel
 from taskctl.spec import build_tasks
@@ -69,6 +77,13 @@ class Controller:
     track it in joint space (gain `approach_gain` [1/s], limits still on), then hand back to
     the task stack at the goal pose. Needs a distance task. ik_in_background: search on a
     worker thread (fixed-rate loops), so a tick never waits for it.
+    max_joint_acceleration: |q̈| cap [rad/s² or m/s²], one number or one per joint (None: off),
+    as bounds q̇_prev ± a_max·dt on q̇ (AccelerationLimit); the position limit wins a conflict,
+    and holds (no goal, solver failure, `reset_motion`) stop at once.
+    max_ee_linear_speed [m/s], max_ee_angular_speed [rad/s]: caps on each world-axis component
+    of the end effector's linear and angular velocity J q̇ (None: off), solver constraints at
+    every priority level (EndEffectorSpeedLimit: a per-axis box, so the speed is at most
+    sqrt(3)·cap); pinv meets them by scaling q̇.
     Extra keyword options go to the solver (e.g. eps, fast_path, svo_threshold).
     """
 
@@ -83,8 +98,11 @@ class Controller:
         qp_solver: str | None = None,
         limit_gain: float = 0.5,
         limit_margin: float = 0.02,
+        max_joint_acceleration: float | Sequence[float] | FloatArray | None = None,
         max_linear_velocity: float | None = None,
         max_angular_velocity: float | None = None,
+        max_ee_linear_speed: float | None = None,
+        max_ee_angular_speed: float | None = None,
         position_tolerance: float = 1e-4,
         orientation_tolerance: float = 1e-3,
         global_ik: bool = True,
@@ -125,6 +143,16 @@ class Controller:
         self.has_alignment: bool = self.alignment is not None
         self._position_limit = JointPositionLimit(robot, gain=limit_gain, margin=limit_margin)
         self.limits: list[Limit] = [self._position_limit, VelocityLimit(robot)]
+        if max_ee_linear_speed is not None or max_ee_angular_speed is not None:
+            self.limits.append(
+                EndEffectorSpeedLimit(
+                    robot, max_linear=max_ee_linear_speed, max_angular=max_ee_angular_speed
+                )
+            )
+        self.acceleration_limit: AccelerationLimit | None = None
+        if max_joint_acceleration is not None:  # first: the position limit wins a conflict
+            self.acceleration_limit = AccelerationLimit(robot, max_joint_acceleration)
+            self.limits.insert(0, self.acceleration_limit)
         self.solver: Solver = make_solver(solver, damping=damping, **solver_options)
         self.configuration = Configuration(robot)
         self._ee = robot.end_effector_id
@@ -147,7 +175,13 @@ class Controller:
         """Controller for a parsed robot file (builds the model unless given)."""
         return cls(robot or RobotModel.from_robot_file(rf), rf.tasks, **kw)
 
+    def reset_motion(self) -> None:
+        """The robot was stopped by other means (a hold): the next tick accelerates from rest."""
+        if self.acceleration_limit is not None:
+            self.acceleration_limit.reset()
+
     def _hold(self, q: FloatArray, message: str, found: bool = True) -> TickResult:
+        self.reset_motion()
         q_next = np.clip(q, self.robot.lower, self.robot.upper)
         pose = self.configuration.end_effector_transform.homogeneous
         return TickResult(
@@ -172,7 +206,7 @@ class Controller:
         q = np.asarray(q, dtype=float)
         if q.shape != (self.robot.nq,):
             raise TaskDefinitionError(f"q has shape {q.shape}, expected ({self.robot.nq},)")
-        if not np.all(np.isfinite(q)):
+        if not np.isfinite(q).all():
             return self._hold(q, "q has non-finite entries; holding", found=False)
         cfg = self.configuration
         cfg.update(q)
@@ -198,15 +232,18 @@ class Controller:
             levels.append(LevelProblem(J=J, v=v, identity=isinstance(task, PostureTask)))
         pose = cfg.end_effector_transform
         eta = np.asarray(goal.position, dtype=float) - pose.translation
-        position_error = float(np.linalg.norm(eta))
+        position_error = math.sqrt(float(eta @ eta))
         orientation_error: float | None = None
         if orientation:
-            orientation_error = float(np.linalg.norm(errors["alignment"]))
+            rho = errors["alignment"]
+            orientation_error = math.sqrt(float(rho @ rho))
         converged = position_error < self.position_tolerance and (
             orientation_error is None or orientation_error < self.orientation_tolerance
         )
         message = ""
-        moving = bool(np.any(goal.linear_velocity) or np.any(goal.angular_velocity))
+        moving = bool(
+            np.asarray(goal.linear_velocity).any() or np.asarray(goal.angular_velocity).any()
+        )
         if self.recovery is not None and not moving:
             rotation = self.alignment.target if orientation and self.alignment else None
             target = self.recovery.target(
@@ -222,11 +259,16 @@ class Controller:
                 v = self.approach_gain * (target - q)
                 levels = [LevelProblem(J=self._eye, v=v, identity=True)]
         lower, upper = intersect_bounds(self.limits, cfg, step)
+        rows = inequality_rows(self.limits, cfg, step)
         solution = self.solver.solve_problem(
-            StackProblem(levels=tuple(levels), lower=lower, upper=upper)
+            StackProblem(tuple(levels), lower, upper)
+            if rows is None
+            else StackProblem(tuple(levels), lower, upper, rows.C, rows.lower, rows.upper)
         )
         dq = solution.dq if solution.found else np.zeros(self.robot.nq)
-        q_next = np.clip(q + dq * step, self.robot.lower, self.robot.upper)
+        if self.acceleration_limit is not None:
+            self.acceleration_limit.remember(dq)
+        q_next = np.minimum(np.maximum(q + dq * step, self.robot.lower), self.robot.upper)
         at_bound = (dq <= lower + 1e-9) | (dq >= upper - 1e-9)
         return TickResult(
             qdot=np.array(dq),

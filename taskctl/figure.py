@@ -1,13 +1,16 @@
-"""The README picture: record a real session, read the .rrd back, draw it (docs/session.png).
+"""The README picture: a recorded session read back from its .rrd and drawn (docs/session.png).
 
-    python -m taskctl.figure                        # UR5 to a goal, docs/session.png
+    make demo && python -m taskctl.figure --from out/demo.rrd   # docs/session.png (the README's)
+    python -m taskctl.figure                        # records its own in-process UR5 session
     python -m taskctl.figure --record ur5.rrd -o /tmp/session.png
 
 Every number in the picture comes from the recording (read with Rerun's reader through
 taskctl.recording.RecordingData), not from the loop that wrote it. The layout is the seed's:
-the task error over time beside the robot in 3-D, joint positions and velocities below.
-The native viewer does not render headless here (Xvfb + llvmpipe gives a black window), so
-this is a matplotlib plot; it needs the `docs` extra: pip install -e ".[docs]".
+the task error over time beside the robot in 3-D, joint positions and velocities below. A
+session with several goals (`make demo` sends three) shows each goal, the goal changes on the
+error plot and the robot just before each change. The native viewer does not render headless
+here (Xvfb + llvmpipe gives a black window), so this is a matplotlib plot; it needs the `docs`
+extra: pip install -e ".[docs]".
 """
 
 from __future__ import annotations
@@ -102,16 +105,18 @@ def render(rrd: Path, output: Path) -> None:
     _, vmax = rec.scalars(f"{JOINT_VELOCITY}/upper")
     ts, strips = rec.column(SKELETON, "LineStrips3D:strips")
     _, ee = rec.column(EE, "Transform3D:translation")
-    _, goal = rec.column(GOAL, "Transform3D:translation")
+    tg, goal = rec.column(GOAL, "Transform3D:translation")
     ee_xyz = np.array([row[0] for row in ee], dtype=float)
     skeletons = [np.array(s[0], dtype=float) for s in strips]
     if len(t) == 0 or not skeletons:
         raise SystemExit(f"{rrd}: no ticks recorded")
+    goals = [np.array(g[0], dtype=float) for g in goal]
 
     fig = plt.figure(figsize=(14, 9), dpi=110)
     grid = fig.add_gridspec(2, 2, height_ratios=[3, 2], hspace=0.28, wspace=0.18)
+    n_goals = f"{len(goals)} goal{'s' if len(goals) != 1 else ''}"
     fig.suptitle(
-        f"taskctl session: {robot_name}, {len(t)} ticks over {t[-1]:.2f} s of sim time "
+        f"taskctl session: {robot_name}, {n_goals}, {len(t)} ticks over {t[-1]:.2f} s "
         f"(read back from {rrd.name})",
         fontsize=13,
     )
@@ -120,13 +125,24 @@ def render(rrd: Path, output: Path) -> None:
     ax_err.semilogy(te, dist[:, 0], color="tab:red", label="distance ‖η‖ [m]")
     if np.any(np.isfinite(ori)):
         ax_err.semilogy(te, ori[:, 0], color="tab:blue", label="alignment ‖ρ‖ [rad]")
+    if len(goals) > 1:
+        for k, time_k in enumerate(tg, 1):
+            ax_err.axvline(time_k, color="gray", ls=":", lw=1.0)
+            ax_err.annotate(
+                f"goal {k}", (time_k, 0.0), xycoords=("data", "axes fraction"),
+                xytext=(3, 4), textcoords="offset points", fontsize=8, color="gray",
+            )  # fmt: skip
     ax_err.set_title("Task error")
     ax_err.set_xlabel("sim_time [s]")
     ax_err.grid(True, which="both", alpha=0.3)
-    ax_err.legend()
+    ax_err.legend(loc="upper right")
 
     ax3d = fig.add_subplot(grid[0, 1], projection="3d")
-    picks = np.unique(np.linspace(0, len(skeletons) - 1, 5).round().astype(int))
+    if len(goals) > 1:  # the start, the robot just before each goal change, the end
+        before = [int(np.searchsorted(ts, time_k)) - 1 for time_k in tg[1:]]
+        picks = np.unique(np.clip([0, *before, len(skeletons) - 1], 0, len(skeletons) - 1))
+    else:
+        picks = np.unique(np.linspace(0, len(skeletons) - 1, 5).round().astype(int))
     cmap = plt.get_cmap("viridis")
     for k, idx in enumerate(picks):
         pts = skeletons[idx]
@@ -141,9 +157,10 @@ def render(rrd: Path, output: Path) -> None:
             label=f"robot at t = {ts[idx]:.2f} s" if edge else None,
         )
     ax3d.plot(*ee_xyz.T, color="tab:orange", lw=2.5, label="end-effector trail")
-    if goal:
-        g = np.array(goal[-1][0], dtype=float)
-        ax3d.scatter(*g, color="tab:red", s=60, marker="x", label="goal")
+    for k, g in enumerate(goals, 1):
+        ax3d.scatter(*g, color="tab:red", s=60, marker="x", label="goal" if k == 1 else None)
+        if len(goals) > 1:
+            ax3d.text(*g, f" {k}", color="tab:red", fontsize=9)
     allpts = np.vstack([*skeletons, ee_xyz])
     center = (allpts.max(0) + allpts.min(0)) / 2
     half = float((allpts.max(0) - allpts.min(0)).max() / 2) * 1.05

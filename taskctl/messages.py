@@ -31,12 +31,28 @@ class Goal:
     position: [m], base frame. quat_xyzw: unit quaternion (x, y, z, w) of the goal frame's
     orientation in the base frame; None means orientation is free (alignment is skipped).
     linear_velocity [m/s] and angular_velocity [rad/s]: the goal frame's twist, base frame.
+    source: the sender's self-declared name (1 to MAX_SOURCE_CHARS printable characters), the
+    key of its goal rate limit; None: anonymous. Not authenticated (see docs/security.md).
     """
 
     position: FloatArray
     quat_xyzw: FloatArray | None = None
     linear_velocity: FloatArray = field(default_factory=_zeros3)
     angular_velocity: FloatArray = field(default_factory=_zeros3)
+    source: str | None = None
+
+
+@dataclass(frozen=True)
+class EStop:
+    """A message on `taskctl/<robot>/estop`: engage (True) or release (False) the e-stop.
+
+    Wire format: {"engage": true} or {"release": true}, exactly one of the two, plus the
+    optional "reason" (up to MAX_REASON_CHARS characters) and "source" (the sender's name).
+    """
+
+    engage: bool
+    reason: str | None = None
+    source: str | None = None
 
 
 # --- wire format (JSON, schema SCHEMA_VERSION; see docs/protocol.md) ---------------------------
@@ -56,12 +72,33 @@ QUAT_NORM_RANGE = (0.9, 1.1)
 MAX_JOINTS = 64
 """Longest q / qdot vector accepted on the wire."""
 
-GOAL_FIELDS = ("schema", "position", "quat_xyzw", "linear_velocity", "angular_velocity")
+MAX_SOURCE_CHARS = 64
+"""Longest `source` name accepted in a goal or an e-stop."""
+
+MAX_REASON_CHARS = 200
+"""Longest e-stop `reason` accepted."""
+
+GOAL_FIELDS = (
+    "schema",
+    "position",
+    "quat_xyzw",
+    "linear_velocity",
+    "angular_velocity",
+    "source",
+)
+ESTOP_FIELDS = ("schema", "engage", "release", "reason", "source")
 STATE_FIELDS = ("schema", "q", "stamp")
 COMMAND_FIELDS = ("schema", "q", "qdot", "stamp", "seq")
 
-StatusState = Literal["idle", "tracking", "converged", "holding", "stopped"]
-STATUS_STATES: tuple[StatusState, ...] = ("idle", "tracking", "converged", "holding", "stopped")
+StatusState = Literal["idle", "tracking", "converged", "holding", "estop", "stopped"]
+STATUS_STATES: tuple[StatusState, ...] = (
+    "idle",
+    "tracking",
+    "converged",
+    "holding",
+    "estop",
+    "stopped",
+)
 
 
 @dataclass(frozen=True)
@@ -92,7 +129,8 @@ class Status:
     """What a controller reports about one robot, at a lower rate than it ticks.
 
     state: "idle" (no goal yet, holding), "tracking", "converged", "holding" (see
-    hold_reason: no state yet, stale state, solver failure) or "stopped" (shutting down).
+    hold_reason: no state yet, stale state, solver failure), "estop" (the e-stop is latched:
+    zero velocity until a release) or "stopped" (shutting down).
     position_error [m] and orientation_error [rad] are None when not defined (no goal, no
     alignment). tasks: each task's error vector by task name. error: the most recent problem
     (a rejected goal, a hold), None when all is well. rejected_goals / accepted_goals /
@@ -101,6 +139,12 @@ class Status:
     ticks; rate_hz is the measured tick rate [Hz]; state_age_s the age of the latest joint
     state [s]; rejected_states counts bad joint states; robot_alive is the robot's liveliness
     token (None: not known yet). goal: the goal in force ({position, quat_xyzw}).
+    envelope_rejected_goals counts the rejected goals that were outside the safety envelope
+    (included in rejected_goals); rate_limited_goals counts goals dropped by the per-source
+    rate limit (not in rejected_goals). estop: True while the e-stop is latched; estop_reason
+    says who engaged it and why. commands_sent counts the commands published (one per tick
+    once a joint state has arrived: tick == commands_sent + ticks_without_command);
+    overruns counts ticks that started more than one period late (the schedule restarted).
     """
 
     robot: str
@@ -125,14 +169,21 @@ class Status:
     last_note: str | None = None
     rejected_states: int = 0
     robot_alive: bool | None = None
+    envelope_rejected_goals: int = 0
+    rate_limited_goals: int = 0
+    estop: bool = False
+    estop_reason: str | None = None
+    commands_sent: int = 0
+    ticks_without_command: int = 0
+    overruns: int = 0
 
 
 def _reject_constant(name: str) -> float:
     raise ValueError(f"{name} is not a number in JSON")
 
 
-def _load_object(payload: bytes, key: str, fields: Sequence[str]) -> dict[str, Any]:
-    """Parse `payload` as one JSON object whose members are all in `fields`."""
+def _load_object(payload: bytes, key: str, fields: Sequence[str] | None) -> dict[str, Any]:
+    """Parse `payload` as one JSON object whose members are all in `fields` (None: any)."""
     if not isinstance(payload, bytes | bytearray | memoryview):
         raise MessageError("<payload>", f"expected bytes, got {type(payload).__name__}", key=key)
     if len(payload) > MAX_PAYLOAD_BYTES:
@@ -154,8 +205,8 @@ def _load_object(payload: bytes, key: str, fields: Sequence[str]) -> dict[str, A
         raise MessageError(
             "<payload>", f"expected a JSON object, got {_json_type(value)}", key=key
         )
-    unknown = [name for name in value if name not in fields]
-    if unknown:
+    unknown = [] if fields is None else [name for name in value if name not in fields]
+    if unknown and fields is not None:
         raise MessageError(
             _clip(unknown[0]),
             f"unknown field; expected fields: {', '.join(fields)}",
@@ -247,7 +298,8 @@ def decode_goal(payload: bytes, key: str = "goal", notes: list[str] | None = Non
     Accepted: one JSON object with `position` (3 finite numbers, required), optional
     `quat_xyzw` (4 finite numbers; a norm within QUAT_NORM_RANGE is normalised and a note is
     appended to `notes`, otherwise rejected), optional `linear_velocity` and
-    `angular_velocity` (3 finite numbers each), optional `schema` (must be SCHEMA_VERSION).
+    `angular_velocity` (3 finite numbers each), optional `source` (a name, see Goal), optional
+    `schema` (must be SCHEMA_VERSION).
     Unknown fields are rejected, so that a misspelt optional field is never silently ignored.
     """
     obj = _load_object(payload, key, GOAL_FIELDS)
@@ -275,8 +327,26 @@ def decode_goal(payload: bytes, key: str = "goal", notes: list[str] | None = Non
     linear = _optional_vector3(obj, "linear_velocity", key)
     angular = _optional_vector3(obj, "angular_velocity", key)
     return Goal(
-        position=position, quat_xyzw=quat, linear_velocity=linear, angular_velocity=angular
+        position=position,
+        quat_xyzw=quat,
+        linear_velocity=linear,
+        angular_velocity=angular,
+        source=_optional_text(obj, "source", key, MAX_SOURCE_CHARS),
     )
+
+
+def _optional_text(obj: dict[str, Any], name: str, key: str, limit: int) -> str | None:
+    """A string of 1 to `limit` printable characters, or None when absent or null."""
+    value = obj.get(name)
+    if value is None:
+        return None
+    if not isinstance(value, str):
+        raise MessageError(name, f"expected a string, got {_json_type(value)}", key=key)
+    if not 0 < len(value) <= limit:
+        raise MessageError(name, f"expected 1 to {limit} characters, got {len(value)}", key=key)
+    if not value.isprintable():
+        raise MessageError(name, "expected printable characters only", key=key)
+    return value
 
 
 def _optional_vector3(obj: dict[str, Any], name: str, key: str) -> FloatArray:
@@ -293,6 +363,42 @@ def encode_goal(goal: Goal) -> bytes:
         obj["linear_velocity"] = _list(goal.linear_velocity)
     if np.any(goal.angular_velocity != 0.0):
         obj["angular_velocity"] = _list(goal.angular_velocity)
+    if goal.source is not None:
+        obj["source"] = goal.source
+    return _dumps(obj)
+
+
+def decode_estop(payload: bytes, key: str = "estop") -> EStop:
+    """Parse an e-stop message: {"engage": true} or {"release": true} (see EStop).
+
+    Exactly one of `engage` and `release`, and it must be `true`: a release is never implied
+    (`{"engage": false}` is rejected). Optional `reason`, `source` and `schema`.
+    """
+    obj = _load_object(payload, key, ESTOP_FIELDS)
+    present = [name for name in ("engage", "release") if name in obj]
+    if len(present) != 1:
+        raise MessageError(
+            "engage" if not present else "release",
+            'expected exactly one of "engage": true or "release": true',
+            key=key,
+        )
+    name = present[0]
+    if obj[name] is not True:
+        raise MessageError(name, f"expected true, got {_json_type(obj[name])}", key=key)
+    return EStop(
+        engage=name == "engage",
+        reason=_optional_text(obj, "reason", key, MAX_REASON_CHARS),
+        source=_optional_text(obj, "source", key, MAX_SOURCE_CHARS),
+    )
+
+
+def encode_estop(estop: EStop) -> bytes:
+    """Serialise an e-stop message as JSON."""
+    obj: dict[str, Any] = {"schema": SCHEMA_VERSION, "engage" if estop.engage else "release": True}
+    if estop.reason is not None:
+        obj["reason"] = estop.reason
+    if estop.source is not None:
+        obj["source"] = estop.source
     return _dumps(obj)
 
 
@@ -366,9 +472,12 @@ def encode_status(status: Status) -> bytes:
 
 
 def decode_status(payload: bytes, key: str = "status") -> dict[str, Any]:
-    """Parse a status as a JSON object (for clients: `taskctl status`, tests)."""
-    names = ("schema", *(f.name for f in fields(Status)))
-    obj = _load_object(payload, key, names)
+    """Parse a status as a JSON object (for clients: `taskctl status`, tests).
+
+    Fields this version does not know are kept, not rejected: status grows within a schema
+    version (docs/protocol.md, Versioning) and clients must ignore what they do not know.
+    """
+    obj = _load_object(payload, key, None)
     for name in ("robot", "state", "seq"):
         if name not in obj:
             raise MessageError(name, "missing", key=key)

@@ -6,7 +6,10 @@ position-controlled hardware and is not used here), then publishes its joint sta
 `taskctl/<robot>/state`. It declares the liveliness token `taskctl/<robot>/alive/robot`.
 
 Watchdog: when no valid command has arrived for `watchdog_s` (default 0.1 s), the joints stop
-(qdot = 0) until commands come back. SIGINT/SIGTERM: stop, close the session, exit 0.
+(qdot = 0) until commands come back. E-stop: it also subscribes to `taskctl/<robot>/estop`
+(taskctl.service.EStopLatch, the same rules as the controller's): while the e-stop is engaged
+it ignores commands and keeps its joints still, whatever the controller sends, until a release.
+SIGINT/SIGTERM: stop, close the session, exit 0.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from taskctl.errors import ConfigError, MessageError
 from taskctl.link import Link, LinkSettings, Role, robot_keys
 from taskctl.messages import Command, FloatArray, JointState, decode_command, encode_joint_state
 from taskctl.model import load_robot
-from taskctl.service import EXIT_OK, ProblemLog, Ticker, run_with_signals
+from taskctl.service import EXIT_OK, EStopLatch, ProblemLog, Ticker, estop_key, run_with_signals
 
 logger = logging.getLogger(__name__)
 
@@ -95,9 +98,11 @@ def run_robot(config: RobotProcessConfig, stop: threading.Event) -> int:
     sim = SimulatedRobot(robot)
     zeros: FloatArray = np.zeros(robot.nq)
     inbox = CommandInbox(keys.command, robot.nq)
+    estop = EStopLatch(estop_key(robot.name), ProblemLog())
     role: Role = "listen" if config.link.listen else "connect"
     with Link.open(config.link, role, wait_s=math.inf, stop=stop) as link:
         state_pub = link.publisher(keys.state)
+        link.subscribe(estop.key, estop.on_payload)
         link.subscribe(keys.command, inbox.on_payload)
         link.declare_token(keys.alive_robot)
         where = ", ".join(link.listen or config.link.connect) or "the Zenoh config's endpoints"
@@ -117,7 +122,10 @@ def run_robot(config: RobotProcessConfig, stop: threading.Event) -> int:
             last = now
             command, received_at = inbox.latest()
             fresh = command is not None and now - received_at <= config.watchdog_s
-            if fresh and command is not None:
+            engaged, _, _ = estop.latest()
+            if engaged:
+                qdot = zeros
+            elif fresh and command is not None:
                 qdot = command.qdot
                 if stopped_by_watchdog:
                     logger.info("commands arrive: moving")

@@ -1,4 +1,17 @@
-"""`taskctl run`: the controller and a simulated robot in one process, until converged."""
+"""`taskctl run`: drive one robot to one goal, until converged or out of time.
+
+Modes (`--mode`, default: the robot file's mode):
+
+- `run`: the controller and a simulated robot in one process (simulated time, no viewer);
+- `sim`: the same, shown in a viewer: the Rerun viewer is spawned when there is a display;
+- `real`: the controller in this process, the robot over Zenoh: it reads joint states on
+  `taskctl/<robot>/state` and publishes commands on `taskctl/<robot>/command` (docs/protocol.md)
+  at 1/dt Hz of wall time, like one robot of `taskctl serve`;
+- `all`: `real`, shown in a viewer like `sim`.
+
+`--record FILE.rrd`, `--spawn` and `--connect rerun+http://...` record the session in every
+mode; `--connect tcp/...` names the Zenoh endpoint in `real` and `all`.
+"""
 
 from __future__ import annotations
 
@@ -6,16 +19,20 @@ import argparse
 import json
 import math
 import sys
+import threading
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from taskctl.controller import Controller, TickResult
-from taskctl.errors import TaskctlError
-from taskctl.messages import Goal
-from taskctl.model import load_robot
+from taskctl.errors import LinkError, TaskctlError
+from taskctl.messages import Goal, encode_goal
+from taskctl.model import RobotModel, load_robot
 from taskctl.rotations import rpy_to_quat_xyzw
 from taskctl.sim import SimulatedRobot
 
@@ -29,6 +46,15 @@ DEFAULT_DURATION = 30.0
 
 QUAT_NORM_TOLERANCE = 0.1
 """A --quat whose norm is within 1 ± this is normalised; farther from 1 it is rejected."""
+
+DEFAULT_WAIT = 10.0
+"""Default `--wait` [s]: how long `real`/`all` wait for the robot's first joint state."""
+
+VIEWER_SCHEMES = ("rerun://", "rerun+http://", "rerun+https://")
+"""A `--connect` value with one of these prefixes is a Rerun viewer; anything else is Zenoh."""
+
+EXIT_NO_ROBOT = 3
+"""`real`/`all`: no Zenoh session, no joint state within --wait, or another controller."""
 
 OnTick = Callable[[float, FloatArray, TickResult], None]
 
@@ -153,34 +179,77 @@ def _positive(name: str, value: float) -> float:
     return value
 
 
+def split_connect(values: Sequence[str] | None) -> tuple[list[str], list[str]]:
+    """Split `--connect` values into (Zenoh endpoints, Rerun viewer URLs) by their scheme."""
+    zenoh_endpoints: list[str] = []
+    viewers: list[str] = []
+    for value in values or ():
+        (viewers if value.startswith(VIEWER_SCHEMES) else zenoh_endpoints).append(value)
+    return zenoh_endpoints, viewers
+
+
+def open_recorder(
+    robot: RobotModel, args: argparse.Namespace, mode: str, viewers: Sequence[str]
+) -> Any:
+    """A taskctl.recording.Recorder for --record/--spawn/--connect URL (and sim/all), or None.
+
+    Modes `sim` and `all` show the session: with no recording flag they spawn the viewer when
+    there is a display, and say how to keep the session otherwise.
+    """
+    from taskctl.view import has_display
+
+    if len(viewers) > 1:
+        raise RunArgumentError(
+            f"--connect: one Rerun viewer URL at most, got {', '.join(viewers)}"
+        )
+    record = None if args.record is None else Path(args.record)
+    spawn = bool(args.spawn)
+    if mode in ("sim", "all") and record is None and not spawn and not viewers:
+        if has_display():
+            spawn = True
+        else:
+            print(
+                f"taskctl: note: mode {mode!r} shows the session in a viewer, but there is no "
+                "display; give --record FILE.rrd or --connect rerun+http://HOST:PORT/proxy "
+                "to keep it",
+                file=sys.stderr,
+            )
+            return None
+    if record is None and not spawn and not viewers:
+        return None
+    from taskctl.recording import Recorder
+
+    try:
+        return Recorder(
+            robot,
+            path=record,
+            spawn=spawn,
+            connect=viewers[0] if viewers else None,
+            recording_name=f"{robot.name} run",
+        )
+    except TaskctlError:
+        raise
+    except Exception as exc:  # the viewer could not be spawned, a bad URL
+        raise RunArgumentError(f"cannot open the recording: {exc}") from exc
+
+
 def run_command(args: argparse.Namespace) -> int:
-    """Body of `taskctl run`; returns the exit code (0 converged, 1 not, 2 bad input)."""
-    from taskctl.cli import EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_OK
+    """Body of `taskctl run`; returns the exit code (0 converged, 1 not, 2 bad input, 3 link)."""
+    from taskctl.cli import EXIT_NOT_CONVERGED, EXIT_OK
 
     dt = _positive("--dt", args.dt)
     duration = _positive("--duration", args.duration)
+    wait = _positive("--wait", args.wait)
     goal = goal_from_args(args)
     robot, rf = load_robot(args.robot_file)
     mode = args.mode or rf.mode
-    source = "--mode" if args.mode else args.robot_file
-    if mode in ("real", "all"):
-        if args.mode:
-            print(
-                f"taskctl: error: mode {mode!r} needs the Zenoh link (and the Rerun recorder "
-                "for 'all'), which is not available in `taskctl run` yet; use --mode run",
-                file=sys.stderr,
-            )
-            return EXIT_BAD_INPUT
-        print(
-            f"taskctl: note: mode {mode!r} (from {source}) is not available in `taskctl run` "
-            "yet; running in-process ('run')",
-            file=sys.stderr,
-        )
-    elif mode == "sim":
-        print(
-            f"taskctl: note: mode 'sim' (from {source}) needs the Rerun recorder, not "
-            "available yet; running in-process without a recording ('run')",
-            file=sys.stderr,
+    endpoints, viewers = split_connect(args.connect)
+    over_zenoh = mode in ("real", "all")
+    if not over_zenoh and (endpoints or args.zenoh_config is not None):
+        flag = f"--connect {endpoints[0]}" if endpoints else "--zenoh-config"
+        raise RunArgumentError(
+            f"{flag}: Zenoh settings apply to modes 'real' and 'all', not {mode!r} "
+            "(a Rerun viewer URL starts with rerun+http://)"
         )
     options: dict[str, object] = {}
     if args.qp_solver is not None:
@@ -192,14 +261,47 @@ def run_command(args: argparse.Namespace) -> int:
             "is ignored",
             file=sys.stderr,
         )
-    sim = SimulatedRobot(robot)
-    result = run_loop(controller, sim, goal, dt, duration)
+    recorder = open_recorder(robot, args, mode, viewers)
+    try:
+        if over_zenoh:
+            from taskctl.link import LinkSettings
+
+            settings = LinkSettings(
+                connect=tuple(endpoints),
+                config_file=None if args.zenoh_config is None else Path(args.zenoh_config),
+            )
+            outcome = run_over_zenoh(
+                controller, Path(args.robot_file), goal, dt, duration, wait, settings, recorder
+            )
+            if isinstance(outcome, str):
+                print(f"taskctl: error: {outcome}", file=sys.stderr)
+                return EXIT_NO_ROBOT
+            result = outcome
+        else:
+            on_tick: OnTick | None = None
+            if recorder is not None:
+                recorder.log_goal(0.0, goal)
+                on_tick = recorder.log_tick
+            result = run_loop(controller, SimulatedRobot(robot), goal, dt, duration, on_tick)
+            if recorder is not None:
+                verdict = "converged" if result.converged else "not converged"
+                recorder.log_event(result.time, "INFO", f"session ends: {verdict}")
+    finally:
+        if recorder is not None:
+            recorder.close()
+    _print_result(args, robot.name, controller.solver_name, result, wall_clock=over_zenoh)
+    return EXIT_OK if result.converged else EXIT_NOT_CONVERGED
+
+
+def _print_result(
+    args: argparse.Namespace, robot_name: str, solver: str, result: RunResult, *, wall_clock: bool
+) -> None:
     if args.json:
         print(
             json.dumps(
                 {
-                    "robot": robot.name,
-                    "solver": controller.solver_name,
+                    "robot": robot_name,
+                    "solver": solver,
                     "converged": result.converged,
                     "steps": result.steps,
                     "time": result.time,
@@ -211,16 +313,118 @@ def run_command(args: argparse.Namespace) -> int:
                 }
             )
         )
-    else:
-        orient = (
-            "n/a" if result.orientation_error is None else f"{result.orientation_error:.3g} rad"
-        )
-        state = "converged" if result.converged else "NOT converged"
-        print(
-            f"{robot.name}: {state} after {result.steps} steps ({result.time:.3f} s simulated, "
-            f"{controller.solver_name}); position error {result.position_error:.3g} m, "
-            f"orientation error {orient}; within limits: {result.within_limits}; "
-            f"median solve {result.solve_time_us:.1f} us"
-        )
-        print("q = " + " ".join(f"{x:.6f}" for x in result.q))
-    return EXIT_OK if result.converged else EXIT_NOT_CONVERGED
+        return
+    orient = "n/a" if result.orientation_error is None else f"{result.orientation_error:.3g} rad"
+    state = "converged" if result.converged else "NOT converged"
+    clock = "wall clock" if wall_clock else "simulated"
+    print(
+        f"{robot_name}: {state} after {result.steps} steps ({result.time:.3f} s {clock}, "
+        f"{solver}); position error {result.position_error:.3g} m, "
+        f"orientation error {orient}; within limits: {result.within_limits}; "
+        f"median solve {result.solve_time_us:.1f} us"
+    )
+    print("q = " + " ".join(f"{x:.6f}" for x in result.q))
+
+
+def run_over_zenoh(
+    controller: Controller,
+    robot_file: Path,
+    goal: Goal,
+    dt: float,
+    duration: float,
+    wait: float,
+    settings: Any,
+    recorder: Any = None,
+) -> RunResult | str:
+    """Drive the robot over Zenoh to `goal`; return the result, or why it could not start.
+
+    The controller is one robot of `taskctl serve` (taskctl.service.RobotService, ticking at
+    1/dt Hz): it declares `taskctl/<robot>/alive/controller`, answers `info`, publishes
+    commands and status. It refuses to start when another controller answers `info` for this
+    robot. `duration` [s of wall time] counts from the first joint state; `wait` bounds the
+    wait for it. At the end (converged, out of time, or SIGINT/SIGTERM) a zero-velocity command
+    and a "stopped" status are published.
+    """
+    from taskctl.config import ServeConfig
+    from taskctl.link import Link, robot_keys
+    from taskctl.service import RobotService, capture_signals
+
+    robot = controller.robot
+    keys = robot_keys(robot.name)
+    rate_hz = 1.0 / dt
+    config = ServeConfig(robots=(robot_file,), rate_hz=rate_hz, solver=controller.solver_name)
+    stop = threading.Event()
+    with capture_signals(stop, "taskctl run"):
+        try:
+            link = Link.open(settings, "connect", wait_s=wait, stop=stop)
+        except LinkError as exc:
+            return str(exc)
+        with link:
+            if link.get(keys.info, timeout_s=min(wait, 2.0)):
+                return (
+                    f"another controller serves {robot.name!r} (it answers {keys.info}); stop "
+                    "it before `taskctl run --mode real`"
+                )
+            tasks_info = [
+                {"name": t.name, "gain": t.gain, "weight": t.weight} for t in controller.tasks
+            ]
+            service = RobotService(link, robot, controller, config, tasks_info, recorder)
+            service.goals.on_payload(encode_goal(goal))
+            return _drive(service, rate_hz, duration, wait, stop, keys.state)
+
+
+def _drive(
+    service: Any, rate_hz: float, duration: float, wait: float, stop: threading.Event, key: str
+) -> RunResult | str:
+    """Wait for the first joint state, then tick `service` until converged or `duration`."""
+    from taskctl.service import Ticker
+
+    robot = service.robot
+    deadline = time.perf_counter() + wait
+    while service.states.latest()[0] is None:
+        if stop.is_set():
+            return f"interrupted while waiting for a joint state on {key}"
+        if time.perf_counter() > deadline:
+            return f"no joint state on {key} within {wait:g} s (is the robot running?)"
+        stop.wait(0.01)
+    solve_times: list[float] = []
+    within = True
+    steps = 0
+    result: TickResult | None = None
+    converged = False
+    ticker = Ticker(rate_hz)
+    now = started = time.perf_counter()
+    try:
+        while not stop.is_set():
+            service.tick(now)
+            service.maybe_status(now)
+            report = service.report
+            if report.result is not None and report.state in ("tracking", "converged"):
+                result = report.result
+                q = service.last_q
+                steps += 1
+                solve_times.append(result.solve_time_us)
+                within = within and bool(np.all(q >= robot.lower) and np.all(q <= robot.upper))
+                if report.state == "converged":
+                    converged = True
+                    break
+            if now - started >= duration:
+                break
+            now = ticker.wait()
+        verdict = "converged" if converged else "not converged"
+        service.event(time.perf_counter(), "INFO", f"session ends: {verdict}")
+    finally:
+        service.shutdown()
+    if result is None or service.last_q is None:
+        return f"stopped before a joint state on {key} could be used"
+    return RunResult(
+        converged=converged,
+        steps=steps,
+        position_error=result.position_error,
+        orientation_error=result.orientation_error,
+        q=np.array(service.last_q),
+        within_limits=within,
+        solve_time_us=float(np.median(solve_times)),
+        time=now - started,
+        last=result,
+    )

@@ -4,7 +4,15 @@ Each robot ticks at `rate_hz` on the latest joint state (absolute-deadline sched
 time.perf_counter, so the rate does not drift), publishes a command every tick and a status at
 `status_rate_hz`. Subscriber callbacks decode and keep only the latest value: a flood of
 messages costs CPU time on Zenoh's threads, never memory. A bad goal is logged once per key and
-field, counted and reported in status; the last valid goal stays in force.
+field, counted and reported in status; the last valid goal stays in force. So is a goal outside
+the robot's safety envelope (taskctl.envelope: workspace, maximum goal step), and goals over the
+per-source rate (a token bucket per goal `source`, plus one for all sources) are dropped and
+counted.
+
+E-stop: any put on `taskctl/<robot>/estop` other than a valid release ({"release": true})
+latches a hold: zero-velocity commands at the measured q, status state "estop", until a put of
+{"release": true}. A malformed put engages it too (fail-safe). A release clears the goal in
+force: the robot stays still until a new goal arrives (no motion restarts by itself).
 
 Holding (zero velocity): with no state received yet nothing is commanded (the robot's watchdog
 keeps it still); with a state older than `state_timeout_s`, or when a solver fails, the command
@@ -16,6 +24,7 @@ and the process exits 0. A second SIGINT forces exit (status 130).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import logging
 import math
@@ -35,8 +44,9 @@ import numpy as np
 
 from taskctl.config import ServeConfig
 from taskctl.controller import Controller, TickResult
-from taskctl.errors import LinkError, MessageError
-from taskctl.link import Link, Publisher, RobotKeys, robot_keys
+from taskctl.envelope import Envelope, GoalRateLimiter
+from taskctl.errors import ConfigError, LinkError, MessageError
+from taskctl.link import KEY_PREFIX, Link, Publisher, RobotKeys, robot_keys
 from taskctl.messages import (
     SCHEMA_VERSION,
     Command,
@@ -45,6 +55,7 @@ from taskctl.messages import (
     JointState,
     Status,
     StatusState,
+    decode_estop,
     decode_goal,
     decode_joint_state,
     encode_command,
@@ -61,6 +72,11 @@ RECENT_PROBLEM_S = 2.0
 """A rejected goal stays in status `error` this long [s]."""
 MAX_LOGGED_PROBLEMS = 256
 """Distinct (key, field) pairs logged; later new pairs are counted but not logged."""
+
+
+def estop_key(robot: str) -> str:
+    """The e-stop key of `robot`: `taskctl/<robot>/estop` (see EStopLatch)."""
+    return f"{KEY_PREFIX}/{robot_keys(robot).robot}/estop"
 
 
 # --- signals -----------------------------------------------------------------------------------
@@ -130,19 +146,43 @@ class ProblemLog:
 
 
 class GoalInbox:
-    """The latest valid goal on one key, plus counts; written on Zenoh threads."""
+    """The latest valid goal on one key, plus counts; written on Zenoh threads.
 
-    def __init__(self, key: str, problems: ProblemLog) -> None:
+    A decoded goal passes the rate limiter (when given), then the envelope, then replaces the
+    goal in force. The envelope's goal step is measured from the last accepted goal, also
+    after `clear()`.
+    """
+
+    def __init__(
+        self,
+        key: str,
+        problems: ProblemLog,
+        envelope: Envelope | None = None,
+        limiter: GoalRateLimiter | None = None,
+    ) -> None:
         self.key = key
         self._problems = problems
+        self._envelope = envelope if envelope is not None and envelope.checks_goals else None
+        self._limiter = limiter
         self._lock = threading.Lock()
         self.goal: Goal | None = None
+        self._reference: Goal | None = None
         self.accepted = 0
         self.rejected = 0
+        self.envelope_rejected = 0
+        self.rate_limited = 0
         self.normalised = 0
         self.last_rejection: str | None = None
         self.last_rejection_at = -math.inf
         self.last_note: str | None = None
+
+    def _reject(self, text: str, field_name: str, *, envelope: bool = False) -> None:
+        with self._lock:
+            self.rejected += 1
+            self.envelope_rejected += envelope
+            self.last_rejection = text
+            self.last_rejection_at = time.perf_counter()
+        self._problems.report(self.key, field_name, text)
 
     def on_payload(self, payload: bytes) -> None:
         """Decode one goal; keep it if valid, else count and report the reason."""
@@ -150,19 +190,34 @@ class GoalInbox:
         try:
             goal = decode_goal(payload, self.key, notes)
         except MessageError as exc:
-            text = f"goal rejected: {exc}"
-            with self._lock:
-                self.rejected += 1
-                self.last_rejection = text
-                self.last_rejection_at = time.perf_counter()
-            self._problems.report(self.key, exc.field, text)
+            self._reject(f"goal rejected: {exc}", exc.field)
             return
+        if self._limiter is not None:
+            with self._lock:
+                allowed = self._limiter.allow(goal.source, time.perf_counter())
+                self.rate_limited += not allowed
+            if not allowed:
+                source = goal.source or "anonymous"
+                self._problems.report(
+                    self.key,
+                    f"<rate>/{source}",
+                    f"goals on {self.key!r} from source {source!r} over the rate limit: dropped",
+                )
+                return
         with self._lock:
-            self.goal = goal
-            self.accepted += 1
-            if notes:
-                self.normalised += 1
-                self.last_note = notes[0]
+            envelope = self._envelope
+            reason = None if envelope is None else envelope.check_goal(goal, self._reference)
+            if reason is None:
+                self.goal = goal
+                self._reference = goal
+                self.accepted += 1
+                if notes:
+                    self.normalised += 1
+                    self.last_note = notes[0]
+        if reason is not None:
+            text = f"goal rejected: on {self.key!r}: outside the safety envelope: {reason}"
+            self._reject(text, "<envelope>", envelope=True)
+            return
         if notes:
             self._problems.report(self.key, "quat_xyzw/normalised", notes[0], logging.INFO)
 
@@ -170,6 +225,60 @@ class GoalInbox:
         """The goal in force (None before the first valid one)."""
         with self._lock:
             return self.goal
+
+    def clear(self) -> None:
+        """Drop the goal in force (after an e-stop release): idle until a new goal."""
+        with self._lock:
+            self.goal = None
+
+
+class EStopLatch:
+    """The e-stop of one robot, written on Zenoh threads: engaged until a valid release.
+
+    Payloads (messages.decode_estop): {"engage": true} engages, {"release": true} releases,
+    both with optional "reason" and "source". Anything else (bad JSON, unknown fields,
+    {"engage": false}) engages it too: a garbled stop request still stops.
+    """
+
+    def __init__(self, key: str, problems: ProblemLog) -> None:
+        self.key = key
+        self._problems = problems
+        self._lock = threading.Lock()
+        self.engaged = False
+        self.reason: str | None = None
+        self.releases = 0
+
+    def on_payload(self, payload: bytes) -> None:
+        """Engage or release on one message."""
+        try:
+            message = decode_estop(payload, self.key)
+        except MessageError as exc:
+            self._problems.report(self.key, exc.field, f"bad e-stop message engages it: {exc}")
+            self._engage(f"engaged by a malformed message ({exc.detail})")
+            return
+        who = f" by {message.source!r}" if message.source else ""
+        why = f": {message.reason}" if message.reason else ""
+        if message.engage:
+            self._engage(f"engaged{who}{why}")
+        else:
+            with self._lock:
+                was, self.engaged, self.reason = self.engaged, False, None
+                self.releases += was
+            if was:
+                logger.warning("e-stop on %s released%s%s", self.key, who, why)
+
+    def _engage(self, reason: str) -> None:
+        with self._lock:
+            was, self.engaged = self.engaged, True
+            if not was:
+                self.reason = reason
+        if not was:
+            logger.warning("e-stop on %s %s", self.key, reason)
+
+    def latest(self) -> tuple[bool, str | None, int]:
+        """(engaged, reason, releases so far)."""
+        with self._lock:
+            return self.engaged, self.reason, self.releases
 
 
 class StateInbox:
@@ -235,12 +344,27 @@ class RobotService:
         self.dt = 1.0 / config.rate_hz
         self.recorder = recorder
         self.problems = ProblemLog()
-        self.goals = GoalInbox(self.keys.goal, self.problems)
+        self.envelope = config.envelope_for(robot.name)
+        limiter = None
+        if config.goal_rate_hz > 0.0:
+            limiter = GoalRateLimiter(
+                config.goal_rate_hz,
+                config.goal_burst,
+                config.goal_total_rate_hz,
+                time.perf_counter(),
+            )
+        self.goals = GoalInbox(self.keys.goal, self.problems, self.envelope, limiter)
+        self.estop_key = estop_key(robot.name)
+        self.estop = EStopLatch(self.estop_key, self.problems)
+        self._releases_seen = 0
         self.states = StateInbox(self.keys.state, robot.nq, self.problems)
         self.link = link
         self.command_pub: Publisher = link.publisher(self.keys.command)
         self.status_pub: Publisher = link.publisher(self.keys.status)
         self.tick_count = 0
+        self.commands_sent = 0
+        self.ticks_without_command = 0
+        self.overruns = 0
         self.status_seq = 0
         self.report = _Report()
         self.robot_alive: bool | None = None
@@ -266,8 +390,14 @@ class RobotService:
                 "tasks": tasks_info,
                 "solver": config.solver,
                 "rate_hz": config.rate_hz,
+                "envelope": _envelope_info(self.envelope),
+                "goal_rate_hz": config.goal_rate_hz,
+                "goal_burst": config.goal_burst,
+                "goal_total_rate_hz": config.goal_total_rate_hz,
+                "estop_key": self.estop_key,
             }
         ).encode()
+        link.subscribe(self.estop_key, self.estop.on_payload)
         link.subscribe(self.keys.goal, self.goals.on_payload)
         link.subscribe(self.keys.state, self.states.on_payload)
         link.watch_liveliness(self.keys.alive_robot, self._on_robot_liveliness)
@@ -288,15 +418,28 @@ class RobotService:
         if state != self._last_state and not moving:
             reason = self.report.hold_reason
             text = state if reason is None else f"{state}: {reason}"
-            self.event(now, "WARN" if state == "holding" else "INFO", text)
+            self.event(now, "WARN" if state in ("holding", "estop") else "INFO", text)
         self._last_state = state
 
     def _tick(self, now: float) -> None:
         state, received_at = self.states.latest()
+        engaged, estop_reason, releases = self.estop.latest()
+        if releases != self._releases_seen:  # released since the last tick: no goal in force
+            self._releases_seen = releases
+            if not engaged:
+                self.goals.clear()
         if state is None:
-            self.report = _Report("holding", "no state received yet")
+            self.ticks_without_command += 1
+            if engaged:
+                self.report = _Report("estop", f"e-stop {estop_reason}; holding")
+            else:
+                self.report = _Report("holding", "no state received yet")
             return
         self.last_q = state.q
+        if engaged:
+            self.report = _Report("estop", f"e-stop {estop_reason}; holding")
+            self._publish_hold(state.q)
+            return
         age = now - received_at
         if age > self.config.state_timeout_s:
             reason = (
@@ -325,6 +468,7 @@ class RobotService:
             q=result.q_next, qdot=result.qdot, stamp=time.time(), seq=self.tick_count
         )
         self.command_pub.put(encode_command(command))
+        self.commands_sent += 1
         if self.recorder is not None:
             self._record(now, state, goal, result)
 
@@ -354,6 +498,9 @@ class RobotService:
                 self.recorder = None
 
     def _publish_hold(self, q: FloatArray, *, reliable: bool = False) -> None:
+        """Command q̇ = 0 at q; the controller's next tick accelerates from rest."""
+        self.controller.reset_motion()
+        self.commands_sent += 1
         command = Command(
             q=q, qdot=np.zeros(self.robot.nq), stamp=time.time(), seq=self.tick_count
         )
@@ -387,6 +534,8 @@ class RobotService:
             accepted, rejected, normalised = goals.accepted, goals.rejected, goals.normalised
             last_rejection, rejected_at = goals.last_rejection, goals.last_rejection_at
             note, goal = goals.last_note, goals.goal
+            envelope_rejected, rate_limited = goals.envelope_rejected, goals.rate_limited
+        engaged, estop_reason, _ = self.estop.latest()
         if error is None and last_rejection is not None and now - rejected_at < RECENT_PROBLEM_S:
             error = last_rejection
         _, received_at = self.states.latest()
@@ -421,19 +570,48 @@ class RobotService:
             state_age_s=None if math.isinf(received_at) else now - received_at,
             rejected_states=self.states.rejected,
             robot_alive=self.robot_alive,
+            envelope_rejected_goals=envelope_rejected,
+            rate_limited_goals=rate_limited,
+            estop=engaged,
+            estop_reason=estop_reason,
+            commands_sent=self.commands_sent,
+            ticks_without_command=self.ticks_without_command,
+            overruns=self.overruns,
         )
         self.status_pub.put(encode_status(status))
 
     def shutdown(self) -> None:
-        """Publish a zero-velocity command (reliably) and a final "stopped" status."""
+        """Publish a zero-velocity command (reliably) and a final "stopped" status.
+
+        The final command is a tick of its own (seq = the last tick's + 1), so that seq stays
+        strictly increasing and tick == commands_sent + ticks_without_command.
+        """
+        self.tick_count += 1
         if self.last_q is not None:
             self._publish_hold(self.last_q, reliable=True)
+        else:
+            self.ticks_without_command += 1
         self.report = _Report("stopped", "shutting down", self.report.result)
         self.publish_status(time.perf_counter(), "stopped")
 
 
 def _finite(value: float) -> float | None:
     return value if math.isfinite(value) else None
+
+
+def _envelope_info(envelope: Envelope) -> dict[str, Any]:
+    """The envelope as JSON for the info queryable (None: that check is off)."""
+    acc = envelope.max_joint_acceleration
+    return {
+        "workspace_box": None
+        if envelope.box is None
+        else {"lower": list(envelope.box.lower), "upper": list(envelope.box.upper)},
+        "workspace_sphere": None
+        if envelope.sphere is None
+        else {"center": list(envelope.sphere.center), "radius": envelope.sphere.radius},
+        "max_goal_step_m": envelope.max_goal_step,
+        "max_joint_acceleration": list(acc) if isinstance(acc, tuple) else acc,
+    }
 
 
 # --- the daemon --------------------------------------------------------------------------------
@@ -461,16 +639,24 @@ def recording_paths(config: ServeConfig, names: list[str]) -> dict[str, Path]:
 def _open_recorders(config: ServeConfig, robots: list[RobotModel]) -> dict[str, Any]:
     """A taskctl.recording.Recorder per robot when recording is asked for."""
     paths = recording_paths(config, [r.name for r in robots])
-    if not paths:
+    viewer = config.viewer_spawn or config.viewer_connect is not None
+    if not paths and not viewer:
         return {}
     from taskctl.recording import Recorder
 
     recorders: dict[str, Any] = {}
     try:
         for robot in robots:
-            path = paths[robot.name]
-            path.parent.mkdir(parents=True, exist_ok=True)
-            recorders[robot.name] = Recorder(robot, path=path)
+            path = paths.get(robot.name)
+            if path is not None:
+                path.parent.mkdir(parents=True, exist_ok=True)
+            recorders[robot.name] = Recorder(
+                robot,
+                path=path,
+                spawn=config.viewer_spawn,
+                connect=config.viewer_connect,
+                recording_name=f"serve {robot.name}",
+            )
     except BaseException:
         for recorder in recorders.values():
             recorder.close()
@@ -487,16 +673,33 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
     loaded = []
     for path in config.robots:
         robot, rf = load_robot(path)
+        acceleration = config.envelope_for(robot.name).max_joint_acceleration
+        if isinstance(acceleration, tuple) and len(acceleration) != robot.nq:
+            raise ConfigError(
+                f"{config.source}: envelope of {robot.name}: max_joint_acceleration has "
+                f"{len(acceleration)} values; expected one number or {robot.nq} (one per joint)"
+            )
         controller = Controller.from_robot_file(
-            rf, robot, solver=config.solver, dt=1 / config.rate_hz
+            rf,
+            robot,
+            solver=config.solver,
+            dt=1 / config.rate_hz,
+            max_joint_acceleration=acceleration,
+            ik_in_background=True,  # a stalled goal's search never delays a tick
         )
         tasks_info = [{"name": t.name, "gain": t.gain, "weight": t.weight} for t in rf.tasks]
         loaded.append((robot, controller, tasks_info))
     names = [robot.name for robot, _, _ in loaded]
-    if len(set(names)) != len(names):
-        from taskctl.errors import ConfigError
+    from taskctl.config import ALL_ROBOTS
 
+    if len(set(names)) != len(names):
         raise ConfigError(f"{config.source}: two robot files name the same robot: {names}")
+    unknown = [n for n in config.envelopes if n != ALL_ROBOTS and n not in names]
+    if unknown:
+        raise ConfigError(
+            f"{config.source}: envelope.{unknown[0]} names no robot served; robots: "
+            f"{', '.join(names)}"
+        )
     for name in names:
         robot_keys(name)
     recorders = _open_recorders(config, [robot for robot, _, _ in loaded])
@@ -518,6 +721,8 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
             for service in services:
                 service.shutdown()
     finally:
+        for _, controller, _ in loaded:
+            controller.close()
         for name, recorder in recorders.items():
             recorder.close()
             logger.info("recording of %s closed: %s", name, recorder.path)
@@ -529,6 +734,7 @@ def _loop(services: list[RobotService], rate_hz: float, stop: threading.Event) -
     now = time.perf_counter()
     while not stop.is_set():
         for service in services:
+            service.overruns = ticker.overruns
             service.tick(now)
             service.maybe_status(now)
         now = ticker.wait()
@@ -537,7 +743,11 @@ def _loop(services: list[RobotService], rate_hz: float, stop: threading.Event) -
 def serve_command(args: Any) -> int:
     """The `taskctl serve` handler: config from file and flags, signals, exit status."""
     from taskctl.config import load_serve_config
+    from taskctl.run import split_connect
 
+    endpoints, viewers = split_connect(args.connect)
+    if len(viewers) > 1:
+        raise ConfigError(f"--connect: one viewer URL at most, got {', '.join(viewers)}")
     config = load_serve_config(
         args.config,
         robots=args.robot_files,
@@ -547,9 +757,13 @@ def serve_command(args: Any) -> int:
         status_rate_hz=args.status_rate,
         record=args.record,
         listen=args.listen,
-        connect=args.connect,
+        connect=endpoints or None,
         zenoh_config=args.zenoh_config,
     )
+    if args.spawn or viewers:
+        config = dataclasses.replace(
+            config, viewer_spawn=bool(args.spawn), viewer_connect=viewers[0] if viewers else None
+        )
     return run_with_signals(lambda stop: run_serve(config, stop), "taskctl serve")
 
 

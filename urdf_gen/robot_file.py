@@ -220,13 +220,21 @@ def check_initial(path: Path, line: int, joint: JointSpec, index: int) -> None:
         )
 
 
+def physical_lines(text: str) -> list[str]:
+    """The lines an editor shows: split at LF, CRLF or CR only (not at form feeds etc.)."""
+    lines = re.split(r"\r\n|\r|\n", text)
+    if lines and lines[-1] == "":
+        lines.pop()
+    return lines
+
+
 class _Lines:
     """The significant lines of a .dh file: tokens with their physical line numbers."""
 
     def __init__(self, path: Path, text: str) -> None:
         self.path = path
         self.items: list[tuple[int, list[str]]] = []
-        physical = text.splitlines()
+        physical = physical_lines(text)
         for number, raw in enumerate(physical, start=1):
             tokens = raw.split("#", 1)[0].split()
             if tokens:

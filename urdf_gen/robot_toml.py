@@ -33,6 +33,7 @@ from urdf_gen.robot_file import (
     check_mode,
     check_name,
     check_task,
+    physical_lines,
 )
 
 _ROBOT_KEYS = (
@@ -72,7 +73,7 @@ class _KeyLines:
         self.headers: dict[tuple[str, int], int] = {}
         counts: dict[str, int] = {}
         section: tuple[str, int] = ("", 0)
-        for number, raw in enumerate(text.splitlines(), start=1):
+        for number, raw in enumerate(physical_lines(text), start=1):
             if m := self._ARRAY.match(raw):
                 name = m.group(1)
                 section = (name, counts.get(name, 0))
@@ -178,6 +179,12 @@ class _Ctx:
         return tuple(float(v) for v in value)
 
 
+def _first_long_number_line(text: str) -> int:
+    """Line (1-based) of the first run of 1000+ digits, else the last line."""
+    m = re.search(r"\d{1000,}", text)
+    return text.count("\n", 0, m.start()) + 1 if m else text.count("\n") + 1
+
+
 def parse_toml(path: Path, text: str) -> RobotFile:
     """Parse the TOML robot format (docs/robot-files.md) from `text` read from `path`."""
     try:
@@ -191,6 +198,9 @@ def parse_toml(path: Path, text: str) -> RobotFile:
         detail = _TOML_POSITION.sub("", message)
         detail = detail[:1].lower() + detail[1:]
         raise RobotFileError(path, line, f"invalid toml: {detail}") from exc
+    except ValueError as exc:  # e.g. an integer beyond Python's digit limit
+        line = _first_long_number_line(text)
+        raise RobotFileError(path, line, f"invalid toml: {exc}") from exc
     ctx = _Ctx(path, text)
     for key in data:
         if key not in ("robot", "joints", "tasks"):

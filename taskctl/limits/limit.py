@@ -1,9 +1,9 @@
-"""Limit and Constraint: inequalities on q̇ derived from the robot's limits (pink's Limit)."""
+"""Limit, Constraint, Rows: inequalities on q̇ derived from the robot's limits (pink's Limit)."""
 
 from __future__ import annotations
 
 import abc
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,12 +27,31 @@ class Bounds(NamedTuple):
     upper: FloatArray
 
 
+class Rows(NamedTuple):
+    """General linear inequalities lower <= C q̇ <= upper (±inf: no bound), C (p, nv)."""
+
+    C: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+
+
 class Limit(abc.ABC):
-    """A limit on q̇ at a configuration, as a box (every limit here is per joint)."""
+    """A limit on q̇ at a configuration: a box per joint, and optionally linear rows.
+
+    has_box: False for a limit that only gives rows (its box is skipped by intersect_bounds).
+    A limit with rows overrides `compute_rows`; the hqp and weighted solvers honour the rows
+    as constraints at every priority level, pinv by scaling q̇ (see taskctl.stack).
+    """
+
+    has_box: ClassVar[bool] = True
 
     @abc.abstractmethod
     def compute_bounds(self, configuration: Configuration, dt: float) -> Bounds:
         """Box on q̇ for a step of dt [s] from the configuration."""
+
+    def compute_rows(self, configuration: Configuration, dt: float) -> Rows | None:
+        """Linear inequality rows on q̇ (None: this limit has none)."""
+        return None
 
     def compute_constraint(self, configuration: Configuration, dt: float) -> Constraint:
         """The same box as G q̇ <= h with G = [I; −I], h = [upper; −lower]."""
@@ -51,16 +70,40 @@ def intersect_bounds(
     its position range is driven back at (at most) its velocity limit instead of yielding an
     empty, infeasible box.
     """
-    n = configuration.robot.nq
-    lower = np.full(n, -np.inf)
-    upper = np.full(n, np.inf)
+    lower: FloatArray | None = None
+    upper: FloatArray | None = None
     for limit in limits:
+        if not limit.has_box:
+            continue
         lo, up = limit.compute_bounds(configuration, dt)
+        if lower is None or upper is None:
+            lower = np.array(lo, dtype=float)
+            upper = np.array(up, dtype=float)
+            continue
         np.maximum(lower, lo, out=lower)
         np.minimum(upper, up, out=upper)
-        empty = lower > upper
-        if np.any(empty):
+        if (lower > upper).any():
+            empty = lower > upper
             # keep the newer limit's box on empty joints, clipped toward the older one
             lower[empty] = np.minimum(np.maximum(lo[empty], upper[empty]), up[empty])
             upper[empty] = lower[empty]
+    if lower is None or upper is None:
+        n = configuration.robot.nq
+        return Bounds(np.full(n, -np.inf), np.full(n, np.inf))
     return Bounds(lower, upper)
+
+
+def inequality_rows(
+    limits: list[Limit] | tuple[Limit, ...], configuration: Configuration, dt: float
+) -> Rows | None:
+    """Every limit's inequality rows stacked (None when no limit has any)."""
+    found = [r for r in (limit.compute_rows(configuration, dt) for limit in limits) if r]
+    if not found:
+        return None
+    if len(found) == 1:
+        return found[0]
+    return Rows(
+        np.concatenate([r.C for r in found]),
+        np.concatenate([r.lower for r in found]),
+        np.concatenate([r.upper for r in found]),
+    )

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
@@ -12,16 +14,32 @@ from taskctl.tasks.task import TargetNotSet, Task
 FloatArray = NDArray[np.float64]
 
 
+_last_quat: list[Any] = [b"", None]
+"""One-entry cache of quat_xyzw_to_matrix: (the quaternion's bytes, its read-only matrix)."""
+
+
 def quat_xyzw_to_matrix(quat_xyzw: FloatArray) -> FloatArray:
-    """Rotation matrix of a unit quaternion (x, y, z, w); normalises it first."""
-    x, y, z, w = np.asarray(quat_xyzw, dtype=float) / float(np.linalg.norm(quat_xyzw))
-    return np.array(
+    """Rotation matrix of a unit quaternion (x, y, z, w); normalises it first.
+
+    The controller converts the same goal every tick: the last result is cached by value and
+    returned read-only.
+    """
+    q = np.asarray(quat_xyzw, dtype=float)
+    key = q.tobytes()
+    if key == _last_quat[0]:
+        cached: FloatArray = _last_quat[1]
+        return cached
+    x, y, z, w = q / float(np.linalg.norm(q))
+    R = np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
             [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
             [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
         ]
     )
+    R.setflags(write=False)
+    _last_quat[0], _last_quat[1] = key, R
+    return R
 
 
 class AlignmentTask(Task):
@@ -78,7 +96,7 @@ class AlignmentTask(Task):
 
     def feed_forward(self) -> FloatArray | None:
         """The target's angular velocity [rad/s]."""
-        if self.target_velocity is None or not np.any(self.target_velocity):
+        if self.target_velocity is None or not self.target_velocity.any():
             return None
         return self.target_velocity
 

@@ -60,7 +60,7 @@ class PositionTask(Task):
 
     def feed_forward(self) -> FloatArray | None:
         """The target's linear velocity [m/s]."""
-        if self.target_velocity is None or not np.any(self.target_velocity):
+        if self.target_velocity is None or not self.target_velocity.any():
             return None
         return self.target_velocity
 

@@ -85,7 +85,7 @@ class Task(abc.ABC):
         if ff is not None:
             v = v + ff
         if self.max_velocity is not None:
-            norm = float(np.linalg.norm(v))
+            norm = math.sqrt(float(v @ v))
             if norm > self.max_velocity:
                 v = v * (self.max_velocity / norm)
         return v

@@ -17,11 +17,12 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 import zenoh
 from numpy.typing import NDArray
 
@@ -290,3 +291,27 @@ def rotation_angle(Ra: FloatArray, Rb: FloatArray) -> float:
     """Angle [rad] of the rotation from Ra to Rb."""
     c = (float(np.trace(Ra.T @ Rb)) - 1.0) / 2.0
     return math.acos(max(-1.0, min(1.0, c)))
+
+
+# --- fixtures (re-exported by conftest.py) ---------------------------------------------------
+
+
+@pytest.fixture
+def procs(tmp_path: Path) -> Iterator[Procs]:
+    """Start taskctl subprocesses; every one still running is stopped at teardown."""
+    p = Procs(tmp_path)
+    try:
+        yield p
+    finally:
+        p.stop_all()
+
+
+@pytest.fixture
+def clients() -> Iterator[list[PlainClient]]:
+    """Append PlainClients here; each is closed at teardown."""
+    opened: list[PlainClient] = []
+    try:
+        yield opened
+    finally:
+        for c in opened:
+            c.close()

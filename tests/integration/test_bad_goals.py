@@ -2,7 +2,8 @@
 
 One serve + robot pair for the module. After each bad goal: the reason shows in status, the
 loop keeps ticking, and the last valid goal stays in force. Then a flood of 10,000 goals: the
-tick rate holds up (loosely) and the serve process's memory stays flat.
+tick rate holds up (loosely), the excess is rate-limited and counted, and the serve process's
+memory stays flat. Last, per-source rate limits with a serve of its own.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from _taskctl_net import ROBOTS, PlainClient, Proc, Procs, Watch, free_endpoint, wait_until
+from _taskctl_net import ROBOTS, DhArm, PlainClient, Proc, Procs, Watch, free_endpoint, wait_until
 
 VALID = {"position": [0.05, 0.3, 0.2]}
 
@@ -107,7 +108,15 @@ def test_flood_of_10000_goals_keeps_rate_and_memory_flat(stack: Stack) -> None:
     """10,000 goals (half garbage) in a burst: all counted, ticks go on, RSS stays flat."""
     status = stack.status
     rss_before = stack.serve.rss_kib()
-    seen_before = status.get("accepted_goals") + status.get("rejected_goals")
+
+    def seen() -> int:
+        return int(
+            status.get("accepted_goals")
+            + status.get("rejected_goals")
+            + status.get("rate_limited_goals")
+        )
+
+    seen_before = seen()
     tick_before, t_before = status.get("tick"), time.monotonic()
     good = json.dumps(VALID).encode()
     bad = b'{"position": [1, 2, "x"]}'
@@ -115,7 +124,7 @@ def test_flood_of_10000_goals_keeps_rate_and_memory_flat(stack: Stack) -> None:
         stack.client.put("taskctl/zrobot/goal", good if i % 2 else bad)
 
     def counted() -> int:
-        return int(status.get("accepted_goals") + status.get("rejected_goals") - seen_before)
+        return seen() - seen_before
 
     assert wait_until(lambda: counted() >= 9_900, 30), counted()
     # The loop kept running: at least a fifth of the nominal 500 Hz over the whole burst.
@@ -130,6 +139,8 @@ def test_flood_of_10000_goals_keeps_rate_and_memory_flat(stack: Stack) -> None:
     assert snap is not None
     assert snap["goal"]["position"] == pytest.approx(VALID["position"])
     assert snap["state"] in ("tracking", "converged")
+    # The default rate limit (500 goals/s per source, bursts of 100) dropped most good goals.
+    assert snap["rate_limited_goals"] > 1000, snap
 
 
 def test_bad_messages_are_logged_once_per_key_and_field(stack: Stack) -> None:
@@ -144,3 +155,41 @@ def test_serve_exits_cleanly_after_the_abuse(stack: Stack, tmp_path: Path) -> No
     tick = stack.status.get("tick")
     assert wait_until(lambda: stack.status.get("tick") > tick, 2)
     assert stack.serve.popen.poll() is None
+
+
+def test_goal_rate_is_limited_per_source(tmp_path: Path) -> None:
+    """A flood from source "a" is cut to its burst; source "b" still gets its goal through."""
+    arm = DhArm(ROBOTS / "zrobot.dh")
+    config = tmp_path / "serve.toml"
+    config.write_text(
+        f'robots = ["{ROBOTS / "zrobot.dh"}"]\n'
+        "goal_rate_hz = 2\ngoal_burst = 3\ngoal_total_rate_hz = 100\n"
+    )
+    procs = Procs(tmp_path)
+    client: PlainClient | None = None
+    try:
+        endpoint = free_endpoint()
+        serve = procs.start("serve", "--config", str(config), "--listen", endpoint)
+        procs.start("robot", str(ROBOTS / "zrobot.dh"), "--sim", "--connect", endpoint)
+        client = PlainClient(endpoint)
+        status = client.watch("taskctl/zrobot/status")
+        assert wait_until(lambda: status.get("robot_alive") is True, 20), serve.output()
+        here = arm.position(arm.q0)
+        for i in range(50):
+            goal = {"position": (here + np.array([0.001 * i, 0.0, 0.0])).tolist(), "source": "a"}
+            client.put("taskctl/zrobot/goal", goal)
+        assert wait_until(lambda: status.get("rate_limited_goals", 0) >= 46, 5), status.snapshot()
+        accepted = status.get("accepted_goals")
+        assert 3 <= accepted <= 4, status.snapshot()
+        b_goal = {"position": (here + np.array([0.0, 0.02, 0.0])).tolist(), "source": "b"}
+        client.put("taskctl/zrobot/goal", b_goal)
+        assert wait_until(lambda: status.get("accepted_goals") == accepted + 1, 5)
+        assert status.get("goal")["position"] == pytest.approx(b_goal["position"])
+        assert status.get("rate_limited_goals") + accepted == 50
+        log = serve.output()
+        assert log.count("over the rate limit") == 1, log  # logged once per source
+        assert serve.stop() == 0
+    finally:
+        if client is not None:
+            client.close()
+        procs.stop_all()

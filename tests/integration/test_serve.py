@@ -11,7 +11,6 @@ import itertools
 import math
 import signal
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -32,25 +31,6 @@ from _taskctl_net import (
 
 REACHED_M = 2e-3
 """A goal counts as reached when FK(q) is this close [m] (the controller converges to 1e-4)."""
-
-
-@pytest.fixture
-def procs(tmp_path: Path) -> Iterator[Procs]:
-    p = Procs(tmp_path)
-    try:
-        yield p
-    finally:
-        p.stop_all()
-
-
-@pytest.fixture
-def clients() -> Iterator[list[PlainClient]]:
-    opened: list[PlainClient] = []
-    try:
-        yield opened
-    finally:
-        for c in opened:
-            c.close()
 
 
 def connect(clients: list[PlainClient], endpoint: str) -> PlainClient:

@@ -15,14 +15,17 @@ from taskctl.messages import (
     MAX_PAYLOAD_BYTES,
     SCHEMA_VERSION,
     Command,
+    EStop,
     Goal,
     JointState,
     Status,
     decode_command,
+    decode_estop,
     decode_goal,
     decode_joint_state,
     decode_status,
     encode_command,
+    encode_estop,
     encode_goal,
     encode_joint_state,
     encode_status,
@@ -205,3 +208,52 @@ def test_valid_goals_decode_with_unit_quaternion_or_rejection(
         return
     assert goal.quat_xyzw is not None
     assert np.linalg.norm(goal.quat_xyzw) == pytest.approx(1.0)
+
+
+def test_goal_source_round_trips_and_is_validated() -> None:
+    """`source` is kept through a round trip; empty, long, non-string or control text fails."""
+    goal = decode_goal(b'{"position": [1, 2, 3], "source": "planner-1"}', KEY)
+    assert goal.source == "planner-1"
+    assert decode_goal(encode_goal(goal), KEY).source == "planner-1"
+    assert decode_goal(b'{"position": [1, 2, 3]}', KEY).source is None
+    for bad, match in [
+        (b'"source": ""', "expected 1 to 64 characters, got 0"),
+        (b'"source": "' + b"x" * 65 + b'"', "expected 1 to 64 characters, got 65"),
+        (b'"source": 7', "expected a string, got a number"),
+        (b'"source": "a\\nb"', "printable"),
+    ]:
+        with pytest.raises(MessageError, match=match) as info:
+            decode_goal(b'{"position": [1, 2, 3], ' + bad + b"}", KEY)
+        assert info.value.field == "source"
+
+
+def test_estop_messages_engage_or_release_and_nothing_else() -> None:
+    """{"engage": true} and {"release": true} decode; ambiguous or false values are errors."""
+    engage = decode_estop(b'{"engage": true, "reason": "door open", "source": "pendant"}')
+    assert engage == EStop(engage=True, reason="door open", source="pendant")
+    assert decode_estop(b'{"release": true, "schema": 1}') == EStop(engage=False)
+    assert decode_estop(encode_estop(engage)) == engage
+    for bad, field_name in [
+        (b"{}", "engage"),
+        (b'{"engage": true, "release": true}', "release"),
+        (b'{"engage": false}', "engage"),
+        (b'{"release": 1}', "release"),
+        (b'{"engage": true, "why": "x"}', "why"),
+        (b'{"engage": true, "reason": ""}', "reason"),
+    ]:
+        with pytest.raises(MessageError) as info:
+            decode_estop(bad, "taskctl/ur5/estop")
+        assert info.value.field == field_name and "taskctl/ur5/estop" in str(info.value)
+
+
+def test_status_with_estop_state_and_counters_decodes() -> None:
+    """A status in state "estop" with the envelope and accounting counters round-trips."""
+    status = Status(
+        robot="ur5", state="estop", seq=1, tick=10, stamp=0.0, estop=True,
+        estop_reason="engaged by 'pendant'", rate_limited_goals=3, envelope_rejected_goals=2,
+        commands_sent=9, ticks_without_command=1, overruns=0,
+    )  # fmt: skip
+    obj = decode_status(encode_status(status))
+    assert obj["state"] == "estop" and obj["estop"] is True
+    assert obj["tick"] == obj["commands_sent"] + obj["ticks_without_command"]
+    assert (obj["rate_limited_goals"], obj["envelope_rejected_goals"]) == (3, 2)

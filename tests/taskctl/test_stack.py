@@ -118,8 +118,9 @@ def test_fast_path_active_set_and_osqp_agree(rng: np.random.Generator) -> None:
         else:
             np.testing.assert_allclose(a.dq, b.dq, atol=1e-5)
         assert b.qp_levels == 3 and a.qp_levels <= 3
-        if bound == WIDE:
-            assert a.fast_path == 3 and a.qp_levels == 0
+        if bound == WIDE:  # nothing active: no OSQP; a fresh solver takes the closed form
+            assert a.qp_levels == 0
+            assert HqpSolver().solve_problem(problem).fast_path == 3
 
 
 def test_three_solvers_agree_without_limits_or_regularization(rng: np.random.Generator) -> None:
