@@ -282,6 +282,11 @@ def _register_run(sub: argparse._SubParsersAction[_Parser]) -> None:
         "--solver", choices=("hqp", "weighted", "pinv"), default="hqp", help="default hqp"
     )
     p.add_argument("--qp-solver", metavar="NAME", help="qpsolvers backend (weighted solver)")
+    p.add_argument(
+        "--local",
+        action="store_true",
+        help="no stall recovery (global IK): the purely local task-priority loop",
+    )
     p.add_argument("--dt", type=float, default=0.01, metavar="S", help="tick [s] (default 0.01)")
     p.add_argument(
         "--duration",

@@ -254,6 +254,8 @@ def run_command(args: argparse.Namespace) -> int:
     options: dict[str, object] = {}
     if args.qp_solver is not None:
         options["qp_solver"] = args.qp_solver
+    if getattr(args, "local", False):
+        options["global_ik"] = False
     controller = Controller.from_robot_file(rf, robot, solver=args.solver, dt=dt, **options)
     if goal.quat_xyzw is not None and not controller.has_alignment:
         print(

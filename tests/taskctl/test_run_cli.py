@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 import pytest
 import zenoh
 
@@ -382,3 +383,24 @@ def test_real_mode_refuses_a_robot_that_serve_already_controls(
     assert "another controller serves 'zrobot'" in out.stderr
     robot, _ = load_robot(path)
     np.testing.assert_allclose(states.latest() or [], robot.initial_q, atol=1e-9)
+
+
+def test_stall_recovery_converges_where_local_stalls() -> None:
+    """A PUMA 560 pose goal that stalls the purely local loop (`--local`) converges by default."""
+    path = ROBOTS / "puma560.dh"
+    robot, _ = load_robot(path)
+    M = Configuration(
+        robot, np.array([-0.95, 2.93, -2.5, 0.3, -1.28, -0.9])
+    ).end_effector_transform
+    quat = pin.Quaternion(M.rotation).coeffs()
+    goal = ["--goal", *map(repr, M.translation.tolist()), "--quat", *map(repr, quat.tolist())]
+    local = _taskctl("run", str(path), "--mode", "run", *goal, "--local", "--json")
+    assert local.returncode == 1, local.stderr
+    stalled = json.loads(local.stdout)
+    assert not stalled["converged"] and stalled["orientation_error"] > 0.1
+    full = _taskctl("run", str(path), "--mode", "run", *goal, "--json")
+    assert full.returncode == 0, full.stderr
+    out = json.loads(full.stdout)
+    assert out["converged"] and out["within_limits"]
+    reached = Configuration(robot, np.array(out["q"])).end_effector_transform
+    assert np.linalg.norm(reached.translation - M.translation) < 1e-4
