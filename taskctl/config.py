@@ -20,6 +20,8 @@ A TOML file (see deploy/serve.toml)::
     workspace_sphere = { center = [0, 0, 0.09], radius = 0.95 }              # [m], base frame
     max_goal_step_m = 0.3
     max_joint_acceleration = 20.0  # [rad/s² or m/s²]; one number, or a list with one per joint
+    max_ee_linear_speed = 0.5      # [m/s] per world axis of the end effector's velocity
+    max_ee_angular_speed = 1.0     # [rad/s] per world axis of its angular velocity
 
     [zenoh]
     config = "router.json5"    # optional standard Zenoh JSON5 file, relative to this file
@@ -68,6 +70,8 @@ ENVELOPE_KEYS = (
     "workspace_sphere",
     "max_goal_step_m",
     "max_joint_acceleration",
+    "max_ee_linear_speed",
+    "max_ee_angular_speed",
 )
 ALL_ROBOTS = "*"
 """The envelope table that applies to every robot without a table of its own."""
@@ -325,8 +329,13 @@ def _envelope(table: dict[str, Any], where: str) -> Envelope:
             )
         else:
             acceleration = _config_number(value, where, "max_joint_acceleration")
+    speeds = {
+        name: _config_number(table[name], where, name)
+        for name in ("max_ee_linear_speed", "max_ee_angular_speed")
+        if name in table
+    }
     return Envelope(
-        box=box, sphere=sphere, max_goal_step=step, max_joint_acceleration=acceleration
+        box=box, sphere=sphere, max_goal_step=step, max_joint_acceleration=acceleration, **speeds
     )
 
 

@@ -76,14 +76,22 @@ class Envelope:
     previous accepted goal's (the first goal is checked against the workspace only).
     max_joint_acceleration: |q̈| cap [rad/s² or m/s²], one number for every joint or one per
     joint, applied by the controller as bounds on q̇ (not by `check_goal`).
+    max_ee_linear_speed [m/s], max_ee_angular_speed [rad/s]: caps on each world axis of the
+    end effector's twist J·q̇, constraints of the solver (taskctl.limits.EndEffectorSpeedLimit).
     """
 
     box: Box | None = None
     sphere: Sphere | None = None
     max_goal_step: float | None = None
     max_joint_acceleration: float | tuple[float, ...] | None = None
+    max_ee_linear_speed: float | None = None
+    max_ee_angular_speed: float | None = None
 
     def __post_init__(self) -> None:
+        for name in ("max_ee_linear_speed", "max_ee_angular_speed"):
+            cap = getattr(self, name)
+            if cap is not None and not (math.isfinite(cap) and cap > 0.0):
+                raise ConfigError(f"{name} must be a positive number, got {cap}")
         step = self.max_goal_step
         if step is not None and not (math.isfinite(step) and step > 0.0):
             raise ConfigError(f"max_goal_step_m must be a positive number [m], got {step}")
@@ -131,7 +139,9 @@ class Envelope:
     def __repr__(self) -> str:
         return (
             f"Envelope(box={self.box}, sphere={self.sphere}, max_goal_step={self.max_goal_step}, "
-            f"max_joint_acceleration={self.max_joint_acceleration})"
+            f"max_joint_acceleration={self.max_joint_acceleration}, "
+            f"max_ee_linear_speed={self.max_ee_linear_speed}, "
+            f"max_ee_angular_speed={self.max_ee_angular_speed})"
         )
 
 

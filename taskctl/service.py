@@ -611,6 +611,8 @@ def _envelope_info(envelope: Envelope) -> dict[str, Any]:
         else {"center": list(envelope.sphere.center), "radius": envelope.sphere.radius},
         "max_goal_step_m": envelope.max_goal_step,
         "max_joint_acceleration": list(acc) if isinstance(acc, tuple) else acc,
+        "max_ee_linear_speed": envelope.max_ee_linear_speed,
+        "max_ee_angular_speed": envelope.max_ee_angular_speed,
     }
 
 
@@ -673,7 +675,8 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
     loaded = []
     for path in config.robots:
         robot, rf = load_robot(path)
-        acceleration = config.envelope_for(robot.name).max_joint_acceleration
+        envelope = config.envelope_for(robot.name)
+        acceleration = envelope.max_joint_acceleration
         if isinstance(acceleration, tuple) and len(acceleration) != robot.nq:
             raise ConfigError(
                 f"{config.source}: envelope of {robot.name}: max_joint_acceleration has "
@@ -685,6 +688,8 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
             solver=config.solver,
             dt=1 / config.rate_hz,
             max_joint_acceleration=acceleration,
+            max_ee_linear_speed=envelope.max_ee_linear_speed,
+            max_ee_angular_speed=envelope.max_ee_angular_speed,
             ik_in_background=True,  # a stalled goal's search never delays a tick
         )
         tasks_info = [{"name": t.name, "gain": t.gain, "weight": t.weight} for t in rf.tasks]

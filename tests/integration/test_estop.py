@@ -275,3 +275,42 @@ def test_estop_command_line_engages_and_releases(procs: Procs, clients: list[Pla
     assert nobody.wait(20) == 1
     assert "nobody subscribes to taskctl/nosuchrobot/estop" in nobody.output()
     assert serve.stop() == 0
+
+
+def test_end_effector_speed_cap_from_the_config_bounds_every_command(
+    procs: Procs, clients: list[PlainClient], tmp_path: Path
+) -> None:
+    """max_ee_linear_speed = 0.05 m/s bounds each axis of the end effector's velocity.
+
+    The velocity is a finite difference of the hand-written DH product at the command's q and
+    q̇; it stays within the cap, and the cap binds.
+    """
+    cap = 0.05
+    config = write_config(
+        tmp_path, ROBOTS / "zrobot.dh", f"[envelope.zrobot]\nmax_ee_linear_speed = {cap}\n"
+    )
+    endpoint = free_endpoint()
+    serve = procs.start("serve", "--config", str(config), "--listen", endpoint)
+    procs.start("robot", str(ROBOTS / "zrobot.dh"), "--sim", "--connect", endpoint)
+    client = PlainClient(endpoint)
+    clients.append(client)
+    status = client.watch("taskctl/zrobot/status")
+    command = client.watch("taskctl/zrobot/command")
+    assert wait_until(lambda: status.get("robot_alive") is True, 20), serve.output()
+    client.put(GOAL, goal_at([1.2, 0.8, 0.0]))
+    assert wait_until(lambda: status.get("state") == "tracking", 5), status.snapshot()
+    seen = command.count
+    assert wait_until(lambda: command.count > seen + 300, 10)
+    with command.lock:
+        history = [value for _, value in command.history][-300:]
+    h = 1e-6
+    speeds = []
+    for cmd in history:
+        q, qdot = np.array(cmd["q"]), np.array(cmd["qdot"])
+        # q is the integrated target q_prev + q̇·dt: differentiate around it, the cap holds
+        # along the whole step to first order
+        v = (ARM.position(q + h * qdot) - ARM.position(q)) / h
+        speeds.append(float(np.max(np.abs(v))))
+    assert max(speeds) <= cap * 1.02, max(speeds)
+    assert max(speeds) > 0.9 * cap  # the cap binds: the arm moves as fast as allowed
+    assert serve.stop() == 0

@@ -621,7 +621,6 @@ def test_figure_renders_a_recording(
     arm: RobotModel, rng: np.random.Generator, tmp_path: Path
 ) -> None:
     """The figure script (--from FILE.rrd) draws a PNG from the recording's own data."""
-    pytest.importorskip("matplotlib", reason="the docs extra is not installed")
     from taskctl.figure import main as figure_main
 
     path = tmp_path / "fig.rrd"
