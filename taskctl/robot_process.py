@@ -29,7 +29,15 @@ from taskctl.errors import ConfigError, MessageError
 from taskctl.link import Link, LinkSettings, Role, robot_keys
 from taskctl.messages import Command, FloatArray, JointState, decode_command, encode_joint_state
 from taskctl.model import load_robot
-from taskctl.service import EXIT_OK, EStopLatch, ProblemLog, Ticker, estop_key, run_with_signals
+from taskctl.service import (
+    EXIT_OK,
+    GIL_SWITCH_INTERVAL_S,
+    EStopLatch,
+    ProblemLog,
+    Ticker,
+    estop_key,
+    run_with_signals,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -113,6 +121,7 @@ def run_robot(config: RobotProcessConfig, stop: threading.Event) -> int:
             file=sys.stderr,
             flush=True,
         )
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)  # see taskctl.service
         ticker = Ticker(config.rate_hz)
         last = time.perf_counter()
         stopped_by_watchdog = True

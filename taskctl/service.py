@@ -734,7 +734,14 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
     return EXIT_OK
 
 
+GIL_SWITCH_INTERVAL_S = 2e-4
+"""How long another Python thread (Zenoh callbacks, the recorder's writer) may hold the GIL
+before the control loop can take it back: Python's default, 5 ms, would make every tick that
+wakes during such a slice up to 5 ms late."""
+
+
 def _loop(services: list[RobotService], rate_hz: float, stop: threading.Event) -> None:
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     ticker = Ticker(rate_hz)
     now = time.perf_counter()
     while not stop.is_set():
