@@ -145,6 +145,8 @@ class Status:
     says who engaged it and why. commands_sent counts the commands published (one per tick
     once a joint state has arrived: tick == commands_sent + ticks_without_command);
     overruns counts ticks that started more than one period late (the schedule restarted).
+    controller_note: the controller's note on the latest tick (e.g. the stall recovery's
+    "recovering: joint-space approach to a global IK solution", a solver's fallback), or None.
     """
 
     robot: str
@@ -176,6 +178,7 @@ class Status:
     commands_sent: int = 0
     ticks_without_command: int = 0
     overruns: int = 0
+    controller_note: str | None = None
 
 
 def _reject_constant(name: str) -> float:

@@ -577,6 +577,7 @@ class RobotService:
             commands_sent=self.commands_sent,
             ticks_without_command=self.ticks_without_command,
             overruns=self.overruns,
+            controller_note=(result.message or None) if result is not None else None,
         )
         self.status_pub.put(encode_status(status))
 
