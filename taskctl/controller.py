@@ -167,6 +167,40 @@ class Controller:
             else None
         )
         self._eye = np.eye(robot.nq)
+        self._eye.setflags(write=False)
+        self._shape = (robot.nq,)
+        self._task_plan: list[tuple[Task, float, FloatArray | None, bool]] = []
+        """Per task: sqrt(weight), its scaled identity Jacobian (posture) or None, and whether
+        ẋ* is plain gain·e without a feed-forward (no max_velocity)."""
+        for task in self.tasks:
+            scale = math.sqrt(task.weight) if task.weight != 1.0 else 1.0
+            identity_J: FloatArray | None = None
+            if isinstance(task, PostureTask):
+                identity_J = scale * task.compute_jacobian(self.configuration)
+                identity_J.setflags(write=False)
+            plain = task.max_velocity is None and type(task).target_velocity_from_error is (
+                Task.target_velocity_from_error
+            )
+            self._task_plan.append((task, scale, identity_J, plain))
+        self._goal_key: tuple[bytes | None, ...] | None = None
+        self._goal_position = np.zeros(3)
+        self._goal_moving = False
+        second = self.limits[1] if len(self.limits) == 2 else None
+        velocity_limit = second if isinstance(second, VelocityLimit) else None
+        self._plain_limits: tuple[Limit, ...] = (
+            (self._position_limit, velocity_limit) if velocity_limit is not None else ()
+        )
+        """(position, velocity) when those are all the limits: tick computes the box inline."""
+        vmax = robot.velocity_limit if velocity_limit is None else velocity_limit.velocity_limit
+        self._vmax = np.array(vmax, dtype=float)
+        self._box_step = math.nan
+        self._box_k = 0.0
+        self._box_lower = np.zeros(robot.nq)
+        self._box_upper = np.zeros(robot.nq)
+        self._vmin = -self._vmax
+        margin = self._position_limit.margin
+        self._near_lower = self._position_limit.lower + margin
+        self._near_upper = self._position_limit.upper - margin
 
     @classmethod
     def from_robot_file(
@@ -198,57 +232,87 @@ class Controller:
             message=message,
         )
 
+    def _set_goal(self, goal: Goal) -> bool:
+        """Hand the goal to the tasks when it changed (by value); returns whether it moves."""
+        pos = np.asarray(goal.position, dtype=float)
+        quat = None if goal.quat_xyzw is None else np.asarray(goal.quat_xyzw, dtype=float)
+        lin = np.asarray(goal.linear_velocity, dtype=float)
+        ang = np.asarray(goal.angular_velocity, dtype=float)
+        key = (
+            pos.tobytes(),
+            None if quat is None else quat.tobytes(),
+            lin.tobytes(),
+            ang.tobytes(),
+        )
+        if key == self._goal_key:
+            return self._goal_moving
+        orientation = quat is not None and self.alignment is not None
+        if self.distance is not None:
+            self.distance.set_target(pos, goal.linear_velocity)
+        if orientation and self.alignment is not None and quat is not None:
+            self.alignment.set_target(quat_xyzw_to_matrix(quat), goal.angular_velocity)
+        self._goal_key = key
+        self._goal_position = pos.copy()
+        self._goal_moving = bool(lin.any() or ang.any())
+        return self._goal_moving
+
     def tick(self, q: FloatArray, goal: Goal | None, dt: float | None = None) -> TickResult:
         """One control step at joint positions q toward `goal` (None: hold, q̇ = 0)."""
         step = self.dt if dt is None else float(dt)
         if not (math.isfinite(step) and step > 0.0):
             raise TaskDefinitionError(f"dt must be a positive number of seconds, got {dt}")
         q = np.asarray(q, dtype=float)
-        if q.shape != (self.robot.nq,):
+        if q.shape != self._shape:
             raise TaskDefinitionError(f"q has shape {q.shape}, expected ({self.robot.nq},)")
-        if not np.isfinite(q).all():
+        if not math.isfinite(float(q @ q)) and not np.isfinite(q).all():  # cheap test first
             return self._hold(q, "q has non-finite entries; holding", found=False)
         cfg = self.configuration
         cfg.update(q)
         if goal is None:
             return self._hold(q, "no goal; holding")
+        moving = self._set_goal(goal)
         orientation = goal.quat_xyzw is not None and self.alignment is not None
-        if self.distance is not None:
-            self.distance.set_target(goal.position, goal.linear_velocity)
-        if orientation and self.alignment is not None and goal.quat_xyzw is not None:
-            self.alignment.set_target(quat_xyzw_to_matrix(goal.quat_xyzw), goal.angular_velocity)
         levels: list[LevelProblem] = []
         errors: dict[str, FloatArray] = {}
-        for task in self.tasks:
+        distance_error: FloatArray | None = None
+        rho: FloatArray | None = None
+        for task, scale, identity_J, plain in self._task_plan:
             if task is self.alignment and not orientation:
                 continue
             e = task.compute_error(cfg)
-            errors[task.name] = np.array(e)
-            J = task.compute_jacobian(cfg)
-            v = task.target_velocity_from_error(e)
-            if task.weight != 1.0:
-                s = math.sqrt(task.weight)
-                J, v = s * J, s * v
-            levels.append(LevelProblem(J=J, v=v, identity=isinstance(task, PostureTask)))
+            errors[task.name] = e
+            if task is self.distance:
+                distance_error = e
+            elif task is self.alignment:
+                rho = e
+            J = identity_J if identity_J is not None else task.compute_jacobian(cfg)
+            if scale != 1.0 and identity_J is None:
+                J = scale * J
+            if plain and not moving:
+                v = (task.gain * scale) * e  # sqrt(weight)·gain·e in one ufunc
+            else:
+                v = task.target_velocity_from_error(e)
+                if scale != 1.0:
+                    v = scale * v
+            levels.append(LevelProblem(J, v, identity_J is not None))
         pose = cfg.end_effector_transform
-        eta = np.asarray(goal.position, dtype=float) - pose.translation
-        position_error = math.sqrt(float(eta @ eta))
+        if distance_error is not None:
+            position_error = math.sqrt(float(distance_error @ distance_error))
+        else:
+            eta = self._goal_position - pose.translation
+            position_error = math.sqrt(float(eta @ eta))
         orientation_error: float | None = None
-        if orientation:
-            rho = errors["alignment"]
+        if orientation and rho is not None:
             orientation_error = math.sqrt(float(rho @ rho))
         converged = position_error < self.position_tolerance and (
             orientation_error is None or orientation_error < self.orientation_tolerance
         )
         message = ""
-        moving = bool(
-            np.asarray(goal.linear_velocity).any() or np.asarray(goal.angular_velocity).any()
-        )
         if self.recovery is not None and not moving:
             rotation = self.alignment.target if orientation and self.alignment else None
             target = self.recovery.target(
                 q,
-                goal.position,
+                self._goal_position,
                 rotation,
                 position_error + 0.1 * (orientation_error or 0.0),
                 converged,
@@ -258,30 +322,51 @@ class Controller:
                 message = "recovering: joint-space approach to a global IK solution"
                 v = self.approach_gain * (target - q)
                 levels = [LevelProblem(J=self._eye, v=v, identity=True)]
-        lower, upper = intersect_bounds(self.limits, cfg, step)
-        rows = inequality_rows(self.limits, cfg, step)
+        box = self._plain_limits
+        limits = self.limits
+        if box and len(limits) == 2 and limits[0] is box[0] and limits[1] is box[1]:
+            # only the position limit then the velocity limit: the box in a few ufuncs
+            if step != self._box_step:  # gain/dt·(limits), cached per dt
+                k = self._position_limit.gain / step
+                self._box_step = step
+                self._box_k = k
+                self._box_lower = k * self._position_limit.lower
+                self._box_upper = k * self._position_limit.upper
+            kq = self._box_k * q
+            lower = np.maximum(self._box_lower - kq, self._vmin)
+            upper = np.minimum(self._box_upper - kq, self._vmax)
+            if (lower > upper).any():  # a joint outside its range: the general rule
+                lower, upper = intersect_bounds(self.limits, cfg, step)
+            rows = None
+        else:
+            lower, upper = intersect_bounds(self.limits, cfg, step)
+            rows = inequality_rows(self.limits, cfg, step)
         solution = self.solver.solve_problem(
             StackProblem(tuple(levels), lower, upper)
             if rows is None
             else StackProblem(tuple(levels), lower, upper, rows.C, rows.lower, rows.upper)
         )
-        dq = solution.dq if solution.found else np.zeros(self.robot.nq)
+        dq = np.array(solution.dq) if solution.found else np.zeros(self.robot.nq)
         if self.acceleration_limit is not None:
             self.acceleration_limit.remember(dq)
         q_next = np.minimum(np.maximum(q + dq * step, self.robot.lower), self.robot.upper)
-        at_bound = (dq <= lower + 1e-9) | (dq >= upper - 1e-9)
+        active = (
+            (q < self._near_lower)
+            | (q > self._near_upper)
+            | (np.minimum(dq - lower, upper - dq) <= 1e-9)
+        )
         return TickResult(
-            qdot=np.array(dq),
-            q_next=q_next,
-            position_error=position_error,
-            orientation_error=orientation_error,
-            converged=converged,
-            task_errors=errors,
-            active_limits=self._position_limit.active(q) | at_bound,
-            end_effector=np.array(pose.homogeneous),
-            solve_time_us=solution.solve_time * 1e6,
-            found=solution.found,
-            message=solution.message or message,
+            dq,
+            q_next,
+            position_error,
+            orientation_error,
+            converged,
+            errors,
+            active,
+            pose.homogeneous,
+            solution.solve_time * 1e6,
+            solution.found,
+            solution.message or message,
         )
 
     def close(self) -> None:

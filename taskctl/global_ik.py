@@ -179,6 +179,8 @@ class StallRecovery:
         self.arrival = arrival
         self.settings = settings or IkSettings()
         self._goal: tuple[FloatArray, FloatArray | None] | None = None
+        self._seen: tuple[bytes, bytes | None] | None = None
+        """Bytes of the last (position, rotation) given to `target`: its same-goal fast path."""
         self._best = np.inf
         self._since_best = 0.0
         self._tried = False
@@ -193,6 +195,7 @@ class StallRecovery:
     def reset(self) -> None:
         """Forget the goal (next call starts afresh)."""
         self._goal = None
+        self._seen = None
         self._target = None
         self._pending = None
 
@@ -215,11 +218,14 @@ class StallRecovery:
             np.asarray(position, dtype=float),
             None if rotation is None else np.asarray(rotation),
         )
-        if self._goal is None or not _same_goal(self._goal, key):
+        # fast path: the bytes of the last goal seen (equal bytes: equal values)
+        seen = (key[0].tobytes(), None if key[1] is None else key[1].tobytes())
+        if seen != self._seen and (self._goal is None or not _same_goal(self._goal, key)):
             self._goal = (key[0].copy(), None if key[1] is None else key[1].copy())
             self._best, self._since_best, self._tried, self._target = np.inf, 0.0, False, None
             self.last_solution = None
             self._pending = None
+        self._seen = seen
         if converged:
             self._target = None
             return None

@@ -123,6 +123,31 @@ def test_fast_path_active_set_and_osqp_agree(rng: np.random.Generator) -> None:
             assert HqpSolver().solve_problem(problem).fast_path == 3
 
 
+@pytest.mark.parametrize("split", [(3, 3), (6,), (2, 2, 2), (3,)], ids=str)
+@pytest.mark.parametrize("posture", [True, False], ids=["posture", "tasks-only"])
+def test_fused_closed_form_matches_the_level_by_level_one(
+    split: tuple[int, ...], posture: bool, rng: np.random.Generator
+) -> None:
+    """The hot path's closed form (one solve for every task level) equals the per-level one."""
+    solver = HqpSolver()
+    for _ in range(10):
+        J = rng.normal(size=(6, 7))
+        v = rng.normal(size=6)
+        levels: list[LevelProblem] = []
+        a = 0
+        for rows in split:
+            levels.append(LevelProblem(J=J[a : a + rows], v=v[a : a + rows]))
+            a += rows
+        if posture:
+            s = float(np.sqrt(0.1))
+            levels.append(LevelProblem(J=s * np.eye(7), v=rng.normal(size=7), identity=True))
+        problem = StackProblem(tuple(levels), *_box(7))
+        ref = solver._closed_form_cholesky(problem)
+        fused = solver._closed_form_box(problem.levels, 7)
+        assert ref is not None and fused is not None
+        np.testing.assert_allclose(fused, ref, atol=1e-9, rtol=1e-9)
+
+
 def test_three_solvers_agree_without_limits_or_regularization(rng: np.random.Generator) -> None:
     """hqp, weighted (osqp and daqp) and pinv give the same step on a non-singular 6-DOF arm."""
     robot = ur5()
