@@ -404,3 +404,16 @@ def test_stall_recovery_converges_where_local_stalls() -> None:
     assert out["converged"] and out["within_limits"]
     reached = Configuration(robot, np.array(out["q"])).end_effector_transform
     assert np.linalg.norm(reached.translation - M.translation) < 1e-4
+
+
+def test_python_dash_m_taskctl_is_the_command_line() -> None:
+    """`python -m taskctl` runs the same CLI: a bad robot file exits 2 with one line."""
+    out = subprocess.run(
+        [sys.executable, "-m", "taskctl", "info", "/nonexistent.dh"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert out.returncode == 2
+    assert "/nonexistent.dh" in out.stderr and "Traceback" not in out.stderr
