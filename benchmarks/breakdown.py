@@ -155,7 +155,6 @@ def _instrumented(
         (stack_module, "_level_active_set", timers.wrap(stack_module._level_active_set, as_label)),
         (stack_module, "_daqp_level", timers.wrap(stack_module._daqp_level, daqp_label)),
         (stack_module, "_kkt_level", timers.wrap(stack_module._kkt_level, kkt_label)),
-        (stack_module, "_joint_kkt", timers.wrap(stack_module._joint_kkt, "joint KKT")),
         (stack_module._LevelQP, "solve", timers.wrap(stack_module._LevelQP.solve, osqp_label)),
         (stack_module, "residuals_of", timers.wrap(stack_module.residuals_of, "residuals")),
     ]

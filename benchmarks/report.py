@@ -382,7 +382,7 @@ def breakdown_section(res: Results, figure: str) -> str:
         rows = []
         for p in b.parts:
             name = p.name
-            if name.startswith(("level", "closed form", "joint KKT")) or name == "residuals":
+            if name.startswith(("level", "closed form")) or name == "residuals":
                 name = "  └ " + name
             rows.append(
                 [

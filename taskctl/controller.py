@@ -27,9 +27,10 @@ from taskctl.limits import (
 )
 from taskctl.messages import Goal
 from taskctl.model import RobotModel
+from taskctl.rotations import quat_xyzw_to_matrix
 from taskctl.spec import build_tasks
 from taskctl.stack import SOLVERS, LevelProblem, Solver, StackProblem, make_solver
-from taskctl.tasks import AlignmentTask, PositionTask, PostureTask, Task, quat_xyzw_to_matrix
+from taskctl.tasks import AlignmentTask, PositionTask, PostureTask, Task
 from urdf_gen.robot_file import RobotFile, TaskSpec
 
 FloatArray = NDArray[np.float64]

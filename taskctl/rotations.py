@@ -1,4 +1,4 @@
-"""Rotation conversions shared by the CLI, the clients and the recorder."""
+"""Rotation conversions shared by the controller, the CLI, the clients and the recorder."""
 
 from __future__ import annotations
 
@@ -21,5 +21,18 @@ def rpy_to_quat_xyzw(roll: float, pitch: float, yaw: float) -> FloatArray:
             cr * sp * cy + sr * cp * sy,
             cr * cp * sy - sr * sp * cy,
             cr * cp * cy + sr * sp * sy,
+        ]
+    )
+
+
+def quat_xyzw_to_matrix(quat_xyzw: FloatArray) -> FloatArray:
+    """Rotation matrix of a unit quaternion (x, y, z, w); normalises it first."""
+    q = np.asarray(quat_xyzw, dtype=float)
+    x, y, z, w = q / float(np.linalg.norm(q))
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
         ]
     )

@@ -46,16 +46,12 @@ import warnings
 from collections.abc import Sequence
 from typing import Any, ClassVar, NamedTuple
 
+import daqp as _daqp  # the dense active-set QP solver of the hqp levels (OSQP: the fallback)
 import numpy as np
 import osqp
 import scipy.sparse as sp
 from numpy.typing import NDArray
 from scipy.linalg import lapack
-
-try:  # the dense active-set QP solver of the hqp levels (OSQP remains the fallback)
-    import daqp as _daqp
-except ImportError:  # pragma: no cover - daqp ships with the dependencies
-    _daqp = None
 
 from taskctl.configuration import Configuration
 from taskctl.errors import SolverError, TaskDefinitionError
@@ -697,11 +693,9 @@ def _daqp_level(
     """One level on daqp (dual active set, C): box as simple bounds, [C; E] rows, E equalities.
 
     daqp's active-set solution is the QP's exact optimum up to its tolerances (primal 1e-10,
-    dual 1e-12). None when daqp is missing or does not report optimal (exitflag 1): the
-    caller then tries the Python active-set method, then OSQP.
+    dual 1e-12). None when daqp does not report optimal (exitflag 1): the caller then tries
+    the Python active-set method, then OSQP.
     """
-    if _daqp is None:  # pragma: no cover
-        return None
     if problem.C is None:  # the common case, lean: bounds, then the equalities
         if E is None or e is None:
             x, _f, flag, _info = _daqp.solve(
@@ -752,80 +746,6 @@ def _level_hessian(lv: LevelProblem, n: int, lam: float) -> tuple[FloatArray, Fl
     H = lv.J.T @ lv.J
     H.flat[:: n + 1] += lam
     return H, lv.J.T @ lv.v
-
-
-def _joint_kkt(
-    levels: tuple[LevelProblem, ...],
-    hessians: list[tuple[FloatArray, FloatArray]],
-    D: FloatArray,
-    dlo: FloatArray,
-    dhi: FloatArray,
-    working: list[WorkingSet],
-) -> FloatArray | None:
-    """Every level at once with guessed working sets: one linear solve, then certified.
-
-    Unknowns x_1..x_K (one q̇ per level) and multipliers; level k's rows are
-    H_k x_k + J_<kᵀ μ_k + A_kᵀ ν_k = g_k, J_<k (x_k − x_{k−1}) = 0, A_k x_k = a_k (its working
-    set at its bounds). Each x_k is the exact optimum of level k given x_{k−1} when it is
-    feasible and its ν_k have the right signs (checked for every level); the last x is then
-    the hierarchy's solution. Returns it, or None (the per-level solves take over).
-    """
-    n = D.shape[1]
-    K = len(levels)
-    rows = [lv.J.shape[0] for lv in levels]
-    sizes = []
-    m_above = 0
-    for k in range(K):
-        sizes.append(n + m_above + len(working[k][0]))
-        m_above += rows[k]
-    total = sum(sizes)
-    M = np.zeros((total, total))
-    rhs = np.zeros(total)
-    offsets = []
-    o = 0
-    J_above: FloatArray | None = None
-    for k in range(K):
-        offsets.append(o)
-        H, g = hessians[k]
-        M[o : o + n, o : o + n] = H
-        rhs[o : o + n] = g
-        r = o + n
-        if J_above is not None:
-            me = J_above.shape[0]
-            M[r : r + me, o : o + n] = J_above
-            M[o : o + n, r : r + me] = J_above.T
-            prev = offsets[k - 1]
-            M[r : r + me, prev : prev + n] = -J_above
-            r += me
-        idx, side = working[k]
-        if idx:
-            A = D[list(idx)]
-            na = len(idx)
-            M[r : r + na, o : o + n] = A
-            M[o : o + n, r : r + na] = A.T
-            rhs[r : r + na] = np.where(np.asarray(side) > 0, dhi[list(idx)], dlo[list(idx)])
-        J = levels[k].J
-        J_above = J if J_above is None else np.concatenate([J_above, J])
-        o += sizes[k]
-    _lu, _piv, z, info = _dgesv(M, rhs)
-    if info != 0 or not float(np.max(np.abs(z))) < _KKT_MAX_ENTRY:
-        return None
-    X = np.empty((n, K))
-    for k in range(K):
-        X[:, k] = z[offsets[k] : offsets[k] + n]
-    DX = D @ X
-    if float(np.max(dlo[:, None] - DX)) > 1e-9 or float(np.max(DX - dhi[:, None])) > 1e-9:
-        return None
-    for k in range(K):
-        idx, side = working[k]
-        if idx:
-            na = len(idx)
-            end = offsets[k] + sizes[k]
-            nu = z[end - na : end]
-            gscale = 1.0 + float(np.max(np.abs(hessians[k][1])))
-            if float(np.max(np.where(np.asarray(side) > 0, -nu, nu))) > 1e-9 * gscale:
-                return None
-    return X[:, K - 1]
 
 
 def _level_masks(
@@ -1187,8 +1107,6 @@ class HqpSolver(Solver):
         is updated each tick and warm-started with last tick's active set; a cold
         `daqp.solve` runs when that does not report optimal. None when neither does.
         """
-        if _daqp is None:  # pragma: no cover - the caller checks
-            return None
         key = (k, n, m)
         model = self._daqp_models.get(key)
         flag = 0
@@ -1310,13 +1228,7 @@ class HqpSolver(Solver):
     def solve_problem(self, problem: StackProblem) -> StackSolution:
         """Solve the hierarchy level by level (closed form, active set, then OSQP)."""
         start = time.perf_counter()
-        if (
-            problem.C is None
-            and problem.levels
-            and self.fast_path
-            and self.active_set
-            and _daqp is not None
-        ):
+        if problem.C is None and problem.levels and self.fast_path and self.active_set:
             fast = self._solve_box(problem, start)
             if fast is not None:
                 return fast
@@ -1328,30 +1240,7 @@ class HqpSolver(Solver):
             return StackSolution(dq0, np.zeros(0), True, time.perf_counter() - start)
         inside = 0
         dq = np.minimum(np.maximum(lower, 0.0), upper)  # q̇ = 0 clipped into the box
-        # after a tick whose levels had active constraints, first try every level at once with
-        # last tick's working sets (certified, see _joint_kkt): usually the same sets hold
         p = problem.rows
-        if self.fast_path and self._constrained and self.active_set and _daqp is None:
-            keys = self._keys(problem)
-            working = [self._working.get(key) for key in keys]
-            if all(w is not None for w in working):
-                hessians = [_level_hessian(lv, n, self.damping) for lv in levels]
-                D, dlo, dhi = self._rows_of(problem)
-                sets = [w for w in working if w is not None]
-                xj = _joint_kkt(levels, hessians, D, dlo, dhi, sets)
-                if xj is not None:
-                    self._constrained = any(w[0] for w in sets)
-                    return StackSolution(
-                        np.minimum(np.maximum(xj, lower), upper),
-                        None,
-                        True,
-                        time.perf_counter() - start,
-                        0,
-                        0,
-                        "",
-                        {"active_set_levels": len(levels), "joint_kkt": True},
-                        problem=problem,
-                    )
         if self.fast_path and not (self._constrained and self.active_set):
             partial, inside = self._closed_form(problem)
             if inside == len(levels):
@@ -1376,7 +1265,7 @@ class HqpSolver(Solver):
             J_higher = np.concatenate([lv.J for lv in levels[:inside]])
         first = inside
         active_levels = 0
-        if self.active_set and _daqp is not None:
+        if self.active_set:
             first, dq, J_higher, m_higher = self._daqp_levels(problem, inside, dq, J_higher)
             active_levels = first - inside
             if first == len(levels):  # every remaining level solved on daqp

@@ -27,8 +27,7 @@ import zenoh
 from taskctl.configuration import Configuration
 from taskctl.model import load_robot
 from taskctl.recording import JOINT_POSITION, POSITION_ERROR, RecordingData
-from taskctl.rotations import rpy_to_quat_xyzw
-from taskctl.tasks import quat_xyzw_to_matrix
+from taskctl.rotations import quat_xyzw_to_matrix, rpy_to_quat_xyzw
 
 REPO = Path(__file__).resolve().parents[2]
 ROBOTS = REPO / "robots"

@@ -13,13 +13,8 @@ from numpy.typing import NDArray
 from taskctl.configuration import Configuration
 from taskctl.errors import TaskDefinitionError
 from taskctl.model import RobotModel
-from taskctl.tasks import (
-    AlignmentTask,
-    PositionTask,
-    PostureTask,
-    TargetNotSet,
-    quat_xyzw_to_matrix,
-)
+from taskctl.rotations import quat_xyzw_to_matrix
+from taskctl.tasks import AlignmentTask, PositionTask, PostureTask, TargetNotSet
 
 FloatArray = NDArray[np.float64]
 H = 1e-6
