@@ -2,9 +2,11 @@
 
 The parts are timed from outside: the real Controller.tick runs with its collaborators wrapped
 by timers (Configuration.update, the limits' box, the tasks' errors, Jacobians and target
-velocities, the global-IK stall check, the solver, its closed-form fast path, each level's QP
-on daqp and the fallbacks, the residuals). What is left of the tick is its bookkeeping, the
-inequality rows, the integration and the TickResult.
+velocities, the global-IK stall check, the solver and inside it the C kernel that solves every
+level's QP in one call (its levels cannot be timed apart from Python), the Python fallbacks
+(closed form, each level on daqp, KKT, OSQP) when the kernel declines, the residuals, and the
+integration). What is left of the tick is its bookkeeping, the inequality rows and the
+TickResult.
 Each wrapper adds a fraction of a µs; the instrumented tick's total is shown beside the plain one.
 """
 
@@ -32,6 +34,7 @@ import taskctl.stack as stack_module
 from benchmarks.goals import PoseGoal, load_arm, random_goals
 from benchmarks.stats import Summary, ns_to_us, summarize
 from benchmarks.step import STEP_DT
+from taskctl import _kernel
 from taskctl.controller import Controller, TickResult
 from taskctl.messages import Command, encode_command
 from taskctl.model import RobotModel
@@ -104,12 +107,16 @@ def _level_names(controller: Controller, q: FloatArray, goal: PoseGoal) -> dict[
 
 ASSEMBLY = "task assembly (errors, Jacobians, target velocities)"
 RECOVERY = "global-IK stall check (StallRecovery.target)"
+BOX = "limits box (C velocity_box; intersect_bounds)"
+INTEGRATION = "integration + active flags (C integrate)"
+KERNEL = "every QP level in C (solve_stack, inside solver total)"
 TOP_LEVEL = (
     "FK + Jacobians (Configuration.update)",
-    "limits box (intersect_bounds)",
+    BOX,
     ASSEMBLY,
     RECOVERY,
     "solver total",
+    INTEGRATION,
 )
 """The parts timed directly inside the tick (not nested); the rest of the tick is the remainder."""
 
@@ -147,11 +154,10 @@ def _instrumented(
         patches.append((solver, "_closed_form", timers.wrap(closed_form, label)))
     bounds = getattr(controller_module, "intersect_bounds")  # noqa: B009 - not re-exported
     patches += [
-        (
-            controller_module,
-            "intersect_bounds",
-            timers.wrap(bounds, "limits box (intersect_bounds)"),
-        ),
+        (controller_module, "intersect_bounds", timers.wrap(bounds, BOX)),
+        (_kernel, "velocity_box", timers.wrap(_kernel.velocity_box, BOX)),
+        (_kernel, "integrate", timers.wrap(_kernel.integrate, INTEGRATION)),
+        (_kernel, "solve_stack", timers.wrap(_kernel.solve_stack, KERNEL)),
         (stack_module, "_level_active_set", timers.wrap(stack_module._level_active_set, as_label)),
         (stack_module, "_daqp_level", timers.wrap(stack_module._daqp_level, daqp_label)),
         (stack_module, "_kkt_level", timers.wrap(stack_module._kkt_level, kkt_label)),
@@ -261,7 +267,7 @@ def breakdown(name: str, *, steps: int, switch_every: int = 500) -> Breakdown:
     rest = ns_to_us(total_ns - timed)
     parts.append(
         Part(
-            name="bookkeeping + inequality rows + integration + TickResult (remainder of tick)",
+            name="bookkeeping + inequality rows + TickResult (remainder of tick)",
             ran=1.0,
             calls_per_tick=1.0,
             when_run=summarize(rest),

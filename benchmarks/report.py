@@ -366,10 +366,14 @@ def breakdown_section(res: Results, figure: str) -> str:
         "## 2. Where the time goes",
         "",
         "The real `Controller.tick` (hqp) along the same trajectory, with its collaborators "
-        "wrapped by timers from outside (`Configuration.update`, `intersect_bounds`, the tasks' "
+        "wrapped by timers from outside (`Configuration.update`, the box (`_kernel.velocity_box`, "
+        "or `intersect_bounds` when a joint is outside its range), the tasks' "
         "`compute_error`/`compute_jacobian`/`target_velocity_from_error`, the global-IK stall "
-        "check, `solve_problem`, the closed-form fast path, each level's QP on daqp and the "
-        "fallbacks: Python KKT active set, SVD active set, OSQP; `residuals_of` is lazy and "
+        "check, `solve_problem` and inside it `_kernel.solve_stack`, the C kernel that solves "
+        "every level's QP (Goldfarb-Idnani dual active set) in one call, so its levels are not "
+        "timed apart; the Python fallbacks when it declines: closed form, each level's QP on "
+        "daqp, KKT active set, SVD active set, OSQP; the integration `_kernel.integrate`; "
+        "`residuals_of` is lazy and "
         "not called by the tick). 'ran' is the share of ticks in which a part ran; 'mean per "
         "tick' spreads its cost over all ticks, so those add up (to the instrumented tick, "
         "which carries the timers' overhead) — parts nested in 'solver total' are indented "
@@ -382,7 +386,7 @@ def breakdown_section(res: Results, figure: str) -> str:
         rows = []
         for p in b.parts:
             name = p.name
-            if name.startswith(("level", "closed form")) or name == "residuals":
+            if name.startswith(("level", "closed form", "every QP")) or name == "residuals":
                 name = "  └ " + name
             rows.append(
                 [
@@ -400,8 +404,8 @@ def breakdown_section(res: Results, figure: str) -> str:
             f"Plain tick: median {fmt_us(b.plain_tick.median)} µs, p99 "
             f"{fmt_us(b.plain_tick.p99)} µs, mean {fmt_us(b.plain_tick.mean)} µs; instrumented: "
             f"median {fmt_us(b.instrumented_tick.median)} µs, mean "
-            f"{fmt_us(b.instrumented_tick.mean)} µs. Ticks solved entirely by the closed form "
-            f"(no QP): {fmt_pct(b.fast_path_all)}.",
+            f"{fmt_us(b.instrumented_tick.mean)} µs. Ticks with no constraint active at any level "
+            f"(the closed-form solution): {fmt_pct(b.fast_path_all)}.",
             "",
             markdown_table(
                 [

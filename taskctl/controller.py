@@ -7,12 +7,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
+from taskctl import _kernel
 from taskctl.configuration import Configuration
 from taskctl.errors import SolverError, TaskDefinitionError
 from taskctl.global_ik import IkSettings, StallRecovery
@@ -36,8 +36,7 @@ from urdf_gen.robot_file import RobotFile, TaskSpec
 FloatArray = NDArray[np.float64]
 
 
-@dataclass(frozen=True)
-class TickResult:
+class TickResult(NamedTuple):
     """What one controller tick computed, at the state it was given.
 
     qdot: joint velocities [rad/s or m/s]; q_next: q + qdot·dt, inside the limits.
@@ -143,9 +142,9 @@ class Controller:
         )
         self.has_alignment: bool = self.alignment is not None
         self._position_limit = JointPositionLimit(robot, gain=limit_gain, margin=limit_margin)
-        self.limits: list[Limit] = [self._position_limit, VelocityLimit(robot)]
+        limits: list[Limit] = [self._position_limit, VelocityLimit(robot)]
         if max_ee_linear_speed is not None or max_ee_angular_speed is not None:
-            self.limits.append(
+            limits.append(
                 EndEffectorSpeedLimit(
                     robot, max_linear=max_ee_linear_speed, max_angular=max_ee_angular_speed
                 )
@@ -153,7 +152,8 @@ class Controller:
         self.acceleration_limit: AccelerationLimit | None = None
         if max_joint_acceleration is not None:  # first: the position limit wins a conflict
             self.acceleration_limit = AccelerationLimit(robot, max_joint_acceleration)
-            self.limits.insert(0, self.acceleration_limit)
+            limits.insert(0, self.acceleration_limit)
+        self.limits: tuple[Limit, ...] = tuple(limits)
         self.solver: Solver = make_solver(solver, damping=damping, **solver_options)
         self.configuration = Configuration(robot)
         self._ee = robot.end_effector_id
@@ -184,14 +184,14 @@ class Controller:
             )
             self._task_plan.append((task, scale, identity_J, plain))
         self._goal_key: tuple[bytes | None, ...] | None = None
+        self._goal_object: Goal | None = None
         self._goal_position = np.zeros(3)
         self._goal_moving = False
         second = self.limits[1] if len(self.limits) == 2 else None
         velocity_limit = second if isinstance(second, VelocityLimit) else None
-        self._plain_limits: tuple[Limit, ...] = (
-            (self._position_limit, velocity_limit) if velocity_limit is not None else ()
-        )
-        """(position, velocity) when those are all the limits: tick computes the box inline."""
+        self._plain_limits = velocity_limit is not None and self.limits[0] is self._position_limit
+        """The limits are the position limit then the velocity limit, no more (fixed after
+        construction): tick computes the box inline."""
         vmax = robot.velocity_limit if velocity_limit is None else velocity_limit.velocity_limit
         self._vmax = np.array(vmax, dtype=float)
         self._box_step = math.nan
@@ -235,6 +235,9 @@ class Controller:
 
     def _set_goal(self, goal: Goal) -> bool:
         """Hand the goal to the tasks when it changed (by value); returns whether it moves."""
+        if goal is self._goal_object:  # Goal is frozen: the same object, the same goal
+            return self._goal_moving
+        self._goal_object = goal
         pos = np.asarray(goal.position, dtype=float)
         quat = None if goal.quat_xyzw is None else np.asarray(goal.quat_xyzw, dtype=float)
         lin = np.asarray(goal.linear_velocity, dtype=float)
@@ -265,30 +268,35 @@ class Controller:
         q = np.asarray(q, dtype=float)
         if q.shape != self._shape:
             raise TaskDefinitionError(f"q has shape {q.shape}, expected ({self.robot.nq},)")
-        if not math.isfinite(float(q @ q)) and not np.isfinite(q).all():  # cheap test first
+        if not math.isfinite(q @ q) and not np.isfinite(q).all():  # cheap test first
             return self._hold(q, "q has non-finite entries; holding", found=False)
         cfg = self.configuration
         cfg.update(q)
         if goal is None:
             return self._hold(q, "no goal; holding")
         moving = self._set_goal(goal)
-        orientation = goal.quat_xyzw is not None and self.alignment is not None
+        orientation = self.has_alignment and goal.quat_xyzw is not None
         levels: list[LevelProblem] = []
         errors: dict[str, FloatArray] = {}
-        distance_error: FloatArray | None = None
-        rho: FloatArray | None = None
+        position_error = math.nan
+        orientation_error: float | None = None
         for task, scale, identity_J, plain in self._task_plan:
-            if task is self.alignment and not orientation:
-                continue
-            e = task.compute_error(cfg)
+            if task is self.alignment:
+                if not orientation:
+                    continue
+                e = task.compute_error(cfg)
+                orientation_error = math.sqrt(e @ e)
+            else:
+                e = task.compute_error(cfg)
+                if task is self.distance:
+                    position_error = math.sqrt(e @ e)
             errors[task.name] = e
-            if task is self.distance:
-                distance_error = e
-            elif task is self.alignment:
-                rho = e
-            J = identity_J if identity_J is not None else task.compute_jacobian(cfg)
-            if scale != 1.0 and identity_J is None:
-                J = scale * J
+            if identity_J is not None:
+                J = identity_J
+            elif scale == 1.0:
+                J = task.compute_jacobian(cfg)
+            else:
+                J = scale * task.compute_jacobian(cfg)
             if plain and not moving:
                 v = (task.gain * scale) * e  # sqrt(weight)·gain·e in one ufunc
             else:
@@ -297,14 +305,9 @@ class Controller:
                     v = scale * v
             levels.append(LevelProblem(J, v, identity_J is not None))
         pose = cfg.end_effector_transform
-        if distance_error is not None:
-            position_error = math.sqrt(float(distance_error @ distance_error))
-        else:
+        if self.distance is None:
             eta = self._goal_position - pose.translation
-            position_error = math.sqrt(float(eta @ eta))
-        orientation_error: float | None = None
-        if orientation and rho is not None:
-            orientation_error = math.sqrt(float(rho @ rho))
+            position_error = math.sqrt(eta @ eta)
         converged = position_error < self.position_tolerance and (
             orientation_error is None or orientation_error < self.orientation_tolerance
         )
@@ -323,9 +326,7 @@ class Controller:
                 message = "recovering: joint-space approach to a global IK solution"
                 v = self.approach_gain * (target - q)
                 levels = [LevelProblem(J=self._eye, v=v, identity=True)]
-        box = self._plain_limits
-        limits = self.limits
-        if box and len(limits) == 2 and limits[0] is box[0] and limits[1] is box[1]:
+        if self._plain_limits:
             # only the position limit then the velocity limit: the box in a few ufuncs
             if step != self._box_step:  # gain/dt·(limits), cached per dt
                 k = self._position_limit.gain / step
@@ -333,28 +334,46 @@ class Controller:
                 self._box_k = k
                 self._box_lower = k * self._position_limit.lower
                 self._box_upper = k * self._position_limit.upper
-            kq = self._box_k * q
-            lower = np.maximum(self._box_lower - kq, self._vmin)
-            upper = np.minimum(self._box_upper - kq, self._vmax)
-            if (lower > upper).any():  # a joint outside its range: the general rule
+            lower = np.empty(self._shape)
+            upper = np.empty(self._shape)
+            if not _kernel.velocity_box(
+                q,
+                self._box_k,
+                self._box_lower,
+                self._box_upper,
+                self._vmin,
+                self._vmax,
+                lower,
+                upper,
+            ):  # a joint outside its range: the general rule
                 lower, upper = intersect_bounds(self.limits, cfg, step)
-            rows = None
+            problem = StackProblem(tuple(levels), lower, upper)
         else:
             lower, upper = intersect_bounds(self.limits, cfg, step)
             rows = inequality_rows(self.limits, cfg, step)
-        solution = self.solver.solve_problem(
-            StackProblem(tuple(levels), lower, upper)
-            if rows is None
-            else StackProblem(tuple(levels), lower, upper, rows.C, rows.lower, rows.upper)
-        )
-        dq = np.array(solution.dq) if solution.found else np.zeros(self.robot.nq)
+            problem = (
+                StackProblem(tuple(levels), lower, upper)
+                if rows is None
+                else StackProblem(tuple(levels), lower, upper, rows.C, rows.lower, rows.upper)
+            )
+        solution = self.solver.solve_problem(problem)
+        dq = solution.dq if solution.found else np.zeros(self.robot.nq)
         if self.acceleration_limit is not None:
             self.acceleration_limit.remember(dq)
-        q_next = np.minimum(np.maximum(q + dq * step, self.robot.lower), self.robot.upper)
-        active = (
-            (q < self._near_lower)
-            | (q > self._near_upper)
-            | (np.minimum(dq - lower, upper - dq) <= 1e-9)
+        q_next = np.empty(self._shape)
+        active = np.empty(self._shape, dtype=bool)
+        _kernel.integrate(
+            q,
+            dq,
+            step,
+            self.robot.lower,
+            self.robot.upper,
+            self._near_lower,
+            self._near_upper,
+            lower,
+            upper,
+            q_next,
+            active,
         )
         return TickResult(
             dq,

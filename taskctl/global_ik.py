@@ -179,7 +179,8 @@ class StallRecovery:
         self.arrival = arrival
         self.settings = settings or IkSettings()
         self._goal: tuple[FloatArray, FloatArray | None] | None = None
-        self._seen: tuple[bytes, bytes | None] | None = None
+        self._seen: tuple[object, object] = (None, None)
+        """The position and rotation objects of the last call (same objects: same goal)."""
         """Bytes of the last (position, rotation) given to `target`: its same-goal fast path."""
         self._best = np.inf
         self._since_best = 0.0
@@ -195,7 +196,7 @@ class StallRecovery:
     def reset(self) -> None:
         """Forget the goal (next call starts afresh)."""
         self._goal = None
-        self._seen = None
+        self._seen = (None, None)
         self._target = None
         self._pending = None
 
@@ -213,19 +214,24 @@ class StallRecovery:
         converged: bool,
         dt: float,
     ) -> FloatArray | None:
-        """The joint configuration to move to this tick, or None to run the task stack."""
-        key = (
-            np.asarray(position, dtype=float),
-            None if rotation is None else np.asarray(rotation),
-        )
-        # fast path: the bytes of the last goal seen (equal bytes: equal values)
-        seen = (key[0].tobytes(), None if key[1] is None else key[1].tobytes())
-        if seen != self._seen and (self._goal is None or not _same_goal(self._goal, key)):
-            self._goal = (key[0].copy(), None if key[1] is None else key[1].copy())
-            self._best, self._since_best, self._tried, self._target = np.inf, 0.0, False, None
-            self.last_solution = None
-            self._pending = None
-        self._seen = seen
+        """The joint configuration to move to this tick, or None to run the task stack.
+
+        position and rotation are the goal: while they are the very objects of the last call
+        they are taken as unchanged (pass new arrays for a new goal, never mutate them).
+        """
+        if position is not self._seen[0] or rotation is not self._seen[1]:
+            # new array objects (the Controller passes the same ones until the goal changes):
+            # compare values
+            key = (
+                np.asarray(position, dtype=float),
+                None if rotation is None else np.asarray(rotation),
+            )
+            if self._goal is None or not _same_goal(self._goal, key):
+                self._goal = (key[0].copy(), None if key[1] is None else key[1].copy())
+                self._best, self._since_best, self._tried, self._target = np.inf, 0.0, False, None
+                self.last_solution = None
+                self._pending = None
+            self._seen = (position, rotation)
         if converged:
             self._target = None
             return None
@@ -246,7 +252,10 @@ class StallRecovery:
         if self._since_best < self.stall_time or self._tried:
             return None
         self._tried = True
-        args = (self.robot, key[0], key[1], np.array(q), self.settings)
+        goal = self._goal
+        if goal is None:  # pragma: no cover - set above on the first call
+            return None
+        args = (self.robot, goal[0], goal[1], np.array(q), self.settings)
         if self._executor is not None:
             self._pending = self._executor.submit(solve_ik, *args)
             return None

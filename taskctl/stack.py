@@ -20,10 +20,13 @@ on q̇ (see taskctl.limits), intersected into one box lower <= q̇ <= upper.
   previous tick's active set and certified by its multipliers), and by OSQP only when that
   gives up (singular KKT, cycling). A level whose QP fails keeps the levels above it (the
   "slack": lower levels are not broken).
-  Hot path (`HqpSolver._solve_box`, a box without inequality rows, daqp installed): the same
-  algorithm in fewer numpy calls — the closed form with every task level's damped solve in
-  one linear solve, then the levels outside the box on daqp with preallocated bounds; any
-  part that declines (layout, rank, a daqp failure) hands the tick to the general path.
+  Hot path (`taskctl._kernel.solve_stack`, C, when fast_path and active_set are on, as by
+  default): every level is one dense QP solved exactly by the dual active-set method of
+  Goldfarb and Idnani (equalities of the levels above first, then the box and the rows), in
+  one call for the whole stack. It declines (returns −1) when a level's Hessian is not
+  positive definite (damping 0 with fewer task rows than joints), when constraints are
+  dependent or infeasible within round-off, and beyond 64 joints or 256 task rows; the
+  general path above then solves the tick.
 - `weighted` (WeightedSolver): one QP, min Σ_k 10^(−level_exponent·k)·‖J_k q̇ − ẋ*_k‖² +
   damping·‖q̇‖² over the box and the rows (qpsolvers G, h), through qpsolvers so any installed
   solver can be named.
@@ -53,6 +56,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 from scipy.linalg import lapack
 
+from taskctl import _kernel  # the hot path: every level in C
 from taskctl.configuration import Configuration
 from taskctl.errors import SolverError, TaskDefinitionError
 from taskctl.limits.limit import Limit, inequality_rows, intersect_bounds
@@ -748,25 +752,6 @@ def _level_hessian(lv: LevelProblem, n: int, lam: float) -> tuple[FloatArray, Fl
     return H, lv.J.T @ lv.v
 
 
-def _level_masks(
-    sizes: tuple[int, ...], columns: int, lam: float
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Masks of the closed form for task levels of `sizes` rows, and λ·I (m, m).
-
-    The block-diagonal mask (m, m) and the prefix mask (m, columns): column k keeps the rows
-    of levels <= k, later columns (the posture level) keep all.
-    """
-    m = sum(sizes)
-    block = np.zeros((m, m))
-    prefix = np.ones((m, columns))
-    a = 0
-    for k, rows in enumerate(sizes):
-        block[a : a + rows, a : a + rows] = 1.0
-        prefix[a + rows :, k] = 0.0
-        a += rows
-    return block, prefix, lam * np.eye(m)
-
-
 class HqpSolver(Solver):
     """Strict hierarchy of QPs on OSQP, with an exact closed-form fast path (see module doc).
 
@@ -777,6 +762,9 @@ class HqpSolver(Solver):
     active-set method (LAPACK KKT solves, warm-started with the previous tick's active set,
     then the SVD variant for rank-deficient levels); its KKT check makes the result the QP's
     exact optimum, and OSQP (warm-started) only runs when it gives up.
+    kernel (default True, used only with fast_path and active_set): try the C hot path
+    (`taskctl._kernel.solve_stack`) first; False runs the Python paths alone (for tests and
+    comparisons).
     """
 
     name = "hqp"
@@ -791,6 +779,7 @@ class HqpSolver(Solver):
         fast_path: bool = True,
         active_set: bool | None = None,
         rank_tol: float = 1e-9,
+        kernel: bool = True,
     ) -> None:
         if not (math.isfinite(damping) and damping >= 0.0):
             raise TaskDefinitionError(f"hqp: damping must be >= 0, got {damping}")
@@ -799,6 +788,7 @@ class HqpSolver(Solver):
         self.fast_path = fast_path
         self.active_set = fast_path if active_set is None else active_set
         self.rank_tol = float(rank_tol)
+        self.kernel = kernel and self.fast_path and self.active_set
         self.settings: dict[str, Any] = {
             "verbose": False,
             "eps_abs": eps,
@@ -815,14 +805,6 @@ class HqpSolver(Solver):
         """The last tick had active constraints: skip the closed form this tick."""
         self._senses: dict[tuple[int, int, int], NDArray[np.int32]] = {}
         self._lam_eyes: dict[int, FloatArray] = {}
-        self._masks: dict[tuple[int, ...], tuple[FloatArray, FloatArray, FloatArray]] = {}
-        """Per level row sizes: `_level_masks` (the closed form's block and prefix masks)."""
-        self._box_buffers: dict[tuple[int, int], tuple[FloatArray, FloatArray, FloatArray]] = {}
-        """Per (nv, task rows): stacked higher-level Jacobians and daqp bounds (_solve_box)."""
-        self._daqp_models: dict[tuple[int, int, int], Any] = {}
-        """daqp workspaces of the hot path, per (level, nv, equality rows)."""
-        self._identity_hessians: dict[tuple[int, float], FloatArray] = {}
-        """(s² + damping)·I per (nv, s): the Hessian of a posture level s·I (_solve_box)."""
 
     def _qp(self, n: int, p: int, m_higher: int) -> _LevelQP:
         key = (n, p, m_higher)
@@ -1030,208 +1012,34 @@ class HqpSolver(Solver):
             out[:, k] = dq
         return out
 
-    def _closed_form_box(self, levels: tuple[LevelProblem, ...], n: int) -> FloatArray | None:
-        """`_closed_form_cholesky` in fewer numpy calls, for the common layout (the hot path).
-
-        Task levels (no identity among them) then optionally a last posture level s·I; the
-        per-level q̇ as columns (n, K). Same algebra (J = L Q, J Jᵀ = L Lᵀ), with every task
-        level's damped solve y_k = argmin ‖L_kk y_k − r_k‖² + λ‖y_k‖² done at once: their
-        normal equations stack into (Dᵀ L + λI) y = Dᵀ ẋ* with D the block diagonal of L.
-        None when the layout differs or J is rank-deficient or ill-conditioned (the general
-        code takes over).
-        """
-        lam = self.damping
-        last = levels[-1]
-        K = len(levels) - 1 if last.identity else len(levels)
-        if K == 0 or lam <= 0.0:
-            return None
-        if K == 1:
-            J, v = levels[0].J, levels[0].v
-            if levels[0].identity:
-                return None
-        else:
-            for lv in levels[:K]:
-                if lv.identity:
-                    return None
-            J = np.concatenate([lv.J for lv in levels[:K]])
-            v = np.concatenate([lv.v for lv in levels[:K]])
-        m = J.shape[0]
-        if m > n:
-            return None
-        sizes = tuple(lv.J.shape[0] for lv in levels)
-        masks = self._masks.get(sizes)
-        if masks is None:
-            masks = self._masks[sizes] = _level_masks(sizes[:K], len(levels), lam)
-        block, prefix, lam_eye = masks
-        L, info = _dpotrf(J @ J.T, lower=1, clean=1, overwrite_a=1)
-        if info != 0:
-            return None
-        rcond, info = _dtrcon(L, uplo="L")
-        if info != 0 or not rcond >= _RCOND_MIN:
-            return None
-        Dt = (L * block).T
-        _lu, _piv, y, info = _dgesv(Dt @ L + lam_eye, Dt @ v, overwrite_a=1, overwrite_b=1)
-        if info != 0:
-            return None
-        Y = y[:, None] * prefix
-        scale = 0.0
-        if K < len(levels):  # posture: Z_K = L⁻ᵀ(y − c·L⁻¹ J ẋ*), q̇_K = Jᵀ Z_K + c·ẋ*
-            s = float(last.J[0, 0])
-            scale = s / (s * s + lam)
-            u, info = _dtrtrs(L, J @ last.v, lower=1, overwrite_b=1)
-            if info != 0:
-                return None
-            Y[:, K] -= scale * u
-        Z, info = _dtrtrs(L, Y, lower=1, trans=1, overwrite_b=1)
-        if info != 0:
-            return None
-        X: FloatArray = J.T @ Z
-        if K < len(levels):
-            X[:, K] += scale * last.v
-        return X
-
-    def _daqp_model_solve(
-        self,
-        k: int,
-        n: int,
-        m: int,
-        H: FloatArray,
-        f: FloatArray,
-        A: FloatArray,
-        b_up: FloatArray,
-        b_lo: FloatArray,
-    ) -> FloatArray | None:
-        """Level k on a daqp workspace kept per (level, nv, equality rows m).
-
-        min ½xᵀHx + fᵀx over the box (the first nv bounds) and A x = e (m rows). The workspace
-        is updated each tick and warm-started with last tick's active set; a cold
-        `daqp.solve` runs when that does not report optimal. None when neither does.
-        """
-        key = (k, n, m)
-        model = self._daqp_models.get(key)
-        flag = 0
-        x: FloatArray | None = None
-        if model is None:
-            model = _daqp.Model()
-            model.settings = dict(_DAQP_SETTINGS)
-            if model.setup(H, f, A, b_up, b_lo, self._sense(n, 0, m).copy())[0] >= 0:
-                self._daqp_models[key] = model
-                x, _f, flag, _info = model.solve()
-        elif (
-            model.update(H=H, f=f, A=A, bupper=b_up, blower=b_lo)
-            if m
-            else model.update(H=H, f=f, bupper=b_up, blower=b_lo)
-        ) >= 0:
-            x, _f, flag, _info = model.solve()
-        if flag != 1:
-            self._daqp_models.pop(key, None)  # set up afresh next time
-            x, _f, flag, _info = _daqp.solve(
-                H, f, A, b_up, b_lo, self._sense(n, 0, m).copy(), **_DAQP_SETTINGS
-            )
-            if flag != 1:
-                return None
-        return x
-
-    def _solve_box(self, problem: StackProblem, start: float) -> StackSolution | None:
-        """The hot path of a box-only problem: closed form, then every level on daqp.
-
-        The same algorithm as the general path below (closed form when last tick had nothing
-        active, the levels outside the box on daqp), with fewer numpy calls. None when a part
-        declines (layout, rank, a daqp failure): the general path then solves from scratch.
-        """
-        levels = problem.levels
-        n = problem.nv
-        lower, upper = problem.lower, problem.upper
-        K = len(levels)
-        inside = 0
-        dq: FloatArray | None = None
-        if not self._constrained:
-            X = self._closed_form_box(levels, n)
-            if X is None:
-                return None
-            over = np.maximum(X - upper[:, None], lower[:, None] - X).max(axis=0)
-            if float(over.max()) <= _BOX_TOL:
-                self._constrained = False
-                return StackSolution(
-                    X[:, K - 1].copy(), None, True, time.perf_counter() - start, K, problem=problem
-                )
-            inside = int(np.argmax(over > _BOX_TOL))
-            if inside:
-                dq = np.minimum(np.maximum(X[:, inside - 1], lower), upper)
-        if dq is None:
-            dq = np.minimum(np.maximum(lower, 0.0), upper)
-        m_total = sum(lv.J.shape[0] for lv in levels)
-        key = (n, m_total)
-        bufs = self._box_buffers.get(key)
-        if bufs is None:
-            bufs = self._box_buffers[key] = (
-                np.empty((m_total, n)),
-                np.empty(n + m_total),
-                np.empty(n + m_total),
-            )
-        E_all, bu, bl = bufs
-        bu[:n] = upper
-        bl[:n] = lower
-        lam = self.damping
-        m = 0
-        for k in range(inside):
-            rows = levels[k].J.shape[0]
-            E_all[m : m + rows] = levels[k].J
-            m += rows
-        diag = slice(None, None, n + 1)
-        lam_eye = self._lam_eye(n)
-        for k in range(inside, K):
-            lv = levels[k]
-            if lv.identity:
-                s = float(lv.J[0, 0])
-                hkey = (n, s)
-                H0 = self._identity_hessians.get(hkey)
-                if H0 is None:  # (s² + λ)·I, the same every tick
-                    H0 = self._identity_hessians[hkey] = np.zeros((n, n))
-                    H0.flat[diag] = s * s + lam
-                H = H0.copy()  # daqp may write into H
-                f = (-s) * lv.v  # daqp's linear term: −Jᵀẋ*
-            else:
-                H = lv.J.T @ lv.J
-                H += lam_eye
-                f = lv.J.T @ lv.v
-                np.negative(f, out=f)
-            if m:
-                A = E_all[:m]
-                e = A @ dq
-                bu[n : n + m] = e
-                bl[n : n + m] = e
-                b_up, b_lo = bu[: n + m], bl[: n + m]
-            else:
-                A, b_up, b_lo = _no_rows(n), upper, lower
-            x = self._daqp_model_solve(k, n, m, H, f, A, b_up, b_lo)
-            if x is None:
-                return None
-            dq = x
-            rows = lv.J.shape[0]
-            E_all[m : m + rows] = lv.J
-            m += rows
-        dq = np.minimum(np.maximum(dq, lower), upper)
-        self._constrained = float(np.minimum(dq - lower, upper - dq).min()) <= 1e-9
-        return StackSolution(
-            dq,
-            None,
-            True,
-            time.perf_counter() - start,
-            inside,
-            0,
-            "",
-            {"active_set_levels": K - inside},
-            problem=problem,
-        )
-
     def solve_problem(self, problem: StackProblem) -> StackSolution:
         """Solve the hierarchy level by level (closed form, active set, then OSQP)."""
         start = time.perf_counter()
-        if problem.C is None and problem.levels and self.fast_path and self.active_set:
-            fast = self._solve_box(problem, start)
-            if fast is not None:
-                return fast
+        if self.kernel and problem.levels:
+            dq_c = np.empty(problem.nv)
+            leading = _kernel.solve_stack(
+                problem.levels,
+                problem.lower,
+                problem.upper,
+                self.damping,
+                dq_c,
+                problem.C,
+                problem.c_lower,
+                problem.c_upper,
+            )
+            if leading >= 0:
+                K = len(problem.levels)
+                return StackSolution(
+                    dq_c,
+                    None,
+                    True,
+                    time.perf_counter() - start,
+                    leading,
+                    0,
+                    "",
+                    {"active_set_levels": K - leading},
+                    problem=problem,
+                )
         n = problem.nv
         levels = problem.levels
         lower, upper = problem.lower, problem.upper

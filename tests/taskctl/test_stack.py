@@ -125,10 +125,10 @@ def test_fast_path_active_set_and_osqp_agree(rng: np.random.Generator) -> None:
 
 @pytest.mark.parametrize("split", [(3, 3), (6,), (2, 2, 2), (3,)], ids=str)
 @pytest.mark.parametrize("posture", [True, False], ids=["posture", "tasks-only"])
-def test_fused_closed_form_matches_the_level_by_level_one(
+def test_kernel_matches_the_closed_form_inside_the_box(
     split: tuple[int, ...], posture: bool, rng: np.random.Generator
 ) -> None:
-    """The hot path's closed form (one solve for every task level) equals the per-level one."""
+    """The C kernel (an active-set QP per level) equals the closed form when nothing is active."""
     solver = HqpSolver()
     for _ in range(10):
         J = rng.normal(size=(6, 7))
@@ -143,9 +143,10 @@ def test_fused_closed_form_matches_the_level_by_level_one(
             levels.append(LevelProblem(J=s * np.eye(7), v=rng.normal(size=7), identity=True))
         problem = StackProblem(tuple(levels), *_box(7))
         ref = solver._closed_form_cholesky(problem)
-        fused = solver._closed_form_box(problem.levels, 7)
-        assert ref is not None and fused is not None
-        np.testing.assert_allclose(fused, ref, atol=1e-9, rtol=1e-9)
+        assert ref is not None
+        solution = solver.solve_problem(problem)
+        assert solution.fast_path == len(levels)  # every level: nothing active
+        np.testing.assert_allclose(solution.dq, ref[:, -1], atol=1e-9, rtol=1e-9)
 
 
 def test_three_solvers_agree_without_limits_or_regularization(rng: np.random.Generator) -> None:
