@@ -1,17 +1,24 @@
 """Section 5: `taskctl serve` at 1 kHz with `taskctl robot --sim`, measured from a Zenoh client.
 
-Three processes on this machine: the controller (`taskctl serve --rate 1000 --record`), the
-simulated robot (`taskctl robot --sim --rate 1000`) and this client, all on
-tcp/127.0.0.1:<free port> with multicast scouting off. The client publishes a new goal every
-`goal_period` s (cycling through random reachable poses) and records every command it receives.
+Three processes on this machine: the controller (`taskctl serve --rate 1000 --record
+--realtime-priority 50`), the simulated robot (`taskctl robot --sim --rate 1000
+--realtime-priority 50`) and this client, all on tcp/127.0.0.1:<free port> with multicast
+scouting off. `--realtime-priority` runs each control loop thread (only it) under SCHED_FIFO;
+where that is not permitted the processes say so and run at normal priority
+(REALTIME_PRIORITY = 0 turns it off). The client publishes a new goal every `goal_period` s
+(cycling through random reachable poses) and records every command it receives.
 
-- Tick lateness: the service does not export its scheduler's lateness or overrun count, so
-  both are reconstructed from the commands' stamps (the service's time.time() when it
+- Tick lateness, as the service measures it: its status reports `lateness_p50_us`,
+  `lateness_p99_us`, `lateness_max_us` (tick start − deadline on its own monotonic clock, since
+  start) and `overruns`; `serve_lateness` is the last status received, `serve_overruns` /
+  `serve_ticks` the increase over the measured window.
+- Tick lateness, reconstructed from the commands' stamps (the service's time.time() when it
   publishes, i.e. after the tick's computation): the service's Ticker is replayed on them
   (tick k due one period after tick k−1; when the previous tick ended more than a period past
   the new deadline, the schedule restarts there, which is counted as an overrun). Lateness =
   stamp − deadline: the wake-up delay plus the tick's compute time, an upper bound on the
-  tick-start lateness.
+  tick-start lateness; and since the replayed schedule is anchored on the first stamp and
+  restarts at other moments than the service's, it can sit up to a period off the real one.
 - Inter-arrival: gaps between commands at the client (includes the transport).
 - Goal latency: from the client's put of a goal to the arrival of the first command computed
   with it. A command "reflects" the new goal when its q̇ is closer to what a local Controller
@@ -45,6 +52,8 @@ from taskctl.messages import decode_command, decode_status, encode_goal
 FloatArray = NDArray[np.float64]
 
 RATE_HZ = 1000.0
+REALTIME_PRIORITY = 50
+"""`--realtime-priority` of both processes (SCHED_FIFO; 0: normal priority)."""
 
 
 @dataclass
@@ -71,6 +80,10 @@ class ServeResult:
     lateness_samples_us: FloatArray | None = None
     latency_samples_us: FloatArray | None = None
     recording: str = ""
+    realtime_priority: int = 0
+    serve_lateness: dict[str, float | None] = field(default_factory=dict)
+    serve_overruns: int = 0
+    serve_ticks: int = 0
 
 
 def _taskctl() -> list[str]:
@@ -127,7 +140,11 @@ def replay_ticker(
 
 
 def bench_serve(
-    arm: str = "iiwa14", *, duration: float = 30.0, goal_period: float = 0.1
+    arm: str = "iiwa14",
+    *,
+    duration: float = 30.0,
+    goal_period: float = 0.1,
+    realtime_priority: int = REALTIME_PRIORITY,
 ) -> ServeResult:
     """Run the three processes for `duration` s of goals and measure."""
     reason = serve_available()
@@ -155,6 +172,8 @@ def bench_serve(
             f"{RATE_HZ:g}",
             "--record",
             str(rrd),
+            "--realtime-priority",
+            str(realtime_priority),
         ],
         stdout=logs["serve"],
         stderr=subprocess.STDOUT,
@@ -163,7 +182,7 @@ def bench_serve(
     commands: list[tuple[float, bytes]] = []
     statuses: list[dict[str, Any]] = []
     lock = threading.Lock()
-    result = ServeResult(measured=False, robot=arm)
+    result = ServeResult(measured=False, robot=arm, realtime_priority=realtime_priority)
     try:
 
         def on_command(sample: Any) -> None:
@@ -173,9 +192,11 @@ def bench_serve(
 
         def on_status(sample: Any) -> None:
             try:
-                statuses.append(decode_status(bytes(sample.payload.to_bytes())))
+                status = decode_status(bytes(sample.payload.to_bytes()))
             except Exception:  # a status we cannot read is not what we measure
                 return
+            with lock:
+                statuses.append(status)
 
         deadline = time.monotonic() + 30.0
         session = None
@@ -201,6 +222,8 @@ def bench_serve(
                     endpoint,
                     "--rate",
                     f"{RATE_HZ:g}",
+                    "--realtime-priority",
+                    str(realtime_priority),
                 ],
                 stdout=logs["robot"],
                 stderr=subprocess.STDOUT,
@@ -221,6 +244,7 @@ def bench_serve(
             time.sleep(0.5)
             with lock:
                 commands.clear()
+                statuses.clear()
             sent: list[tuple[float, float, int]] = []  # (perf_counter, wall time, goal index)
             start = time.perf_counter()
             k = 0
@@ -283,6 +307,11 @@ def _analyse(
     result.achieved_rate_hz = (len(decoded) - 1) / float(stamp[-1] - stamp[0])
     result.inter_arrival = summarize(np.diff(arrival) * 1e6)
     result.status_rate_hz = [float(s["rate_hz"]) for s in statuses if s.get("rate_hz")]
+    if statuses and "lateness_p99_us" in statuses[-1]:  # serve's own measurement
+        first, last = statuses[0], statuses[-1]
+        result.serve_lateness = {k: last[f"lateness_{k}_us"] for k in ("p50", "p99", "max")}
+        result.serve_overruns = int(last["overruns"]) - int(first["overruns"])
+        result.serve_ticks = int(last["tick"]) - int(first["tick"])
 
     # goal latency: first command (after the put) computed with the new goal
     local = Controller.from_robot_file(rf, robot, solver="hqp", dt=period)

@@ -115,6 +115,17 @@ def _add_endpoint_args(p: argparse.ArgumentParser, *, listen: bool = True) -> No
     )
 
 
+def _add_realtime_arg(p: argparse.ArgumentParser, default: int | None) -> None:
+    p.add_argument(
+        "--realtime-priority",
+        type=int,
+        default=default,
+        metavar="N",
+        help="run the control loop under SCHED_FIFO at priority N, 1-99 (needs CAP_SYS_NICE; "
+        "without it: a warning, normal priority); 0: off (default)",
+    )
+
+
 def _register_serve(sub: argparse._SubParsersAction[_Parser]) -> None:
     p = sub.add_parser(
         "serve",
@@ -134,6 +145,7 @@ def _register_serve(sub: argparse._SubParsersAction[_Parser]) -> None:
     p.add_argument(
         "--state-timeout", type=float, metavar="S", help="hold when state is older (default 0.2)"
     )
+    _add_realtime_arg(p, None)
 
     def handler(args: argparse.Namespace) -> int:
         from taskctl.service import serve_command
@@ -156,6 +168,7 @@ def _register_robot(sub: argparse._SubParsersAction[_Parser]) -> None:
         metavar="S",
         help="stop the joints after this long without a command (default 0.1)",
     )
+    _add_realtime_arg(p, 0)
 
     def handler(args: argparse.Namespace) -> int:
         from taskctl.robot_process import robot_command

@@ -11,6 +11,7 @@ A TOML file (see deploy/serve.toml)::
     goal_rate_hz = 500         # goals per second per source (0: no rate limit)
     goal_burst = 100           # goals a source may send at once before the rate applies
     goal_total_rate_hz = 2000  # goals per second per robot, all sources together
+    realtime_priority = 0      # SCHED_FIFO priority of the control loop, 1-99 (0: normal)
 
     [envelope."*"]             # safety envelope of every robot without a table of its own
     max_goal_step_m = 0.5      # farthest a goal may be from the goal in force [m]
@@ -62,6 +63,7 @@ TOP_KEYS = (
     "goal_rate_hz",
     "goal_burst",
     "goal_total_rate_hz",
+    "realtime_priority",
     "envelope",
     "zenoh",
 )
@@ -91,7 +93,9 @@ class ServeConfig:
     (rerun+http://...). link: Zenoh session settings.
     goal_rate_hz / goal_burst: the token bucket of each goal source (0 Hz: no rate limit);
     goal_total_rate_hz: all sources of one robot together. envelopes: the safety envelope by
-    robot name ("*": every other robot), see `envelope_for`.
+    robot name ("*": every other robot), see `envelope_for`. realtime_priority: run the
+    control-loop thread under SCHED_FIFO at this priority (1-99; 0: the normal policy), see
+    taskctl.service.set_realtime.
     """
 
     robots: tuple[Path, ...] = ()
@@ -109,6 +113,7 @@ class ServeConfig:
     envelopes: dict[str, Envelope] = field(default_factory=dict)
     viewer_spawn: bool = False
     viewer_connect: str | None = None
+    realtime_priority: int = 0
 
     def envelope_for(self, robot: str) -> Envelope:
         """The envelope of `robot`: its own table, else the "*" table, else none (all off)."""
@@ -135,6 +140,7 @@ class ServeConfig:
                 f"{where}: state_timeout_s must be a positive number of seconds, "
                 f"got {self.state_timeout_s}"
             )
+        check_realtime_priority(self.realtime_priority, f"{where}: realtime_priority")
         if self.solver not in SOLVERS:
             raise ConfigError(
                 f"{where}: unknown solver {self.solver!r}; solvers: {', '.join(SOLVERS)}"
@@ -158,6 +164,24 @@ class ServeConfig:
         return self
 
 
+REALTIME_PRIORITY_MAX = 99
+"""The highest SCHED_FIFO priority on Linux (sched_get_priority_max)."""
+
+
+def check_realtime_priority(value: object, name: str) -> int:
+    """Return `value` if it is an integer from 0 (normal policy) to 99, else raise ConfigError."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int)
+        or not 0 <= value <= REALTIME_PRIORITY_MAX
+    ):
+        raise ConfigError(
+            f"{name} must be an integer from 1 to {REALTIME_PRIORITY_MAX} (SCHED_FIFO "
+            f"priority; 0: off), got {value!r}"
+        )
+    return value
+
+
 def load_serve_config(
     path: str | Path | None = None,
     *,
@@ -166,6 +190,7 @@ def load_serve_config(
     status_rate_hz: float | None = None,
     solver: str | None = None,
     state_timeout_s: float | None = None,
+    realtime_priority: int | None = None,
     record: str | None = None,
     listen: list[str] | None = None,
     connect: list[str] | None = None,
@@ -195,6 +220,7 @@ def load_serve_config(
         ("status_rate_hz", status_rate_hz),
         ("solver", solver),
         ("state_timeout_s", state_timeout_s),
+        ("realtime_priority", realtime_priority),
     ):
         if value is not None:
             overrides[name] = value
@@ -257,6 +283,9 @@ def _from_table(table: dict[str, Any], path: Path, prefix: str) -> ServeConfig:
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise ConfigError(f"{path}: {prefix}{name} must be a number, got {value!r}")
             out[name] = float(value)
+    if "realtime_priority" in table:
+        name = f"{path}: {prefix}realtime_priority"
+        out["realtime_priority"] = check_realtime_priority(table["realtime_priority"], name)
     if "solver" in table:
         if not isinstance(table["solver"], str):
             raise ConfigError(f"{path}: {prefix}solver must be a string")

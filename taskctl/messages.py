@@ -147,6 +147,9 @@ class Status:
     overruns counts ticks that started more than one period late (the schedule restarted).
     controller_note: the controller's note on the latest tick (e.g. the stall recovery's
     "recovering: joint-space approach to a global IK solution", a solver's fallback), or None.
+    realtime_priority: the SCHED_FIFO priority of the control loop, 0 for the normal policy.
+    lateness_p50_us / lateness_p99_us / lateness_max_us: how late ticks started since start
+    (wake-up minus deadline) [µs], from the loop's own clock; None before the first tick.
     """
 
     robot: str
@@ -179,6 +182,10 @@ class Status:
     ticks_without_command: int = 0
     overruns: int = 0
     controller_note: str | None = None
+    realtime_priority: int = 0
+    lateness_p50_us: float | None = None
+    lateness_p99_us: float | None = None
+    lateness_max_us: float | None = None
 
 
 def _reject_constant(name: str) -> float:

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from taskctl.config import check_realtime_priority
 from taskctl.errors import ConfigError, MessageError
 from taskctl.link import Link, LinkSettings, Role, robot_keys
 from taskctl.messages import Command, FloatArray, JointState, decode_command, encode_joint_state
@@ -37,6 +38,7 @@ from taskctl.service import (
     Ticker,
     estop_key,
     run_with_signals,
+    set_realtime,
 )
 
 logger = logging.getLogger(__name__)
@@ -47,12 +49,16 @@ DEFAULT_WATCHDOG_S = 0.1
 
 @dataclass(frozen=True)
 class RobotProcessConfig:
-    """Settings of `taskctl robot`: the robot file, rate [Hz], watchdog [s], Zenoh link."""
+    """Settings of `taskctl robot`: the robot file, rate [Hz], watchdog [s], Zenoh link.
+
+    realtime_priority: run the loop thread under SCHED_FIFO at this priority (0: normal).
+    """
 
     robot_file: Path
     rate_hz: float = DEFAULT_RATE_HZ
     watchdog_s: float = DEFAULT_WATCHDOG_S
     link: LinkSettings = field(default_factory=LinkSettings)
+    realtime_priority: int = 0
 
     def validate(self) -> RobotProcessConfig:
         """Return self or raise ConfigError."""
@@ -62,6 +68,7 @@ class RobotProcessConfig:
             raise ConfigError(
                 f"--watchdog must be a positive number of seconds, got {self.watchdog_s}"
             )
+        check_realtime_priority(self.realtime_priority, "--realtime-priority")
         return self
 
 
@@ -114,9 +121,11 @@ def run_robot(config: RobotProcessConfig, stop: threading.Event) -> int:
         link.subscribe(keys.command, inbox.on_payload)
         link.declare_token(keys.alive_robot)
         where = ", ".join(link.listen or config.link.connect) or "the Zenoh config's endpoints"
+        priority = set_realtime(config.realtime_priority, "taskctl robot")
+        policy = f"SCHED_FIFO priority {priority}" if priority else "normal priority"
         print(
             f"taskctl robot: {robot.name} (simulated, {robot.nq} joints) at "
-            f"{config.rate_hz:g} Hz, watchdog {config.watchdog_s:g} s, {link.mode} "
+            f"{config.rate_hz:g} Hz, {policy}, watchdog {config.watchdog_s:g} s, {link.mode} "
             f"{'listening on' if link.listen else 'connected to'} {where}",
             file=sys.stderr,
             flush=True,
@@ -164,6 +173,7 @@ def robot_command(args: Any) -> int:
         robot_file=Path(args.robot_file),
         rate_hz=args.rate,
         watchdog_s=args.watchdog,
+        realtime_priority=args.realtime_priority,
         link=LinkSettings(
             listen=tuple(args.listen or ()),
             connect=tuple(args.connect or ()),

@@ -25,10 +25,12 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import json
 import logging
 import math
 import os
+import queue
 import signal
 import sys
 import threading
@@ -102,28 +104,91 @@ def capture_signals(stop: threading.Event, name: str = "taskctl") -> Iterator[No
             signal.signal(sig, old)
 
 
+def set_realtime(priority: int, name: str) -> int:
+    """Run the calling thread (the control loop) under SCHED_FIFO at `priority`; 0: leave it.
+
+    Only this thread: threads it starts later (e.g. the global IK worker) start at normal
+    priority (SCHED_RESET_ON_FORK), and threads started before (Zenoh's, the recorder's
+    writer) keep theirs. When the call is not permitted (no CAP_SYS_NICE or RLIMIT_RTPRIO, or
+    not Linux), print one warning line and go on at normal priority. Return the SCHED_FIFO
+    priority in force, 0 for the normal policy.
+    """
+    if priority <= 0:
+        return 0
+    try:
+        policy = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK
+        os.sched_setscheduler(0, policy, os.sched_param(priority))
+    except (AttributeError, OSError) as exc:
+        why = getattr(exc, "strerror", None) or "not supported on this platform"
+        print(
+            f"{name}: warning: cannot run the control loop at SCHED_FIFO priority {priority} "
+            f"({why}); running at normal priority",
+            file=sys.stderr,
+            flush=True,
+        )
+        return 0
+    return priority
+
+
+class TickLateness:
+    """How late ticks start: wake-up time minus deadline, in a histogram of 5 µs bins.
+
+    `add` costs one array increment (cheap enough for every tick at 1 kHz); percentiles are
+    read from the histogram (to within a bin, the upper edge), the maximum exactly.
+    """
+
+    BIN_S = 5e-6
+    BINS = 4000
+    """Bins cover 0 to 20 ms; anything later counts in the last bin."""
+
+    def __init__(self) -> None:
+        self.counts = np.zeros(self.BINS, dtype=np.int64)
+        self.n = 0
+        self.max_s = 0.0
+
+    def add(self, late_s: float) -> None:
+        """Count one tick that started `late_s` seconds after its deadline (clamped at 0)."""
+        late_s = max(late_s, 0.0)
+        self.counts[min(int(late_s / self.BIN_S), self.BINS - 1)] += 1
+        self.n += 1
+        self.max_s = max(self.max_s, late_s)
+
+    def percentile_us(self, p: float) -> float | None:
+        """The p-th percentile [µs]: its bin's upper edge, at most the maximum; None if empty."""
+        if self.n == 0:
+            return None
+        rank = math.ceil(p / 100.0 * self.n)
+        index = int(np.searchsorted(np.cumsum(self.counts), max(rank, 1)))
+        return min((index + 1) * self.BIN_S, self.max_s) * 1e6
+
+
 class Ticker:
     """Absolute-deadline scheduling: tick k is due at start + k·period (perf_counter).
 
     When a tick overruns by more than a whole period, the schedule restarts from now rather
-    than bursting to catch up.
+    than bursting to catch up. `lateness` records how late each tick starts (wake-up time
+    minus deadline; 0 after a restart).
     """
 
     def __init__(self, rate_hz: float) -> None:
         self.period = 1.0 / rate_hz
         self.next = time.perf_counter()
         self.overruns = 0
+        self.lateness = TickLateness()
 
     def wait(self) -> float:
         """Sleep until the next deadline; return the time then (perf_counter seconds)."""
         self.next += self.period
-        delay = self.next - time.perf_counter()
+        now = time.perf_counter()
+        delay = self.next - now
         if delay > 0.0:
-            time.sleep(delay)
+            time.sleep(delay)  # clock_nanosleep to an absolute CLOCK_MONOTONIC deadline
+            now = time.perf_counter()
         elif delay < -self.period:
             self.overruns += 1
-            self.next = time.perf_counter()
-        return time.perf_counter()
+            self.next = now
+        self.lateness.add(now - self.next)
+        return now
 
 
 class ProblemLog:
@@ -313,6 +378,44 @@ class StateInbox:
             return self.state, self.received_at
 
 
+# --- recording off the control loop -----------------------------------------------------------
+
+
+class RecorderCalls:
+    """Run recorder calls that can block (log_goal, log_event) on a thread of their own.
+
+    Those calls take the Recorder's lock, which its writer thread holds while it sends a whole
+    batch (about a millisecond at 1 kHz): made from the control loop, a goal change would
+    delay that tick by as much. `submit` only queues the call. A call that raises is logged
+    and calls `on_error` (the service then stops recording). `close` runs what is queued,
+    then stops the thread; call it before closing the recorders.
+    """
+
+    def __init__(self) -> None:
+        self._queue: queue.SimpleQueue[
+            tuple[Callable[[], None], Callable[[BaseException], None]] | None
+        ] = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, name="taskctl-record-calls", daemon=True)
+        self._thread.start()
+
+    def submit(self, call: Callable[[], None], on_error: Callable[[BaseException], None]) -> None:
+        """Queue `call`; `on_error(exc)` runs on this object's thread if it raises."""
+        self._queue.put((call, on_error))
+
+    def _run(self) -> None:
+        while (item := self._queue.get()) is not None:
+            call, on_error = item
+            try:
+                call()
+            except Exception as exc:
+                on_error(exc)
+
+    def close(self, timeout_s: float = 10.0) -> None:
+        """Run the queued calls, then stop the thread (waits at most `timeout_s`)."""
+        self._queue.put(None)
+        self._thread.join(timeout_s)
+
+
 # --- one robot ---------------------------------------------------------------------------------
 
 
@@ -343,6 +446,8 @@ class RobotService:
         self.config = config
         self.dt = 1.0 / config.rate_hz
         self.recorder = recorder
+        self.record_calls: RecorderCalls | None = None
+        """Where log_goal/log_event go when set (taskctl serve); None: called inline."""
         self.problems = ProblemLog()
         self.envelope = config.envelope_for(robot.name)
         limiter = None
@@ -365,6 +470,8 @@ class RobotService:
         self.commands_sent = 0
         self.ticks_without_command = 0
         self.overruns = 0
+        self.lateness = TickLateness()
+        self.realtime_priority = 0
         self.status_seq = 0
         self.report = _Report()
         self.robot_alive: bool | None = None
@@ -479,12 +586,23 @@ class RobotService:
         t = now - self._start
         try:
             if goal is not None and goal is not self._recorded_goal:
-                self.recorder.log_goal(t, goal)
+                self._record_call(functools.partial(self.recorder.log_goal, t, goal))
                 self._recorded_goal = goal
             self.recorder.log_tick(t, state.q, result)
-        except Exception:
-            logger.exception("recording failed; recording stops for %s", self.name)
-            self.recorder = None
+        except Exception as exc:
+            self._recording_failed(exc)
+
+    def _record_call(self, call: Callable[[], None]) -> None:
+        """Run a blocking recorder call on `record_calls` when set, else now."""
+        if self.record_calls is None:
+            call()
+        else:
+            self.record_calls.submit(call, self._recording_failed)
+
+    def _recording_failed(self, exc: BaseException) -> None:
+        if self.recorder is not None:
+            logger.error("recording failed; recording stops for %s", self.name, exc_info=exc)
+        self.recorder = None
 
     def event(self, now: float, level: str, text: str) -> None:
         """Log an event (hold, resume, idle) and record it when recording."""
@@ -492,10 +610,11 @@ class RobotService:
         logger.log(log_level, "%s: %s", self.name, text)
         if self.recorder is not None:
             try:
-                self.recorder.log_event(now - self._start, level, text)
-            except Exception:
-                logger.exception("recording failed; recording stops for %s", self.name)
-                self.recorder = None
+                self._record_call(
+                    functools.partial(self.recorder.log_event, now - self._start, level, text)
+                )
+            except Exception as exc:
+                self._recording_failed(exc)
 
     def _publish_hold(self, q: FloatArray, *, reliable: bool = False) -> None:
         """Command q̇ = 0 at q; the controller's next tick accelerates from rest."""
@@ -578,6 +697,10 @@ class RobotService:
             ticks_without_command=self.ticks_without_command,
             overruns=self.overruns,
             controller_note=(result.message or None) if result is not None else None,
+            realtime_priority=self.realtime_priority,
+            lateness_p50_us=self.lateness.percentile_us(50.0),
+            lateness_p99_us=self.lateness.percentile_us(99.0),
+            lateness_max_us=self.lateness.max_s * 1e6 if self.lateness.n else None,
         )
         self.status_pub.put(encode_status(status))
 
@@ -639,6 +762,20 @@ def recording_paths(config: ServeConfig, names: list[str]) -> dict[str, Path]:
     return {}
 
 
+RECORDER_BATCH_S = 0.5
+"""Ticks go to the recording in batches this long (a crash loses at most one batch)."""
+
+
+def recorder_batch(rate_hz: float) -> int:
+    """Ticks per Recorder batch at `rate_hz`: RECORDER_BATCH_S worth, at least 50.
+
+    Each batch costs the recorder's writer thread a dozen `send_columns` calls and a flush,
+    holding the GIL the control loop needs; at 1 kHz, batches of 250-1000 ticks instead of 50
+    cut the p99 tick lateness with --record by a third or more (benchmarks/serve.py).
+    """
+    return max(50, round(rate_hz * RECORDER_BATCH_S))
+
+
 def _open_recorders(config: ServeConfig, robots: list[RobotModel]) -> dict[str, Any]:
     """A taskctl.recording.Recorder per robot when recording is asked for."""
     paths = recording_paths(config, [r.name for r in robots])
@@ -659,6 +796,7 @@ def _open_recorders(config: ServeConfig, robots: list[RobotModel]) -> dict[str, 
                 spawn=config.viewer_spawn,
                 connect=config.viewer_connect,
                 recording_name=f"serve {robot.name}",
+                flush_every=recorder_batch(config.rate_hz),
             )
     except BaseException:
         for recorder in recorders.values():
@@ -709,26 +847,36 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
     for name in names:
         robot_keys(name)
     recorders = _open_recorders(config, [robot for robot, _, _ in loaded])
+    record_calls = RecorderCalls() if recorders else None
     try:
         with Link.open(config.link, "listen", wait_s=math.inf, stop=stop) as link:
             services = [
                 RobotService(link, robot, controller, config, info, recorders.get(robot.name))
                 for robot, controller, info in loaded
             ]
+            for service in services:
+                service.record_calls = record_calls
             where = ", ".join(link.listen) or ", ".join(config.link.connect) or "zenoh"
             logger.info("serving %s at %g Hz on %s", ", ".join(names), config.rate_hz, where)
+            # this thread runs the loop; Zenoh's and the recorder's threads already exist
+            priority = set_realtime(config.realtime_priority, "taskctl serve")
+            policy = f"SCHED_FIFO priority {priority}" if priority else "normal priority"
             print(
-                f"taskctl serve: {', '.join(names)} at {config.rate_hz:g} Hz "
+                f"taskctl serve: {', '.join(names)} at {config.rate_hz:g} Hz, {policy} "
                 f"({link.mode}, {'listening on' if link.listen else 'connected to'} {where})",
                 file=sys.stderr,
                 flush=True,
             )
+            for service in services:
+                service.realtime_priority = priority
             _loop(services, config.rate_hz, stop)
             for service in services:
                 service.shutdown()
     finally:
         for _, controller, _ in loaded:
             controller.close()
+        if record_calls is not None:
+            record_calls.close()
         for name, recorder in recorders.items():
             recorder.close()
             logger.info("recording of %s closed: %s", name, recorder.path)
@@ -744,6 +892,8 @@ wakes during such a slice up to 5 ms late."""
 def _loop(services: list[RobotService], rate_hz: float, stop: threading.Event) -> None:
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     ticker = Ticker(rate_hz)
+    for service in services:
+        service.lateness = ticker.lateness
     now = time.perf_counter()
     while not stop.is_set():
         for service in services:
@@ -768,6 +918,7 @@ def serve_command(args: Any) -> int:
         solver=args.solver,
         state_timeout_s=args.state_timeout,
         status_rate_hz=args.status_rate,
+        realtime_priority=args.realtime_priority,
         record=args.record,
         listen=args.listen,
         connect=endpoints or None,

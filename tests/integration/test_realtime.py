@@ -1,0 +1,164 @@
+"""`--realtime-priority N`: the control loop of `serve` and `robot` runs under SCHED_FIFO.
+
+The policy is read back independently from the kernel (os.sched_getscheduler on each thread
+of the subprocess), not only from what taskctl reports. Where SCHED_FIFO is not permitted
+(no CAP_SYS_NICE and RLIMIT_RTPRIO 0; as root, CAP_SYS_NICE is dropped with setpriv), the
+process prints one warning line and runs at normal priority.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from _taskctl_net import REPO, ROBOTS, TASKCTL, PlainClient, Procs, free_endpoint, wait_until
+
+PRIORITY = 7
+FIFO_WARNING = "warning: cannot run the control loop at SCHED_FIFO priority"
+
+
+def fifo_permitted() -> bool:
+    """Whether a new process may switch itself to SCHED_FIFO here."""
+    probe = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
+    return subprocess.run([sys.executable, "-c", probe], capture_output=True).returncode == 0
+
+
+def thread_policies(pid: int) -> dict[int, int]:
+    """Scheduling policy (SCHED_RESET_ON_FORK masked off) of every thread of `pid`."""
+    policies = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            policies[int(task.name)] = os.sched_getscheduler(int(task.name))
+        except ProcessLookupError:  # the thread ended meanwhile
+            continue
+    return {tid: p & ~os.SCHED_RESET_ON_FORK for tid, p in policies.items()}
+
+
+needs_fifo = pytest.mark.skipif(not fifo_permitted(), reason="SCHED_FIFO is not permitted here")
+
+
+@needs_fifo
+def test_serve_runs_only_its_control_loop_under_sched_fifo(procs: Procs) -> None:
+    """The main thread of serve (its loop) is SCHED_FIFO at N, no other thread; status says N."""
+    endpoint = free_endpoint()
+    ur5 = str(ROBOTS / "ur5.dh")
+    serve = procs.start(
+        "serve", ur5, "--listen", endpoint, "--realtime-priority", str(PRIORITY), "--rate", "200"
+    )
+    robot = procs.start("robot", ur5, "--sim", "--connect", endpoint)
+    watcher = PlainClient(endpoint)
+    try:
+        status = watcher.watch("taskctl/ur5/status")
+        assert wait_until(lambda: status.get("tick", 0) > 20, 20), serve.output()
+        assert status.get("realtime_priority") == PRIORITY
+        p50, p99, worst = (status.get(f"lateness_{k}_us") for k in ("p50", "p99", "max"))
+        assert isinstance(p50, float) and isinstance(p99, float) and isinstance(worst, float)
+        assert 0.0 <= p50 <= p99 <= worst
+        pid = serve.popen.pid
+        policies = thread_policies(pid)
+        assert policies[pid] == os.SCHED_FIFO
+        assert os.sched_getparam(pid).sched_priority == PRIORITY
+        others = {tid: p for tid, p in policies.items() if tid != pid}
+        assert others and set(others.values()) == {os.SCHED_OTHER}, policies
+    finally:
+        watcher.close()
+    assert f"SCHED_FIFO priority {PRIORITY}" in serve.output()
+    assert serve.stop() == 0
+    assert robot.stop() == 0
+
+
+@needs_fifo
+def test_robot_runs_its_loop_under_sched_fifo(procs: Procs) -> None:
+    """`taskctl robot --realtime-priority N` puts its loop thread under SCHED_FIFO at N."""
+    robot = procs.start(
+        "robot",
+        str(ROBOTS / "ur5.dh"),
+        "--sim",
+        "--listen",
+        free_endpoint(),
+        "--realtime-priority",
+        str(PRIORITY),
+    )
+    assert wait_until(lambda: "taskctl robot: ur5" in robot.output(), 20), robot.output()
+    pid = robot.popen.pid
+    assert f"SCHED_FIFO priority {PRIORITY}" in robot.output()
+    assert thread_policies(pid)[pid] == os.SCHED_FIFO
+    assert os.sched_getparam(pid).sched_priority == PRIORITY
+    assert robot.stop() == 0
+
+
+def test_not_permitted_warns_once_and_runs_at_normal_priority(tmp_path: Path) -> None:
+    """Without CAP_SYS_NICE the robot prints one warning line, no traceback, and runs."""
+    prefix: list[str] = []
+    if os.geteuid() == 0:
+        setpriv = shutil.which("setpriv")
+        if setpriv is None:
+            pytest.skip("running as root without setpriv: cannot drop CAP_SYS_NICE")
+        prefix = [setpriv, "--bounding-set", "-sys_nice", "--"]
+    log = tmp_path / "robot.log"
+    args = ["robot", str(ROBOTS / "ur5.dh"), "--sim", "--listen", free_endpoint()]
+    with log.open("wb") as out:
+        proc = subprocess.Popen(
+            [*prefix, *TASKCTL, *args, "--realtime-priority", str(PRIORITY)],
+            cwd=REPO,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            env=dict(os.environ, PYTHONUNBUFFERED="1"),
+        )
+        try:
+            started = wait_until(lambda: "taskctl robot: ur5" in log.read_text(), 20)
+            assert started, log.read_text()
+            assert thread_policies(proc.pid)[proc.pid] == os.SCHED_OTHER
+        finally:
+            proc.send_signal(2)  # SIGINT
+            try:
+                rc = proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                rc = proc.wait()
+    text = log.read_text()
+    warnings = [line for line in text.splitlines() if FIFO_WARNING in line]
+    assert len(warnings) == 1, text
+    assert warnings[0].startswith("taskctl robot: warning:")
+    assert "normal priority" in warnings[0]
+    assert "Traceback" not in text
+    assert rc == 0, text
+
+
+@pytest.mark.parametrize("value", ["100", "-1", "x"])
+def test_bad_priority_flag_is_one_line_and_exit_2(value: str) -> None:
+    """A priority outside 0-99 or not an integer: one error line, exit 2, for serve and robot."""
+    ur5 = str(ROBOTS / "ur5.dh")
+    for args in (["serve", ur5], ["robot", ur5, "--sim"]):
+        out = subprocess.run(
+            [*TASKCTL, *args, f"--realtime-priority={value}"],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert out.returncode == 2, out.stderr
+        assert out.stdout == ""
+        lines = out.stderr.strip().splitlines()
+        assert len(lines) == 1 and "realtime-priority" in lines[0].replace("_", "-"), lines
+
+
+def test_bad_priority_in_serve_toml_is_one_line_and_exit_2(tmp_path: Path) -> None:
+    """realtime_priority = 150 in serve.toml: one error line naming the file and key, exit 2."""
+    config = tmp_path / "serve.toml"
+    config.write_text(f'robots = ["{ROBOTS / "ur5.dh"}"]\nrealtime_priority = 150\n')
+    out = subprocess.run(
+        [*TASKCTL, "serve", "--config", str(config)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 2, out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1, lines
+    assert f"{config}: realtime_priority must be an integer from 1 to 99" in lines[0]
