@@ -241,21 +241,22 @@ def targets_section(res: Results) -> str:
             ]
         )
     sv = res.serve
-    if sv is not None and sv.measured and sv.lateness is not None:
-        over = sv.overruns / max(1, sv.commands)
+    if sv is not None and sv.measured and sv.serve_lateness.get("p99") is not None:
+        p99 = float(sv.serve_lateness["p99"] or math.nan)
+        over = sv.serve_overruns / max(1, sv.serve_ticks)
         rows.append(
             [
-                "serve: tick lateness p99 (publish − deadline, upper bound)",
+                "serve: tick lateness p99 (tick start − deadline, serve's own)",
                 "<= 250 µs",
-                fmt_us(sv.lateness.p99) + " µs",
-                verdict(_ok(sv.lateness.p99, TARGET_LATENESS_P99_US)),
+                fmt_us(p99) + " µs",
+                verdict(_ok(p99, TARGET_LATENESS_P99_US)),
             ]
         )
         rows.append(
             [
-                "serve: overruns (schedule restarts, reconstructed)",
+                "serve: overruns (serve's own count)",
                 "< 0.1%",
-                f"{sv.overruns} of {sv.commands} ({fmt_pct(over)})",
+                f"{sv.serve_overruns} of {sv.serve_ticks} ({fmt_pct(over)})",
                 verdict(over < TARGET_OVERRUNS),
             ]
         )
@@ -628,7 +629,18 @@ def serve_section(res: Results, figure: str) -> str:
                 [label, str(s.n), fmt_us(s.median), fmt_us(s.p90), fmt_us(s.p99), fmt_us(s.max)]
             )
 
-    add("tick lateness: publish − deadline (upper bound)", sv.lateness)
+    late = sv.serve_lateness
+    if late.get("p99") is not None:
+        rows.append(
+            [
+                "tick lateness: tick start − deadline (serve's status, whole run)",
+                str(sv.serve_ticks),
+                fmt_us(float(late["p50"] or math.nan)),
+                "",
+                fmt_us(float(late["p99"] or math.nan)),
+                fmt_us(float(late["max"] or math.nan)),
+            ]
+        )
     add("command inter-arrival at the client", sv.inter_arrival)
     add("goal put → first reflecting command received", sv.goal_latency)
     add("goal put → that command's publish stamp (wall clocks)", sv.goal_to_publish)
@@ -639,8 +651,9 @@ def serve_section(res: Results, figure: str) -> str:
         f"Robot {sv.robot}; {sv.duration_s:.1f} s of goals (one every 100 ms), recording on "
         f"({sv.recording}). Commands received: {sv.commands} over {sv.ticks} ticks (sequence "
         f"gaps: {sv.seq_gaps}); achieved rate from the stamps {sv.achieved_rate_hz:.0f} Hz, "
-        f"status rate_hz median {rate:.0f} Hz (target 1000 Hz). Reconstructed overruns "
-        f"(schedule restarts): {sv.overruns}. Goals sent {sv.goals_sent}, matched to a "
+        f"status rate_hz median {rate:.0f} Hz (target 1000 Hz). Overruns (serve's count): "
+        f"{sv.serve_overruns} of {sv.serve_ticks} ticks. SCHED_FIFO priority "
+        f"{sv.realtime_priority or 'off'}. Goals sent {sv.goals_sent}, matched to a "
         f"reflecting command {sv.goals_matched}. Exit codes: {sv.exit_codes}. No peer: Pink has "
         "no service to compare with.",
         "",
@@ -802,18 +815,21 @@ def plot_scaling(points: list[ScalingPoint], path: Path, *, xlabel: str, log: bo
 def plot_serve(sv: ServeResult | None, path: Path) -> None:
     """Histograms of tick lateness and goal latency."""
     plt = _plt()
-    if sv is None or not sv.measured or sv.lateness_samples_us is None:
+    if sv is None or not sv.measured or sv.inter_arrival_samples_us is None:
         return
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6))
-    late = sv.lateness_samples_us
-    a1.hist(np.clip(late, 0, None), bins=80, color="tab:blue", log=True)
-    if sv.lateness is not None:
-        a1.axvline(sv.lateness.median, color="black", label=f"median {fmt_us(sv.lateness.median)}")
-        a1.axvline(sv.lateness.p99, color="tab:red", label=f"p99 {fmt_us(sv.lateness.p99)}")
-    a1.axvline(TARGET_LATENESS_P99_US, color="tab:red", ls=":", label="target p99 250")
-    a1.set_xlabel("publish − deadline [µs]")
+    gaps = sv.inter_arrival_samples_us
+    a1.hist(gaps, bins=80, color="tab:blue", log=True)
+    if sv.inter_arrival is not None:
+        ia = sv.inter_arrival
+        a1.axvline(ia.median, color="black", label=f"median {fmt_us(ia.median)}")
+        a1.axvline(ia.p99, color="tab:red", label=f"p99 {fmt_us(ia.p99)}")
+    late = sv.serve_lateness
+    if late.get("p99") is not None:
+        a1.plot([], [], " ", label=f"serve's tick lateness p99 {fmt_us(float(late['p99'] or 0))}")
+    a1.set_xlabel("command inter-arrival at the client [µs]")
     a1.legend(fontsize=7)
-    a1.set_title("tick lateness (no peer)", fontsize=9)
+    a1.set_title("command stream (no peer)", fontsize=9)
     lat = sv.latency_samples_us
     if lat is not None and lat.size:
         a2.hist(lat, bins=40, color="tab:green")

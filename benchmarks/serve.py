@@ -1,24 +1,20 @@
 """Section 5: `taskctl serve` at 1 kHz with `taskctl robot --sim`, measured from a Zenoh client.
 
 Three processes on this machine: the controller (`taskctl serve --rate 1000 --record
---realtime-priority 50`), the simulated robot (`taskctl robot --sim --rate 1000
---realtime-priority 50`) and this client, all on tcp/127.0.0.1:<free port> with multicast
-scouting off. `--realtime-priority` runs each control loop thread (only it) under SCHED_FIFO;
-where that is not permitted the processes say so and run at normal priority
-(REALTIME_PRIORITY = 0 turns it off). The client publishes a new goal every `goal_period` s
-(cycling through random reachable poses) and records every command it receives.
+--realtime-priority 50`, its recorder in a child process of its own), the simulated robot
+(`taskctl robot --sim --rate 1000 --realtime-priority 50`) and this client, all on
+tcp/127.0.0.1:<free port> with multicast scouting off. `--realtime-priority` runs each control
+loop thread (only it) under SCHED_FIFO; where that is not permitted the processes say so and
+run at normal priority (REALTIME_PRIORITY = 0 turns it off). The client publishes a new goal
+every `goal_period` s (cycling through random reachable poses) and records every command it
+receives.
 
-- Tick lateness, as the service measures it: its status reports `lateness_p50_us`,
-  `lateness_p99_us`, `lateness_max_us` (tick start − deadline on its own monotonic clock, since
-  start) and `overruns`; `serve_lateness` is the last status received, `serve_overruns` /
-  `serve_ticks` the increase over the measured window.
-- Tick lateness, reconstructed from the commands' stamps (the service's time.time() when it
-  publishes, i.e. after the tick's computation): the service's Ticker is replayed on them
-  (tick k due one period after tick k−1; when the previous tick ended more than a period past
-  the new deadline, the schedule restarts there, which is counted as an overrun). Lateness =
-  stamp − deadline: the wake-up delay plus the tick's compute time, an upper bound on the
-  tick-start lateness; and since the replayed schedule is anchored on the first stamp and
-  restarts at other moments than the service's, it can sit up to a period off the real one.
+- Tick lateness and overruns, as the service measures them: its status reports
+  `lateness_p50_us`, `lateness_p99_us`, `lateness_max_us` (periodic tick start − deadline on its
+  own monotonic clock, since start) and `overruns`; `serve_lateness` is the last status
+  received, `serve_overruns` / `serve_ticks` the increase over the measured window. (Command
+  stamps cannot rebuild the schedule: a new goal starts a tick at once and the schedule
+  restarts from it, see docs/protocol.md.)
 - Inter-arrival: gaps between commands at the client (includes the transport).
 - Goal latency: from the client's put of a goal to the arrival of the first command computed
   with it. A command "reflects" the new goal when its q̇ is closer to what a local Controller
@@ -65,8 +61,6 @@ class ServeResult:
     robot: str = ""
     duration_s: float = 0.0
     commands: int = 0
-    lateness: Summary | None = None
-    overruns: int = 0
     achieved_rate_hz: float = math.nan
     ticks: int = 0
     seq_gaps: int = 0
@@ -77,7 +71,7 @@ class ServeResult:
     goals_matched: int = 0
     status_rate_hz: list[float] = field(default_factory=list)
     exit_codes: dict[str, int | None] = field(default_factory=dict)
-    lateness_samples_us: FloatArray | None = None
+    inter_arrival_samples_us: FloatArray | None = None
     latency_samples_us: FloatArray | None = None
     recording: str = ""
     realtime_priority: int = 0
@@ -118,25 +112,6 @@ def _stop(proc: subprocess.Popen[bytes], timeout: float = 15.0) -> int | None:
             proc.kill()
             proc.wait(timeout=5.0)
     return proc.returncode
-
-
-def replay_ticker(
-    stamps: FloatArray, seq: NDArray[np.int64], period: float
-) -> tuple[FloatArray, int]:
-    """Lateness [s] of each publish against the service's Ticker replayed on the stamps.
-
-    Returns (stamp − deadline per command, number of schedule restarts = overruns).
-    """
-    late = np.zeros(stamps.size)
-    deadline = float(stamps[0])
-    overruns = 0
-    for k in range(1, stamps.size):
-        deadline += period * float(seq[k] - seq[k - 1])
-        if float(stamps[k - 1]) - deadline > period:
-            deadline = float(stamps[k - 1])
-            overruns += 1
-        late[k] = float(stamps[k]) - deadline
-    return late, overruns
 
 
 def bench_serve(
@@ -299,13 +274,10 @@ def _analyse(
         return
     result.ticks = int(seq[-1] - seq[0] + 1)
     result.seq_gaps = int(np.sum(np.diff(seq) - 1))
-    late, overruns = replay_ticker(stamp, seq, period)
-    lateness = late[1:] * 1e6
-    result.lateness = summarize(lateness)
-    result.lateness_samples_us = lateness
-    result.overruns = overruns
     result.achieved_rate_hz = (len(decoded) - 1) / float(stamp[-1] - stamp[0])
-    result.inter_arrival = summarize(np.diff(arrival) * 1e6)
+    gaps = np.diff(arrival) * 1e6
+    result.inter_arrival = summarize(gaps)
+    result.inter_arrival_samples_us = gaps
     result.status_rate_hz = [float(s["rate_hz"]) for s in statuses if s.get("rate_hz")]
     if statuses and "lateness_p99_us" in statuses[-1]:  # serve's own measurement
         first, last = statuses[0], statuses[-1]
@@ -351,7 +323,7 @@ def result_json(result: ServeResult) -> dict[str, Any]:
         for k, v in vars(result).items()
         if not isinstance(v, np.ndarray | Summary) and v is not None
     }
-    for k in ("lateness", "inter_arrival", "goal_latency", "goal_to_publish"):
+    for k in ("inter_arrival", "goal_latency", "goal_to_publish"):
         s = getattr(result, k)
         if s is not None:
             out[k] = s.as_dict()

@@ -146,6 +146,13 @@ def _register_serve(sub: argparse._SubParsersAction[_Parser]) -> None:
         "--state-timeout", type=float, metavar="S", help="hold when state is older (default 0.2)"
     )
     _add_realtime_arg(p, None)
+    p.add_argument(
+        "--fixed-rate",
+        action="store_true",
+        default=None,
+        help="strictly periodic ticks: a new goal waits for the next tick (default: an "
+        "accepted goal starts a tick at once and the schedule restarts from it)",
+    )
 
     def handler(args: argparse.Namespace) -> int:
         from taskctl.service import serve_command

@@ -12,6 +12,7 @@ A TOML file (see deploy/serve.toml)::
     goal_burst = 100           # goals a source may send at once before the rate applies
     goal_total_rate_hz = 2000  # goals per second per robot, all sources together
     realtime_priority = 0      # SCHED_FIFO priority of the control loop, 1-99 (0: normal)
+    fixed_rate = false         # true: a new goal waits for the next tick (default: ticks at once)
 
     [envelope."*"]             # safety envelope of every robot without a table of its own
     max_goal_step_m = 0.5      # farthest a goal may be from the goal in force [m]
@@ -64,6 +65,7 @@ TOP_KEYS = (
     "goal_burst",
     "goal_total_rate_hz",
     "realtime_priority",
+    "fixed_rate",
     "envelope",
     "zenoh",
 )
@@ -95,7 +97,8 @@ class ServeConfig:
     goal_total_rate_hz: all sources of one robot together. envelopes: the safety envelope by
     robot name ("*": every other robot), see `envelope_for`. realtime_priority: run the
     control-loop thread under SCHED_FIFO at this priority (1-99; 0: the normal policy), see
-    taskctl.service.set_realtime.
+    taskctl.service.set_realtime. fixed_rate: strictly periodic ticks; by default an accepted
+    goal starts a tick at once and the schedule restarts from it (taskctl.service.Ticker).
     """
 
     robots: tuple[Path, ...] = ()
@@ -114,6 +117,7 @@ class ServeConfig:
     viewer_spawn: bool = False
     viewer_connect: str | None = None
     realtime_priority: int = 0
+    fixed_rate: bool = False
 
     def envelope_for(self, robot: str) -> Envelope:
         """The envelope of `robot`: its own table, else the "*" table, else none (all off)."""
@@ -191,6 +195,7 @@ def load_serve_config(
     solver: str | None = None,
     state_timeout_s: float | None = None,
     realtime_priority: int | None = None,
+    fixed_rate: bool | None = None,
     record: str | None = None,
     listen: list[str] | None = None,
     connect: list[str] | None = None,
@@ -221,6 +226,7 @@ def load_serve_config(
         ("solver", solver),
         ("state_timeout_s", state_timeout_s),
         ("realtime_priority", realtime_priority),
+        ("fixed_rate", fixed_rate),
     ):
         if value is not None:
             overrides[name] = value
@@ -286,6 +292,12 @@ def _from_table(table: dict[str, Any], path: Path, prefix: str) -> ServeConfig:
     if "realtime_priority" in table:
         name = f"{path}: {prefix}realtime_priority"
         out["realtime_priority"] = check_realtime_priority(table["realtime_priority"], name)
+    if "fixed_rate" in table:
+        if not isinstance(table["fixed_rate"], bool):
+            raise ConfigError(
+                f"{path}: {prefix}fixed_rate must be true or false, got {table['fixed_rate']!r}"
+            )
+        out["fixed_rate"] = table["fixed_rate"]
     if "solver" in table:
         if not isinstance(table["solver"], str):
             raise ConfigError(f"{path}: {prefix}solver must be a string")

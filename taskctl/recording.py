@@ -119,6 +119,24 @@ _PALETTE = [
 ]
 
 
+def check_recording_target(
+    path: Path | None, spawn: bool, connect: str | None, flush_every: int
+) -> Path | None:
+    """Validate a Recorder's destination (raise ConfigError); returns path as a Path."""
+    if flush_every < 1:
+        raise ConfigError(f"recorder: flush_every must be at least 1, got {flush_every}")
+    if path is None and not spawn and connect is None:
+        raise ConfigError("recorder: give a file path, spawn=True or a connect URL")
+    if path is None:
+        return None
+    path = Path(path)
+    if path.suffix != ".rrd":
+        raise ConfigError(f"recording {path}: expected a file name ending in .rrd")
+    if not path.parent.is_dir():
+        raise ConfigError(f"recording {path}: folder {path.parent} does not exist")
+    return path
+
+
 def recording_path_for(folder: Path, robot_name: str, start: datetime) -> Path:
     """Return `folder/<robot>_<YYYYmmdd-HHMMSS>.rrd`: one file per session.
 
@@ -219,7 +237,7 @@ class _UrdfJoint:
 
 
 @dataclass
-class _Buffer:
+class TickBuffer:
     """Preallocated columns for up to `capacity` ticks."""
 
     capacity: int
@@ -256,6 +274,30 @@ class _Buffer:
         arr = np.full((self.capacity, dim), np.nan)
         self.tasks[name] = arr
         return arr
+
+    def add(self, time_s: float, wall_s: float, q: FloatArray, result: TickResult) -> bool:
+        """Append one tick (sim time [s], wall clock [s since the epoch]); True when full."""
+        i = self.n
+        self.t[i] = time_s
+        self.wall[i] = wall_s
+        self.q[i] = q
+        self.qdot[i] = result.qdot
+        self.pos_err[i] = result.position_error
+        oe = result.orientation_error
+        self.ori_err[i] = math.nan if oe is None else oe
+        self.solve_us[i] = result.solve_time_us
+        self.active[i] = result.active_limits
+        self.found[i] = result.found
+        self.ee[i] = result.end_effector
+        for name, err in result.task_errors.items():
+            arr = self.tasks.get(name)
+            if arr is None:
+                arr = self.task_array(name, len(err))
+            arr[i] = err
+        if result.message:
+            self.messages.append((i, result.message))
+        self.n = i + 1
+        return self.n == self.capacity
 
     def reset(self) -> None:
         """Empty the buffer for reuse (task columns back to NaN)."""
@@ -296,16 +338,7 @@ class Recorder:
         flush_every: int = 50,
         background: bool = True,
     ) -> None:
-        if flush_every < 1:
-            raise ConfigError(f"recorder: flush_every must be at least 1, got {flush_every}")
-        if path is None and not spawn and connect is None:
-            raise ConfigError("recorder: give a file path, spawn=True or a connect URL")
-        if path is not None:
-            path = Path(path)
-            if path.suffix != ".rrd":
-                raise ConfigError(f"recording {path}: expected a file name ending in .rrd")
-            if not path.parent.is_dir():
-                raise ConfigError(f"recording {path}: folder {path.parent} does not exist")
+        path = check_recording_target(path, spawn, connect, flush_every)
         self.robot = robot
         self.path = path
         self.flush_every = int(flush_every)
@@ -344,8 +377,8 @@ class Recorder:
         self._trail_wall = 0.0
 
         self._lock = threading.Lock()  # serialises rerun calls from the writer and callers
-        self._free: queue.SimpleQueue[_Buffer] = queue.SimpleQueue()
-        self._pending: queue.Queue[_Buffer | None] | None = None
+        self._free: queue.SimpleQueue[TickBuffer] = queue.SimpleQueue()
+        self._pending: queue.Queue[TickBuffer | None] | None = None
         self._writer: threading.Thread | None = None
         self._error: BaseException | None = None
         if background:
@@ -357,14 +390,17 @@ class Recorder:
                 daemon=True,
             )
             self._writer.start()
-            self._free.put(_Buffer(self.flush_every, robot.nq))
-        self._buf = _Buffer(self.flush_every, robot.nq)
+            self._free.put(TickBuffer(self.flush_every, robot.nq))
+        self._buf = TickBuffer(self.flush_every, robot.nq)
         atexit.register(_close_at_exit, weakref.ref(self))
 
     # --- public API ------------------------------------------------------------------------
 
-    def log_goal(self, time_s: float, goal: Goal) -> None:
-        """Log the goal frame (axes; a point if orientation is free) and "goal changed"."""
+    def log_goal(self, time_s: float, goal: Goal, wall_s: float | None = None) -> None:
+        """Log the goal frame (axes; a point if orientation is free) and "goal changed".
+
+        wall_s: its wall-clock time [s since the epoch] (None: now).
+        """
         self._check_open()
         position = np.asarray(goal.position, dtype=float)
         has_orientation = goal.quat_xyzw is not None
@@ -373,7 +409,7 @@ class Recorder:
             if has_orientation
             else np.array([0, 0, 0, 1.0])
         )
-        idx = self._index([time_s], [time.time()])
+        idx = self._index([time_s], [time.time() if wall_s is None else wall_s])
         pos_txt = ", ".join(f"{v:.4f}" for v in position)
         text = f"goal changed: position [{pos_txt}] m"
         if goal.quat_xyzw is not None:
@@ -400,34 +436,23 @@ class Recorder:
 
     def log_tick(self, time_s: float, q: FloatArray, result: TickResult) -> None:
         """Buffer one tick at sim time `time_s` [s]: q, result.qdot, errors, solver time, pose."""
-        b = self._buf
-        i = b.n
-        b.t[i] = time_s
-        b.wall[i] = time.time()
-        b.q[i] = q
-        b.qdot[i] = result.qdot
-        b.pos_err[i] = result.position_error
-        oe = result.orientation_error
-        b.ori_err[i] = math.nan if oe is None else oe
-        b.solve_us[i] = result.solve_time_us
-        b.active[i] = result.active_limits
-        b.found[i] = result.found
-        b.ee[i] = result.end_effector
-        for name, err in result.task_errors.items():
-            arr = b.tasks.get(name)
-            if arr is None:
-                arr = b.task_array(name, len(err))
-            arr[i] = err
-        if result.message:
-            b.messages.append((i, result.message))
-        b.n = i + 1
-        if b.n == b.capacity:
+        if self._buf.add(time_s, time.time(), q, result):
             self._dispatch()
 
-    def log_event(self, time_s: float, level: str, text: str) -> None:
-        """Log a text entry (level e.g. "INFO", "WARN", "ERROR") on the events log at `time_s`."""
+    def log_batch(self, batch: TickBuffer) -> None:
+        """Write a buffer of ticks filled elsewhere (taskctl.recording_process), then flush."""
         self._check_open()
-        idx = self._index([time_s], [time.time()])
+        with self._lock:
+            self._write(batch)
+            self._rec.flush()
+
+    def log_event(self, time_s: float, level: str, text: str, wall_s: float | None = None) -> None:
+        """Log a text entry (level e.g. "INFO", "WARN", "ERROR") on the events log at `time_s`.
+
+        wall_s: its wall-clock time [s since the epoch] (None: now).
+        """
+        self._check_open()
+        idx = self._index([time_s], [time.time() if wall_s is None else wall_s])
         with self._lock:
             self._rec.send_columns(
                 EVENTS, indexes=idx, columns=rr.TextLog.columns(text=[text], level=[level.upper()])
@@ -605,10 +630,10 @@ class Recorder:
         try:
             self._buf = self._free.get_nowait()
         except queue.Empty:  # writer behind: never block the control loop, allocate
-            self._buf = _Buffer(self.flush_every, self.robot.nq)
+            self._buf = TickBuffer(self.flush_every, self.robot.nq)
         self._pending.put(full)
 
-    def _write_loop(self, pending: queue.Queue[_Buffer | None]) -> None:
+    def _write_loop(self, pending: queue.Queue[TickBuffer | None]) -> None:
         while True:
             b = pending.get()
             try:
@@ -640,7 +665,7 @@ class Recorder:
         if threading.current_thread() is self._writer:
             time.sleep(0)
 
-    def _write(self, b: _Buffer) -> None:
+    def _write(self, b: TickBuffer) -> None:
         """Send one buffer's columns. Called with the lock held."""
         n = b.n
         if n == 0:
@@ -717,7 +742,7 @@ class Recorder:
         self._last_pose_bin = float(bins[-1])
         return rows
 
-    def _write_poses(self, b: _Buffer) -> None:
+    def _write_poses(self, b: TickBuffer) -> None:
         """URDF joint transforms (vectorised) and the FK skeleton at the pose rows."""
         rows = self._pose_rows(b.t[: b.n])
         if len(rows) == 0:
@@ -811,7 +836,7 @@ class Recorder:
             ).partition([1]),
         )
 
-    def _write_events(self, b: _Buffer) -> None:
+    def _write_events(self, b: TickBuffer) -> None:
         """Derive events: a joint reaching a limit, holds (solver failed), tick messages."""
         n = b.n
         texts: list[tuple[int, str, str]] = []

@@ -25,12 +25,10 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import functools
 import json
 import logging
 import math
 import os
-import queue
 import signal
 import sys
 import threading
@@ -167,22 +165,36 @@ class Ticker:
 
     When a tick overruns by more than a whole period, the schedule restarts from now rather
     than bursting to catch up. `lateness` records how late each tick starts (wake-up time
-    minus deadline; 0 after a restart).
+    minus deadline; 0 after a restart). With a wake event (taskctl serve's default), a new
+    goal starts a tick at once and the schedule from it (see `wait`).
     """
 
     def __init__(self, rate_hz: float) -> None:
         self.period = 1.0 / rate_hz
         self.next = time.perf_counter()
         self.overruns = 0
+        self.early = 0
         self.lateness = TickLateness()
 
-    def wait(self) -> float:
-        """Sleep until the next deadline; return the time then (perf_counter seconds)."""
+    def wait(self, wake: threading.Event | None = None) -> float:
+        """Sleep until the next deadline or until `wake` is set; return the time then.
+
+        A set `wake` (a goal was accepted) ends the sleep at once: that tick runs early, is
+        counted in `early`, and the next deadline is one period after it. Times are
+        perf_counter seconds.
+        """
         self.next += self.period
         now = time.perf_counter()
         delay = self.next - now
         if delay > 0.0:
-            time.sleep(delay)  # clock_nanosleep to an absolute CLOCK_MONOTONIC deadline
+            if wake is None:
+                time.sleep(delay)  # clock_nanosleep to an absolute CLOCK_MONOTONIC deadline
+            elif wake.wait(delay):  # a new goal: tick now, the schedule restarts from here
+                wake.clear()
+                now = time.perf_counter()
+                self.next = now
+                self.early += 1
+                return now
             now = time.perf_counter()
         elif delay < -self.period:
             self.overruns += 1
@@ -214,8 +226,8 @@ class GoalInbox:
     """The latest valid goal on one key, plus counts; written on Zenoh threads.
 
     A decoded goal passes the rate limiter (when given), then the envelope, then replaces the
-    goal in force. The envelope's goal step is measured from the last accepted goal, also
-    after `clear()`.
+    goal in force and sets `wake` (when given: the control loop ticks at once). The envelope's
+    goal step is measured from the last accepted goal, also after `clear()`.
     """
 
     def __init__(
@@ -224,9 +236,11 @@ class GoalInbox:
         problems: ProblemLog,
         envelope: Envelope | None = None,
         limiter: GoalRateLimiter | None = None,
+        wake: threading.Event | None = None,
     ) -> None:
         self.key = key
         self._problems = problems
+        self._wake = wake
         self._envelope = envelope if envelope is not None and envelope.checks_goals else None
         self._limiter = limiter
         self._lock = threading.Lock()
@@ -276,6 +290,8 @@ class GoalInbox:
                 self.goal = goal
                 self._reference = goal
                 self.accepted += 1
+                if self._wake is not None:
+                    self._wake.set()
                 if notes:
                     self.normalised += 1
                     self.last_note = notes[0]
@@ -378,44 +394,6 @@ class StateInbox:
             return self.state, self.received_at
 
 
-# --- recording off the control loop -----------------------------------------------------------
-
-
-class RecorderCalls:
-    """Run recorder calls that can block (log_goal, log_event) on a thread of their own.
-
-    Those calls take the Recorder's lock, which its writer thread holds while it sends a whole
-    batch (about a millisecond at 1 kHz): made from the control loop, a goal change would
-    delay that tick by as much. `submit` only queues the call. A call that raises is logged
-    and calls `on_error` (the service then stops recording). `close` runs what is queued,
-    then stops the thread; call it before closing the recorders.
-    """
-
-    def __init__(self) -> None:
-        self._queue: queue.SimpleQueue[
-            tuple[Callable[[], None], Callable[[BaseException], None]] | None
-        ] = queue.SimpleQueue()
-        self._thread = threading.Thread(target=self._run, name="taskctl-record-calls", daemon=True)
-        self._thread.start()
-
-    def submit(self, call: Callable[[], None], on_error: Callable[[BaseException], None]) -> None:
-        """Queue `call`; `on_error(exc)` runs on this object's thread if it raises."""
-        self._queue.put((call, on_error))
-
-    def _run(self) -> None:
-        while (item := self._queue.get()) is not None:
-            call, on_error = item
-            try:
-                call()
-            except Exception as exc:
-                on_error(exc)
-
-    def close(self, timeout_s: float = 10.0) -> None:
-        """Run the queued calls, then stop the thread (waits at most `timeout_s`)."""
-        self._queue.put(None)
-        self._thread.join(timeout_s)
-
-
 # --- one robot ---------------------------------------------------------------------------------
 
 
@@ -438,6 +416,7 @@ class RobotService:
         config: ServeConfig,
         tasks_info: list[dict[str, Any]],
         recorder: Any = None,
+        wake: threading.Event | None = None,
     ) -> None:
         self.robot = robot
         self.name = robot.name
@@ -446,8 +425,6 @@ class RobotService:
         self.config = config
         self.dt = 1.0 / config.rate_hz
         self.recorder = recorder
-        self.record_calls: RecorderCalls | None = None
-        """Where log_goal/log_event go when set (taskctl serve); None: called inline."""
         self.problems = ProblemLog()
         self.envelope = config.envelope_for(robot.name)
         limiter = None
@@ -458,7 +435,7 @@ class RobotService:
                 config.goal_total_rate_hz,
                 time.perf_counter(),
             )
-        self.goals = GoalInbox(self.keys.goal, self.problems, self.envelope, limiter)
+        self.goals = GoalInbox(self.keys.goal, self.problems, self.envelope, limiter, wake)
         self.estop_key = estop_key(robot.name)
         self.estop = EStopLatch(self.estop_key, self.problems)
         self._releases_seen = 0
@@ -586,18 +563,11 @@ class RobotService:
         t = now - self._start
         try:
             if goal is not None and goal is not self._recorded_goal:
-                self._record_call(functools.partial(self.recorder.log_goal, t, goal))
+                self.recorder.log_goal(t, goal)
                 self._recorded_goal = goal
             self.recorder.log_tick(t, state.q, result)
         except Exception as exc:
             self._recording_failed(exc)
-
-    def _record_call(self, call: Callable[[], None]) -> None:
-        """Run a blocking recorder call on `record_calls` when set, else now."""
-        if self.record_calls is None:
-            call()
-        else:
-            self.record_calls.submit(call, self._recording_failed)
 
     def _recording_failed(self, exc: BaseException) -> None:
         if self.recorder is not None:
@@ -610,9 +580,7 @@ class RobotService:
         logger.log(log_level, "%s: %s", self.name, text)
         if self.recorder is not None:
             try:
-                self._record_call(
-                    functools.partial(self.recorder.log_event, now - self._start, level, text)
-                )
+                self.recorder.log_event(now - self._start, level, text)
             except Exception as exc:
                 self._recording_failed(exc)
 
@@ -762,27 +730,29 @@ def recording_paths(config: ServeConfig, names: list[str]) -> dict[str, Path]:
     return {}
 
 
-RECORDER_BATCH_S = 0.5
-"""Ticks go to the recording in batches this long (a crash loses at most one batch)."""
+RECORDER_BATCH_S = 0.1
+"""Ticks go to the recording process in batches this long (killed, serve loses one batch)."""
 
 
 def recorder_batch(rate_hz: float) -> int:
     """Ticks per Recorder batch at `rate_hz`: RECORDER_BATCH_S worth, at least 50.
 
-    Each batch costs the recorder's writer thread a dozen `send_columns` calls and a flush,
-    holding the GIL the control loop needs; at 1 kHz, batches of 250-1000 ticks instead of 50
-    cut the p99 tick lateness with --record by a third or more (benchmarks/serve.py).
+    Each batch is pickled into the recording process's pipe by a sender thread (a memory copy
+    under the GIL, tens of µs at 1 kHz); Rerun's own work happens in that process.
     """
     return max(50, round(rate_hz * RECORDER_BATCH_S))
 
 
 def _open_recorders(config: ServeConfig, robots: list[RobotModel]) -> dict[str, Any]:
-    """A taskctl.recording.Recorder per robot when recording is asked for."""
+    """A Recorder per robot when recording is asked for, each in a child process.
+
+    taskctl.recording_process: Rerun then never holds the control loop's GIL.
+    """
     paths = recording_paths(config, [r.name for r in robots])
     viewer = config.viewer_spawn or config.viewer_connect is not None
     if not paths and not viewer:
         return {}
-    from taskctl.recording import Recorder
+    from taskctl.recording_process import RecorderProcess
 
     recorders: dict[str, Any] = {}
     try:
@@ -790,7 +760,7 @@ def _open_recorders(config: ServeConfig, robots: list[RobotModel]) -> dict[str, 
             path = paths.get(robot.name)
             if path is not None:
                 path.parent.mkdir(parents=True, exist_ok=True)
-            recorders[robot.name] = Recorder(
+            recorders[robot.name] = RecorderProcess(
                 robot,
                 path=path,
                 spawn=config.viewer_spawn,
@@ -847,15 +817,15 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
     for name in names:
         robot_keys(name)
     recorders = _open_recorders(config, [robot for robot, _, _ in loaded])
-    record_calls = RecorderCalls() if recorders else None
     try:
         with Link.open(config.link, "listen", wait_s=math.inf, stop=stop) as link:
+            wake = None if config.fixed_rate else threading.Event()
             services = [
-                RobotService(link, robot, controller, config, info, recorders.get(robot.name))
+                RobotService(
+                    link, robot, controller, config, info, recorders.get(robot.name), wake
+                )
                 for robot, controller, info in loaded
             ]
-            for service in services:
-                service.record_calls = record_calls
             where = ", ".join(link.listen) or ", ".join(config.link.connect) or "zenoh"
             logger.info("serving %s at %g Hz on %s", ", ".join(names), config.rate_hz, where)
             # this thread runs the loop; Zenoh's and the recorder's threads already exist
@@ -869,14 +839,12 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
             )
             for service in services:
                 service.realtime_priority = priority
-            _loop(services, config.rate_hz, stop)
+            _loop(services, config.rate_hz, stop, wake)
             for service in services:
                 service.shutdown()
     finally:
         for _, controller, _ in loaded:
             controller.close()
-        if record_calls is not None:
-            record_calls.close()
         for name, recorder in recorders.items():
             recorder.close()
             logger.info("recording of %s closed: %s", name, recorder.path)
@@ -889,7 +857,13 @@ before the control loop can take it back: Python's default, 5 ms, would make eve
 wakes during such a slice up to 5 ms late."""
 
 
-def _loop(services: list[RobotService], rate_hz: float, stop: threading.Event) -> None:
+def _loop(
+    services: list[RobotService],
+    rate_hz: float,
+    stop: threading.Event,
+    wake: threading.Event | None = None,
+) -> None:
+    """Tick every service at `rate_hz` until `stop`; a set `wake` (new goal) ticks at once."""
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     ticker = Ticker(rate_hz)
     for service in services:
@@ -900,7 +874,7 @@ def _loop(services: list[RobotService], rate_hz: float, stop: threading.Event) -
             service.overruns = ticker.overruns
             service.tick(now)
             service.maybe_status(now)
-        now = ticker.wait()
+        now = ticker.wait(wake)
 
 
 def serve_command(args: Any) -> int:
@@ -919,6 +893,7 @@ def serve_command(args: Any) -> int:
         state_timeout_s=args.state_timeout,
         status_rate_hz=args.status_rate,
         realtime_priority=args.realtime_priority,
+        fixed_rate=args.fixed_rate,
         record=args.record,
         listen=args.listen,
         connect=endpoints or None,

@@ -101,10 +101,30 @@ class Proc:
 
     def rss_kib(self) -> int:
         """Resident set size from /proc [KiB]."""
-        for line in Path(f"/proc/{self.popen.pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
-        raise AssertionError("no VmRSS in /proc status")
+        return _rss_kib(self.popen.pid)
+
+    def children_rss_kib(self) -> int:
+        """Resident set size of this process's children together [KiB]; 0 without any.
+
+        For serve: its recording process (taskctl.recording_process).
+        """
+        pid = self.popen.pid
+        total = 0
+        for task in Path(f"/proc/{pid}/task").iterdir():
+            for child in (task / "children").read_text().split():
+                try:
+                    total += _rss_kib(int(child))
+                except (FileNotFoundError, ProcessLookupError):
+                    pass  # it exited meanwhile
+        return total
+
+
+def _rss_kib(pid: int) -> int:
+    """VmRSS of process `pid` from /proc [KiB]."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1])
+    raise AssertionError(f"no VmRSS in /proc/{pid}/status")
 
 
 class Procs:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import socket
 import subprocess
-import sys
 from pathlib import Path
 
+import rerun_cli
 from _taskctl_net import Procs, free_endpoint, wait_until
 
 from taskctl.recording import JOINT_POSITION, RecordingData
@@ -24,7 +24,8 @@ def test_serve_streams_ticks_to_a_viewer_url(procs: Procs, tmp_path: Path) -> No
     """A Rerun server (rerun --save) on loopback receives serve's joint positions, live."""
     port = _free_port()
     saved = tmp_path / "streamed.rrd"
-    rerun = str(Path(sys.executable).with_name("rerun"))
+    rerun = str(Path(rerun_cli.__file__).with_name("rerun"))  # the binary: the `rerun` script
+    # would run it as a child that outlives the script when the test stops it
     viewer = subprocess.Popen(
         [rerun, "--bind", "127.0.0.1", "--port", str(port), "--save", str(saved)],
         stdout=subprocess.DEVNULL,

@@ -4,10 +4,10 @@
 loopback while a thread streams goals along a smooth reachable path. The robot process is
 killed and restarted once (SIGKILL, a crash), the router restarted once, the robot stopped and
 restarted once more (SIGINT). Checked: no process crashes; after each restart the robot tracks
-the goals again (no stuck hold); serve's RSS grows less than a bound; the recording loads with
-rerun.chunk.RrdReader and covers the run; every tick is accounted for (each status has
-tick == commands_sent + ticks_without_command, and the commands a subscriber receives have no
-seq gap except while the router is down).
+the goals again (no stuck hold); serve's RSS and its recording process's grow less than a
+bound each; the recording loads with rerun.chunk.RrdReader and covers the run; every tick is
+accounted for (each status has tick == commands_sent + ticks_without_command, and the
+commands a subscriber receives have no seq gap except while the router is down).
 
 Duration: TASKCTL_SOAK_SECONDS (default 120 s of soak, about 2.5 minutes in all).
 """
@@ -35,12 +35,14 @@ RATE_HZ = 500.0
 TRACKING_M = 0.02
 """After a restart, the status's position error must come under this [m] (goals move slowly)."""
 RECOVER_S = 20.0
+RSS_BOUND_KIB = 24_000
+"""Allowed RSS growth of serve after warm-up [KiB] (its recorder runs in a child process)."""
 RECORDING_GROWTH_KIB_PER_S = 350
-"""Known growth with --record: Rerun's file sink keeps ~0.4 KiB per recorded tick in memory
-(measured 0.3-0.42 MB/s at 500 Hz; serve without --record stays within 1 MB over 60 s; cf.
-rerun-io/rerun#12623). An allowance, not a target: set it to 0 once the recorder is fixed."""
-RSS_BOUND_KIB = 24_000 + RECORDING_GROWTH_KIB_PER_S * SOAK_S
-"""Allowed RSS growth of serve after warm-up [KiB]."""
+"""Known growth of the recording process: Rerun's file sink keeps ~0.4 KiB per recorded tick
+in memory (measured 0.3-0.42 MB/s at 500 Hz; cf. rerun-io/rerun#12623). An allowance, not a
+target: set it to 0 once the recorder is fixed."""
+RECORDER_RSS_BOUND_KIB = 24_000 + RECORDING_GROWTH_KIB_PER_S * SOAK_S
+"""Allowed RSS growth of serve's recording process after warm-up [KiB]."""
 
 ARM = DhArm(ROBOTS / "zrobot.dh")
 
@@ -151,15 +153,19 @@ def test_soak_with_robot_and_router_restarts(procs: Procs, tmp_path: Path) -> No
         assert wait_until(lambda: time.monotonic() > start + 5.0, 6.0)  # warm-up
         rss_start = serve.rss_kib()
         rss_peak = rss_start
+        rec_start = serve.children_rss_kib()
+        assert rec_start > 0  # the recording process runs
+        rec_peak = rec_start
         router_down: tuple[float, float] | None = None
         restarts: list[str] = []
 
         def soak_until(fraction: float) -> None:
-            nonlocal rss_peak
+            nonlocal rss_peak, rec_peak
             deadline = start + fraction * SOAK_S
             while time.monotonic() < deadline:
                 assert serve.popen.poll() is None, serve.output()
                 rss_peak = max(rss_peak, serve.rss_kib())
+                rec_peak = max(rec_peak, serve.children_rss_kib())
                 time.sleep(min(1.0, max(0.0, deadline - time.monotonic())))
 
         def recovered(what: str) -> None:
@@ -194,6 +200,7 @@ def test_soak_with_robot_and_router_restarts(procs: Procs, tmp_path: Path) -> No
         final = status.snapshot()
         assert final is not None
         rss_end = serve.rss_kib()
+        rec_end = serve.children_rss_kib()
         assert serve.stop(10) == 0, serve.output()
     finally:
         stop_goals.set()
@@ -207,6 +214,8 @@ def test_soak_with_robot_and_router_restarts(procs: Procs, tmp_path: Path) -> No
     # Memory: bounded growth after warm-up.
     growth = max(rss_peak, rss_end) - rss_start
     assert growth < RSS_BOUND_KIB, (rss_start, rss_peak, rss_end)
+    rec_growth = max(rec_peak, rec_end) - rec_start
+    assert rec_growth < RECORDER_RSS_BOUND_KIB, (rec_start, rec_peak, rec_end)
 
     # Ticks: every status accounts for every tick; the rate held.
     assert status.received > 10 * SOAK_S
@@ -229,7 +238,8 @@ def test_soak_with_robot_and_router_restarts(procs: Procs, tmp_path: Path) -> No
     assert seqs[0][1] == final["ticks_without_command"] + 1  # the first command, seen
     print(
         f"soak {SOAK_S:g} s: {final['tick']} ticks, {final['overruns']} overruns, "
-        f"RSS {rss_start} -> peak {rss_peak}, end {rss_end} KiB, {len(gaps)} seq gaps "
+        f"RSS {rss_start} -> peak {rss_peak}, end {rss_end} KiB (recording process "
+        f"{rec_start} -> peak {rec_peak}, end {rec_end} KiB), {len(gaps)} seq gaps "
         f"({lost} commands lost while the router was down "
         f"{router_down[1] - router_down[0]:.1f} s)"
     )

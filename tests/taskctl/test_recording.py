@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from datetime import datetime
 from pathlib import Path
@@ -26,6 +27,7 @@ from taskctl.errors import ConfigError
 from taskctl.messages import Goal
 from taskctl.model import RobotModel
 from taskctl.recording import Recorder, quat_xyzw_from_matrices, recording_path_for
+from taskctl.recording_process import RecorderProcess
 
 FloatArray = NDArray[np.float64]
 
@@ -120,25 +122,37 @@ def _entities(path: Path) -> set[str]:
 
 
 def _record(
-    robot: RobotModel, rng: np.random.Generator, path: Path, ticks: int, **kw: object
+    robot: RobotModel,
+    rng: np.random.Generator,
+    path: Path,
+    ticks: int,
+    cls: type[Recorder | RecorderProcess] = Recorder,
+    **kw: object,
 ) -> tuple[FloatArray, list[tuple[FloatArray, TickResult]]]:
     """Log `ticks` random ticks at dt = 10 ms; return their times and (q, result) pairs."""
     times = np.arange(ticks, dtype=float) * 0.01
     given = [_tick(robot, rng, orientation=k % 5 != 4) for k in range(ticks)]
-    with Recorder(robot, path=path, **kw) as recorder:  # type: ignore[arg-type]
+    with cls(robot, path=path, **kw) as recorder:  # type: ignore[arg-type]
         recorder.log_goal(0.0, Goal(position=np.array([0.3, 0.1, 0.4])))
         for t, (q, result) in zip(times, given, strict=True):
             recorder.log_tick(float(t), q, result)
     return times, given
 
 
-@pytest.mark.parametrize("background", [True, False])
+@pytest.mark.parametrize("mode", ["background", "inline", "process"])
 def test_joint_positions_and_errors_equal_what_was_logged(
-    arm: RobotModel, rng: np.random.Generator, tmp_path: Path, background: bool
+    arm: RobotModel, rng: np.random.Generator, tmp_path: Path, mode: str
 ) -> None:
-    """q, q̇, every error series and the solve time read back equal the input, tick for tick."""
+    """q, q̇, every error series and the solve time read back equal the input, tick for tick.
+
+    Modes: the writer thread, inline writes, and the Recorder in a child process
+    (RecorderProcess, as taskctl serve records).
+    """
     path = tmp_path / "session.rrd"
-    times, given = _record(arm, rng, path, 53, flush_every=7, background=background)
+    if mode == "process":
+        times, given = _record(arm, rng, path, 53, RecorderProcess, flush_every=7)
+    else:
+        times, given = _record(arm, rng, path, 53, flush_every=7, background=mode == "background")
 
     t, q = _scalars(path, "/joints/position")
     np.testing.assert_allclose(t, times, atol=1e-9)
@@ -424,14 +438,18 @@ from pathlib import Path
 from taskctl.controller import TickResult
 from taskctl.model import RobotModel
 from taskctl.recording import Recorder
+from taskctl.recording_process import RecorderProcess
 
-robot = RobotModel.from_urdf({urdf!r}, end_effector_frame="tool0", name="testarm")
-n = robot.nq
-stop = []
-signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
-rec = Recorder(robot, path=Path({path!r}), flush_every=10)
-k = 0
-while not stop:
+if __name__ == "__main__":
+  robot = RobotModel.from_urdf({urdf!r}, end_effector_frame="tool0", name="testarm")
+  n = robot.nq
+  stop = []
+  signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+  rec = {cls}(robot, path=Path({path!r}), flush_every=10)
+  if {cls} is RecorderProcess:
+    print("recorder", rec._process.pid, flush=True)
+  k = 0
+  while not stop:
     q = np.full(n, 0.001 * k)
     r = TickResult(qdot=np.full(n, float(k)), q_next=q, position_error=1.0 / (k + 1),
                    orientation_error=None, converged=False, task_errors={{}},
@@ -442,25 +460,90 @@ while not stop:
         rec.flush()
         print("flushed", k, flush=True)
     time.sleep(0.001)
-rec.close()
-print("closed", k, flush=True)
+  rec.close()
+  print("closed", k, flush=True)
 """
 
 
-def _start_child(tmp_path: Path, path: Path) -> subprocess.Popen[str]:
+def _start_child(tmp_path: Path, path: Path, cls: str = "Recorder") -> subprocess.Popen[str]:
     script = tmp_path / "child.py"
-    script.write_text(_CHILD.format(urdf=ARM_URDF, path=str(path)), encoding="utf-8")
+    script.write_text(_CHILD.format(urdf=ARM_URDF, path=str(path), cls=cls), encoding="utf-8")
     return subprocess.Popen(
         [sys.executable, str(script)], stdout=subprocess.PIPE, text=True, cwd=tmp_path
     )
 
 
-def _wait_for_flushes(child: subprocess.Popen[str], count: int) -> None:
+def _wait_for_flushes(child: subprocess.Popen[str], count: int) -> int | None:
+    """Read the child's lines until `count` ticks are flushed; the recorder process's pid."""
     assert child.stdout is not None
+    recorder_pid: int | None = None
     for line in child.stdout:
-        if line.split() == ["flushed", str(count)]:
-            return
+        words = line.split()
+        if words[:1] == ["recorder"]:
+            recorder_pid = int(words[1])
+        if words == ["flushed", str(count)]:
+            return recorder_pid
     raise AssertionError(f"child exited ({child.wait()}) before {count} ticks were flushed")
+
+
+def _wait_gone(pid: int, timeout_s: float) -> None:
+    """Wait until process `pid` has exited (gone, or a zombie nobody reaped)."""
+    deadline = time.monotonic() + timeout_s
+    status = Path(f"/proc/{pid}/status")
+    while time.monotonic() < deadline:
+        try:
+            state = next(ln for ln in status.read_text().splitlines() if ln.startswith("State:"))
+        except (FileNotFoundError, ProcessLookupError, StopIteration):
+            return
+        if "zombie" in state or "(Z)" in state:
+            return
+        time.sleep(0.05)
+    os.kill(pid, signal.SIGKILL)
+    raise AssertionError(f"recorder process {pid} still running {timeout_s} s after its parent")
+
+
+def test_process_recorder_closes_the_file_when_its_parent_is_killed(tmp_path: Path) -> None:
+    """Parent killed with -9: the recording process sees the pipe close and writes the footer.
+
+    Every tick flushed before the kill is in the file.
+    """
+    path = tmp_path / "orphan.rrd"
+    child = _start_child(tmp_path, path, "RecorderProcess")
+    try:
+        recorder_pid = _wait_for_flushes(child, 60)
+        os.kill(child.pid, signal.SIGKILL)
+    finally:
+        child.wait(timeout=30)
+        assert child.stdout is not None
+        child.stdout.close()
+    assert recorder_pid is not None
+    _wait_gone(recorder_pid, 30.0)
+    RrdReader(path).store()  # a complete file: no "no footer" warning (warnings are errors)
+    t, q = _scalars(path, "/joints/position")
+    assert len(t) >= 60
+    np.testing.assert_array_equal(q[:, 0], 0.001 * np.arange(len(t)))
+
+
+def test_process_recorder_reports_a_dead_child(arm: RobotModel, tmp_path: Path) -> None:
+    """When the recording process dies, the next call raises one clear ConfigError."""
+    recorder = RecorderProcess(arm, path=tmp_path / "dead.rrd", flush_every=5)
+    try:
+        recorder._process.kill()
+        recorder._process.join(10.0)
+        with pytest.raises(ConfigError, match="recording process failed"):
+            recorder.log_event(0.0, "INFO", "hello")
+    finally:
+        recorder.close()
+
+
+def test_process_recorder_rejects_a_bad_path_before_starting(
+    arm: RobotModel, tmp_path: Path
+) -> None:
+    """The destination is checked in the caller: same errors as Recorder, no child started."""
+    with pytest.raises(ConfigError, match=r"ending in \.rrd"):
+        RecorderProcess(arm, path=tmp_path / "x.txt")
+    with pytest.raises(ConfigError, match="does not exist"):
+        RecorderProcess(arm, path=tmp_path / "missing" / "x.rrd")
 
 
 def test_sigkill_keeps_everything_flushed(tmp_path: Path) -> None:

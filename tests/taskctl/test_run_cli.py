@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 import pytest
+import rerun_cli
 import zenoh
 
 from taskctl.configuration import Configuration
@@ -324,7 +325,8 @@ def test_connect_url_streams_the_session_to_a_viewer(procs: _Procs, tmp_path: Pa
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]
     saved = tmp_path / "streamed.rrd"
-    rerun = str(Path(sys.executable).with_name("rerun"))
+    rerun = str(Path(rerun_cli.__file__).with_name("rerun"))  # the binary: the `rerun` script
+    # would run it as a child that outlives the script when the test stops it
     server = procs.start(rerun, "--bind", "127.0.0.1", "--port", str(port), "--save", str(saved))
     assert _wait_until(lambda: saved.exists(), 20), "rerun --save did not start"
     path = ROBOTS / "zrobot.dh"

@@ -15,7 +15,7 @@ import pytest
 from taskctl.config import load_serve_config
 from taskctl.errors import ConfigError
 from taskctl.robot_process import RobotProcessConfig
-from taskctl.service import RecorderCalls, TickLateness, recorder_batch, set_realtime
+from taskctl.service import TickLateness, recorder_batch, set_realtime
 
 ROBOTS = Path(__file__).resolve().parents[2] / "robots"
 
@@ -129,25 +129,8 @@ def test_tick_lateness_is_none_when_empty_and_clamps_negative_and_huge_values() 
     assert stats.counts[-1] == 1 and stats.max_s == 1.0
 
 
-def test_recorder_calls_run_in_order_off_the_caller_and_report_errors() -> None:
-    """Calls run in order on another thread; close() drains them; a raise goes to on_error."""
-    calls = RecorderCalls()
-    ran: list[tuple[int, int]] = []
-    errors: list[BaseException] = []
-
-    def boom() -> None:
-        raise RuntimeError("sink gone")
-
-    for i in range(5):
-        calls.submit(lambda i=i: ran.append((i, threading.get_ident())), errors.append)  # type: ignore[misc]
-    calls.submit(boom, errors.append)
-    calls.close()
-    assert [i for i, _ in ran] == list(range(5))
-    assert {tid for _, tid in ran} != {threading.get_ident()}
-    assert len(errors) == 1 and str(errors[0]) == "sink gone"
-
-
-def test_recorder_batch_is_half_a_second_of_ticks_but_at_least_50() -> None:
-    """1 kHz: 500 ticks per batch; 20 Hz: 50."""
-    assert recorder_batch(1000.0) == 500
-    assert recorder_batch(20.0) == 50
+def test_recorder_batch_is_a_tenth_of_a_second_of_ticks_but_at_least_50() -> None:
+    """1 kHz: 100 ticks per batch; 2 kHz: 200; 100 Hz: 50."""
+    assert recorder_batch(1000.0) == 100
+    assert recorder_batch(2000.0) == 200
+    assert recorder_batch(100.0) == 50
