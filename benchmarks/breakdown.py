@@ -379,9 +379,14 @@ class RecordingCost:
 
 
 def recording_cost(name: str, *, steps: int, switch_every: int = 500) -> RecordingCost:
-    """Interleave blocks of ticks with and without Recorder.log_tick (file sink in a tmp dir)."""
+    """Interleave blocks of ticks with and without log_tick (file sink in a tmp dir).
+
+    The recorder is what `taskctl serve` uses: RecorderProcess (a Recorder in a child process)
+    with serve's batch at 1 kHz.
+    """
     try:
-        from taskctl.recording import Recorder
+        from taskctl.recording_process import RecorderProcess
+        from taskctl.service import recorder_batch
     except ImportError as exc:
         return RecordingCost(None, None, None, None, None, f"not measured: {exc}")
     robot, rf = load_arm(name)
@@ -393,7 +398,8 @@ def recording_cost(name: str, *, steps: int, switch_every: int = 500) -> Recordi
     step_ns = [np.empty(steps, dtype=np.int64), np.empty(steps, dtype=np.int64)]
     log_ns = np.empty(steps, dtype=np.int64)
     with tempfile.TemporaryDirectory() as tmp:
-        recorder = Recorder(robot, path=Path(tmp) / "bench.rrd")
+        batch = recorder_batch(1000.0)
+        recorder = RecorderProcess(robot, path=Path(tmp) / "bench.rrd", flush_every=batch)
         try:
             gc.collect()
             block = 250
@@ -422,8 +428,11 @@ def recording_cost(name: str, *, steps: int, switch_every: int = 500) -> Recordi
         step_without=summarize(ns_to_us(step_ns[0])),
         step_with=summarize(ns_to_us(step_ns[1])),
         note=(
-            "Recorder(robot, path=tmp.rrd) with its default background writer "
-            "(flush_every=50); log_tick's mean includes the hand-off of each 50-tick batch."
+            "RecorderProcess(robot, path=tmp.rrd, flush_every=recorder_batch(1000 Hz) = "
+            f"{batch}), as `taskctl serve --record` records: log_tick fills a preallocated "
+            "buffer; each full batch is queued for a sender thread that pickles it into the "
+            "recording process's pipe (that thread's GIL time is part of the ticks 'with "
+            "recording'); Rerun runs in the child process."
         ),
     )
 

@@ -7,6 +7,7 @@ import importlib.metadata
 import math
 import os
 import platform
+import re
 import subprocess
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -433,7 +434,7 @@ def breakdown_section(res: Results, figure: str) -> str:
     elif isinstance(pub, str):
         out += [f"Publish: not measured: {pub}", ""]
     rec = res.recording
-    out += ["### Recording cost (Recorder.log_tick)", ""]
+    out += ["### Recording cost (log_tick, serve's recorder)", ""]
     if rec is None:
         out += ["not measured: section not run", ""]
     elif rec.log_tick is None:
@@ -610,6 +611,15 @@ def scaling_section(res: Results, fig_joints: str, fig_levels: str) -> str:
     return "\n".join(out)
 
 
+def doc_markdown(doc: str) -> str:
+    """A module docstring minus its summary line, as markdown (lists of "- " items kept)."""
+    out = []
+    for para in doc.split("\n\n")[1:]:
+        items = re.split(r"\n(?=- )", para.strip())
+        out.append("\n".join(" ".join(item.split()) for item in items))
+    return "\n\n".join(out)
+
+
 def serve_section(res: Results, figure: str) -> str:
     """Section 5: the service at 1 kHz."""
     from benchmarks.serve import __doc__ as method
@@ -620,7 +630,7 @@ def serve_section(res: Results, figure: str) -> str:
         return "\n".join([*out, "not measured: section not run", ""])
     if not sv.measured:
         return "\n".join([*out, f"not measured: {sv.reason}", ""])
-    text = " ".join((method or "").split("\n\n", 1)[-1].split())
+    text = doc_markdown(method or "")
     rows: list[list[str]] = []
 
     def add(label: str, s: Summary | None) -> None:

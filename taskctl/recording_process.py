@@ -11,7 +11,7 @@ Shutdown: `close()` sends what is buffered and waits for the child to close the 
 parent dies without closing (SIGKILL, a crash), the child sees the pipe close and closes the
 file too: only the parent's unsent buffer (at most `flush_every` ticks) is lost. The child
 ignores SIGINT and SIGTERM (a Ctrl-C or a systemd stop reaches the whole process group) and
-stops when its parent does.
+stops when its parent does. It runs at niceness +10: on a busy machine the control path wins.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import atexit
 import itertools
 import logging
 import multiprocessing
+import os
 import queue
 import signal
 import sys
@@ -47,6 +48,10 @@ logger = logging.getLogger(__name__)
 START_TIMEOUT_S = 60.0
 """How long the child may take to start (import Rerun and Pinocchio, open the sinks)."""
 
+RECORDER_NICE = 10
+"""The recording process's niceness increment: on a busy machine it yields the CPU to the
+control loop's Zenoh threads (goal and state delivery) and to other processes' loops."""
+
 REPLY_TIMEOUT_S = 60.0
 """How long flush() and close() wait for the child to write what it was sent."""
 
@@ -69,6 +74,10 @@ def _child_main(
     """The child: a Recorder fed from `inbox` until "close" or until the parent is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    try:  # recording is best effort: below the control loops and Zenoh's threads for the CPU
+        os.nice(RECORDER_NICE)
+    except OSError:
+        pass
     from taskctl.recording import Recorder
 
     try:

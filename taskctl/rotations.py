@@ -27,8 +27,9 @@ def rpy_to_quat_xyzw(roll: float, pitch: float, yaw: float) -> FloatArray:
 
 def quat_xyzw_to_matrix(quat_xyzw: FloatArray) -> FloatArray:
     """Rotation matrix of a unit quaternion (x, y, z, w); normalises it first."""
-    q = np.asarray(quat_xyzw, dtype=float)
-    x, y, z, w = q / float(np.linalg.norm(q))
+    x, y, z, w = (float(v) for v in np.asarray(quat_xyzw, dtype=float).reshape(4))
+    norm = math.sqrt(x * x + y * y + z * z + w * w)  # Python floats: a goal change is a tick
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
