@@ -392,7 +392,7 @@ class Recorder:
             self._writer.start()
             self._free.put(TickBuffer(self.flush_every, robot.nq))
         self._buf = TickBuffer(self.flush_every, robot.nq)
-        atexit.register(_close_at_exit, weakref.ref(self))
+        atexit.register(close_at_exit, weakref.ref(self))
 
     # --- public API ------------------------------------------------------------------------
 
@@ -932,7 +932,8 @@ def _abs(entity: str) -> str:
     return entity if entity.startswith("/") else "/" + entity
 
 
-def _close_at_exit(ref: weakref.ref[Recorder]) -> None:
+def close_at_exit(ref: weakref.ref[Any]) -> None:
+    """Atexit hook of a recorder (Recorder, RecorderProcess): close it if still open."""
     recorder = ref()
     if recorder is not None and not recorder.closed:
         try:

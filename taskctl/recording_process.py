@@ -39,7 +39,7 @@ from taskctl.controller import TickResult
 from taskctl.errors import ConfigError
 from taskctl.messages import Goal
 from taskctl.model import RobotModel
-from taskctl.recording import TickBuffer, check_recording_target
+from taskctl.recording import TickBuffer, check_recording_target, close_at_exit
 
 FloatArray = NDArray[np.float64]
 
@@ -178,7 +178,7 @@ class RecorderProcess:
             target=self._send_loop, name=f"taskctl-recorder-send-{robot.name}", daemon=True
         )
         self._sender.start()
-        atexit.register(_close_at_exit, weakref.ref(self))
+        atexit.register(close_at_exit, weakref.ref(self))
 
     # --- the Recorder interface ------------------------------------------------------------
 
@@ -303,12 +303,3 @@ class RecorderProcess:
     def _fail(self, exc: BaseException) -> None:
         self._error = exc
         raise ConfigError(f"recording {self.path}: the recording process failed: {exc}") from exc
-
-
-def _close_at_exit(ref: weakref.ref[RecorderProcess]) -> None:
-    recorder = ref()
-    if recorder is not None and not recorder.closed:
-        try:
-            recorder.close()
-        except Exception:  # interpreter shutdown: report, never raise
-            logger.exception("closing the recording process at exit failed")

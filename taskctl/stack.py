@@ -753,7 +753,7 @@ def _level_hessian(lv: LevelProblem, n: int, lam: float) -> tuple[FloatArray, Fl
 
 
 class HqpSolver(Solver):
-    """Strict hierarchy of QPs on OSQP, with an exact closed-form fast path (see module doc).
+    """Strict hierarchy of QPs: the C kernel, else closed form, daqp, KKT, OSQP (module doc).
 
     damping [dimensionless, ≥ 0]: the ‖q̇‖² weight at every level. eps: OSQP's eps_abs and
     eps_rel (tight: 1e-3 gives visibly inexact steps); polish refines the active set.
