@@ -107,13 +107,16 @@ def versions() -> dict[str, str]:
 
 
 def git_revision() -> str:
-    """HEAD's short hash, '+ uncommitted changes' when the tree is dirty."""
+    """HEAD's short hash, '+ uncommitted changes' when the tree is dirty.
+
+    docs/ is left out: this run is rewriting the report and its figures there.
+    """
     try:
         head = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=10
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)docs"],
             capture_output=True,
             text=True,
             timeout=10,
