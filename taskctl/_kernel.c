@@ -20,7 +20,7 @@
  *
  * Returns the number of leading levels whose optimum has no active inequality (0..K), or −1
  * when a level cannot be solved here (H not positive definite, e.g. damping 0; infeasible or
- * dependent constraints within round-off; the iteration cap): the caller then solves the
+ * dependent constraints within round-off; the iteration cap; a nan or inf in J or v): the caller then solves the
  * problem by other means. Sizes beyond the static workspace also return −1. The GIL is held
  * throughout (a call takes microseconds), which also guards the static workspace.
  */
@@ -444,6 +444,11 @@ static PyObject *kernel_solve(PyObject *self, PyObject *args, PyObject *kwargs) 
         double *vv = rows <= MAX_N * 4 ? vk : NULL;
         if (vv == NULL) goto finish;
         copy_vector(v, vv);
+        for (Py_ssize_t i = 0; i < rows; i++) { /* a nan or inf in J or v: not here */
+            if (!isfinite(vv[i])) goto finish;
+            for (Py_ssize_t j = 0; j < n; j++)
+                if (!isfinite(Ek[i * n + j])) goto finish;
+        }
         if (identity[k]) { /* s·I: H = (s² + λ)·I, g = s·v */
             double s = Ek[0];
             memset(H, 0, sizeof(double) * (size_t)(n * n));
@@ -479,6 +484,8 @@ static PyObject *kernel_solve(PyObject *self, PyObject *args, PyObject *kwargs) 
         cons.me = (int)m;
         int status = solve_level(&cons, H, g, x);
         if (status < 0) goto finish;
+        for (Py_ssize_t i = 0; i < n; i++)
+            if (!isfinite(x[i])) goto finish;
         for (Py_ssize_t i = 0; i < n; i++) x[i] = fmin(fmax(x[i], lower[i]), upper[i]);
         if (status == 0 && still_leading) leading++;
         else still_leading = 0;

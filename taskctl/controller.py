@@ -357,7 +357,13 @@ class Controller:
                 else StackProblem(tuple(levels), lower, upper, rows.C, rows.lower, rows.upper)
             )
         solution = self.solver.solve_problem(problem)
-        dq = solution.dq if solution.found else np.zeros(self.robot.nq)
+        found = solution.found
+        message = solution.message or message
+        dq = solution.dq if found else np.zeros(self.robot.nq)
+        if found and not math.isfinite(dq @ dq):  # never command a nan or inf step: hold
+            found = False
+            message = f"solver {self.solver_name} returned a non-finite q̇; holding"
+            dq = np.zeros(self.robot.nq)
         if self.acceleration_limit is not None:
             self.acceleration_limit.remember(dq)
         q_next = np.empty(self._shape)
@@ -385,8 +391,8 @@ class Controller:
             active,
             pose.homogeneous,
             solution.solve_time * 1e6,
-            solution.found,
-            solution.message or message,
+            found,
+            message,
         )
 
     def close(self) -> None:

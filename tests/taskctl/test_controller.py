@@ -15,6 +15,7 @@ from taskctl.controller import Controller
 from taskctl.messages import Goal
 from taskctl.model import RobotModel, load_robot
 from taskctl.sim import SimulatedRobot
+from taskctl.stack import StackProblem, StackSolution
 from urdf_gen.robot_file import TaskSpec
 
 FloatArray = NDArray[np.float64]
@@ -59,6 +60,30 @@ def test_tick_result_fields_and_task_names() -> None:
     assert r.orientation_error == pytest.approx(float(np.linalg.norm(r.task_errors["alignment"])))
     assert r.position_error == pytest.approx(float(np.linalg.norm(r.task_errors["distance"])))
     assert r.found and not r.converged and c.has_alignment and c.solver_name == "hqp"
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_a_non_finite_step_from_the_solver_is_never_commanded(
+    bad: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A solver that returns nan/inf in q̇ (a fault injected here): the tick holds at q."""
+    robot = iiwa()
+    c = Controller(robot, POSE_TASKS, dt=0.01)
+    q = robot.initial_q
+    goal = _goal_at(robot, q + 0.1)
+    real = c.solver.solve_problem
+
+    def faulty(problem: StackProblem) -> StackSolution:
+        solution = real(problem)
+        solution.dq = solution.dq.copy()
+        solution.dq[3] = bad
+        return solution
+
+    monkeypatch.setattr(c.solver, "solve_problem", faulty)
+    r = c.tick(q, goal)
+    assert not r.found and "non-finite" in r.message
+    np.testing.assert_array_equal(r.qdot, np.zeros(7))
+    np.testing.assert_array_equal(r.q_next, q)
 
 
 def test_no_goal_holds_and_goal_without_orientation_skips_alignment() -> None:

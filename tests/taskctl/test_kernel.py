@@ -177,7 +177,7 @@ def test_leading_counts_the_levels_with_nothing_active() -> None:
 
 
 def test_declines_what_it_cannot_solve() -> None:
-    """−1 for a singular Hessian (damping 0), an empty box, or a nan bound; out untouched."""
+    """−1, out untouched: a singular Hessian (damping 0), an empty box, non-finite inputs."""
     lv = LevelProblem(np.array([[1.0, 0.0, 0.0]]), np.array([0.1]))
     lower, upper = np.full(3, -1.0), np.full(3, 1.0)
     out = np.full(3, 7.0)
@@ -186,6 +186,11 @@ def test_declines_what_it_cannot_solve() -> None:
         _kernel.solve_stack((lv,), np.array([0.5, -1, -1]), np.array([0.4, 1, 1]), 1e-6, out) == -1
     )
     assert _kernel.solve_stack((lv,), np.array([np.nan, -1, -1]), upper, 1e-6, out) == -1
+    for bad in (np.nan, np.inf):  # a non-finite target or Jacobian entry
+        bad_v = LevelProblem(lv.J, np.array([bad]))
+        assert _kernel.solve_stack((bad_v,), lower, upper, 1e-6, out) == -1
+        bad_J = LevelProblem(np.array([[1.0, bad, 0.0]]), lv.v)
+        assert _kernel.solve_stack((bad_J,), lower, upper, 1e-6, out) == -1
     np.testing.assert_array_equal(out, 7.0)
     solver = HqpSolver(damping=0.0)  # the kernel declines: the Python path solves it
     solution = solver.solve_problem(StackProblem((lv,), lower, upper))
