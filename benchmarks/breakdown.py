@@ -3,7 +3,7 @@
 The parts are timed from outside: the real Controller.tick runs with its collaborators wrapped
 by timers (Configuration.update, the limits' box, the tasks' errors, Jacobians and target
 velocities, the global-IK stall check, the solver and inside it the C kernel that solves every
-level's QP in one call (its levels cannot be timed apart from Python), the Python fallbacks
+level's QP in one call (each level timed inside the kernel: `level_ns`), the Python fallbacks
 (closed form, each level on daqp, KKT, OSQP) when the kernel declines, the residuals, and the
 integration). What is left of the tick is its bookkeeping, the inequality rows and the
 TickResult.
@@ -121,6 +121,25 @@ TOP_LEVEL = (
 """The parts timed directly inside the tick (not nested); the rest of the tick is the remainder."""
 
 
+def _per_level(timers: _Timers, levels: dict[int, str]) -> AnyFn:
+    """_kernel.solve_stack that also books each level's own time (its level_ns output)."""
+    names = list(levels.values())
+    solve = _kernel.solve_stack
+
+    def solve_stack(stack: Any, *args: Any, **kwargs: Any) -> int:
+        ns = np.zeros(len(stack))
+        kwargs["level_ns"] = ns
+        result = solve(stack, *args, **kwargs)
+        for k, value in enumerate(ns):
+            name = names[k] if k < len(names) and len(stack) == len(names) else f"level {k + 1}"
+            label = f"{name}: QP (C kernel)"
+            timers.ns[label] += int(value)
+            timers.calls[label] += 1
+        return result
+
+    return solve_stack
+
+
 @contextmanager
 def _instrumented(
     controller: Controller, timers: _Timers, levels: dict[int, str]
@@ -157,7 +176,7 @@ def _instrumented(
         (controller_module, "intersect_bounds", timers.wrap(bounds, BOX)),
         (_kernel, "velocity_box", timers.wrap(_kernel.velocity_box, BOX)),
         (_kernel, "integrate", timers.wrap(_kernel.integrate, INTEGRATION)),
-        (_kernel, "solve_stack", timers.wrap(_kernel.solve_stack, KERNEL)),
+        (_kernel, "solve_stack", timers.wrap(_per_level(timers, levels), KERNEL)),
         (stack_module, "_level_active_set", timers.wrap(stack_module._level_active_set, as_label)),
         (stack_module, "_daqp_level", timers.wrap(stack_module._daqp_level, daqp_label)),
         (stack_module, "_kkt_level", timers.wrap(stack_module._kkt_level, kkt_label)),

@@ -1,6 +1,7 @@
 /* taskctl._kernel: the numerical hot path of a controller tick, in C.
  *
- * solve_stack(levels, lower, upper, damping, out, C=None, c_lower=None, c_upper=None) -> int
+ * solve_stack(levels, lower, upper, damping, out, C=None, c_lower=None, c_upper=None,
+ *             level_ns=None) -> int
  *
  * levels: a sequence of (J, v, identity) (taskctl.stack.LevelProblem), highest priority first;
  * J (m, n) and v (m,) float64, any strides. Level k solves
@@ -10,7 +11,8 @@
  *          c_lower <= C x <= c_upper   (±inf sides are absent),
  *
  * i.e. ‖J_k x − v_k‖² + damping·‖x‖² under the achieved velocities of the levels above, and
- * x*_k (clipped into the box) is written to `out` (n,) after the last level.
+ * x*_k (clipped into the box) is written to `out` (n,) after the last level. level_ns, a
+ * float64 array with an entry per level, receives each level's time [ns] (for profiling).
  *
  * Each level is one dense QP solved exactly by the dual active-set method of Goldfarb and
  * Idnani (Math. Programming 27, 1983), in the form of quadprog: H = L Lᵀ, the working matrix
@@ -28,6 +30,7 @@
 #include <Python.h>
 #include <math.h>
 #include <string.h>
+#include <time.h>
 
 #define MAX_N 64       /* joint velocities */
 #define MAX_EQ 256     /* stacked rows of the levels above (equalities) */
@@ -348,19 +351,19 @@ static void copy_vector(const Py_buffer *v, double *out) {
 
 static PyObject *kernel_solve(PyObject *self, PyObject *args, PyObject *kwargs) {
     static char *keywords[] = {"levels", "lower", "upper", "damping", "out",
-                               "C", "c_lower", "c_upper", NULL};
+                               "C", "c_lower", "c_upper", "level_ns", NULL};
     PyObject *levels_obj, *lower_obj, *upper_obj, *out_obj;
-    PyObject *C_obj = Py_None, *clo_obj = Py_None, *chi_obj = Py_None;
+    PyObject *C_obj = Py_None, *clo_obj = Py_None, *chi_obj = Py_None, *ns_obj = Py_None;
     double damping;
     (void)self;
-    if (!PyArg_ParseTupleAndKeywords(args, kwargs, "OOOdO|OOO", keywords, &levels_obj,
+    if (!PyArg_ParseTupleAndKeywords(args, kwargs, "OOOdO|OOOO", keywords, &levels_obj,
                                      &lower_obj, &upper_obj, &damping, &out_obj, &C_obj,
-                                     &clo_obj, &chi_obj))
+                                     &clo_obj, &chi_obj, &ns_obj))
         return NULL;
     PyObject *levels = PySequence_Fast(levels_obj, "levels: expected a sequence");
     if (levels == NULL) return NULL;
     Py_ssize_t K = PySequence_Fast_GET_SIZE(levels);
-    Py_buffer lo = {0}, hi = {0}, out = {0}, Cb = {0}, clob = {0}, chib = {0};
+    Py_buffer lo = {0}, hi = {0}, out = {0}, Cb = {0}, clob = {0}, chib = {0}, nsb = {0};
     Py_buffer Jb[MAX_LEVELS], vb[MAX_LEVELS];
     int identity[MAX_LEVELS];
     Py_ssize_t got = 0;
@@ -374,6 +377,13 @@ static PyObject *kernel_solve(PyObject *self, PyObject *args, PyObject *kwargs) 
     if (hi.shape[0] != n || out.shape[0] != n) {
         PyErr_SetString(PyExc_ValueError, "lower, upper and out must have the same length");
         goto done;
+    }
+    if (ns_obj != Py_None) {
+        if (get_view(ns_obj, &nsb, 1, 1, "level_ns") != 0) goto done;
+        if (nsb.shape[0] < K) {
+            PyErr_SetString(PyExc_ValueError, "level_ns: needs one entry per level");
+            goto done;
+        }
     }
     if (have_rows) {
         if (get_view(C_obj, &Cb, 2, 0, "C") != 0) goto done;
@@ -434,6 +444,8 @@ static PyObject *kernel_solve(PyObject *self, PyObject *args, PyObject *kwargs) 
     int still_leading = 1;
     Py_ssize_t m = 0;
     for (Py_ssize_t k = 0; k < K; k++) {
+        struct timespec t0, t1;
+        if (nsb.obj) clock_gettime(CLOCK_MONOTONIC, &t0);
         Mat J = {(const char *)Jb[k].buf, Jb[k].shape[0], n, Jb[k].strides[0], Jb[k].strides[1]};
         Py_buffer *v = &vb[k];
         Py_ssize_t rows = J.rows;
@@ -490,6 +502,11 @@ static PyObject *kernel_solve(PyObject *self, PyObject *args, PyObject *kwargs) 
         if (status == 0 && still_leading) leading++;
         else still_leading = 0;
         m += rows;
+        if (nsb.obj) { /* this level: its Hessian, its QP, the clip [ns] */
+            clock_gettime(CLOCK_MONOTONIC, &t1);
+            *(double *)((char *)nsb.buf + k * nsb.strides[0]) =
+                (double)(t1.tv_sec - t0.tv_sec) * 1e9 + (double)(t1.tv_nsec - t0.tv_nsec);
+        }
     }
     for (Py_ssize_t i = 0; i < n; i++)
         *(double *)((char *)out.buf + i * out.strides[0]) = x[i];
@@ -507,6 +524,7 @@ done:
     if (Cb.obj) PyBuffer_Release(&Cb);
     if (clob.obj) PyBuffer_Release(&clob);
     if (chib.obj) PyBuffer_Release(&chib);
+    if (nsb.obj) PyBuffer_Release(&nsb);
     Py_DECREF(levels);
     return ret;
 }
@@ -602,8 +620,8 @@ done:
 
 static PyMethodDef methods[] = {
     {"solve_stack", (PyCFunction)(void (*)(void))kernel_solve, METH_VARARGS | METH_KEYWORDS,
-     "solve_stack(levels, lower, upper, damping, out, C=None, c_lower=None, c_upper=None)"
-     " -> int\n\n"
+     "solve_stack(levels, lower, upper, damping, out, C=None, c_lower=None, c_upper=None,"
+     " level_ns=None) -> int\n\n"
      "Strict-priority stack of damped least squares under a box and rows, written to out;\n"
      "returns the leading levels with nothing active, or -1 when not solved here."},
     {"velocity_box", kernel_velocity_box, METH_VARARGS,

@@ -16,8 +16,12 @@ def solve_stack(
     C: FloatArray | None = None,
     c_lower: FloatArray | None = None,
     c_upper: FloatArray | None = None,
+    level_ns: FloatArray | None = None,
 ) -> int:
-    """Strict-priority stack solved into out (n,); leading levels with nothing active, or -1."""
+    """Strict-priority stack solved into out (n,); leading levels with nothing active, or -1.
+
+    level_ns (one float64 per level): each level's time [ns], for profiling.
+    """
 
 def velocity_box(
     q: FloatArray,

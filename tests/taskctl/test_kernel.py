@@ -198,6 +198,18 @@ def test_declines_what_it_cannot_solve() -> None:
     np.testing.assert_allclose(solution.dq, [0.1, 0.0, 0.0], atol=1e-9)
 
 
+def test_level_ns_reports_a_time_per_level() -> None:
+    """level_ns gets one positive time [ns] per level; a short array is a ValueError."""
+    lv1 = LevelProblem(np.array([[1.0, 0.0, 0.0]]), np.array([0.1]))
+    lv2 = LevelProblem(np.eye(3), np.array([0.0, 5.0, 0.0]), True)
+    box = np.ones(3)
+    ns = np.zeros(2)
+    assert _kernel.solve_stack((lv1, lv2), -box, box, DAMPING, np.empty(3), level_ns=ns) >= 0
+    assert np.all(ns > 0.0)
+    with pytest.raises(ValueError, match="level_ns"):
+        _kernel.solve_stack((lv1, lv2), -box, box, DAMPING, np.empty(3), level_ns=np.zeros(1))
+
+
 def test_bad_arguments_raise_clear_errors() -> None:
     """Wrong dtypes and shapes raise TypeError/ValueError naming the argument."""
     lv = LevelProblem(np.eye(3), np.zeros(3), True)
