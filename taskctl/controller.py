@@ -156,9 +156,6 @@ class Controller:
         self.limits: tuple[Limit, ...] = tuple(limits)
         self.solver: Solver = make_solver(solver, damping=damping, **solver_options)
         self.configuration = Configuration(robot)
-        self._ee = robot.end_effector_id
-        self._zeros = np.zeros(robot.nq)
-        self._zeros.setflags(write=False)
         self.approach_gain = approach_gain
         self.recovery: StallRecovery | None = (
             StallRecovery(
