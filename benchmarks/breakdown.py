@@ -15,6 +15,7 @@ from __future__ import annotations
 import cProfile
 import gc
 import json
+import os
 import pstats
 import socket
 import tempfile
@@ -338,11 +339,20 @@ def free_port() -> int:
 
 
 def zenoh_config(*, listen: str | None = None, connect: str | None = None) -> Any:
-    """A zenoh.Config for loopback with multicast scouting off (peer when listening)."""
+    """A zenoh.Config for loopback with multicast scouting off (peer when listening).
+
+    With taskctl's latency settings (taskctl.link): the low-latency transport, and one Zenoh
+    receive worker for this process (when ZENOH_RUNTIME is not set).
+    """
     import zenoh
 
+    from taskctl.link import LOW_LATENCY_TRANSPORT, ZENOH_RUNTIME
+
+    os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
     cfg = zenoh.Config()
     cfg.insert_json5("scouting/multicast/enabled", "false")
+    for key, value in LOW_LATENCY_TRANSPORT.items():
+        cfg.insert_json5(key, json.dumps(value))
     if listen is not None:
         cfg.insert_json5("mode", '"peer"')
         cfg.insert_json5("listen/endpoints", json.dumps([listen]))

@@ -3,11 +3,13 @@
 Three processes on this machine: the controller (`taskctl serve --rate 1000 --record
 --realtime-priority 50`, its recorder in a child process of its own), the simulated robot
 (`taskctl robot --sim --rate 1000 --realtime-priority 50`) and this client, all on
-tcp/127.0.0.1:<free port> with multicast scouting off. `--realtime-priority` runs each control
-loop thread (only it) under SCHED_FIFO; where that is not permitted the processes say so and
-run at normal priority (REALTIME_PRIORITY = 0 turns it off). The client publishes a new goal
-every `goal_period` s (cycling through random reachable poses) and records every command it
-receives.
+tcp/127.0.0.1:<free port> with multicast scouting off, and all with taskctl's latency settings
+(taskctl.link: Zenoh's low-latency transport, one receive worker, subscriber callbacks on the
+receiving thread; docs/protocol.md "Sessions" recommends them to clients).
+`--realtime-priority` runs each control loop thread (only it) under SCHED_FIFO; where that is
+not permitted the processes say so and run at normal priority (REALTIME_PRIORITY = 0 turns it
+off). The client publishes a new goal every `goal_period` s (cycling through random
+reachable poses) and records every command it receives.
 
 - Tick lateness and overruns, as the service measures them: its status reports
   `lateness_p50_us`, `lateness_p99_us`, `lateness_max_us` (periodic tick start − deadline on its
@@ -184,7 +186,9 @@ def bench_serve(
                 time.sleep(0.2)
         with session:
             keys = f"taskctl/{robot.name}"
-            sub_cmd = session.declare_subscriber(f"{keys}/command", on_command)
+            # the command callback runs on Zenoh's receiving thread (as taskctl.link's do)
+            direct = zenoh.handlers.Callback(on_command, indirect=False)
+            sub_cmd = session.declare_subscriber(f"{keys}/command", direct)
             sub_status = session.declare_subscriber(f"{keys}/status", on_status)
             goal_pub = session.declare_publisher(f"{keys}/goal")
             procs["robot"] = subprocess.Popen(

@@ -12,12 +12,19 @@ The only module that imports `zenoh`. Everything here is loopback-only unless co
   star of clients is the topology that works with scouting off.
 
 Flags override a Zenoh JSON5 file, which overrides these defaults.
+
+Latency (goal → command at 1 kHz, see docs/protocol.md "Sessions"): every session asks for
+Zenoh's low-latency unicast transport (LOW_LATENCY_TRANSPORT, used only when the other end asks
+for it too; it drops QoS priorities, which taskctl does not use), subscriber callbacks run
+directly on Zenoh's receiving thread (no hand-off to a Python thread), and the process's Zenoh
+receive runtime has one worker thread (ZENOH_RUNTIME, unless the environment sets it).
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import os
 import re
 import threading
 import time
@@ -41,6 +48,16 @@ KEY_PREFIX = "taskctl"
 Role = Literal["listen", "connect", "router"]
 Mode = Literal["peer", "client", "router"]
 MODES: tuple[Mode, ...] = ("peer", "client", "router")
+
+LOW_LATENCY_TRANSPORT: dict[str, bool] = {
+    "transport/unicast/lowlatency": True,
+    "transport/unicast/qos/enabled": False,
+}
+"""Set on every session unless its Zenoh file names either key (Zenoh requires QoS off)."""
+
+ZENOH_RUNTIME = "(rx: (worker_threads: 1))"
+"""The `ZENOH_RUNTIME` environment default: one receive worker, so a sample is read and handed
+to its callback on the same thread (Zenoh's default of two adds a thread wake-up per sample)."""
 
 _RUST_LOCATION = re.compile(r"\s*at /\S+?\.rs:\d+\.?")
 _BAD_NAME_CHARS = set("/*$?#\\ \t\r\n")
@@ -160,6 +177,9 @@ def build_config(settings: LinkSettings, role: Role) -> tuple[zenoh.Config, Mode
         for key in ("scouting/multicast/enabled", "scouting/gossip/enabled"):
             if not _is_set(config, default, key):
                 _insert(config, key, False)
+        if not _names_transport_keys(settings.config_file):
+            for key, value in LOW_LATENCY_TRANSPORT.items():
+                _insert(config, key, value)
         listen = list(settings.listen)
         connect = list(settings.connect)
         file_listen = _is_set(config, default, "listen/endpoints")
@@ -189,6 +209,21 @@ def build_config(settings: LinkSettings, role: Role) -> tuple[zenoh.Config, Mode
     except (zenoh.ZError, ValueError) as exc:
         raise LinkError(f"invalid Zenoh settings ({where}): {clean_cause(exc)}") from exc
     return config, mode, endpoints
+
+
+def _names_transport_keys(path: Path | None) -> bool:
+    """True if the Zenoh file names `lowlatency` or `qos`: it then decides both.
+
+    Read from the text, because a value equal to Zenoh's default (`qos: {enabled: true}`)
+    cannot be told from an absent one in the parsed config.
+    """
+    if path is None:
+        return False
+    try:
+        text = path.read_text(errors="replace")
+    except OSError:  # Zenoh has just read it; gone since: Zenoh's values stand
+        return True
+    return re.search(r"\b(lowlatency|qos)\b", text) is not None
 
 
 def _listens(config: zenoh.Config) -> bool:
@@ -280,6 +315,7 @@ class Link:
         its endpoints.
         """
         config, mode, listen = build_config(settings, role)
+        os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)  # read when Zenoh first needs it
         deadline = time.monotonic() + wait_s
         while True:
             try:
@@ -349,8 +385,9 @@ class Link:
     def subscribe(self, key: str, callback: Callable[[bytes], None]) -> None:
         """Call `callback(payload)` for each sample on `key`.
 
-        It runs on a Zenoh thread: keep it short, store the latest value only. Exceptions in
-        the callback are logged, never raised.
+        It runs on Zenoh's receiving thread itself (`indirect=False`: no hand-off to a Python
+        thread, one wake-up less per sample): keep it short and never block in it, store the
+        latest value only. Exceptions in the callback are logged, never raised.
         """
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -361,7 +398,8 @@ class Link:
             except Exception:
                 logger.exception("subscriber callback on %s failed", key)
 
-        self._entities.append(self._session.declare_subscriber(key, on_sample))
+        handler = zenoh.handlers.Callback(on_sample, indirect=False)
+        self._entities.append(self._session.declare_subscriber(key, handler))
 
     def declare_token(self, key: str) -> None:
         """Declare a liveliness token on `key`, alive until the session closes."""

@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 import json
+import os
 import socket
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
+import zenoh
 
 from taskctl.errors import ConfigError, LinkError
 from taskctl.link import (
@@ -149,3 +154,115 @@ def test_queryable_answers_a_get(hub: tuple[Link, str]) -> None:
     server.serve("taskctl/r1/info", lambda: b'{"robot": "r1"}')
     with Link.open(LinkSettings(connect=(endpoint,)), "connect") as client:
         assert client.get("taskctl/r1/info", timeout_s=2.0) == [b'{"robot": "r1"}']
+
+
+def _get(config: Any, key: str) -> Any:
+    return json.loads(config.get_json(key))
+
+
+def put_until(put: Callable[[], None], condition: Callable[[], bool]) -> bool:
+    """Call `put()` every poll until `condition` holds (a sample may be lost at discovery)."""
+
+    def again() -> bool:
+        put()
+        return condition()
+
+    return wait_until(again)
+
+
+def test_sessions_ask_for_the_low_latency_transport_unless_the_file_decides(
+    tmp_path: Path,
+) -> None:
+    """Low-latency transport on, QoS off (Zenoh needs both); a file naming either key wins."""
+    for role in ("listen", "connect", "router"):
+        config, _, _ = build_config(LinkSettings(), role)
+        assert _get(config, "transport/unicast/lowlatency") is True
+        assert _get(config, "transport/unicast/qos/enabled") is False
+    path = tmp_path / "qos.json5"
+    path.write_text("{ transport: { unicast: { qos: { enabled: true } } } }")  # = the default
+    config, _, _ = build_config(LinkSettings(config_file=path), "listen")
+    assert _get(config, "transport/unicast/lowlatency") is False
+    assert _get(config, "transport/unicast/qos/enabled") is True
+
+
+def test_a_client_with_zenoh_defaults_talks_to_a_low_latency_peer(hub: tuple[Link, str]) -> None:
+    """Zenoh falls back to its default transport when only one end asks for low latency."""
+    server, endpoint = hub
+    got: list[bytes] = []
+    server.subscribe("taskctl/r1/goal", got.append)
+    server_pub = server.publisher("taskctl/r1/status")
+    config = zenoh.Config()  # Zenoh's defaults: QoS on, low latency off
+    config.insert_json5("mode", '"client"')
+    config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    assert _get(config, "transport/unicast/lowlatency") is False
+    statuses: list[bytes] = []
+    with zenoh.open(config) as plain:
+        sub = plain.declare_subscriber(
+            "taskctl/r1/status", lambda s: statuses.append(s.payload.to_bytes())
+        )
+        pub = plain.declare_publisher("taskctl/r1/goal")
+        assert wait_until(lambda: server_pub.matched)
+        assert put_until(lambda: pub.put(b'{"position": [1, 2, 3]}'), lambda: bool(got))
+        assert put_until(lambda: server_pub.put(b'{"state": "idle"}'), lambda: bool(statuses))
+        del sub
+    assert got[0] == b'{"position": [1, 2, 3]}'
+    assert statuses[0] == b'{"state": "idle"}'
+
+
+def test_subscriber_callbacks_run_on_zenoh_s_receiving_thread(hub: tuple[Link, str]) -> None:
+    """No hand-off to a Python thread: a remote sample's callback runs on Zenoh's rx thread."""
+    server, endpoint = hub
+    threads: list[str] = []
+
+    def on_payload(payload: bytes) -> None:
+        comm = Path(f"/proc/self/task/{threading.get_native_id()}/comm")
+        threads.append(comm.read_text().strip())
+
+    server.subscribe("taskctl/r1/goal", on_payload)
+    with Link.open(LinkSettings(connect=(endpoint,)), "connect") as client:
+        pub = client.publisher("taskctl/r1/goal")
+        assert pub.wait_matched(5.0)
+        assert put_until(lambda: pub.put(b"{}"), lambda: bool(threads))
+    assert threads[0].startswith("rx-"), threads  # tokio names its threads <runtime>-<n>
+
+
+_COUNT_RX_THREADS = """
+import os, sys, time
+from pathlib import Path
+from taskctl.link import Link, LinkSettings
+endpoint, zenoh_file = sys.argv[1], Path(sys.argv[2])
+with Link.open(LinkSettings(listen=(endpoint,), config_file=zenoh_file), "listen") as server:
+    server.subscribe("taskctl/r1/goal", lambda payload: None)
+    with Link.open(LinkSettings(connect=(endpoint,), config_file=zenoh_file), "connect") as client:
+        pub = client.publisher("taskctl/r1/goal")
+        assert pub.wait_matched(5.0)
+        time.sleep(0.2)
+        tasks = os.listdir("/proc/self/task")
+        names = [open(f"/proc/self/task/{t}/comm").read().strip() for t in tasks]
+        print(sum(n.startswith("rx-") for n in names))
+"""
+
+
+@pytest.mark.parametrize(("environment", "workers"), [(None, 1), ("(rx: (worker_threads: 2))", 2)])
+def test_one_zenoh_receive_worker_unless_the_environment_says(
+    environment: str | None, workers: int, tmp_path: Path
+) -> None:
+    """A taskctl process sets ZENOH_RUNTIME to one rx worker; a ZENOH_RUNTIME given is kept.
+
+    Zenoh's default transport here (the low-latency one reads each link on a thread of its own).
+    """
+    zenoh_file = tmp_path / "default-transport.json5"
+    zenoh_file.write_text("{ transport: { unicast: { qos: { enabled: true } } } }")
+    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    if environment is not None:
+        env["ZENOH_RUNTIME"] = environment
+    proc = subprocess.run(
+        [sys.executable, "-c", _COUNT_RX_THREADS, free_endpoint(), str(zenoh_file)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert int(proc.stdout.strip()) == workers
