@@ -9,12 +9,15 @@ tunnel) can open.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from collections.abc import Mapping
 from pathlib import Path
+from types import FrameType
 
 from taskctl.errors import ConfigError
 
@@ -45,7 +48,16 @@ def check_recording(path: Path) -> Path:
 
 
 def viewer_command() -> list[str]:
-    """The `rerun` executable installed with rerun-sdk, else `python -m rerun`."""
+    """The viewer binary that rerun-sdk ships, else the `rerun` script, else `python -m rerun`.
+
+    The binary first: the `rerun` script runs it as a child process of its own, and stopping
+    the script leaves that child running.
+    """
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.origin is not None:
+        binary = Path(spec.origin).with_name("rerun")
+        if binary.is_file() and os.access(binary, os.X_OK):
+            return [str(binary)]
     beside = Path(sys.executable).with_name("rerun")
     if beside.is_file() and os.access(beside, os.X_OK):
         return [str(beside)]
@@ -107,9 +119,10 @@ def view_command(args: argparse.Namespace) -> int:
     except OSError as exc:
         print(f"taskctl: error: cannot start the viewer {cmd[0]}: {exc}", file=sys.stderr)
         return EXIT_NO_VIEWER
+    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         code = proc.wait()
-    except KeyboardInterrupt:  # Ctrl-C, or SIGINT to this process alone: stop the viewer too
+    except KeyboardInterrupt:  # Ctrl-C, SIGINT or SIGTERM to this process: stop the viewer too
         proc.terminate()
         try:
             proc.wait(timeout=5.0)
@@ -117,4 +130,10 @@ def view_command(args: argparse.Namespace) -> int:
             proc.kill()
             proc.wait()
         return EXIT_OK
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     return EXIT_OK if code == 0 else EXIT_NO_VIEWER
+
+
+def _interrupt(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt

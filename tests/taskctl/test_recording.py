@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -652,6 +653,70 @@ def test_view_web_serves_on_loopback(
     assert cmd[1:4] == ["--web-viewer", "--bind", "127.0.0.1"]
     assert cmd[-1] == str(small_rrd)
     assert "http://127.0.0.1:9090" in capsys.readouterr().err
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except FileNotFoundError:  # gone already
+        return []
+
+
+def _alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_stopping_view_stops_the_viewer(small_rrd: Path, sig: signal.Signals) -> None:
+    """`taskctl view --web` runs the viewer binary itself; a signal to taskctl ends both."""
+    web, grpc = _free_port(), _free_port()
+    cli = [sys.executable, "-m", "taskctl", "view", "--web", "--web-port", str(web)]
+    proc = subprocess.Popen(
+        [*cli, "--grpc-port", str(grpc), str(small_rrd)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    viewers: list[int] = []
+    try:
+        deadline = time.monotonic() + 60.0
+        while True:  # until the web viewer answers on its port
+            assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+            try:
+                socket.create_connection(("127.0.0.1", web), timeout=0.5).close()
+                break
+            except OSError:
+                assert time.monotonic() < deadline, "the web viewer never listened"
+                time.sleep(0.1)
+        viewers = _children(proc.pid)
+        assert len(viewers) == 1
+        assert Path(f"/proc/{viewers[0]}/exe").resolve().name == "rerun"
+        assert _children(viewers[0]) == []  # the binary itself, not the wrapper script
+        proc.send_signal(sig)
+        assert proc.wait(timeout=15.0) == 0
+        deadline = time.monotonic() + 5.0
+        while _alive(viewers[0]) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _alive(viewers[0])
+    finally:
+        family = [proc.pid, *viewers]
+        for pid in family:  # their children too, should a wrapper be back in between
+            family += [c for c in _children(pid) if c not in family]
+        for pid in family:
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
+        proc.wait(timeout=5.0)
+        if proc.stderr is not None:
+            proc.stderr.close()
 
 
 def test_module_is_the_only_rerun_importer() -> None:
