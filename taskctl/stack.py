@@ -1046,6 +1046,14 @@ class HqpSolver(Solver):
         if not levels:
             dq0 = np.clip(np.zeros(n), lower, upper)
             return StackSolution(dq0, np.zeros(0), True, time.perf_counter() - start)
+        if not all(np.isfinite(lv.J).all() and np.isfinite(lv.v).all() for lv in levels):
+            return StackSolution(
+                dq=np.zeros(n),
+                residuals=np.full(len(levels), np.nan),  # not defined on such a problem
+                found=False,
+                solve_time=time.perf_counter() - start,
+                message="hqp: a task Jacobian or target is not finite",
+            )
         inside = 0
         dq = np.minimum(np.maximum(lower, 0.0), upper)  # q̇ = 0 clipped into the box
         p = problem.rows

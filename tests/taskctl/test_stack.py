@@ -235,3 +235,22 @@ def test_unknown_solver_names_list_the_options() -> None:
         make_solver("nope")
     with pytest.raises(SolverError, match=r"unknown QP solver 'nope'; installed: \[.*'osqp'"):
         WeightedSolver(qp_solver="nope")
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+@pytest.mark.parametrize("kernel", [True, False])
+def test_hqp_holds_on_a_non_finite_level(bad: float, kernel: bool) -> None:
+    """A nan/inf target or Jacobian entry: found False, q̇ = 0, whichever hqp path runs."""
+    lower, upper = _box(3)
+    good = LevelProblem(np.array([[1.0, 0.0, 0.0]]), np.array([0.1]))
+    bad_levels = [
+        LevelProblem(good.J, np.array([bad])),
+        LevelProblem(np.array([[1.0, bad, 0.0]]), good.v),
+    ]
+    for level in bad_levels:
+        solution = HqpSolver(kernel=kernel).solve_problem(
+            StackProblem((good, level), lower, upper)
+        )
+        assert not solution.found
+        assert "not finite" in solution.message
+        np.testing.assert_array_equal(solution.dq, np.zeros(3))
