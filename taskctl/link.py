@@ -31,11 +31,11 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 from typing import Any, Literal
 
 import zenoh
 
+from taskctl.closing import Closing
 from taskctl.errors import ConfigError, LinkError
 from taskctl.messages import ENCODING
 
@@ -289,7 +289,7 @@ class Publisher:
         return True
 
 
-class Link:
+class Link(Closing):
     """One Zenoh session with taskctl's conventions. A context manager: exit closes it."""
 
     def __init__(self, session: zenoh.Session, mode: Mode, listen: Sequence[str]) -> None:
@@ -345,22 +345,6 @@ class Link:
             self._session.close()  # type: ignore[no-untyped-call]  # untyped in the stub
         except zenoh.ZError as exc:  # closing twice or during interpreter exit
             logger.debug("closing zenoh session: %s", clean_cause(exc))
-
-    @property
-    def closed(self) -> bool:
-        """True once close() was called."""
-        return self._closed
-
-    def __enter__(self) -> Link:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def publisher(self, key: str, *, reliable: bool = False) -> Publisher:
         """Declare a JSON publisher on `key`.

@@ -48,7 +48,6 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 import numpy as np
@@ -58,6 +57,7 @@ import rerun.blueprint as rrb
 from numpy.typing import NDArray
 from rerun.urdf import UrdfTree
 
+from taskctl.closing import Closing
 from taskctl.controller import TickResult
 from taskctl.errors import ConfigError
 from taskctl.messages import Goal
@@ -307,7 +307,7 @@ class TickBuffer:
         self.messages.clear()
 
 
-class Recorder:
+class Recorder(Closing):
     """Write a session of one robot to a Rerun recording (file, spawned viewer, or both).
 
     log_tick() only copies into preallocated arrays; every `flush_every` ticks the columns are
@@ -485,22 +485,6 @@ class Recorder:
                 self._writer.join(timeout=10.0)
             self._rec.flush()
             self._rec.disconnect()
-
-    @property
-    def closed(self) -> bool:
-        """True once close() has run."""
-        return self._closed
-
-    def __enter__(self) -> Recorder:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     # --- setup -----------------------------------------------------------------------------
 

@@ -29,12 +29,12 @@ import time
 import weakref
 from multiprocessing.connection import Connection
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from taskctl.closing import Closing
 from taskctl.controller import TickResult
 from taskctl.errors import ConfigError
 from taskctl.messages import Goal
@@ -119,7 +119,7 @@ def _child_main(
             pass
 
 
-class RecorderProcess:
+class RecorderProcess(Closing):
     """A `taskctl.recording.Recorder` run in a child process (see the module doc).
 
     Same arguments and methods as Recorder (log_goal, log_tick, log_event, flush, close). A
@@ -230,22 +230,6 @@ class RecorderProcess:
             self._process.join(5.0)
         self._inbox.close()
         self._replies.close()
-
-    @property
-    def closed(self) -> bool:
-        """True once close() has run."""
-        return self._closed
-
-    def __enter__(self) -> RecorderProcess:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     # --- plumbing --------------------------------------------------------------------------
 
