@@ -1,10 +1,16 @@
-"""Shared robot fixtures: the robots/ directory and the seed robot."""
+"""Shared fixtures: the robots/ directory, the seed robot; procs, clients, rerun_server.
+
+The last three come from _taskctl_net (for the tests that run processes).
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
+from _taskctl_net import clients, procs, rerun_server
+
+__all__ = ["clients", "procs", "rerun_server"]
 
 ROBOTS_DIR = Path(__file__).resolve().parent.parent / "robots"
 

@@ -9,21 +9,16 @@ from __future__ import annotations
 
 import json
 import os
-import signal
-import socket
 import subprocess
 import sys
-import threading
 import time
-from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pinocchio as pin
 import pytest
-import rerun_cli
-import zenoh
+from _taskctl_net import PlainClient, Procs, RerunServer, Watch, free_endpoint, wait_until
 
 from taskctl.configuration import Configuration
 from taskctl.model import load_robot
@@ -144,115 +139,19 @@ def test_bad_arguments_exit_2_with_one_line(args: list[str], match: str) -> None
 # --- real / all: the robot over Zenoh; recordings ---------------------------------------------
 
 
-def _free_endpoint() -> str:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
-
-
-def _wait_until(condition: Callable[[], bool], timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.02)
-    return True
-
-
-class _Procs:
-    """Background subprocesses of one test, stopped (SIGINT, then SIGKILL) in teardown."""
-
-    def __init__(self, tmp_path: Path) -> None:
-        self.tmp_path = tmp_path
-        self.running: list[subprocess.Popen[bytes]] = []
-
-    def start(self, *cmd: str) -> subprocess.Popen[bytes]:
-        log = (self.tmp_path / f"{len(self.running)}.log").open("wb")
-        proc = subprocess.Popen(
-            cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ)
-        )
-        log.close()
-        self.running.append(proc)
-        return proc
-
-    def taskctl(self, *args: str) -> subprocess.Popen[bytes]:
-        return self.start(sys.executable, "-m", "taskctl.cli", *args)
-
-    @staticmethod
-    def stop(proc: subprocess.Popen[bytes]) -> int:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-        try:
-            return proc.wait(5.0)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            return proc.wait()
-
-    def stop_all(self) -> None:
-        for proc in reversed(self.running):
-            self.stop(proc)
-
-
-@pytest.fixture
-def procs(tmp_path: Path) -> Iterator[_Procs]:
-    p = _Procs(tmp_path)
-    try:
-        yield p
-    finally:
-        p.stop_all()
-
-
-class _States:
-    """A plain Zenoh client watching one robot's joint states (`taskctl/<robot>/state`)."""
-
-    def __init__(self, endpoint: str, robot: str) -> None:
-        config = zenoh.Config()
-        config.insert_json5("mode", '"client"')
-        config.insert_json5("connect/endpoints", json.dumps([endpoint]))
-        config.insert_json5("scouting/multicast/enabled", "false")
-        deadline = time.monotonic() + 15.0
-        while True:  # the robot process may still be starting
-            try:
-                self.session = zenoh.open(config)
-                break
-            except zenoh.ZError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.05)
-        self._lock = threading.Lock()
-        self.q: list[float] | None = None
-        self._sub = self.session.declare_subscriber(f"taskctl/{robot}/state", self._on_sample)
-
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        with self._lock:
-            self.q = json.loads(sample.payload.to_bytes())["q"]
-
-    def latest(self) -> list[float] | None:
-        with self._lock:
-            return self.q
-
-    def close(self) -> None:
-        self.session.close()  # type: ignore[no-untyped-call]  # untyped in zenoh's stub
-
-
-@pytest.fixture
-def watchers() -> Iterator[list[_States]]:
-    opened: list[_States] = []
-    try:
-        yield opened
-    finally:
-        for w in opened:
-            w.close()
-
-
-def _sim_robot(procs: _Procs, watchers: list[_States], name: str) -> tuple[str, _States]:
-    """A `taskctl robot --sim` listening on a free port, and a client that sees its states."""
-    endpoint = _free_endpoint()
-    procs.taskctl("robot", str(ROBOTS / f"{name}.dh"), "--sim", "--listen", endpoint)
-    states = _States(endpoint, name)
-    watchers.append(states)
-    assert _wait_until(lambda: states.latest() is not None, 20), "the robot sends no state"
+def _sim_robot(procs: Procs, clients: list[PlainClient], name: str) -> tuple[str, Watch]:
+    """A `taskctl robot --sim` listening on a free port, and a watch on its joint states."""
+    endpoint = free_endpoint()
+    procs.start("robot", str(ROBOTS / f"{name}.dh"), "--sim", "--listen", endpoint)
+    states = _watch_states(clients, endpoint, name)
+    assert wait_until(lambda: states.get("q") is not None, 20), "the robot sends no state"
     return endpoint, states
+
+
+def _watch_states(clients: list[PlainClient], endpoint: str, name: str) -> Watch:
+    client = PlainClient(endpoint)
+    clients.append(client)
+    return client.watch(f"taskctl/{name}/state")
 
 
 def _fk(path: Path, q: Any) -> Any:
@@ -261,11 +160,11 @@ def _fk(path: Path, q: Any) -> Any:
 
 
 def test_real_mode_drives_the_robot_over_zenoh_to_the_goal(
-    procs: _Procs, watchers: list[_States]
+    procs: Procs, clients: list[PlainClient]
 ) -> None:
     """--mode real: exit 0 converged, and the robot process's own q puts the tool at the goal."""
     path = ROBOTS / "zrobot.dh"
-    endpoint, states = _sim_robot(procs, watchers, "zrobot")
+    endpoint, states = _sim_robot(procs, clients, "zrobot")
     goal = _reachable(path, 0.2)
     out = _taskctl(
         "run", str(path), "--mode", "real", "--connect", endpoint, "--goal", *goal, "--json"
@@ -275,18 +174,18 @@ def test_real_mode_drives_the_robot_over_zenoh_to_the_goal(
     assert data["converged"] is True and data["within_limits"] is True
     assert data["position_error"] < 1e-4 and data["steps"] > 10
     # Independent of run's report: FK of the q the robot process publishes, after run exited.
-    q = states.latest()
+    q = states.get("q")
     assert q is not None
     np.testing.assert_allclose(_fk(path, q), [float(x) for x in goal], atol=2e-4)
     assert "Traceback" not in out.stderr
 
 
 def test_all_mode_records_the_session_it_drives_over_zenoh(
-    procs: _Procs, watchers: list[_States], tmp_path: Path
+    procs: Procs, clients: list[PlainClient], tmp_path: Path
 ) -> None:
     """--mode all --record: the .rrd read back has the ticks, ending at run's q, error < 1e-4."""
     path = ROBOTS / "zrobot.dh"
-    endpoint, _ = _sim_robot(procs, watchers, "zrobot")
+    endpoint, _ = _sim_robot(procs, clients, "zrobot")
     record = tmp_path / "all.rrd"
     goal = _reachable(path, -0.15)
     out = _taskctl(
@@ -319,18 +218,10 @@ def test_run_mode_record_holds_every_simulated_tick(tmp_path: Path) -> None:
     np.testing.assert_allclose(q[-1], data["q"], atol=1e-12)
 
 
-def test_connect_url_streams_the_session_to_a_viewer(procs: _Procs, tmp_path: Path) -> None:
+def test_connect_url_streams_the_session_to_a_viewer(rerun_server: RerunServer) -> None:
     """--connect rerun+http://...: a Rerun server (rerun --save) receives every tick."""
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port = sock.getsockname()[1]
-    saved = tmp_path / "streamed.rrd"
-    rerun = str(Path(rerun_cli.__file__).with_name("rerun"))  # the binary: the `rerun` script
-    # would run it as a child that outlives the script when the test stops it
-    server = procs.start(rerun, "--bind", "127.0.0.1", "--port", str(port), "--save", str(saved))
-    assert _wait_until(lambda: saved.exists(), 20), "rerun --save did not start"
     path = ROBOTS / "zrobot.dh"
-    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    url = rerun_server.url
     out = _taskctl(
         "run", str(path), "--mode", "run", "--goal", *_reachable(path, 0.2), "--connect", url,
         "--json",
@@ -340,22 +231,21 @@ def test_connect_url_streams_the_session_to_a_viewer(procs: _Procs, tmp_path: Pa
 
     def all_ticks_saved() -> bool:
         try:
-            return bool(len(RecordingData(saved).scalars(JOINT_POSITION)[0]) == steps)
+            return bool(len(RecordingData(rerun_server.saved).scalars(JOINT_POSITION)[0]) == steps)
         except Exception:  # the file is still being written
             return False
 
-    assert _wait_until(all_ticks_saved, 20)
-    assert procs.stop(server) in (0, -signal.SIGINT, 130)
+    assert wait_until(all_ticks_saved, 20)
 
 
-def test_real_mode_without_a_robot_exits_3(procs: _Procs) -> None:
+def test_real_mode_without_a_robot_exits_3(procs: Procs) -> None:
     """Nothing listening, or a router with no robot behind it: exit 3 with one error line."""
     path = ROBOTS / "zrobot.dh"
-    endpoint = _free_endpoint()
+    endpoint = free_endpoint()
     args = ["run", str(path), "--mode", "real", "--goal", "0.1", "0.1", "0.3", "--wait", "1"]
     nobody = _taskctl(*args, "--connect", endpoint)
     assert nobody.returncode == 3 and "cannot open Zenoh session" in nobody.stderr
-    procs.taskctl("router", "--listen", endpoint)
+    procs.start("router", "--listen", endpoint)
     started = time.monotonic()
     no_robot = _taskctl(*args, "--connect", endpoint, "--wait", "3")
     assert no_robot.returncode == 3, no_robot.stderr
@@ -366,16 +256,15 @@ def test_real_mode_without_a_robot_exits_3(procs: _Procs) -> None:
 
 
 def test_real_mode_refuses_a_robot_that_serve_already_controls(
-    procs: _Procs, watchers: list[_States]
+    procs: Procs, clients: list[PlainClient]
 ) -> None:
     """With `taskctl serve` controlling the robot, run exits 3 and never commands it."""
     path = ROBOTS / "zrobot.dh"
-    endpoint = _free_endpoint()
-    procs.taskctl("serve", str(path), "--listen", endpoint)
-    states = _States(endpoint, "zrobot")
-    watchers.append(states)
-    procs.taskctl("robot", str(path), "--sim", "--connect", endpoint)
-    assert _wait_until(lambda: states.latest() is not None, 20)
+    endpoint = free_endpoint()
+    procs.start("serve", str(path), "--listen", endpoint)
+    states = _watch_states(clients, endpoint, "zrobot")
+    procs.start("robot", str(path), "--sim", "--connect", endpoint)
+    assert wait_until(lambda: states.get("q") is not None, 20)
     out = _taskctl(
         "run", str(path), "--mode", "real", "--connect", endpoint, "--goal",
         *_reachable(path, 0.3),
@@ -383,7 +272,7 @@ def test_real_mode_refuses_a_robot_that_serve_already_controls(
     assert out.returncode == 3, out.stderr
     assert "another controller serves 'zrobot'" in out.stderr
     robot, _ = load_robot(path)
-    np.testing.assert_allclose(states.latest() or [], robot.initial_q, atol=1e-9)
+    np.testing.assert_allclose(states.get("q") or [], robot.initial_q, atol=1e-9)
 
 
 def test_stall_recovery_converges_where_local_stalls() -> None:

@@ -1,4 +1,6 @@
-"""Helpers for the Zenoh integration tests: processes, a plain Zenoh client, independent FK.
+"""Helpers for the tests that run processes: subprocesses, a Rerun server, a Zenoh client, FK.
+
+The fixtures (procs, clients, rerun_server) are registered in tests/conftest.py.
 
 The client here is written from docs/protocol.md with `zenoh` directly (not taskctl.link):
 client mode, one connect endpoint, multicast scouting off, JSON payloads with the encoding
@@ -23,12 +25,13 @@ from typing import Any
 
 import numpy as np
 import pytest
+import rerun_cli
 import zenoh
 from numpy.typing import NDArray
 
 from urdf_gen.robot_file import DhParameters, load_robot_file
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[1]
 ROBOTS = REPO / "robots"
 DEPLOY = REPO / "deploy"
 TASKCTL = [sys.executable, "-m", "taskctl.cli"]
@@ -335,3 +338,45 @@ def clients() -> Iterator[list[PlainClient]]:
     finally:
         for c in opened:
             c.close()
+
+
+class RerunServer:
+    """`rerun --bind 127.0.0.1 --port PORT --save FILE`: a Rerun server that saves what it gets.
+
+    The binary itself: the `rerun` script would run it as a child that outlives the script.
+    """
+
+    def __init__(self, saved: Path) -> None:
+        with socket.socket() as sock:
+            sock.bind(("127.0.0.1", 0))
+            self.port = int(sock.getsockname()[1])
+        self.saved = saved
+        self.url = f"rerun+http://127.0.0.1:{self.port}/proxy"
+        binary = str(Path(rerun_cli.__file__).with_name("rerun"))
+        self.popen = subprocess.Popen(
+            [binary, "--bind", "127.0.0.1", "--port", str(self.port), "--save", str(saved)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        if not wait_until(saved.exists, 20):
+            self.stop()
+            raise AssertionError("rerun --save did not start")
+
+    def stop(self) -> None:
+        """SIGTERM, then SIGKILL if it does not exit within 10 s."""
+        self.popen.terminate()
+        try:
+            self.popen.wait(10)
+        except subprocess.TimeoutExpired:
+            self.popen.kill()
+            self.popen.wait(5)
+
+
+@pytest.fixture
+def rerun_server(tmp_path: Path) -> Iterator[RerunServer]:
+    """A running RerunServer saving to tmp_path/streamed.rrd; stopped at teardown."""
+    server = RerunServer(tmp_path / "streamed.rrd")
+    try:
+        yield server
+    finally:
+        server.stop()
