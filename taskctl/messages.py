@@ -192,6 +192,10 @@ def _reject_constant(name: str) -> float:
     raise ValueError(f"{name} is not a number in JSON")
 
 
+_DECODER = json.JSONDecoder(parse_constant=_reject_constant)
+"""Built once: `json.loads(..., parse_constant=...)` builds a decoder on every call."""
+
+
 def _load_object(payload: bytes, key: str, fields: Sequence[str] | None) -> dict[str, Any]:
     """Parse `payload` as one JSON object whose members are all in `fields` (None: any)."""
     if not isinstance(payload, bytes | bytearray | memoryview):
@@ -204,7 +208,7 @@ def _load_object(payload: bytes, key: str, fields: Sequence[str] | None) -> dict
         )
     try:
         text = bytes(payload).decode("utf-8")
-        value = json.loads(text, parse_constant=_reject_constant)
+        value = _DECODER.decode(text)
     except UnicodeDecodeError as exc:
         raise MessageError("<payload>", f"not UTF-8 text: {exc.reason}", key=key) from exc
     except RecursionError as exc:
@@ -275,6 +279,11 @@ def _vector(value: object, key: str, name: str, size: int | None) -> FloatArray:
         raise MessageError(name, f"expected {size} numbers, got {len(value)}", key=key)
     if size is None and not 0 < len(value) <= MAX_JOINTS:
         raise MessageError(name, f"expected 1 to {MAX_JOINTS} numbers, got {len(value)}", key=key)
+    try:  # the common case, every item a finite float or an int: one conversion
+        if all((type(x) is float and math.isfinite(x)) or type(x) is int for x in value):
+            return np.array(value, dtype=float)
+    except OverflowError:  # an int too large for a float: the loop below names it
+        pass
     out = np.empty(len(value))
     for i, item in enumerate(value):
         if isinstance(item, bool) or not isinstance(item, int | float):
@@ -320,7 +329,7 @@ def decode_goal(payload: bytes, key: str = "goal", notes: list[str] | None = Non
     raw_quat = obj.get("quat_xyzw")
     if raw_quat is not None:
         quat = _vector(raw_quat, key, "quat_xyzw", 4)
-        norm = float(np.linalg.norm(quat))
+        norm = math.hypot(*raw_quat)  # the items are finite numbers (checked above)
         low, high = QUAT_NORM_RANGE
         if not low <= norm <= high:
             raise MessageError(

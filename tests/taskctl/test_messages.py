@@ -80,6 +80,8 @@ def test_goal_quaternion_near_unit_is_normalised_with_a_note() -> None:
         (b'{"position": [1, 2, 1e999]}', "position", "finite"),
         (b'{"position": [1, "2", 3]}', "position", "item 1: expected a number"),
         (b'{"position": [1, true, 3]}', "position", "item 1: expected a number"),
+        (b'{"position": [1, 2, 1' + b"0" * 400 + b"]}", "position", "item 2: number out of range"),
+        (b'{"position": [1, null, 3]}', "position", "item 1: expected a number, got null"),
         (b'{"position": [1, 2, 3], "quat_xyzw": [0, 0, 0, 2]}', "quat_xyzw", "norm 2"),
         (b'{"position": [1, 2, 3], "quat_xyzw": [0, 0, 0]}', "quat_xyzw", "expected 4"),
         (b'{"position": [1, 2, 3], "linear_velocity": [0]}', "linear_velocity", "expected 3"),
@@ -98,6 +100,15 @@ def test_bad_goal_raises_message_error_naming_key_and_field(
     assert info.value.field == field_name
     assert info.value.key == KEY
     assert KEY in str(info.value)
+
+
+def test_numbers_decode_exactly_as_python_floats() -> None:
+    """Ints, big ints and floats in a vector become exactly float(item)."""
+    items = [3, -(2**60) + 1, 0.1, 1e-310, 2.5e300]
+    payload = json.dumps({"q": items, "stamp": 1}).encode()
+    q = decode_joint_state(payload, KEY).q
+    assert q.dtype == np.float64
+    assert q.tolist() == [float(x) for x in items]
 
 
 def test_one_megabyte_of_garbage_is_rejected_by_size() -> None:
