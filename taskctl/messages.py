@@ -300,8 +300,12 @@ def _vector(value: object, key: str, name: str, size: int | None) -> FloatArray:
     return out
 
 
+_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
+"""Built once, like _DECODER: `json.dumps` with options builds an encoder on every call."""
+
+
 def _dumps(obj: dict[str, Any]) -> bytes:
-    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode("utf-8")
+    return _ENCODER.encode(obj).encode("utf-8")
 
 
 def _finite_or_none(value: float | None) -> float | None:
@@ -422,7 +426,8 @@ def encode_estop(estop: EStop) -> bytes:
 
 
 def _list(values: FloatArray) -> list[float]:
-    return [float(v) for v in np.asarray(values, dtype=float).ravel()]
+    out: list[float] = np.asarray(values, dtype=float).ravel().tolist()  # Python floats
+    return out
 
 
 def decode_joint_state(payload: bytes, key: str = "state", nq: int | None = None) -> JointState:

@@ -268,3 +268,12 @@ def test_status_with_estop_state_and_counters_decodes() -> None:
     assert obj["state"] == "estop" and obj["estop"] is True
     assert obj["tick"] == obj["commands_sent"] + obj["ticks_without_command"]
     assert (obj["rate_limited_goals"], obj["envelope_rejected_goals"]) == (3, 2)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_encoders_never_write_non_json_numbers(bad: float) -> None:
+    """NaN/Infinity are not JSON: encoding a command or state carrying one raises ValueError."""
+    with pytest.raises(ValueError, match="not JSON compliant"):
+        encode_command(Command(q=np.array([bad, 0.0]), qdot=np.zeros(2), stamp=0.0, seq=1))
+    with pytest.raises(ValueError, match="not JSON compliant"):
+        encode_joint_state(JointState(q=np.array([0.0, bad]), stamp=0.0))
