@@ -9,7 +9,9 @@ receiving thread; docs/protocol.md "Sessions" recommends them to clients).
 `--realtime-priority` runs each control loop thread (only it) under SCHED_FIFO; where that is
 not permitted the processes say so and run at normal priority (REALTIME_PRIORITY = 0 turns it
 off). The client publishes a new goal every `goal_period` s (cycling through random
-reachable poses) and records every command it receives.
+reachable poses) and records every command it receives; its own garbage collector is off
+while it measures (as `timeit` does), so that its collections do not delay the arrival times
+it records.
 
 - Tick lateness and overruns, as the service measures them: its status reports
   `lateness_p50_us`, `lateness_p99_us`, `lateness_max_us` (periodic tick start − deadline on its
@@ -25,6 +27,7 @@ reachable poses) and records every command it receives.
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import shutil
@@ -34,6 +37,8 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -114,6 +119,24 @@ def _stop(proc: subprocess.Popen[bytes], timeout: float = 15.0) -> int | None:
             proc.kill()
             proc.wait(timeout=5.0)
     return proc.returncode
+
+
+@contextmanager
+def _gc_off() -> Iterator[None]:
+    """Python's cyclic garbage collector off inside the block, as `timeit` does.
+
+    The client keeps every command it receives (a list that grows by 1000 tuples a second), so
+    with the collector on it runs young-generation collections of up to about 1 ms in its own
+    Zenoh callback, delaying the arrival times it records. Serve and the robot run no
+    collection at all once started (checked with gc.callbacks).
+    """
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 def bench_serve(
@@ -227,15 +250,16 @@ def bench_serve(
             sent: list[tuple[float, float, int]] = []  # (perf_counter, wall time, goal index)
             start = time.perf_counter()
             k = 0
-            while time.perf_counter() - start < duration:
-                k += 1
-                gi = k % len(goals)
-                payload = encode_goal(goals[gi].goal)
-                sent.append((time.perf_counter(), time.time(), gi))
-                goal_pub.put(payload)
-                next_t = start + k * goal_period
-                time.sleep(max(0.0, next_t - time.perf_counter()))
-            time.sleep(0.2)
+            with _gc_off():  # this client's own collections must not delay what it measures
+                while time.perf_counter() - start < duration:
+                    k += 1
+                    gi = k % len(goals)
+                    payload = encode_goal(goals[gi].goal)
+                    sent.append((time.perf_counter(), time.time(), gi))
+                    goal_pub.put(payload)
+                    next_t = start + k * goal_period
+                    time.sleep(max(0.0, next_t - time.perf_counter()))
+                time.sleep(0.2)
             del sub_cmd, sub_status, goal_pub  # undeclared when the session closes
             elapsed = time.perf_counter() - start
     except Exception as exc:
