@@ -260,7 +260,7 @@ def targets_section(res: Results) -> str:
             [
                 "serve: overruns (serve's own count)",
                 "< 0.1%",
-                f"{sv.serve_overruns} of {sv.serve_ticks} ({fmt_pct(over)})",
+                f"{sv.serve_overruns} of {sv.serve_ticks} ({100 * over:.3f}%)",
                 verdict(over < TARGET_OVERRUNS),
             ]
         )
