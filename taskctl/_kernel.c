@@ -344,6 +344,23 @@ static int get_view(PyObject *obj, Py_buffer *view, int ndim, int writable, cons
     return 0;
 }
 
+/* Views of `count` 1-D float64 vectors of one length, writable from index `first_writable` on.
+ * *got counts the views acquired (release them also on failure); returns -1 on error. */
+static int get_vectors(PyObject *const *objs, Py_buffer *views, int count, int first_writable,
+                       const char *const *names, int *got) {
+    for (*got = 0; *got < count; (*got)++)
+        if (get_view(objs[*got], &views[*got], 1, *got >= first_writable, names[*got]) != 0)
+            return -1;
+    for (int i = 1; i < count; i++) {
+        if (views[i].shape[0] != views[0].shape[0]) {
+            PyErr_Format(PyExc_ValueError, "%s: expected length %zd", names[i],
+                         views[0].shape[0]);
+            return -1;
+        }
+    }
+    return 0;
+}
+
 static void copy_vector(const Py_buffer *v, double *out) {
     for (Py_ssize_t i = 0; i < v->shape[0]; i++)
         out[i] = *(const double *)((const char *)v->buf + i * v->strides[0]);
@@ -543,15 +560,8 @@ static PyObject *kernel_velocity_box(PyObject *self, PyObject *args) {
     Py_buffer b[7];
     int got = 0, ok = 1;
     PyObject *ret = NULL;
-    for (; got < 7; got++)
-        if (get_view(o[got], &b[got], 1, got >= 5, names[got]) != 0) goto done;
+    if (get_vectors(o, b, 7, 5, names, &got) != 0) goto done;
     Py_ssize_t n = b[0].shape[0];
-    for (int i = 1; i < 7; i++) {
-        if (b[i].shape[0] != n) {
-            PyErr_Format(PyExc_ValueError, "%s: expected length %zd", names[i], n);
-            goto done;
-        }
-    }
 #define AT(j, i) (*(double *)((char *)b[j].buf + (i) * b[j].strides[0]))
     for (Py_ssize_t i = 0; i < n; i++) {
         double kq = k * AT(0, i);
@@ -583,8 +593,7 @@ static PyObject *kernel_integrate(PyObject *self, PyObject *args) {
     Py_buffer b[10];
     int got = 0;
     PyObject *ret = NULL;
-    for (; got < 9; got++)
-        if (get_view(o[got], &b[got], 1, got == 8, names[got]) != 0) goto done;
+    if (get_vectors(o, b, 9, 8, names, &got) != 0) goto done;
     if (PyObject_GetBuffer(o[9], &b[9], PyBUF_STRIDES | PyBUF_FORMAT | PyBUF_WRITABLE) != 0) {
         PyErr_SetString(PyExc_TypeError, "active: expected a writable bool array");
         goto done;
@@ -596,11 +605,9 @@ static PyObject *kernel_integrate(PyObject *self, PyObject *args) {
         goto done;
     }
     Py_ssize_t n = b[0].shape[0];
-    for (int i = 1; i < 10; i++) {
-        if (b[i].shape[0] != n) {
-            PyErr_Format(PyExc_ValueError, "%s: expected length %zd", names[i], n);
-            goto done;
-        }
+    if (b[9].shape[0] != n) {
+        PyErr_Format(PyExc_ValueError, "active: expected length %zd", n);
+        goto done;
     }
 #define AT(j, i) (*(double *)((char *)b[j].buf + (i) * b[j].strides[0]))
     for (Py_ssize_t i = 0; i < n; i++) {

@@ -247,10 +247,9 @@ class Controller:
         )
         if key == self._goal_key:
             return self._goal_moving
-        orientation = quat is not None and self.alignment is not None
         if self.distance is not None:
             self.distance.set_target(pos, goal.linear_velocity)
-        if orientation and self.alignment is not None and quat is not None:
+        if self.alignment is not None and quat is not None:
             self.alignment.set_target(quat_xyzw_to_matrix(quat), goal.angular_velocity)
         self._goal_key = key
         self._goal_position = pos.copy()

@@ -181,7 +181,6 @@ class StallRecovery:
         self._goal: tuple[FloatArray, FloatArray | None] | None = None
         self._seen: tuple[object, object] = (None, None)
         """The position and rotation objects of the last call (same objects: same goal)."""
-        """Bytes of the last (position, rotation) given to `target`: its same-goal fast path."""
         self._best = np.inf
         self._since_best = 0.0
         self._tried = False

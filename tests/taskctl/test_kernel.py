@@ -264,3 +264,18 @@ def test_integrate_matches_numpy(rng: np.random.Generator) -> None:
     with pytest.raises(ValueError, match="active"):
         _kernel.integrate(q, dq, dt, q_min, q_max, near_min, near_max, lower, upper, q_next,
                           np.empty(n))  # type: ignore[arg-type]  # fmt: skip
+
+
+def test_helpers_name_the_vector_of_the_wrong_length() -> None:
+    """velocity_box and integrate: a vector shorter than q is a ValueError naming it."""
+    z, short = np.zeros(3), np.zeros(2)
+    with pytest.raises(ValueError, match="v_max: expected length 3"):
+        _kernel.velocity_box(z, 1.0, z, z, z, short, np.empty(3), np.empty(3))
+    with pytest.raises(ValueError, match="upper: expected length 3"):
+        _kernel.integrate(z, z, 0.1, z, z, z, z, z, short, np.empty(3), np.empty(3, bool))
+    with pytest.raises(ValueError, match="active: expected length 3"):
+        _kernel.integrate(z, z, 0.1, z, z, z, z, z, z, np.empty(3), np.empty(2, bool))
+    read_only = np.zeros(3)
+    read_only.setflags(write=False)
+    with pytest.raises(TypeError, match="lower"):  # an output that cannot be written
+        _kernel.velocity_box(z, 1.0, z, z, z, z, read_only, np.empty(3))
