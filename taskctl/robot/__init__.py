@@ -1,0 +1,1 @@
+"""The robot side: `taskctl robot`, the process that drives a simulated or real arm."""
