@@ -49,6 +49,8 @@ class JointSpec:
     upper: float
     velocity_limit: float | None = None
     """Maximum |q̇| in rad/s or m/s; None means the controller's default."""
+    acceleration_limit: float | None = None
+    """Maximum |q̈| in rad/s² or m/s², enforced by the robot's guard; None: the default."""
 
     @property
     def initial_position(self) -> float:

@@ -48,7 +48,18 @@ _ROBOT_KEYS = (
     "urdf",
     "initial_q",
 )
-_JOINT_KEYS = ("name", "type", "theta", "d", "a", "alpha", "lower", "upper", "velocity")
+_JOINT_KEYS = (
+    "name",
+    "type",
+    "theta",
+    "d",
+    "a",
+    "alpha",
+    "lower",
+    "upper",
+    "velocity",
+    "acceleration",
+)
 _TASK_KEYS = ("name", "gain", "weight")
 _PLACEMENT_KEYS = ("xyz", "rpy")
 _DH_UNITS = {"theta": "radians", "d": "metres", "a": "metres", "alpha": "radians"}
@@ -392,19 +403,25 @@ def _parse_joints(ctx: _Ctx, value: object) -> tuple[JointSpec, ...]:
                 raise ctx.fail("joints", index, None, f"joint {i}: missing key {key!r} ({unit})")
             limits.append(ctx.number(table, "joints", index, key, f"joint {i}: {key}", unit))
         check_limits(ctx.path, ctx.lines.line("joints", index, "upper"), i, *limits)
-        velocity = None
-        if "velocity" in table:
-            velocity = ctx.number(
-                table, "joints", index, "velocity", f"joint {i}: velocity", f"{unit}/s"
-            )
-            if velocity <= 0.0:
+        rates: dict[str, float | None] = {"velocity": None, "acceleration": None}
+        for key, rate_unit in (("velocity", f"{unit}/s"), ("acceleration", f"{unit}/s²")):
+            if key not in table:
+                continue
+            value = ctx.number(table, "joints", index, key, f"joint {i}: {key}", rate_unit)
+            if value <= 0.0:
                 raise ctx.fail(
-                    "joints",
-                    index,
-                    "velocity",
-                    f"joint {i}: velocity must be > 0, got {velocity!r}",
+                    "joints", index, key, f"joint {i}: {key} must be > 0, got {value!r}"
                 )
-        joint = JointSpec(name, kind, DhParameters(*row), limits[0], limits[1], velocity)
+            rates[key] = value
+        joint = JointSpec(
+            name,
+            kind,
+            DhParameters(*row),
+            limits[0],
+            limits[1],
+            rates["velocity"],
+            rates["acceleration"],
+        )
         check_initial(
             ctx.path,
             ctx.lines.line("joints", index, "theta" if kind == "revolute" else "d"),
