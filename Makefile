@@ -6,14 +6,14 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo test lint bench clean
 
-$(STAMP): pyproject.toml setup.py taskctl/_kernel.c
+$(STAMP): pyproject.toml setup.py taskctl/control/_kernel.c
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e ".[dev]"
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/python -m taskctl.demo
+	$(BIN)/python -m taskctl.cli.demo
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -30,16 +30,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-import taskctl.controller as controller_module
-import taskctl.stack as stack_module
+import taskctl.control.controller as controller_module
+import taskctl.control.stack as stack_module
 from benchmarks.goals import PoseGoal, load_arm, random_goals
 from benchmarks.stats import Summary, ns_to_us, summarize
 from benchmarks.step import STEP_DT
-from taskctl import _kernel
-from taskctl.controller import Controller, TickResult
-from taskctl.messages import Command, encode_command
-from taskctl.model import RobotModel
-from taskctl.sim import SimulatedRobot
+from taskctl.control import _kernel
+from taskctl.control.controller import Controller, TickResult
+from taskctl.link.messages import Command, encode_command
+from taskctl.model.robot_model import RobotModel
+from taskctl.robot.sim import SimulatedRobot
 
 FloatArray = NDArray[np.float64]
 AnyFn = Callable[..., Any]
@@ -341,12 +341,12 @@ def free_port() -> int:
 def zenoh_config(*, listen: str | None = None, connect: str | None = None) -> Any:
     """A zenoh.Config for loopback with multicast scouting off (peer when listening).
 
-    With taskctl's latency settings (taskctl.link): the low-latency transport, and one Zenoh
+    With taskctl's latency settings (taskctl.link.session): the low-latency transport, one Zenoh
     receive worker for this process (when ZENOH_RUNTIME is not set).
     """
     import zenoh
 
-    from taskctl.link import LOW_LATENCY_TRANSPORT, ZENOH_RUNTIME
+    from taskctl.link.session import LOW_LATENCY_TRANSPORT, ZENOH_RUNTIME
 
     os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
     cfg = zenoh.Config()
@@ -414,8 +414,8 @@ def recording_cost(name: str, *, steps: int, switch_every: int = 500) -> Recordi
     with serve's batch at 1 kHz.
     """
     try:
-        from taskctl.recording_process import RecorderProcess
-        from taskctl.service import recorder_batch
+        from taskctl.record.recording_process import RecorderProcess
+        from taskctl.serve.service import recorder_batch
     except ImportError as exc:
         return RecordingCost(None, None, None, None, None, f"not measured: {exc}")
     robot, rf = load_arm(name)

@@ -5,7 +5,7 @@ a random in-limit configuration, fixed seed), run up to `duration` s of simulate
 converged = position error < 1e-4 m and orientation error < 1e-3 rad. Steps count ticks up to
 and including the first tick that sees the goal met (as `taskctl run` counts them).
 
-taskctl: Controller.tick + SimulatedRobot (taskctl.run.run_loop), the robot file's tasks.
+taskctl: Controller.tick + SimulatedRobot (taskctl.cli.run.run_loop), the robot file's tasks.
 Pink: solve_ik with daqp (frame task, cost 1 on position and orientation, gain 1, + posture
 cost 1e-3) and its default configuration and velocity limits, integrated in place.
 A run that stalls (no joint moved more than STALL_MOTION over STALL_STEPS ticks: a fixed point
@@ -30,8 +30,8 @@ from numpy.typing import NDArray
 
 from benchmarks.goals import PoseGoal, load_arm, random_goals
 from benchmarks.step import quiet_peer
-from taskctl.controller import Controller
-from taskctl.sim import SimulatedRobot
+from taskctl.control.controller import Controller
+from taskctl.robot.sim import SimulatedRobot
 
 FloatArray = NDArray[np.float64]
 
@@ -117,7 +117,7 @@ def _ours(
         stalled = False
         steps = 0
         result = None
-        for steps in range(1, max_steps + 1):  # as taskctl.run.run_loop, plus the stall stop
+        for steps in range(1, max_steps + 1):  # as taskctl.cli.run.run_loop, plus the stall stop
             result = controller.tick(q, goal, dt)
             if result.converged:
                 break

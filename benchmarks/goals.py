@@ -10,8 +10,8 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from taskctl.messages import Goal
-from taskctl.model import RobotModel, load_robot
+from taskctl.link.messages import Goal
+from taskctl.model.robot_model import RobotModel, load_robot
 from urdf_gen.robot_file import RobotFile
 
 FloatArray = NDArray[np.float64]

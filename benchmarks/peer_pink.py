@@ -13,7 +13,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 from pink.tasks import FrameTask, PostureTask
 
-from taskctl.model import RobotModel
+from taskctl.model.robot_model import RobotModel
 
 FloatArray = NDArray[np.float64]
 

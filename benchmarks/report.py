@@ -306,7 +306,7 @@ def step_section(res: Results, figure: str) -> str:
         "in blocks of 250 steps; timed with `time.perf_counter_ns`. "
         "'limits active' is the fraction of steps with a joint within 0.02 rad of a limit "
         "(taskctl: as reported by the tick, including velocity bounds reached). "
-        "How taskctl hqp solves a step: one call into its C kernel (`taskctl/_kernel.c`) "
+        "How taskctl hqp solves a step: one call into its C kernel (`taskctl/control/_kernel.c`) "
         "solves every priority level's QP exactly, in order, by the Goldfarb-Idnani dual "
         "active-set method (equalities holding the levels above, then the box); the joint box "
         "and the integration are C calls too, the rest of the step (Pinocchio, the tasks' "
@@ -314,7 +314,7 @@ def step_section(res: Results, figure: str) -> str:
         "(degenerate constraints, damping 0), the Python paths solve the step: the closed "
         "form, each level on daqp, a KKT active-set method, an SVD variant and OSQP (one "
         "problem per level, set up once). BLAS/LAPACK run single-threaded in this process "
-        "(`taskctl.stack.limit_blas_threads`, for Pink too): OpenBLAS's thread pool cost "
+        "(`taskctl.control.stack.limit_blas_threads`, for Pink too): OpenBLAS's thread pool cost "
         "milliseconds per tiny LAPACK call on this shared 2-core machine.",
         "",
         f"![step times]({figure})",

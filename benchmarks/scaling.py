@@ -28,13 +28,13 @@ from numpy.typing import NDArray
 from benchmarks.goals import PoseGoal, random_goals
 from benchmarks.stats import Summary
 from benchmarks.step import STEP_DT, Loop, MethodTiming, OursLoop, PinkLoop, timed_loops
-from taskctl.configuration import Configuration
-from taskctl.limits import Limit
-from taskctl.model import RobotModel
-from taskctl.sim import SimulatedRobot
-from taskctl.spec import build_limits
-from taskctl.stack import make_solver
-from taskctl.tasks import AlignmentTask, PositionTask, PostureTask, Task
+from taskctl.control.limits import Limit
+from taskctl.control.spec import build_limits
+from taskctl.control.stack import make_solver
+from taskctl.control.tasks import AlignmentTask, PositionTask, PostureTask, Task
+from taskctl.model.configuration import Configuration
+from taskctl.model.robot_model import RobotModel
+from taskctl.robot.sim import SimulatedRobot
 from urdf_gen.robot_file import DhParameters, JointSpec, RobotFile, TaskSpec
 
 FloatArray = NDArray[np.float64]

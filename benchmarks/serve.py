@@ -4,7 +4,7 @@ Three processes on this machine: the controller (`taskctl serve --rate 1000 --re
 --realtime-priority 50`, its recorder in a child process of its own), the simulated robot
 (`taskctl robot --sim --rate 1000 --realtime-priority 50`) and this client, all on
 tcp/127.0.0.1:<free port> with multicast scouting off, and all with taskctl's latency settings
-(taskctl.link: Zenoh's low-latency transport, one receive worker, subscriber callbacks on the
+(taskctl.link.session: Zenoh's low-latency transport, one receive worker, callbacks on the
 receiving thread; docs/protocol.md "Sessions" recommends them to clients).
 `--realtime-priority` runs each control loop thread (only it) under SCHED_FIFO; where that is
 not permitted the processes say so and run at normal priority (REALTIME_PRIORITY = 0 turns it
@@ -49,8 +49,8 @@ from numpy.typing import NDArray
 from benchmarks.breakdown import free_port, zenoh_config
 from benchmarks.goals import ARMS, load_arm, random_goals
 from benchmarks.stats import Summary, summarize
-from taskctl.controller import Controller
-from taskctl.messages import decode_command, decode_status, encode_goal
+from taskctl.control.controller import Controller
+from taskctl.link.messages import decode_command, decode_status, encode_goal
 
 FloatArray = NDArray[np.float64]
 
@@ -94,7 +94,7 @@ def _taskctl() -> list[str]:
     found = shutil.which("taskctl")
     if found:
         return [found]
-    return [sys.executable, "-m", "taskctl.cli"]
+    return [sys.executable, "-m", "taskctl.cli.main"]
 
 
 def serve_available() -> str:
@@ -209,7 +209,7 @@ def bench_serve(
                 time.sleep(0.2)
         with session:
             keys = f"taskctl/{robot.name}"
-            # the command callback runs on Zenoh's receiving thread (as taskctl.link's do)
+            # the command callback runs on Zenoh's receiving thread (as taskctl.link.session's do)
             direct = zenoh.handlers.Callback(on_command, indirect=False)
             sub_cmd = session.declare_subscriber(f"{keys}/command", direct)
             sub_status = session.declare_subscriber(f"{keys}/status", on_status)

@@ -26,10 +26,10 @@ from numpy.typing import NDArray
 
 from benchmarks.goals import PoseGoal, load_arm, random_goals
 from benchmarks.stats import Summary, ns_to_us, summarize
-from taskctl.controller import Controller
-from taskctl.messages import Goal
-from taskctl.model import RobotModel
-from taskctl.sim import SimulatedRobot
+from taskctl.control.controller import Controller
+from taskctl.link.messages import Goal
+from taskctl.model.robot_model import RobotModel
+from taskctl.robot.sim import SimulatedRobot
 from urdf_gen.robot_file import RobotFile
 
 FloatArray = NDArray[np.float64]

@@ -2,6 +2,6 @@
 
 import sys
 
-from taskctl.cli import main
+from taskctl.cli.main import main
 
 sys.exit(main())

@@ -2,7 +2,7 @@
 
 The fixtures (procs, clients, rerun_server) are registered in tests/conftest.py.
 
-The client here is written from docs/protocol.md with `zenoh` directly (not taskctl.link):
+The client here is written from docs/protocol.md with `zenoh` directly (not taskctl.link.session):
 client mode, one connect endpoint, multicast scouting off, JSON payloads with the encoding
 "application/json".
 """
@@ -29,12 +29,13 @@ import rerun_cli
 import zenoh
 from numpy.typing import NDArray
 
-from urdf_gen.robot_file import DhParameters, load_robot_file
+from urdf_gen.loader import load_robot_file
+from urdf_gen.robot_file import DhParameters
 
 REPO = Path(__file__).resolve().parents[1]
 ROBOTS = REPO / "robots"
 DEPLOY = REPO / "deploy"
-TASKCTL = [sys.executable, "-m", "taskctl.cli"]
+TASKCTL = [sys.executable, "-m", "taskctl.cli.main"]
 
 FloatArray = NDArray[np.float64]
 
@@ -109,7 +110,7 @@ class Proc:
     def children_rss_kib(self) -> int:
         """Resident set size of this process's children together [KiB]; 0 without any.
 
-        For serve: its recording process (taskctl.recording_process).
+        For serve: its recording process (taskctl.record.recording_process).
         """
         pid = self.popen.pid
         total = 0

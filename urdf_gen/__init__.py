@@ -3,7 +3,8 @@
 from urdf_gen.dh import dh_transform, modified_dh_transform
 from urdf_gen.emit import emit_urdf, robot_urdf
 from urdf_gen.errors import RobotFileError, UrdfGenError
-from urdf_gen.robot_file import KNOWN_TASKS, RobotFile, load_robot_file
+from urdf_gen.loader import load_robot_file
+from urdf_gen.robot_file import KNOWN_TASKS, RobotFile
 
 __all__ = [
     "KNOWN_TASKS",

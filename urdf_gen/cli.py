@@ -9,7 +9,7 @@ from pathlib import Path
 
 from urdf_gen.emit import robot_urdf
 from urdf_gen.errors import UrdfGenError
-from urdf_gen.robot_file import load_robot_file
+from urdf_gen.loader import load_robot_file
 
 EXIT_BAD_INPUT = 2
 

@@ -113,25 +113,7 @@ _DH_FIELDS = ("theta", "d", "a", "alpha")
 _DH_UNITS = {"theta": "radians", "d": "metres", "a": "metres", "alpha": "radians"}
 
 
-def load_robot_file(path: str | Path) -> RobotFile:
-    """Parse a robot file: `.dh` (the seed's line format) or `.toml` (the richer format).
-
-    Raises RobotFileError(path, line, message) for anything malformed, including a missing
-    file, a directory, non-UTF-8 bytes or NUL bytes.
-    """
-    p = Path(path)
-    text = _read_text(p)
-    suffix = p.suffix.lower()
-    if suffix == ".dh":
-        return _parse_dh(p, text)
-    if suffix == ".toml":
-        from urdf_gen.robot_toml import parse_toml
-
-        return parse_toml(p, text)
-    raise RobotFileError(p, 0, f"unknown robot file type {p.suffix!r}; expected .dh or .toml")
-
-
-def _read_text(path: Path) -> str:
+def read_text(path: Path) -> str:
     """Read `path` as UTF-8 text without NUL bytes, or raise RobotFileError."""
     if path.is_dir():
         raise RobotFileError(path, 0, "is a directory; expected a robot file (.dh or .toml)")
@@ -280,7 +262,7 @@ def _parse_int(path: Path, line: int, what: str, token: str, low: int, high: int
     return value
 
 
-def _parse_dh(path: Path, text: str) -> RobotFile:
+def parse_dh(path: Path, text: str) -> RobotFile:
     """Parse the seed's line format (see the module docstring of docs/robot-files.md)."""
     lines = _Lines(path, text)
     line, tokens = lines.take(1, "the number of joints n (one integer)")

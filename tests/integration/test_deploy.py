@@ -34,8 +34,8 @@ from _taskctl_net import (
     wait_until,
 )
 
-from taskctl.cli import build_parser
-from taskctl.recording import JOINT_POSITION, RecordingData
+from taskctl.cli.main import build_parser
+from taskctl.record.recording import JOINT_POSITION, RecordingData
 
 UNITS = sorted(DEPLOY.glob("*.service"))
 INSTANCES = ("zrobot", "ur5")
@@ -165,7 +165,7 @@ def test_exec_start_is_a_real_subcommand_with_real_flags(path: Path) -> None:
         raise AssertionError(f"{path.name}: ExecStart does not parse: {argv}") from exc
     assert args.command == argv[1]
     help_text = subprocess.run(
-        [sys.executable, "-m", "taskctl.cli", argv[1], "--help"],
+        [sys.executable, "-m", "taskctl.cli.main", argv[1], "--help"],
         capture_output=True,
         text=True,
         timeout=60,
@@ -224,7 +224,7 @@ def test_installed_units_run_router_serve_and_two_robots(procs: Procs, tmp_path:
         config.write_text(text)
     assert "recording_dir" in (etc / "deploy" / "serve.toml").read_text()
     check = subprocess.run(
-        [sys.executable, "-m", "taskctl.cli", "check-config",
+        [sys.executable, "-m", "taskctl.cli.main", "check-config",
          str(etc / "deploy" / "router.json5"), str(etc / "deploy" / "serve.toml")],
         capture_output=True, text=True, timeout=60, check=False,
     )  # fmt: skip

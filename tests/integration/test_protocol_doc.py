@@ -27,12 +27,12 @@ from _taskctl_net import (
     wait_until,
 )
 
-from taskctl import messages
-from taskctl.config import ServeConfig
 from taskctl.errors import MessageError
-from taskctl.link import DEFAULT_ENDPOINT, RobotKeys
-from taskctl.robot_process import DEFAULT_RATE_HZ, DEFAULT_WATCHDOG_S
-from taskctl.service import RECENT_PROBLEM_S, estop_key
+from taskctl.link import messages
+from taskctl.link.session import DEFAULT_ENDPOINT, RobotKeys, estop_key
+from taskctl.robot.process import DEFAULT_RATE_HZ, DEFAULT_WATCHDOG_S
+from taskctl.serve.config import ServeConfig
+from taskctl.serve.service import RECENT_PROBLEM_S
 
 DOC = REPO / "docs" / "protocol.md"
 MARKER = "<!-- protocol-example: client.py -->"

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from _taskctl_net import Procs, RerunServer, free_endpoint, wait_until
 
-from taskctl.recording import JOINT_POSITION, RecordingData
+from taskctl.record.recording import JOINT_POSITION, RecordingData
 
 ROBOTS = Path(__file__).resolve().parents[2] / "robots"
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from taskctl.model import RobotModel
+from taskctl.model.robot_model import RobotModel
 
 FloatArray = NDArray[np.float64]
 PI = math.pi

@@ -9,8 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from taskctl.check_config import check_file, zenoh_error_line
-from taskctl.cli import main
+from taskctl.cli.main import main
+from taskctl.link.session import zenoh_error_line
+from taskctl.serve.check_config import check_file
 
 REPO = Path(__file__).resolve().parents[2]
 SECURE = REPO / "deploy" / "secure"
@@ -65,7 +66,7 @@ def test_deploy_router_passes_with_paths_overridden_like_zenohd(certs: Path) -> 
     cmd = [
         sys.executable,
         "-m",
-        "taskctl.cli",
+        "taskctl.cli.main",
         "check-config",
         str(SECURE / "router-secure.json5"),
     ]
@@ -268,7 +269,7 @@ def test_serve_toml_reports_problems_of_its_zenoh_file(
 def test_serve_toml_with_an_unknown_key(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
-    """taskctl.config's own validation is reported in the same one-line form."""
+    """taskctl.serve.config's own validation is reported in the same one-line form."""
     path = tmp_path / "serve.toml"
     path.write_text(f'robots = ["{REPO / "robots" / "ur5.dh"}"]\nrate = 500\n')
     code, lines = run_check(capsys, str(path))

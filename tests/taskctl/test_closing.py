@@ -7,7 +7,7 @@ import socket
 import pytest
 
 from taskctl.closing import Closing
-from taskctl.link import Link, LinkSettings
+from taskctl.link.session import Link, LinkSettings
 
 
 class _Counted(Closing):

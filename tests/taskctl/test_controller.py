@@ -10,12 +10,12 @@ import pytest
 from _arms import iiwa, zrobot
 from numpy.typing import NDArray
 
-from taskctl.configuration import Configuration
-from taskctl.controller import Controller
-from taskctl.messages import Goal
-from taskctl.model import RobotModel, load_robot
-from taskctl.sim import SimulatedRobot
-from taskctl.stack import StackProblem, StackSolution
+from taskctl.control.controller import Controller
+from taskctl.control.stack import StackProblem, StackSolution
+from taskctl.link.messages import Goal
+from taskctl.model.configuration import Configuration
+from taskctl.model.robot_model import RobotModel, load_robot
+from taskctl.robot.sim import SimulatedRobot
 from urdf_gen.robot_file import TaskSpec
 
 FloatArray = NDArray[np.float64]

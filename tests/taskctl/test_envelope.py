@@ -11,16 +11,23 @@ import pytest
 from _arms import iiwa, zrobot
 from numpy.typing import NDArray
 
-from taskctl.config import load_serve_config
-from taskctl.configuration import Configuration
-from taskctl.controller import Controller
-from taskctl.envelope import MAX_SOURCES, Box, Envelope, GoalRateLimiter, Sphere, TokenBucket
+from taskctl.control.controller import Controller
+from taskctl.control.limits import (
+    AccelerationLimit,
+    JointPositionLimit,
+    VelocityLimit,
+    intersect_bounds,
+)
 from taskctl.errors import ConfigError, TaskDefinitionError
-from taskctl.limits import AccelerationLimit, JointPositionLimit, VelocityLimit, intersect_bounds
-from taskctl.messages import Goal
-from taskctl.model import RobotModel
-from taskctl.service import EStopLatch, GoalInbox, ProblemLog
-from taskctl.sim import SimulatedRobot
+from taskctl.link.inboxes import EStopLatch
+from taskctl.link.messages import Goal
+from taskctl.model.configuration import Configuration
+from taskctl.model.robot_model import RobotModel
+from taskctl.robot.sim import SimulatedRobot
+from taskctl.runtime.problems import ProblemLog
+from taskctl.serve.config import load_serve_config
+from taskctl.serve.envelope import MAX_SOURCES, Box, Envelope, GoalRateLimiter, Sphere, TokenBucket
+from taskctl.serve.goal_inbox import GoalInbox
 from urdf_gen.robot_file import TaskSpec
 
 FloatArray = NDArray[np.float64]
@@ -345,7 +352,7 @@ def test_bad_envelope_config_names_the_file_table_and_key(
 
 def test_check_config_flags_an_envelope_naming_no_served_robot(tmp_path: Path) -> None:
     """`taskctl check-config` reports [envelope.ur6] when only ur5 is served, as serve would."""
-    from taskctl.check_config import check_serve_config
+    from taskctl.serve.check_config import check_serve_config
 
     path = tmp_path / "serve.toml"
     path.write_text(f'robots = ["{ROBOTS / "ur5.dh"}"]\n[envelope.ur6]\nmax_goal_step_m = 1\n')

@@ -22,7 +22,7 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from taskctl.errors import MessageError
-from taskctl.messages import (
+from taskctl.link.messages import (
     COMMAND_FIELDS,
     ESTOP_FIELDS,
     GOAL_FIELDS,
@@ -38,7 +38,8 @@ from taskctl.messages import (
     encode_joint_state,
 )
 from urdf_gen.errors import RobotFileError
-from urdf_gen.robot_file import RobotFile, load_robot_file
+from urdf_gen.loader import load_robot_file
+from urdf_gen.robot_file import RobotFile
 
 ROBOTS = Path(__file__).resolve().parents[2] / "robots"
 SEEDS = {p.suffix: [] for p in ROBOTS.glob("*")}  # type: dict[str, list[str]]

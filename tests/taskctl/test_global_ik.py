@@ -10,12 +10,12 @@ import pinocchio as pin
 from _arms import IIWA_DH, UR5_DH, dh_forward, iiwa, ur5
 from numpy.typing import NDArray
 
-from taskctl.configuration import Configuration
-from taskctl.controller import Controller
-from taskctl.global_ik import IkSettings, StallRecovery, solve_ik
-from taskctl.messages import Goal
-from taskctl.model import RobotModel
-from taskctl.sim import SimulatedRobot, joint_window
+from taskctl.control.controller import Controller
+from taskctl.control.global_ik import IkSettings, StallRecovery, solve_ik
+from taskctl.link.messages import Goal
+from taskctl.model.configuration import Configuration
+from taskctl.model.robot_model import RobotModel, joint_window
+from taskctl.robot.sim import SimulatedRobot
 from urdf_gen.robot_file import TaskSpec
 
 FloatArray = NDArray[np.float64]

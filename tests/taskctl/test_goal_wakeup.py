@@ -12,11 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from taskctl.config import load_serve_config
-from taskctl.envelope import Envelope, Sphere
 from taskctl.errors import ConfigError
-from taskctl.messages import Goal, encode_goal
-from taskctl.service import GoalInbox, ProblemLog, Ticker
+from taskctl.link.messages import Goal, encode_goal
+from taskctl.runtime.problems import ProblemLog
+from taskctl.runtime.ticker import Ticker
+from taskctl.serve.config import load_serve_config
+from taskctl.serve.envelope import Envelope, Sphere
+from taskctl.serve.goal_inbox import GoalInbox
 
 ROBOTS = Path(__file__).resolve().parents[2] / "robots"
 

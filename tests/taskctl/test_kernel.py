@@ -1,4 +1,4 @@
-"""taskctl._kernel (C): the hqp stack, the joint box and the integration, against independent code.
+"""control._kernel (C): the hqp stack, the joint box and the integration, against independent code.
 
 The stack solve is checked level by level against daqp (an independent dense QP solver) on the
 same level problem, against the Python paths of HqpSolver, and for its declines; the two small
@@ -13,8 +13,8 @@ import pytest
 from numpy.typing import NDArray
 from scipy.optimize import lsq_linear
 
-from taskctl import _kernel
-from taskctl.stack import HqpSolver, LevelProblem, StackProblem
+from taskctl.control import _kernel
+from taskctl.control.stack import HqpSolver, LevelProblem, StackProblem
 
 FloatArray = NDArray[np.float64]
 

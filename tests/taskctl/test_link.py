@@ -1,4 +1,4 @@
-"""taskctl.link: session settings and a real pub/sub round trip on loopback."""
+"""taskctl.link.session: session settings and a real pub/sub round trip on loopback."""
 
 from __future__ import annotations
 
@@ -17,7 +17,8 @@ import pytest
 import zenoh
 
 from taskctl.errors import ConfigError, LinkError
-from taskctl.link import (
+from taskctl.link.messages import ENCODING
+from taskctl.link.session import (
     DEFAULT_ENDPOINT,
     Link,
     LinkSettings,
@@ -25,7 +26,6 @@ from taskctl.link import (
     read_zenoh_file,
     robot_keys,
 )
-from taskctl.messages import ENCODING
 
 
 def free_endpoint() -> str:
@@ -230,7 +230,7 @@ def test_subscriber_callbacks_run_on_zenoh_s_receiving_thread(hub: tuple[Link, s
 _COUNT_RX_THREADS = """
 import os, sys, time
 from pathlib import Path
-from taskctl.link import Link, LinkSettings
+from taskctl.link.session import Link, LinkSettings
 endpoint, zenoh_file = sys.argv[1], Path(sys.argv[2])
 with Link.open(LinkSettings(listen=(endpoint,), config_file=zenoh_file), "listen") as server:
     server.subscribe("taskctl/r1/goal", lambda payload: None)

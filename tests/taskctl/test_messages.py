@@ -1,4 +1,4 @@
-"""JSON codecs of taskctl.messages: round trips, strict validation, and fuzzing."""
+"""JSON codecs of taskctl.link.messages: round trips, strict validation, and fuzzing."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from taskctl.errors import MessageError
-from taskctl.messages import (
+from taskctl.link.messages import (
     MAX_PAYLOAD_BYTES,
     SCHEMA_VERSION,
     Command,

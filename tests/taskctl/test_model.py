@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from taskctl.configuration import Configuration
 from taskctl.errors import ModelError
-from taskctl.model import DEFAULT_VELOCITY_LIMIT, RobotModel, load_robot
+from taskctl.model.configuration import Configuration
+from taskctl.model.robot_model import DEFAULT_VELOCITY_LIMIT, RobotModel, load_robot
 
 
 def test_seed_model_has_the_file_values(zrobot_path: Path) -> None:

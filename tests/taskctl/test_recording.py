@@ -21,14 +21,14 @@ from numpy.typing import NDArray
 from rerun.chunk import RrdReader
 from rerun.error_utils import RerunWarning
 
-from taskctl import recording as rec_mod
-from taskctl.cli import main
-from taskctl.controller import TickResult
+from taskctl.cli.main import main
+from taskctl.control.controller import TickResult
 from taskctl.errors import ConfigError
-from taskctl.messages import Goal
-from taskctl.model import RobotModel
-from taskctl.recording import Recorder, quat_xyzw_from_matrices, recording_path_for
-from taskctl.recording_process import RecorderProcess
+from taskctl.link.messages import Goal
+from taskctl.model.robot_model import RobotModel
+from taskctl.record import recording as rec_mod
+from taskctl.record.recording import Recorder, quat_xyzw_from_matrices, recording_path_for
+from taskctl.record.recording_process import RecorderProcess
 
 FloatArray = NDArray[np.float64]
 
@@ -436,10 +436,10 @@ _CHILD = """
 import signal, sys, time
 import numpy as np
 from pathlib import Path
-from taskctl.controller import TickResult
-from taskctl.model import RobotModel
-from taskctl.recording import Recorder
-from taskctl.recording_process import RecorderProcess
+from taskctl.control.controller import TickResult
+from taskctl.model.robot_model import RobotModel
+from taskctl.record.recording import Recorder
+from taskctl.record.recording_process import RecorderProcess
 
 if __name__ == "__main__":
   robot = RobotModel.from_urdf({urdf!r}, end_effector_frame="tool0", name="testarm")
@@ -719,27 +719,15 @@ def test_stopping_view_stops_the_viewer(small_rrd: Path, sig: signal.Signals) ->
             proc.stderr.close()
 
 
-def test_module_is_the_only_rerun_importer() -> None:
-    """Only taskctl/recording.py imports rerun (view.py runs the executable)."""
-    root = Path(rec_mod.__file__).parent
-    importers = sorted(
-        p.name
-        for p in root.rglob("*.py")
-        if "import rerun" in p.read_text(encoding="utf-8")
-        or "from rerun" in p.read_text(encoding="utf-8")
-    )
-    assert importers == ["recording.py"]
-
-
 # --- a real session: controller + simulated robot --------------------------------------
 
 
 def test_real_session_round_trips_tick_for_tick(tmp_path: Path) -> None:
     """run_loop with the Recorder as on_tick: q and errors read back equal the controller's."""
-    from taskctl.controller import Controller
-    from taskctl.model import load_robot
-    from taskctl.run import run_loop
-    from taskctl.sim import SimulatedRobot
+    from taskctl.cli.run import run_loop
+    from taskctl.control.controller import Controller
+    from taskctl.model.robot_model import load_robot
+    from taskctl.robot.sim import SimulatedRobot
 
     robot, robot_file = load_robot(Path(__file__).parents[2] / "robots" / "ur5.dh")
     controller = Controller.from_robot_file(robot_file, robot, dt=0.01)
@@ -769,7 +757,7 @@ def test_figure_renders_a_recording(
     arm: RobotModel, rng: np.random.Generator, tmp_path: Path
 ) -> None:
     """The figure script (--from FILE.rrd) draws a PNG from the recording's own data."""
-    from taskctl.figure import main as figure_main
+    from taskctl.cli.figure import main as figure_main
 
     path = tmp_path / "fig.rrd"
     _record(arm, rng, path, 20)

@@ -20,10 +20,10 @@ import pinocchio as pin
 import pytest
 from _taskctl_net import PlainClient, Procs, RerunServer, Watch, free_endpoint, wait_until
 
-from taskctl.configuration import Configuration
-from taskctl.model import load_robot
-from taskctl.recording import JOINT_POSITION, POSITION_ERROR, RecordingData
-from taskctl.rotations import quat_xyzw_to_matrix, rpy_to_quat_xyzw
+from taskctl.model.configuration import Configuration
+from taskctl.model.robot_model import load_robot
+from taskctl.model.rotations import quat_xyzw_to_matrix, rpy_to_quat_xyzw
+from taskctl.record.recording import JOINT_POSITION, POSITION_ERROR, RecordingData
 
 REPO = Path(__file__).resolve().parents[2]
 ROBOTS = REPO / "robots"
@@ -35,7 +35,7 @@ HEADLESS = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND
 
 def _taskctl(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "taskctl.cli", *args],
+        [sys.executable, "-m", "taskctl.cli.main", *args],
         capture_output=True,
         text=True,
         timeout=100,

@@ -12,10 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from taskctl.config import load_serve_config
 from taskctl.errors import ConfigError
-from taskctl.robot_process import RobotProcessConfig
-from taskctl.service import TickLateness, recorder_batch, set_realtime
+from taskctl.robot.process import RobotProcessConfig
+from taskctl.runtime.realtime import set_realtime
+from taskctl.runtime.ticker import TickLateness
+from taskctl.serve.config import load_serve_config
+from taskctl.serve.service import recorder_batch
 
 ROBOTS = Path(__file__).resolve().parents[2] / "robots"
 

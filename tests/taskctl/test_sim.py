@@ -9,7 +9,7 @@ import pytest
 from _arms import UR5_DH, iiwa, make_arm
 
 from taskctl.errors import TaskDefinitionError
-from taskctl.sim import SimulatedRobot
+from taskctl.robot.sim import SimulatedRobot
 
 
 def test_step_integrates_and_saturates_at_limits() -> None:

@@ -9,13 +9,13 @@ import qpsolvers
 from _arms import iiwa
 from numpy.typing import NDArray
 
-from taskctl.configuration import Configuration
-from taskctl.controller import Controller
+from taskctl.control.controller import Controller
+from taskctl.control.limits import EndEffectorSpeedLimit, inequality_rows
+from taskctl.control.stack import HqpSolver, LevelProblem, PinvSolver, StackProblem, WeightedSolver
 from taskctl.errors import TaskDefinitionError
-from taskctl.limits import EndEffectorSpeedLimit, inequality_rows
-from taskctl.messages import Goal
-from taskctl.sim import SimulatedRobot
-from taskctl.stack import HqpSolver, LevelProblem, PinvSolver, StackProblem, WeightedSolver
+from taskctl.link.messages import Goal
+from taskctl.model.configuration import Configuration
+from taskctl.robot.sim import SimulatedRobot
 from urdf_gen.robot_file import TaskSpec
 
 FloatArray = NDArray[np.float64]

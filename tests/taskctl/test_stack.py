@@ -7,11 +7,8 @@ import pytest
 from _arms import iiwa, ur5
 from numpy.typing import NDArray
 
-from taskctl.configuration import Configuration
-from taskctl.errors import SolverError
-from taskctl.limits import JointPositionLimit, VelocityLimit, intersect_bounds
-from taskctl.model import RobotModel
-from taskctl.stack import (
+from taskctl.control.limits import JointPositionLimit, VelocityLimit, intersect_bounds
+from taskctl.control.stack import (
     HqpSolver,
     LevelProblem,
     PinvSolver,
@@ -20,6 +17,9 @@ from taskctl.stack import (
     make_solver,
     residuals_of,
 )
+from taskctl.errors import SolverError
+from taskctl.model.configuration import Configuration
+from taskctl.model.robot_model import RobotModel
 
 FloatArray = NDArray[np.float64]
 WIDE = 1e6

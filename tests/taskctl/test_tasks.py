@@ -10,11 +10,11 @@ import pytest
 from _arms import IIWA_DH, UR5_DH, dh_forward, iiwa, ur5
 from numpy.typing import NDArray
 
-from taskctl.configuration import Configuration
+from taskctl.control.tasks import AlignmentTask, PositionTask, PostureTask, TargetNotSet
 from taskctl.errors import TaskDefinitionError
-from taskctl.model import RobotModel
-from taskctl.rotations import quat_xyzw_to_matrix
-from taskctl.tasks import AlignmentTask, PositionTask, PostureTask, TargetNotSet
+from taskctl.model.configuration import Configuration
+from taskctl.model.robot_model import RobotModel
+from taskctl.model.rotations import quat_xyzw_to_matrix
 
 FloatArray = NDArray[np.float64]
 H = 1e-6

@@ -10,10 +10,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from taskctl.cli import main
+from taskctl.cli.main import main
 from urdf_gen.cli import main as urdf_gen_main
 from urdf_gen.emit import emit_urdf
-from urdf_gen.robot_file import load_robot_file
+from urdf_gen.loader import load_robot_file
 
 
 def test_urdf_to_stdout_is_the_emitted_urdf(

@@ -10,8 +10,8 @@ import pytest
 from _dh_reference import Rx, Ry, Rz, dh_frames, origin
 from numpy.typing import NDArray
 
-from taskctl.configuration import Configuration
-from taskctl.model import RobotModel, load_robot
+from taskctl.model.configuration import Configuration
+from taskctl.model.robot_model import RobotModel, load_robot
 from urdf_gen.robot_file import RobotFile
 
 FloatArray = NDArray[np.float64]

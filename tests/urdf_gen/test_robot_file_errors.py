@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from urdf_gen.errors import RobotFileError
-from urdf_gen.robot_file import load_robot_file
+from urdf_gen.loader import load_robot_file
 
 SEED = [
     "3",
@@ -137,7 +137,7 @@ def test_bad_file_cli_exits_2_with_one_line(tmp_path: Path, case: Case) -> None:
     """`taskctl info bad.dh` exits 2 with one stderr line 'taskctl: error: bad.dh:<line>: …'."""
     path = _make(tmp_path, case)
     result = subprocess.run(
-        [sys.executable, "-m", "taskctl.cli", "info", str(path)],
+        [sys.executable, "-m", "taskctl.cli.main", "info", str(path)],
         capture_output=True,
         text=True,
         cwd=REPO,

@@ -1,0 +1,1 @@
+"""The `taskctl` command line: argument parsing, one-shot clients, run, demo, figure."""

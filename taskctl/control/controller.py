@@ -1,0 +1,403 @@
+"""Controller: one pure tick of task-priority inverse kinematics.
+
+TickResult is the contract that the service, the recorder and `taskctl run` read.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from taskctl.control import _kernel
+from taskctl.control.global_ik import IkSettings, StallRecovery
+from taskctl.control.goal import Goal
+from taskctl.control.limits import (
+    AccelerationLimit,
+    EndEffectorSpeedLimit,
+    JointPositionLimit,
+    Limit,
+    VelocityLimit,
+    inequality_rows,
+    intersect_bounds,
+)
+from taskctl.control.spec import build_tasks
+from taskctl.control.stack import SOLVERS, LevelProblem, Solver, StackProblem, make_solver
+from taskctl.control.tasks import AlignmentTask, PositionTask, PostureTask, Task
+from taskctl.errors import SolverError, TaskDefinitionError
+from taskctl.model.configuration import Configuration
+from taskctl.model.robot_model import RobotModel
+from taskctl.model.rotations import quat_xyzw_to_matrix
+from urdf_gen.robot_file import RobotFile, TaskSpec
+
+FloatArray = NDArray[np.float64]
+
+
+class TickResult(NamedTuple):
+    """What one controller tick computed, at the state it was given.
+
+    qdot: joint velocities [rad/s or m/s]; q_next: q + qdot·dt, inside the limits.
+    position_error: ‖p_goal − p_ee‖ [m] before the step (nan without a goal).
+    orientation_error: rotation angle from ee to goal [rad] before the step; None when no
+    alignment task is active (no alignment task, or a goal without orientation).
+    task_errors: each task's error vector by task name (distance: η [m], alignment: ρ [rad],
+    posture: q_rest − q). active_limits: per joint, True where a limit constraint is active.
+    end_effector: 4×4 world pose of the end effector at q. solve_time_us: the solver's wall
+    time for this tick [µs]. found: False when a solver failed and the tick holds (qdot = 0).
+    """
+
+    qdot: FloatArray
+    q_next: FloatArray
+    position_error: float
+    orientation_error: float | None
+    converged: bool
+    task_errors: dict[str, FloatArray]
+    active_limits: NDArray[np.bool_]
+    end_effector: FloatArray
+    solve_time_us: float
+    found: bool = True
+    message: str = ""
+
+
+class Controller:
+    """Task-priority IK: from q and a goal, one tick's q̇ (pure: no I/O, no clock but timing).
+
+    Priorities follow `tasks` (a robot file's TaskSpecs): each task is one level in the file's
+    order, posture always last. Limits are always on: joint position limits (velocity damper
+    `limit_gain`, activation `limit_margin` [rad or m]) and the robot's velocity limits.
+    solver: "hqp" (strict priorities, default) | "weighted" (soft; `qp_solver` names any
+    qpsolvers backend) | "pinv" (SVO pseudo-inverse, clips at limits). damping: ‖q̇‖² weight
+    (hqp, weighted). Converged: position error < position_tolerance [m] and, with an active
+    alignment task, orientation error < orientation_tolerance [rad].
+    global_ik: when a goal's error stalls for `stall_time` seconds of ticks (a local minimum or
+    a joint limit), find the goal's configuration by multi-start IK (taskctl.control.global_ik) and
+    track it in joint space (gain `approach_gain` [1/s], limits still on), then hand back to
+    the task stack at the goal pose. Needs a distance task. ik_in_background: search on a
+    worker thread (fixed-rate loops), so a tick never waits for it.
+    max_joint_acceleration: |q̈| cap [rad/s² or m/s²], one number or one per joint (None: off),
+    as bounds q̇_prev ± a_max·dt on q̇ (AccelerationLimit); the position limit wins a conflict,
+    and holds (no goal, solver failure, `reset_motion`) stop at once.
+    max_ee_linear_speed [m/s], max_ee_angular_speed [rad/s]: caps on each world-axis component
+    of the end effector's linear and angular velocity J q̇ (None: off), solver constraints at
+    every priority level (EndEffectorSpeedLimit: a per-axis box, so the speed is at most
+    sqrt(3)·cap); pinv meets them by scaling q̇.
+    Extra keyword options go to the solver (e.g. eps, fast_path, svo_threshold).
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        tasks: Sequence[TaskSpec],
+        *,
+        solver: str = "hqp",
+        dt: float = 0.002,
+        damping: float = 1e-6,
+        qp_solver: str | None = None,
+        limit_gain: float = 0.5,
+        limit_margin: float = 0.02,
+        max_joint_acceleration: float | Sequence[float] | FloatArray | None = None,
+        max_linear_velocity: float | None = None,
+        max_angular_velocity: float | None = None,
+        max_ee_linear_speed: float | None = None,
+        max_ee_angular_speed: float | None = None,
+        position_tolerance: float = 1e-4,
+        orientation_tolerance: float = 1e-3,
+        global_ik: bool = True,
+        stall_time: float = 1.0,
+        approach_gain: float = 2.0,
+        ik_settings: IkSettings | None = None,
+        ik_in_background: bool = False,
+        **solver_options: Any,
+    ) -> None:
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise TaskDefinitionError(f"dt must be a positive number of seconds, got {dt}")
+        if solver not in SOLVERS:
+            raise SolverError(f"unknown solver {solver!r}; solvers: {list(SOLVERS)}")
+        if qp_solver is not None:
+            if solver != "weighted":
+                raise SolverError(
+                    f"qp_solver {qp_solver!r} applies to the 'weighted' solver only, "
+                    f"not {solver!r}"
+                )
+            solver_options["qp_solver"] = qp_solver
+        self.robot = robot
+        self.dt = float(dt)
+        self.solver_name = solver
+        self.position_tolerance = position_tolerance
+        self.orientation_tolerance = orientation_tolerance
+        self.tasks: list[Task] = build_tasks(
+            robot,
+            tasks,
+            max_linear_velocity=max_linear_velocity,
+            max_angular_velocity=max_angular_velocity,
+        )
+        self.distance: PositionTask | None = next(
+            (t for t in self.tasks if isinstance(t, PositionTask)), None
+        )
+        self.alignment: AlignmentTask | None = next(
+            (t for t in self.tasks if isinstance(t, AlignmentTask)), None
+        )
+        self.has_alignment: bool = self.alignment is not None
+        self._position_limit = JointPositionLimit(robot, gain=limit_gain, margin=limit_margin)
+        limits: list[Limit] = [self._position_limit, VelocityLimit(robot)]
+        if max_ee_linear_speed is not None or max_ee_angular_speed is not None:
+            limits.append(
+                EndEffectorSpeedLimit(
+                    robot, max_linear=max_ee_linear_speed, max_angular=max_ee_angular_speed
+                )
+            )
+        self.acceleration_limit: AccelerationLimit | None = None
+        if max_joint_acceleration is not None:  # first: the position limit wins a conflict
+            self.acceleration_limit = AccelerationLimit(robot, max_joint_acceleration)
+            limits.insert(0, self.acceleration_limit)
+        self.limits: tuple[Limit, ...] = tuple(limits)
+        self.solver: Solver = make_solver(solver, damping=damping, **solver_options)
+        self.configuration = Configuration(robot)
+        self.approach_gain = approach_gain
+        self.recovery: StallRecovery | None = (
+            StallRecovery(
+                robot, stall_time=stall_time, settings=ik_settings, background=ik_in_background
+            )
+            if global_ik and self.distance is not None
+            else None
+        )
+        self._eye = np.eye(robot.nq)
+        self._eye.setflags(write=False)
+        self._shape = (robot.nq,)
+        self._task_plan: list[tuple[Task, float, FloatArray | None, bool]] = []
+        """Per task: sqrt(weight), its scaled identity Jacobian (posture) or None, and whether
+        ẋ* is plain gain·e without a feed-forward (no max_velocity)."""
+        for task in self.tasks:
+            scale = math.sqrt(task.weight) if task.weight != 1.0 else 1.0
+            identity_J: FloatArray | None = None
+            if isinstance(task, PostureTask):
+                identity_J = scale * task.compute_jacobian(self.configuration)
+                identity_J.setflags(write=False)
+            plain = task.max_velocity is None and type(task).target_velocity_from_error is (
+                Task.target_velocity_from_error
+            )
+            self._task_plan.append((task, scale, identity_J, plain))
+        self._goal_key: tuple[bytes | None, ...] | None = None
+        self._goal_object: Goal | None = None
+        self._goal_position = np.zeros(3)
+        self._goal_moving = False
+        second = self.limits[1] if len(self.limits) == 2 else None
+        velocity_limit = second if isinstance(second, VelocityLimit) else None
+        self._plain_limits = velocity_limit is not None and self.limits[0] is self._position_limit
+        """The limits are the position limit then the velocity limit, no more (fixed after
+        construction): tick computes the box inline."""
+        vmax = robot.velocity_limit if velocity_limit is None else velocity_limit.velocity_limit
+        self._vmax = np.array(vmax, dtype=float)
+        self._box_step = math.nan
+        self._box_k = 0.0
+        self._box_lower = np.zeros(robot.nq)
+        self._box_upper = np.zeros(robot.nq)
+        self._vmin = -self._vmax
+        margin = self._position_limit.margin
+        self._near_lower = self._position_limit.lower + margin
+        self._near_upper = self._position_limit.upper - margin
+
+    @classmethod
+    def from_robot_file(
+        cls, rf: RobotFile, robot: RobotModel | None = None, **kw: Any
+    ) -> Controller:
+        """Controller for a parsed robot file (builds the model unless given)."""
+        return cls(robot or RobotModel.from_robot_file(rf), rf.tasks, **kw)
+
+    def reset_motion(self) -> None:
+        """The robot was stopped by other means (a hold): the next tick accelerates from rest."""
+        if self.acceleration_limit is not None:
+            self.acceleration_limit.reset()
+
+    def _hold(self, q: FloatArray, message: str, found: bool = True) -> TickResult:
+        self.reset_motion()
+        q_next = np.clip(q, self.robot.lower, self.robot.upper)
+        pose = self.configuration.end_effector_transform.homogeneous
+        return TickResult(
+            qdot=np.zeros(self.robot.nq),
+            q_next=q_next,
+            position_error=math.nan,
+            orientation_error=None,
+            converged=False,
+            task_errors={},
+            active_limits=self._position_limit.active(q_next),
+            end_effector=np.array(pose),
+            solve_time_us=0.0,
+            found=found,
+            message=message,
+        )
+
+    def _set_goal(self, goal: Goal) -> bool:
+        """Hand the goal to the tasks when it changed (by value); returns whether it moves."""
+        if goal is self._goal_object:  # Goal is frozen: the same object, the same goal
+            return self._goal_moving
+        self._goal_object = goal
+        pos = np.asarray(goal.position, dtype=float)
+        quat = None if goal.quat_xyzw is None else np.asarray(goal.quat_xyzw, dtype=float)
+        lin = np.asarray(goal.linear_velocity, dtype=float)
+        ang = np.asarray(goal.angular_velocity, dtype=float)
+        key = (
+            pos.tobytes(),
+            None if quat is None else quat.tobytes(),
+            lin.tobytes(),
+            ang.tobytes(),
+        )
+        if key == self._goal_key:
+            return self._goal_moving
+        if self.distance is not None:
+            self.distance.set_target(pos, goal.linear_velocity)
+        if self.alignment is not None and quat is not None:
+            self.alignment.set_target(quat_xyzw_to_matrix(quat), goal.angular_velocity)
+        self._goal_key = key
+        self._goal_position = pos.copy()
+        self._goal_moving = bool(lin.any() or ang.any())
+        return self._goal_moving
+
+    def tick(self, q: FloatArray, goal: Goal | None, dt: float | None = None) -> TickResult:
+        """One control step at joint positions q toward `goal` (None: hold, q̇ = 0)."""
+        step = self.dt if dt is None else float(dt)
+        if not (math.isfinite(step) and step > 0.0):
+            raise TaskDefinitionError(f"dt must be a positive number of seconds, got {dt}")
+        q = np.asarray(q, dtype=float)
+        if q.shape != self._shape:
+            raise TaskDefinitionError(f"q has shape {q.shape}, expected ({self.robot.nq},)")
+        if not math.isfinite(q @ q) and not np.isfinite(q).all():  # cheap test first
+            return self._hold(q, "q has non-finite entries; holding", found=False)
+        cfg = self.configuration
+        cfg.update(q)
+        if goal is None:
+            return self._hold(q, "no goal; holding")
+        moving = self._set_goal(goal)
+        orientation = self.has_alignment and goal.quat_xyzw is not None
+        levels: list[LevelProblem] = []
+        errors: dict[str, FloatArray] = {}
+        position_error = math.nan
+        orientation_error: float | None = None
+        for task, scale, identity_J, plain in self._task_plan:
+            if task is self.alignment:
+                if not orientation:
+                    continue
+                e = task.compute_error(cfg)
+                orientation_error = math.sqrt(e @ e)
+            else:
+                e = task.compute_error(cfg)
+                if task is self.distance:
+                    position_error = math.sqrt(e @ e)
+            errors[task.name] = e
+            if identity_J is not None:
+                J = identity_J
+            elif scale == 1.0:
+                J = task.compute_jacobian(cfg)
+            else:
+                J = scale * task.compute_jacobian(cfg)
+            if plain and not moving:
+                v = (task.gain * scale) * e  # sqrt(weight)·gain·e in one ufunc
+            else:
+                v = task.target_velocity_from_error(e)
+                if scale != 1.0:
+                    v = scale * v
+            levels.append(LevelProblem(J, v, identity_J is not None))
+        pose = cfg.end_effector_transform
+        if self.distance is None:
+            eta = self._goal_position - pose.translation
+            position_error = math.sqrt(eta @ eta)
+        converged = position_error < self.position_tolerance and (
+            orientation_error is None or orientation_error < self.orientation_tolerance
+        )
+        message = ""
+        if self.recovery is not None and not moving:
+            rotation = self.alignment.target if orientation and self.alignment else None
+            target = self.recovery.target(
+                q,
+                self._goal_position,
+                rotation,
+                position_error + 0.1 * (orientation_error or 0.0),
+                converged,
+                step,
+            )
+            if target is not None:
+                message = "recovering: joint-space approach to a global IK solution"
+                v = self.approach_gain * (target - q)
+                levels = [LevelProblem(J=self._eye, v=v, identity=True)]
+        if self._plain_limits:
+            # only the position limit then the velocity limit: the box in a few ufuncs
+            if step != self._box_step:  # gain/dt·(limits), cached per dt
+                k = self._position_limit.gain / step
+                self._box_step = step
+                self._box_k = k
+                self._box_lower = k * self._position_limit.lower
+                self._box_upper = k * self._position_limit.upper
+            lower = np.empty(self._shape)
+            upper = np.empty(self._shape)
+            if not _kernel.velocity_box(
+                q,
+                self._box_k,
+                self._box_lower,
+                self._box_upper,
+                self._vmin,
+                self._vmax,
+                lower,
+                upper,
+            ):  # a joint outside its range: the general rule
+                lower, upper = intersect_bounds(self.limits, cfg, step)
+            problem = StackProblem(tuple(levels), lower, upper)
+        else:
+            lower, upper = intersect_bounds(self.limits, cfg, step)
+            rows = inequality_rows(self.limits, cfg, step)
+            problem = (
+                StackProblem(tuple(levels), lower, upper)
+                if rows is None
+                else StackProblem(tuple(levels), lower, upper, rows.C, rows.lower, rows.upper)
+            )
+        solution = self.solver.solve_problem(problem)
+        found = solution.found
+        message = solution.message or message
+        dq = solution.dq if found else np.zeros(self.robot.nq)
+        if found and not math.isfinite(dq @ dq):  # never command a nan or inf step: hold
+            found = False
+            message = f"solver {self.solver_name} returned a non-finite q̇; holding"
+            dq = np.zeros(self.robot.nq)
+        if self.acceleration_limit is not None:
+            self.acceleration_limit.remember(dq)
+        q_next = np.empty(self._shape)
+        active = np.empty(self._shape, dtype=bool)
+        _kernel.integrate(
+            q,
+            dq,
+            step,
+            self.robot.lower,
+            self.robot.upper,
+            self._near_lower,
+            self._near_upper,
+            lower,
+            upper,
+            q_next,
+            active,
+        )
+        return TickResult(
+            dq,
+            q_next,
+            position_error,
+            orientation_error,
+            converged,
+            errors,
+            active,
+            pose.homogeneous,
+            solution.solve_time * 1e6,
+            found,
+            message,
+        )
+
+    def close(self) -> None:
+        """Release the background IK worker, if any (the controller still ticks after)."""
+        if self.recovery is not None:
+            self.recovery.close()
+
+    def __repr__(self) -> str:
+        return (
+            f"Controller(robot={self.robot.name!r}, tasks={[t.name for t in self.tasks]}, "
+            f"solver={self.solver!r}, dt={self.dt})"
+        )

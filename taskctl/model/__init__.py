@@ -1,0 +1,1 @@
+"""The robot: robot files and URDF → Pinocchio model, configurations (FK, Jacobians), rotations."""

@@ -1,0 +1,1 @@
+"""Recordings: Rerun .rrd writing, reading and viewing (the only package that imports rerun)."""

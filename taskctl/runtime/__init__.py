@@ -1,0 +1,1 @@
+"""Shared by the daemons: signals, tick scheduling, real-time priority, problem logs."""

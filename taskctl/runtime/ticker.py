@@ -1,0 +1,84 @@
+"""Tick scheduling at a fixed rate (absolute deadlines on perf_counter) and its lateness."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+
+
+class TickLateness:
+    """How late ticks start: wake-up time minus deadline, in a histogram of 5 µs bins.
+
+    `add` costs one array increment (cheap enough for every tick at 1 kHz); percentiles are
+    read from the histogram (to within a bin, the upper edge), the maximum exactly.
+    """
+
+    BIN_S = 5e-6
+    BINS = 4000
+    """Bins cover 0 to 20 ms; anything later counts in the last bin."""
+
+    def __init__(self) -> None:
+        self.counts = np.zeros(self.BINS, dtype=np.int64)
+        self.n = 0
+        self.max_s = 0.0
+
+    def add(self, late_s: float) -> None:
+        """Count one tick that started `late_s` seconds after its deadline (clamped at 0)."""
+        late_s = max(late_s, 0.0)
+        self.counts[min(int(late_s / self.BIN_S), self.BINS - 1)] += 1
+        self.n += 1
+        self.max_s = max(self.max_s, late_s)
+
+    def percentile_us(self, p: float) -> float | None:
+        """The p-th percentile [µs]: its bin's upper edge, at most the maximum; None if empty."""
+        if self.n == 0:
+            return None
+        rank = math.ceil(p / 100.0 * self.n)
+        index = int(np.searchsorted(np.cumsum(self.counts), max(rank, 1)))
+        return min((index + 1) * self.BIN_S, self.max_s) * 1e6
+
+
+class Ticker:
+    """Absolute-deadline scheduling: tick k is due at start + k·period (perf_counter).
+
+    When a tick overruns by more than a whole period, the schedule restarts from now rather
+    than bursting to catch up. `lateness` records how late each tick starts (wake-up time
+    minus deadline; 0 after a restart). With a wake event (taskctl serve's default), a new
+    goal starts a tick at once and the schedule from it (see `wait`).
+    """
+
+    def __init__(self, rate_hz: float) -> None:
+        self.period = 1.0 / rate_hz
+        self.next = time.perf_counter()
+        self.overruns = 0
+        self.early = 0
+        self.lateness = TickLateness()
+
+    def wait(self, wake: threading.Event | None = None) -> float:
+        """Sleep until the next deadline or until `wake` is set; return the time then.
+
+        A set `wake` (a goal was accepted) ends the sleep at once: that tick runs early, is
+        counted in `early`, and the next deadline is one period after it. Times are
+        perf_counter seconds.
+        """
+        self.next += self.period
+        now = time.perf_counter()
+        delay = self.next - now
+        if delay > 0.0:
+            if wake is None:
+                time.sleep(delay)  # clock_nanosleep to an absolute CLOCK_MONOTONIC deadline
+            elif wake.wait(delay):  # a new goal: tick now, the schedule restarts from here
+                wake.clear()
+                now = time.perf_counter()
+                self.next = now
+                self.early += 1
+                return now
+            now = time.perf_counter()
+        elif delay < -self.period:
+            self.overruns += 1
+            self.next = now
+        self.lateness.add(now - self.next)
+        return now

@@ -1,0 +1,1 @@
+"""The controller daemon `taskctl serve`: its configuration, safety envelope and loop."""

@@ -1,0 +1,543 @@
+"""`taskctl serve`: the controller daemon. One Zenoh session, one controller per robot.
+
+Each robot ticks at `rate_hz` on the latest joint state (absolute-deadline scheduling on
+time.perf_counter, so the rate does not drift), publishes a command every tick and a status at
+`status_rate_hz`. Subscriber callbacks decode and keep only the latest value: a flood of
+messages costs CPU time on Zenoh's threads, never memory. A bad goal is logged once per key and
+field, counted and reported in status; the last valid goal stays in force. So is a goal outside
+the robot's safety envelope (serve.envelope: workspace, maximum goal step), and goals over the
+per-source rate (a token bucket per goal `source`, plus one for all sources) are dropped and
+counted.
+
+E-stop: any put on `taskctl/<robot>/estop` other than a valid release ({"release": true})
+latches a hold: zero-velocity commands at the measured q, status state "estop", until a put of
+{"release": true}. A malformed put engages it too (fail-safe). A release clears the goal in
+force: the robot stays still until a new goal arrives (no motion restarts by itself).
+
+Holding (zero velocity): with no state received yet nothing is commanded (the robot's watchdog
+keeps it still); with a state older than `state_timeout_s`, or when a solver fails, the command
+is qdot = 0 at the last measured q. SIGINT/SIGTERM stop at a tick boundary: a zero-velocity
+command and a "stopped" status are published, the recording is closed, the session is closed
+and the process exits 0. A second SIGINT forces exit (status 130).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from taskctl.control.controller import Controller, TickResult
+from taskctl.errors import ConfigError
+from taskctl.exit_codes import EXIT_OK
+from taskctl.link.inboxes import EStopLatch, StateInbox
+from taskctl.link.messages import (
+    SCHEMA_VERSION,
+    Command,
+    FloatArray,
+    Goal,
+    JointState,
+    Status,
+    StatusState,
+    encode_command,
+    encode_status,
+)
+from taskctl.link.session import Link, Publisher, RobotKeys, estop_key, robot_keys
+from taskctl.model.robot_model import RobotModel, load_robot
+from taskctl.runtime.problems import ProblemLog
+from taskctl.runtime.realtime import GIL_SWITCH_INTERVAL_S, set_realtime
+from taskctl.runtime.ticker import Ticker, TickLateness
+from taskctl.serve.config import ServeConfig
+from taskctl.serve.envelope import Envelope, GoalRateLimiter
+from taskctl.serve.goal_inbox import GoalInbox
+
+logger = logging.getLogger(__name__)
+
+RECENT_PROBLEM_S = 2.0
+"""A rejected goal stays in status `error` this long [s]."""
+
+
+# --- one robot ---------------------------------------------------------------------------------
+
+
+@dataclass
+class _Report:
+    state: StatusState = "holding"
+    hold_reason: str | None = "no state received yet"
+    result: TickResult | None = None
+    error: str | None = None
+
+
+class RobotService:
+    """One robot's controller, inboxes, publishers and status, on a shared Link."""
+
+    def __init__(
+        self,
+        link: Link,
+        robot: RobotModel,
+        controller: Controller,
+        config: ServeConfig,
+        tasks_info: list[dict[str, Any]],
+        recorder: Any = None,
+        wake: threading.Event | None = None,
+    ) -> None:
+        self.robot = robot
+        self.name = robot.name
+        self.keys: RobotKeys = robot_keys(robot.name)
+        self.controller = controller
+        self.config = config
+        self.dt = 1.0 / config.rate_hz
+        self.recorder = recorder
+        self.problems = ProblemLog()
+        self.envelope = config.envelope_for(robot.name)
+        limiter = None
+        if config.goal_rate_hz > 0.0:
+            limiter = GoalRateLimiter(
+                config.goal_rate_hz,
+                config.goal_burst,
+                config.goal_total_rate_hz,
+                time.perf_counter(),
+            )
+        self.goals = GoalInbox(self.keys.goal, self.problems, self.envelope, limiter, wake)
+        self.estop_key = estop_key(robot.name)
+        self.estop = EStopLatch(self.estop_key, self.problems)
+        self._releases_seen = 0
+        self.states = StateInbox(self.keys.state, robot.nq, self.problems)
+        self.link = link
+        self.command_pub: Publisher = link.publisher(self.keys.command)
+        self.status_pub: Publisher = link.publisher(self.keys.status)
+        self.tick_count = 0
+        self.commands_sent = 0
+        self.ticks_without_command = 0
+        self.overruns = 0
+        self.lateness = TickLateness()
+        self.realtime_priority = 0
+        self.status_seq = 0
+        self.report = _Report()
+        self.robot_alive: bool | None = None
+        self.last_q: FloatArray | None = None
+        self._status_period = 1.0 / config.status_rate_hz
+        self._next_status = time.perf_counter()
+        self._window = (time.perf_counter(), 0)
+        self._rate_hz: float | None = None
+        self._tick_failure_logged = False
+        self._start = time.perf_counter()
+        self._recorded_goal: Goal | None = None
+        self._last_state: StatusState | None = None
+        self._info = json.dumps(
+            {
+                "schema": SCHEMA_VERSION,
+                "robot": robot.name,
+                "urdf": robot.urdf,
+                "joint_names": list(robot.joint_names),
+                "lower": robot.lower.tolist(),
+                "upper": robot.upper.tolist(),
+                "velocity_limit": robot.velocity_limit.tolist(),
+                "end_effector_frame": robot.end_effector_frame,
+                "tasks": tasks_info,
+                "solver": config.solver,
+                "rate_hz": config.rate_hz,
+                "envelope": _envelope_info(self.envelope),
+                "goal_rate_hz": config.goal_rate_hz,
+                "goal_burst": config.goal_burst,
+                "goal_total_rate_hz": config.goal_total_rate_hz,
+                "estop_key": self.estop_key,
+            }
+        ).encode()
+        link.subscribe(self.estop_key, self.estop.on_payload)
+        link.subscribe(self.keys.goal, self.goals.on_payload)
+        link.subscribe(self.keys.state, self.states.on_payload)
+        link.watch_liveliness(self.keys.alive_robot, self._on_robot_liveliness)
+        link.serve(self.keys.info, lambda: self._info)
+        link.declare_token(self.keys.alive_controller)
+
+    def _on_robot_liveliness(self, key: str, alive: bool) -> None:
+        if alive != self.robot_alive:
+            logger.info("robot %s %s", self.name, "appeared" if alive else "vanished")
+        self.robot_alive = alive
+
+    def tick(self, now: float) -> None:
+        """One control tick on the latest state and goal; publish the command."""
+        self.tick_count += 1
+        self._tick(now)
+        state = self.report.state
+        moving = {state, self._last_state} <= {"tracking", "converged"}
+        if state != self._last_state and not moving:
+            reason = self.report.hold_reason
+            text = state if reason is None else f"{state}: {reason}"
+            self.event(now, "WARN" if state in ("holding", "estop") else "INFO", text)
+        self._last_state = state
+
+    def _tick(self, now: float) -> None:
+        state, received_at = self.states.latest()
+        engaged, estop_reason, releases = self.estop.latest()
+        if releases != self._releases_seen:  # released since the last tick: no goal in force
+            self._releases_seen = releases
+            if not engaged:
+                self.goals.clear()
+        if state is None:
+            self.ticks_without_command += 1
+            if engaged:
+                self.report = _Report("estop", f"e-stop {estop_reason}; holding")
+            else:
+                self.report = _Report("holding", "no state received yet")
+            return
+        self.last_q = state.q
+        if engaged:
+            self.report = _Report("estop", f"e-stop {estop_reason}; holding")
+            self._publish_hold(state.q)
+            return
+        age = now - received_at
+        if age > self.config.state_timeout_s:
+            reason = (
+                f"state is {age:.3f} s old (timeout {self.config.state_timeout_s:g} s); holding"
+            )
+            self.report = _Report("holding", reason)
+            self._publish_hold(state.q)
+            return
+        goal = self.goals.latest()
+        try:
+            result = self.controller.tick(state.q, goal, self.dt)
+        except Exception as exc:  # a controller bug must not stop the daemon: hold, report
+            if not self._tick_failure_logged:
+                logger.exception("controller tick failed for %s; holding", self.name)
+                self._tick_failure_logged = True
+            self.report = _Report("holding", f"controller failed: {exc}; holding")
+            self._publish_hold(state.q)
+            return
+        if goal is None:
+            self.report = _Report("idle", None, result)
+        elif not result.found:
+            self.report = _Report("holding", result.message or "solver failed; holding", result)
+        else:
+            self.report = _Report("converged" if result.converged else "tracking", None, result)
+        command = Command(
+            q=result.q_next, qdot=result.qdot, stamp=time.time(), seq=self.tick_count
+        )
+        self.command_pub.put(encode_command(command))
+        self.commands_sent += 1
+        if self.recorder is not None:
+            self._record(now, state, goal, result)
+
+    def _record(
+        self, now: float, state: JointState, goal: Goal | None, result: TickResult
+    ) -> None:
+        """Log the tick (and a goal change) to this robot's Recorder (taskctl.record.recording)."""
+        t = now - self._start
+        try:
+            if goal is not None and goal is not self._recorded_goal:
+                self.recorder.log_goal(t, goal)
+                self._recorded_goal = goal
+            self.recorder.log_tick(t, state.q, result)
+        except Exception as exc:
+            self._recording_failed(exc)
+
+    def _recording_failed(self, exc: BaseException) -> None:
+        if self.recorder is not None:
+            logger.error("recording failed; recording stops for %s", self.name, exc_info=exc)
+        self.recorder = None
+
+    def event(self, now: float, level: str, text: str) -> None:
+        """Log an event (hold, resume, idle) and record it when recording."""
+        log_level = logging.WARNING if level == "WARN" else logging.INFO
+        logger.log(log_level, "%s: %s", self.name, text)
+        if self.recorder is not None:
+            try:
+                self.recorder.log_event(now - self._start, level, text)
+            except Exception as exc:
+                self._recording_failed(exc)
+
+    def _publish_hold(self, q: FloatArray, *, reliable: bool = False) -> None:
+        """Command q̇ = 0 at q; the controller's next tick accelerates from rest."""
+        self.controller.reset_motion()
+        self.commands_sent += 1
+        command = Command(
+            q=q, qdot=np.zeros(self.robot.nq), stamp=time.time(), seq=self.tick_count
+        )
+        if reliable:
+            self.link.put(self.keys.command, encode_command(command), reliable=True)
+        else:
+            self.command_pub.put(encode_command(command))
+
+    def maybe_status(self, now: float) -> None:
+        """Publish a status if one is due."""
+        if now < self._next_status:
+            return
+        self._next_status += self._status_period
+        if self._next_status < now:
+            self._next_status = now + self._status_period
+        self.publish_status(now)
+
+    def publish_status(self, now: float, state: StatusState | None = None) -> None:
+        """Publish the status of the latest tick (state overrides the tick's state)."""
+        start, count = self._window
+        if now - start >= 0.5:
+            self._rate_hz = (self.tick_count - count) / (now - start)
+            self._window = (now, self.tick_count)
+        report = self.report
+        result = report.result
+        goals = self.goals
+        error = report.hold_reason
+        if error is None and result is not None and not result.found:
+            error = result.message or "solver failed"
+        with goals._lock:
+            accepted, rejected, normalised = goals.accepted, goals.rejected, goals.normalised
+            last_rejection, rejected_at = goals.last_rejection, goals.last_rejection_at
+            note, goal = goals.last_note, goals.goal
+            envelope_rejected, rate_limited = goals.envelope_rejected, goals.rate_limited
+        engaged, estop_reason, _ = self.estop.latest()
+        if error is None and last_rejection is not None and now - rejected_at < RECENT_PROBLEM_S:
+            error = last_rejection
+        _, received_at = self.states.latest()
+        self.status_seq += 1
+        status = Status(
+            robot=self.name,
+            state=state or report.state,
+            seq=self.status_seq,
+            tick=self.tick_count,
+            stamp=time.time(),
+            position_error=None if result is None else _finite(result.position_error),
+            orientation_error=None if result is None else result.orientation_error,
+            converged=bool(result is not None and result.converged and goal is not None),
+            tasks={}
+            if result is None
+            else {k: [float(x) for x in v] for k, v in result.task_errors.items()},
+            solve_time_us=None if result is None else float(result.solve_time_us),
+            hold_reason=report.hold_reason,
+            error=error,
+            rejected_goals=rejected,
+            accepted_goals=accepted,
+            normalised_goals=normalised,
+            last_rejection=last_rejection,
+            last_note=note,
+            goal=None
+            if goal is None
+            else {
+                "position": goal.position.tolist(),
+                "quat_xyzw": None if goal.quat_xyzw is None else goal.quat_xyzw.tolist(),
+            },
+            rate_hz=self._rate_hz,
+            state_age_s=None if math.isinf(received_at) else now - received_at,
+            rejected_states=self.states.rejected,
+            robot_alive=self.robot_alive,
+            envelope_rejected_goals=envelope_rejected,
+            rate_limited_goals=rate_limited,
+            estop=engaged,
+            estop_reason=estop_reason,
+            commands_sent=self.commands_sent,
+            ticks_without_command=self.ticks_without_command,
+            overruns=self.overruns,
+            controller_note=(result.message or None) if result is not None else None,
+            realtime_priority=self.realtime_priority,
+            lateness_p50_us=self.lateness.percentile_us(50.0),
+            lateness_p99_us=self.lateness.percentile_us(99.0),
+            lateness_max_us=self.lateness.max_s * 1e6 if self.lateness.n else None,
+        )
+        self.status_pub.put(encode_status(status))
+
+    def shutdown(self) -> None:
+        """Publish a zero-velocity command (reliably) and a final "stopped" status.
+
+        The final command is a tick of its own (seq = the last tick's + 1), so that seq stays
+        strictly increasing and tick == commands_sent + ticks_without_command.
+        """
+        self.tick_count += 1
+        if self.last_q is not None:
+            self._publish_hold(self.last_q, reliable=True)
+        else:
+            self.ticks_without_command += 1
+        self.report = _Report("stopped", "shutting down", self.report.result)
+        self.publish_status(time.perf_counter(), "stopped")
+
+
+def _finite(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+def _envelope_info(envelope: Envelope) -> dict[str, Any]:
+    """The envelope as JSON for the info queryable (None: that check is off)."""
+    acc = envelope.max_joint_acceleration
+    return {
+        "workspace_box": None
+        if envelope.box is None
+        else {"lower": list(envelope.box.lower), "upper": list(envelope.box.upper)},
+        "workspace_sphere": None
+        if envelope.sphere is None
+        else {"center": list(envelope.sphere.center), "radius": envelope.sphere.radius},
+        "max_goal_step_m": envelope.max_goal_step,
+        "max_joint_acceleration": list(acc) if isinstance(acc, tuple) else acc,
+        "max_ee_linear_speed": envelope.max_ee_linear_speed,
+        "max_ee_angular_speed": envelope.max_ee_angular_speed,
+    }
+
+
+# --- the daemon --------------------------------------------------------------------------------
+
+
+def recording_paths(config: ServeConfig, names: list[str]) -> dict[str, Path]:
+    """One .rrd file per robot.
+
+    `record` itself for one robot, `<stem>-<robot>.rrd` beside it for several; with
+    `recording_dir`, `<dir>/<robot>_<time>.rrd`.
+    """
+    if config.record is not None:
+        if len(names) == 1:
+            return {names[0]: config.record}
+        rec = config.record
+        return {n: rec.with_name(f"{rec.stem}-{n}{rec.suffix}") for n in names}
+    if config.recording_dir is not None:
+        from taskctl.record.recording import recording_path_for
+
+        start = datetime.now()
+        return {n: recording_path_for(config.recording_dir, n, start) for n in names}
+    return {}
+
+
+RECORDER_BATCH_S = 0.1
+"""Ticks go to the recording process in batches this long (killed, serve loses one batch)."""
+
+
+def recorder_batch(rate_hz: float) -> int:
+    """Ticks per Recorder batch at `rate_hz`: RECORDER_BATCH_S worth, at least 50.
+
+    Each batch is pickled into the recording process's pipe by a sender thread (a memory copy
+    under the GIL, tens of µs at 1 kHz); Rerun's own work happens in that process.
+    """
+    return max(50, round(rate_hz * RECORDER_BATCH_S))
+
+
+def _open_recorders(config: ServeConfig, robots: list[RobotModel]) -> dict[str, Any]:
+    """A Recorder per robot when recording is asked for, each in a child process.
+
+    taskctl.record.recording_process: Rerun then never holds the control loop's GIL.
+    """
+    paths = recording_paths(config, [r.name for r in robots])
+    viewer = config.viewer_spawn or config.viewer_connect is not None
+    if not paths and not viewer:
+        return {}
+    from taskctl.record.recording_process import RecorderProcess
+
+    recorders: dict[str, Any] = {}
+    try:
+        for robot in robots:
+            path = paths.get(robot.name)
+            if path is not None:
+                path.parent.mkdir(parents=True, exist_ok=True)
+            recorders[robot.name] = RecorderProcess(
+                robot,
+                path=path,
+                spawn=config.viewer_spawn,
+                connect=config.viewer_connect,
+                recording_name=f"serve {robot.name}",
+                flush_every=recorder_batch(config.rate_hz),
+            )
+    except BaseException:
+        for recorder in recorders.values():
+            recorder.close()
+        raise
+    return recorders
+
+
+def run_serve(config: ServeConfig, stop: threading.Event) -> int:
+    """Build every robot's controller, open the session, tick until `stop` is set.
+
+    Raise TaskctlError/UrdfGenError for bad robot files (exit 2), LinkError when the session
+    cannot be opened (exit 3).
+    """
+    loaded = []
+    for path in config.robots:
+        robot, rf = load_robot(path)
+        envelope = config.envelope_for(robot.name)
+        acceleration = envelope.max_joint_acceleration
+        if isinstance(acceleration, tuple) and len(acceleration) != robot.nq:
+            raise ConfigError(
+                f"{config.source}: envelope of {robot.name}: max_joint_acceleration has "
+                f"{len(acceleration)} values; expected one number or {robot.nq} (one per joint)"
+            )
+        controller = Controller.from_robot_file(
+            rf,
+            robot,
+            solver=config.solver,
+            dt=1 / config.rate_hz,
+            max_joint_acceleration=acceleration,
+            max_ee_linear_speed=envelope.max_ee_linear_speed,
+            max_ee_angular_speed=envelope.max_ee_angular_speed,
+            ik_in_background=True,  # a stalled goal's search never delays a tick
+        )
+        tasks_info = [{"name": t.name, "gain": t.gain, "weight": t.weight} for t in rf.tasks]
+        loaded.append((robot, controller, tasks_info))
+    names = [robot.name for robot, _, _ in loaded]
+    from taskctl.serve.config import ALL_ROBOTS
+
+    if len(set(names)) != len(names):
+        raise ConfigError(f"{config.source}: two robot files name the same robot: {names}")
+    unknown = [n for n in config.envelopes if n != ALL_ROBOTS and n not in names]
+    if unknown:
+        raise ConfigError(
+            f"{config.source}: envelope.{unknown[0]} names no robot served; robots: "
+            f"{', '.join(names)}"
+        )
+    for name in names:
+        robot_keys(name)
+    recorders = _open_recorders(config, [robot for robot, _, _ in loaded])
+    try:
+        with Link.open(config.link, "listen", wait_s=math.inf, stop=stop) as link:
+            wake = None if config.fixed_rate else threading.Event()
+            services = [
+                RobotService(
+                    link, robot, controller, config, info, recorders.get(robot.name), wake
+                )
+                for robot, controller, info in loaded
+            ]
+            where = ", ".join(link.listen) or ", ".join(config.link.connect) or "zenoh"
+            logger.info("serving %s at %g Hz on %s", ", ".join(names), config.rate_hz, where)
+            # this thread runs the loop; Zenoh's and the recorder's threads already exist
+            priority = set_realtime(config.realtime_priority, "taskctl serve")
+            policy = f"SCHED_FIFO priority {priority}" if priority else "normal priority"
+            print(
+                f"taskctl serve: {', '.join(names)} at {config.rate_hz:g} Hz, {policy} "
+                f"({link.mode}, {'listening on' if link.listen else 'connected to'} {where})",
+                file=sys.stderr,
+                flush=True,
+            )
+            for service in services:
+                service.realtime_priority = priority
+            _loop(services, config.rate_hz, stop, wake)
+            for service in services:
+                service.shutdown()
+    finally:
+        for _, controller, _ in loaded:
+            controller.close()
+        for name, recorder in recorders.items():
+            recorder.close()
+            logger.info("recording of %s closed: %s", name, recorder.path)
+    return EXIT_OK
+
+
+def _loop(
+    services: list[RobotService],
+    rate_hz: float,
+    stop: threading.Event,
+    wake: threading.Event | None = None,
+) -> None:
+    """Tick every service at `rate_hz` until `stop`; a set `wake` (new goal) ticks at once."""
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+    ticker = Ticker(rate_hz)
+    for service in services:
+        service.lateness = ticker.lateness
+    now = time.perf_counter()
+    while not stop.is_set():
+        for service in services:
+            service.overruns = ticker.overruns
+            service.tick(now)
+            service.maybe_status(now)
+        now = ticker.wait(wake)
