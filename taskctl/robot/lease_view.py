@@ -1,6 +1,6 @@
 """The robot's view of the controller lease: which controller's token came first and lives.
 
-Controllers declare the liveliness token `taskctl/<robot>/lease/<id>` (taskctl.link.lease).
+Controllers declare the liveliness token `taskctl/<robot>/lease/<id>` (taskctl.link.session.lease).
 The robot watches `taskctl/<robot>/lease/*` and keeps the live ids in the order it saw them
 appear; the holder is the oldest live one. Only the holder's commands move the arm
 (taskctl.robot.guard). When the holder's token goes (its session closed, or Zenoh's lease on

@@ -15,7 +15,7 @@ from taskctl.errors import ConfigError
 from taskctl.robot.drivers import DriverContext, RobotDriver, driver_names, load_driver
 from taskctl.robot.drivers.kinematic import KinematicDriver
 from taskctl.robot.drivers.options import parse_option_pairs
-from taskctl.sim import SimulatedRobot
+from taskctl.robot.sim import SimulatedRobot
 
 PLUGIN = """
 from taskctl.robot.drivers.kinematic import KinematicDriver

@@ -26,7 +26,6 @@ from taskctl.control.controller import TickResult
 from taskctl.errors import ConfigError
 from taskctl.link.messages import Goal
 from taskctl.model.robot_model import RobotModel
-from taskctl.record import recording as rec_mod
 from taskctl.record.recording import Recorder, quat_xyzw_from_matrices, recording_path_for
 from taskctl.record.recording_process import RecorderProcess
 

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from taskctl.errors import ConfigError
-from taskctl.model import RobotModel
+from taskctl.model.robot_model import RobotModel
 from urdf_gen.robot_file import RobotFile
 
 FloatArray = NDArray[np.float64]

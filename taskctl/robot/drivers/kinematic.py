@@ -1,7 +1,7 @@
 """The `kinematic` driver: an exact integrator (the seed's R,DCL block) behind RobotDriver.
 
 Velocity interface (the default): q ← q + q̇·dt each step, saturated at the limits and
-wrapped like taskctl.sim.SimulatedRobot. Position interface (``interface=position``): each
+wrapped like taskctl.robot.sim.SimulatedRobot. Position interface (``interface=position``): each
 step moves q straight to the target, at most velocity_limit·dt per joint. No dynamics:
 every command is tracked exactly, so the measured q̇ is the applied one (zero where a limit
 stops the joint).
@@ -23,7 +23,7 @@ from taskctl.robot.drivers.driver import (
     RobotDriver,
 )
 from taskctl.robot.drivers.options import DriverOptions
-from taskctl.sim import TWO_PI, SimulatedRobot
+from taskctl.robot.sim import TWO_PI, SimulatedRobot
 
 
 class KinematicDriver(RobotDriver):
