@@ -151,7 +151,7 @@ def _register_serve(sub: argparse._SubParsersAction[_Parser]) -> None:
     )
 
     def handler(args: argparse.Namespace) -> int:
-        from taskctl.cli.main.serve_command import serve_command
+        from taskctl.cli.serve_command import serve_command
 
         return serve_command(args)
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from urdf_gen.errors import RobotFileError
-from urdf_gen.robot_file import load_robot_file
+from urdf_gen.loader import load_robot_file
 
 TEMPLATE = """[robot]
 name = "two"
