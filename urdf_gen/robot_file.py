@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Literal
 
 from urdf_gen.errors import RobotFileError
+from urdf_gen.ros2_section import Ros2Section
 
 JointType = Literal["revolute", "prismatic"]
 Convention = Literal["standard", "modified"]
@@ -90,6 +91,8 @@ class RobotFile:
     """For URDF input: initial joint positions (None: zeros clipped into the limits)."""
     rest_q: tuple[float, ...] | None = None
     """Rest configuration for the posture task (None: the initial configuration)."""
+    ros2: Ros2Section | None = None
+    """TOML `[ros2]`: how the ros2 robot driver reaches the arm (urdf_gen.ros2_section)."""
     extras: dict[str, object] = field(default_factory=dict, compare=False)
 
     @property

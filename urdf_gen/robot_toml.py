@@ -12,6 +12,7 @@ import re
 import tomllib
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,7 @@ from urdf_gen.robot_file import (
     check_task,
     physical_lines,
 )
+from urdf_gen.ros2_section import parse_ros2
 
 _ROBOT_KEYS = (
     "name",
@@ -214,9 +216,9 @@ def parse_toml(path: Path, text: str) -> RobotFile:
         raise RobotFileError(path, line, f"invalid toml: {exc}") from exc
     ctx = _Ctx(path, text)
     for key in data:
-        if key not in ("robot", "joints", "tasks"):
+        if key not in ("robot", "joints", "tasks", "ros2"):
             raise ctx.fail(
-                "", 0, key, f"unknown table {key!r}; expected one of robot, joints, tasks"
+                "", 0, key, f"unknown table {key!r}; expected one of robot, joints, tasks, ros2"
             )
     if "robot" not in data:
         raise RobotFileError(path, 1, "missing [robot] table (name, mode, ...)")
@@ -235,7 +237,8 @@ def parse_toml(path: Path, text: str) -> RobotFile:
         mode = ctx.string(robot, "robot", 0, "mode", "mode")
     tasks = _parse_tasks(ctx, data.get("tasks", []))
     if "urdf" in robot:
-        return _parse_urdf_input(ctx, robot, name, check_mode(path, mode_line, mode), tasks)
+        parsed = _parse_urdf_input(ctx, robot, name, check_mode(path, mode_line, mode), tasks)
+        return _with_ros2(ctx, data, parsed, None)
 
     convention: Convention = "standard"
     if "convention" in robot:
@@ -284,7 +287,7 @@ def parse_toml(path: Path, text: str) -> RobotFile:
                     f"rest_q: joint {i}: {q!r} is outside its limits "
                     f"[{joint.lower!r}, {joint.upper!r}]",
                 )
-    return RobotFile(
+    parsed = RobotFile(
         path=path,
         name=name,
         joints=joints,
@@ -297,6 +300,15 @@ def parse_toml(path: Path, text: str) -> RobotFile:
         end_effector_frame=ee_frame,
         rest_q=rest_q,
     )
+    return _with_ros2(ctx, data, parsed, len(joints))
+
+
+def _with_ros2(
+    ctx: _Ctx, data: Mapping[str, Any], parsed: RobotFile, n_joints: int | None
+) -> RobotFile:
+    if "ros2" not in data:
+        return parsed
+    return replace(parsed, ros2=parse_ros2(ctx, data["ros2"], n_joints, ctx.path.parent))
 
 
 def _frame_name(ctx: _Ctx, robot: Mapping[str, Any]) -> str:

@@ -45,11 +45,12 @@ ENTRY_POINT_GROUP = "taskctl.robot_drivers"
 BUILTIN_DRIVERS: dict[str, str] = {
     "kinematic": "taskctl.robot.drivers.kinematic:KinematicDriver",
     "mujoco": "taskctl.robot.drivers.mujoco:MujocoDriver",
+    "ros2": "taskctl.robot.drivers.ros2:Ros2Driver",
 }
 """name → ``module:Class`` of the drivers shipped with taskctl, imported only when chosen
 (mujoco needs the `physics` extra)."""
 
-EXTRA_OF: dict[str, str] = {"mujoco": "physics"}
+EXTRA_OF: dict[str, str] = {"mujoco": "physics", "ros2": "ros2"}
 """The pip extra a built-in driver's dependencies come from."""
 
 
@@ -97,6 +98,10 @@ class RobotDriver(abc.ABC):
 
     name: ClassVar[str]
     interface: Interface
+    max_state_age_s: float | None = None
+    """A measurement older than this [s] (its stamp against the driver's clock) is stale: the
+    robot process publishes no state, which holds the controller, and stops the arm until a
+    fresh one arrives. None: never stale (a simulator measures every step)."""
 
     @abc.abstractmethod
     def __init__(self, context: DriverContext) -> None:

@@ -68,6 +68,11 @@ class DriverOptions:
             raise self._error(key, f"expected 1 or {n} {sign} numbers, got {text!r}")
         return arr
 
+    def text(self, key: str, default: str) -> str:
+        """Free text (a topic, an endpoint list); the driver checks its meaning."""
+        text = self._take(key)
+        return default if text is None else text
+
     def choice(self, key: str, default: str, choices: Sequence[str]) -> str:
         """One of `choices`."""
         text = self._take(key)

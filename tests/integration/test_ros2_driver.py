@@ -1,0 +1,193 @@
+"""The ros2 driver against a faithful rmw_zenoh arm (tests/ros2_peer.py), in-process.
+
+The peer is written from rmw_zenoh's source with zenoh and rosbags directly; it drops any
+sample without rmw_zenoh's attachment and reports what it took, so these tests check what a
+real ros2_control arm on rmw_zenoh would receive.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _taskctl_net import free_endpoint, wait_until
+from ros2_peer import PeerProcess
+
+from taskctl.errors import ConfigError, LinkError
+from taskctl.model.robot_model import RobotModel, load_robot
+from taskctl.robot.drivers import DriverContext, load_driver
+from taskctl.robot.drivers.ros2 import Ros2Driver
+from urdf_gen.robot_file import RobotFile
+
+JOINTS = "joint1,joint2,joint3"
+Q0 = [0.1, -0.2, 0.3]
+
+
+@pytest.fixture
+def zrobot(zrobot_path: Path) -> tuple[RobotModel, RobotFile]:
+    """The seed robot: joints joint1..joint3."""
+    return load_robot(zrobot_path)
+
+
+@pytest.fixture
+def peers() -> Iterator[list[PeerProcess]]:
+    """Peers started by a test; every one is stopped at teardown."""
+    started: list[PeerProcess] = []
+    try:
+        yield started
+    finally:
+        for p in started:
+            p.stop()
+
+
+def _peer(peers: list[PeerProcess], endpoint: str, *args: str) -> PeerProcess:
+    peer = PeerProcess("--listen", endpoint, "--joints", JOINTS, "--q0", "0.1,-0.2,0.3", *args)
+    peers.append(peer)
+    peer.wait_ready()
+    return peer
+
+
+def _driver(robot: tuple[RobotModel, RobotFile], endpoint: str, **options: str) -> Ros2Driver:
+    model, robot_file = robot
+    opts = {"router": endpoint, "start_timeout_s": "10", **options}
+    driver = load_driver("ros2")(DriverContext(model, robot_file, rate_hz=100.0, options=opts))
+    assert isinstance(driver, Ros2Driver)
+    return driver
+
+
+def test_ros2_is_a_builtin_driver() -> None:
+    """load_driver('ros2') is the Ros2Driver class."""
+    assert load_driver("ros2") is Ros2Driver
+
+
+@pytest.mark.parametrize("distro", ["humble", "jazzy"])
+def test_state_in_robot_order_and_commands_in_joint_order(
+    zrobot: tuple[RobotModel, RobotFile], peers: list[PeerProcess], distro: str
+) -> None:
+    """States map by name; the arm takes every command, in joint order, with an attachment.
+
+    /joint_states lists the joints in another order than the robot file; the arm's
+    controller (the peer) checks each command's attachment and its seqs are 1, 2, 3, ...
+    """
+    endpoint = free_endpoint()
+    peer = _peer(peers, endpoint, "--distro", distro, "--state-names", "joint3,joint1,joint2")
+    with _driver(zrobot, endpoint, distro=distro) as driver:
+        state = driver.read()
+        assert np.allclose(state.q, Q0)
+        qdot = np.array([0.5, -0.25, 0.125])
+        for _ in range(20):
+            driver.command_velocity(qdot)
+        assert wait_until(lambda: driver.read().q[0] > Q0[0] + 0.01, 10.0)
+        moved = driver.read().q - np.array(Q0)
+        assert np.allclose(moved / moved[0], qdot / qdot[0], atol=1e-6)
+        health = driver.health()
+        assert health["stale"] is False and health["states_rejected"] == 0
+    stats = peer.stop()
+    assert stats["no_attachment"] == 0 and stats["bad_attachment"] == 0
+    assert stats["ignored"] == 0
+    assert stats["commands"] == 21  # 20 commands and the stop close() publishes
+    assert stats["seqs"] == list(range(1, 22))
+    assert stats["last_command"] == [0.0, 0.0, 0.0]
+
+
+def test_position_interface_holds_the_measured_position_on_stop(
+    zrobot: tuple[RobotModel, RobotFile], peers: list[PeerProcess]
+) -> None:
+    """interface=position: commands are positions; stop() sends the last measured q."""
+    endpoint = free_endpoint()
+    peer = _peer(peers, endpoint, "--interface", "position")
+    with _driver(zrobot, endpoint, interface="position") as driver:
+        driver.command_position(np.array([0.2, -0.1, 0.4]))
+        assert wait_until(lambda: np.allclose(driver.read().q, [0.2, -0.1, 0.4]), 10.0)
+        driver.stop()
+    stats = peer.stop()
+    assert np.allclose(stats["last_command"], [0.2, -0.1, 0.4])
+    assert stats["no_attachment"] == 0
+
+
+def test_wrong_joint_names_list_both_sets(
+    zrobot: tuple[RobotModel, RobotFile], peers: list[PeerProcess]
+) -> None:
+    """/joint_states naming other joints: ConfigError (exit 2) listing both sets in one line."""
+    endpoint = free_endpoint()
+    _peer(peers, endpoint, "--state-names", "shoulder,elbow,wrist")
+    with pytest.raises(ConfigError) as info:
+        _driver(zrobot, endpoint)
+    text = str(info.value)
+    assert "\n" not in text
+    assert "['elbow', 'shoulder', 'wrist']" in text
+    assert "['joint1', 'joint2', 'joint3']" in text
+
+
+def test_joint_names_option_maps_ros_names(
+    zrobot: tuple[RobotModel, RobotFile], peers: list[PeerProcess]
+) -> None:
+    """joint_names gives the ROS names of the robot file's joints, in the robot's order."""
+    endpoint = free_endpoint()
+    peers.append(
+        PeerProcess(
+            "--listen", endpoint, "--joints", "a,b,c", "--state-names", "c,a,b", "--q0", "1,2,3"
+        )
+    )
+    peers[-1].wait_ready()
+    with _driver(zrobot, endpoint, joint_names="a,b,c") as driver:
+        assert np.allclose(driver.read().q, [1.0, 2.0, 3.0])
+
+
+def test_wrong_type_on_the_state_topic_is_refused(
+    zrobot: tuple[RobotModel, RobotFile], peers: list[PeerProcess]
+) -> None:
+    """A Float64MultiArray publisher on /joint_states: ConfigError naming type and node."""
+    endpoint = free_endpoint()
+    _peer(peers, endpoint, "--state-type", "std_msgs/msg/Float64MultiArray")
+    with pytest.raises(ConfigError, match=r"/joint_states is published as std_msgs/msg/Float64"):
+        _driver(zrobot, endpoint)
+
+
+def test_other_distro_is_named(
+    zrobot: tuple[RobotModel, RobotFile], peers: list[PeerProcess]
+) -> None:
+    """A Humble arm seen with distro jazzy: the type hash mismatch says to set the distro."""
+    endpoint = free_endpoint()
+    _peer(peers, endpoint, "--distro", "humble")
+    with pytest.raises(ConfigError, match=r"TypeHashNotSupported, distro jazzy expects RIHS01_"):
+        _driver(zrobot, endpoint, distro="jazzy")
+
+
+def test_silent_joint_states_go_stale_and_commands_become_the_stop(
+    zrobot: tuple[RobotModel, RobotFile], peers: list[PeerProcess]
+) -> None:
+    """No JointState for stale_ms: stale health, the old stamp, commands become the stop.
+
+    The stop of a velocity arm is zero velocities.
+    """
+    endpoint = free_endpoint()
+    peer = _peer(peers, endpoint, "--silent-after", "0.5")
+    with _driver(zrobot, endpoint, stale_ms="100") as driver:
+        assert wait_until(lambda: driver.health()["stale"], 10.0)
+        stamp = driver.read().stamp
+        driver.command_velocity(np.array([1.0, 1.0, 1.0]))
+        assert driver.read().stamp == stamp
+        assert driver.max_state_age_s == pytest.approx(0.1)
+    stats = peer.stop()
+    assert stats["last_command"] == [0.0, 0.0, 0.0]
+    assert stats["no_attachment"] == 0
+
+
+def test_no_router_is_a_link_error(zrobot: tuple[RobotModel, RobotFile]) -> None:
+    """Nothing listening at the router endpoint: LinkError (exit 3) naming the endpoint."""
+    endpoint = free_endpoint()
+    with pytest.raises(LinkError, match=r"cannot reach the ROS 2 router \(rmw_zenohd\) at tcp/"):
+        _driver(zrobot, endpoint, start_timeout_s="0.5")
+
+
+def test_unknown_option_and_bad_topic_are_config_errors(
+    zrobot: tuple[RobotModel, RobotFile],
+) -> None:
+    """A typo'd option lists the known ones; a topic that is not a ROS name is named."""
+    with pytest.raises(ConfigError, match=r"unknown option 'topic'; options: .*joint_states"):
+        _driver(zrobot, free_endpoint(), topic="/x")
+    with pytest.raises(ConfigError, match=r"joint_states '/a b' is not a ROS 2 topic name"):
+        _driver(zrobot, free_endpoint(), joint_states="/a b")

@@ -1,0 +1,298 @@
+"""A ROS 2 arm on rmw_zenoh, played without ROS: rmw_zenohd plus a ros2_control arm.
+
+Written from ros2/rmw_zenoh's source (release branches humble 0.1.9 and jazzy 0.2.10), not
+from taskctl: it uses `zenoh`, `rosbags` and `xxhash` directly, so taskctl's wire code is
+checked against an independent reading of the same source.
+
+- A Zenoh router listens on the endpoint (rmw_zenohd: mode router, multicast scouting off).
+- A second session is the ROS process (rmw_zenoh's DEFAULT_RMW_ZENOH_SESSION_CONFIG: mode
+  peer, connect to the router, gossip on, multicast off) with two nodes, like
+  ros2_control's controller manager: `joint_state_broadcaster` publishes
+  sensor_msgs/msg/JointState on /joint_states, `forward_velocity_controller` (or
+  `forward_position_controller`) subscribes std_msgs/msg/Float64MultiArray on
+  `<controller>/commands`. Each node and endpoint declares its liveliness token
+  (liveliness_utils.cpp), entity ids counting from 0 across the context.
+- Data keys: `<domain>/<topic>/<pkg>::msg::dds_::<Name>_/<RIHS01 or TypeHashNotSupported>`.
+- Every JointState carries the attachment (int64 seq from 1, int64 stamp [ns], 16-byte GID =
+  XXH3-128 of the publisher's token, low half first). A command sample without an attachment,
+  or with one that does not deserialize, is dropped and counted, as rmw_zenoh's subscription
+  drops it (rmw_subscription_data.cpp); a command whose length is not the number of joints is
+  ignored, as forward_command_controller ignores it.
+- The arm integrates velocity commands (q += v·dt at its rate) or applies position commands.
+
+Run: python tests/ros2_peer.py --listen tcp/127.0.0.1:PORT --joints a,b,c [...]. It prints
+one line `ready` when its endpoints are declared, and on SIGINT/SIGTERM one JSON line of
+statistics (commands taken, dropped without attachment, ignored, the last command).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import xxhash
+import zenoh
+import zenoh.ext
+from rosbags.typesys import Stores, get_typestore
+
+STORES = {
+    "humble": Stores.ROS2_HUMBLE,
+    "jazzy": Stores.ROS2_JAZZY,
+    "kilted": Stores.ROS2_KILTED,
+    "lyrical": Stores.ROS2_LYRICAL,
+    "rolling": Stores.LATEST,
+}
+QOS_DEFAULT_DEPTH_10 = "::,10:,:,:,,"  # reliable, volatile, keep last 10 vs rmw_zenoh's 42
+
+
+def dds(ros_type: str) -> str:
+    pkg, kind, name = ros_type.split("/")
+    return f"{pkg}::{kind}::dds_::{name}_"
+
+
+class ArmPeer:
+    """The router and the ROS side of one arm; `close()` ends both."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        self.joints: list[str] = args.joints.split(",")
+        self.state_names: list[str] = (args.state_names or args.joints).split(",")
+        n = len(self.joints)
+        self.q = np.array([float(v) for v in args.q0.split(",")]) if args.q0 else np.zeros(n)
+        self.qdot = np.zeros(n)
+        self.store = get_typestore(STORES[args.distro])
+        self.hashes = args.distro != "humble"
+        self.lock = threading.Lock()
+        self.stats: dict[str, Any] = {
+            "commands": 0,
+            "no_attachment": 0,
+            "bad_attachment": 0,
+            "ignored": 0,
+            "seqs": [],
+            "last_command": None,
+            "states": 0,
+        }
+        router = zenoh.Config()
+        router.insert_json5("mode", '"router"')
+        router.insert_json5("listen/endpoints", json.dumps([args.listen]))
+        router.insert_json5("scouting/multicast/enabled", "false")
+        self.router = zenoh.open(router)
+        ros = zenoh.Config()
+        ros.insert_json5("mode", '"peer"')
+        ros.insert_json5("connect/endpoints", json.dumps([args.listen]))
+        ros.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
+        ros.insert_json5("scouting/multicast/enabled", "false")
+        self.session = zenoh.open(ros)
+        self.zid = str(self.session.zid())
+        self.entities: list[Any] = []
+        self.next_id = 0
+        state_type = args.state_type
+        self.state_key = self.key(args.joint_states, state_type)
+        self.command_type = "std_msgs/msg/Float64MultiArray"
+        self.command_key = self.key(args.command_topic, self.command_type)
+        jsb = self.node("joint_state_broadcaster")
+        self.state_token = self.endpoint(jsb, "MP", args.joint_states, state_type)
+        self.gid = int(xxhash.xxh3_128_intdigest(self.state_token.encode())).to_bytes(16, "little")
+        controller = args.command_topic.strip("/").split("/")[0]
+        node = self.node(controller)
+        self.endpoint(node, "MS", args.command_topic, self.command_type)
+        self.publisher = self.session.declare_publisher(self.state_key)
+        self.entities.append(self.publisher)
+        self.entities.append(self.session.declare_subscriber(self.command_key, self.on_command))
+        self.seq = 1
+
+    def type_hash(self, ros_type: str) -> str:
+        """The type-hash part of keys and tokens for this distribution."""
+        return str(self.store.hash_rihs01(ros_type)) if self.hashes else "TypeHashNotSupported"
+
+    def key(self, topic: str, ros_type: str) -> str:
+        """The data key of `topic` (liveliness_utils.cpp TopicInfo)."""
+        return f"{self.args.domain}/{topic.strip('/')}/{dds(ros_type)}/{self.type_hash(ros_type)}"
+
+    def node(self, name: str) -> tuple[int, str]:
+        """Declare a node's token; return (node id, name)."""
+        nid = self.next_id
+        self.next_id += 1
+        token = f"@ros2_lv/{self.args.domain}/{self.zid}/{nid}/{nid}/NN/%/%/{name}"
+        self.entities.append(self.session.liveliness().declare_token(token))
+        return nid, name
+
+    def endpoint(self, node: tuple[int, str], kind: str, topic: str, ros_type: str) -> str:
+        """Declare a publisher (MP) or subscription (MS) token; return it."""
+        eid = self.next_id
+        self.next_id += 1
+        nid, name = node
+        token = (
+            f"@ros2_lv/{self.args.domain}/{self.zid}/{nid}/{eid}/{kind}/%/%/{name}/"
+            f"{topic.replace('/', '%')}/{dds(ros_type)}/{self.type_hash(ros_type)}/"
+            f"{QOS_DEFAULT_DEPTH_10}"
+        )
+        self.entities.append(self.session.liveliness().declare_token(token))
+        return token
+
+    def on_command(self, sample: zenoh.Sample) -> None:
+        """Take one command as rmw_zenoh and forward_command_controller would."""
+        if sample.attachment is None:
+            with self.lock:
+                self.stats["no_attachment"] += 1
+            return
+        try:
+            seq, _stamp, gid = zenoh.ext.z_deserialize(
+                tuple[zenoh.ext.Int64, zenoh.ext.Int64, bytes], sample.attachment
+            )
+            if len(gid) != 16:
+                raise ValueError("gid length")
+        except (zenoh.ext.ZDeserializeError, ValueError):
+            with self.lock:
+                self.stats["bad_attachment"] += 1
+            return
+        msg: Any = self.store.deserialize_cdr(sample.payload.to_bytes(), self.command_type)
+        data: np.ndarray[Any, np.dtype[np.float64]] = np.asarray(msg.data, dtype=np.float64)
+        with self.lock:
+            if data.shape != (len(self.joints),):
+                self.stats["ignored"] += 1
+                return
+            self.stats["commands"] += 1
+            self.stats["seqs"].append(int(seq))
+            self.stats["last_command"] = data.tolist()
+            if self.args.interface == "velocity":
+                self.qdot = data
+            else:
+                self.q = data.copy()
+
+    def state_payload(self) -> bytes:
+        """The CDR of the current state, names in the /joint_states order."""
+        t = time.time_ns()
+        order = [self.joints.index(n) if n in self.joints else 0 for n in self.state_names]
+        if self.args.state_type != "sensor_msgs/msg/JointState":
+            m = self.store.types[self.args.state_type]
+            layout = self.store.types["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0)
+            return bytes(
+                self.store.serialize_cdr(
+                    m(layout=layout, data=self.q[order]), self.args.state_type
+                )
+            )
+        js = self.store.types["sensor_msgs/msg/JointState"]
+        header = self.store.types["std_msgs/msg/Header"]
+        stamp = self.store.types["builtin_interfaces/msg/Time"]
+        msg = js(
+            header=header(stamp=stamp(sec=t // 10**9, nanosec=t % 10**9), frame_id=""),
+            name=self.state_names,
+            position=self.q[order].copy(),
+            velocity=self.qdot[order].copy(),
+            effort=np.zeros(len(order)),
+        )
+        return bytes(self.store.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
+
+    def run(self, stop: threading.Event) -> None:
+        """Integrate and publish at the rate until `stop`."""
+        period = 1.0 / self.args.rate
+        started = time.monotonic()
+        last = started
+        while not stop.wait(period):
+            now = time.monotonic()
+            with self.lock:
+                if self.args.interface == "velocity":
+                    self.q = self.q + self.qdot * (now - last)
+                payload = self.state_payload()
+            last = now
+            if self.args.silent_after is not None and now - started > self.args.silent_after:
+                continue
+            attachment = zenoh.ext.z_serialize(
+                (zenoh.ext.Int64(self.seq), zenoh.ext.Int64(time.time_ns()), self.gid)
+            )
+            self.seq += 1
+            self.publisher.put(payload, attachment=attachment)
+            self.stats["states"] += 1
+
+    def close(self) -> None:
+        """Close the ROS session and the router."""
+        self.session.close()  # type: ignore[no-untyped-call]
+        self.router.close()  # type: ignore[no-untyped-call]
+
+
+class PeerProcess:
+    """This script as a subprocess, for the tests: wait_ready(), then stop() → statistics."""
+
+    def __init__(self, *args: str) -> None:
+        self.popen = subprocess.Popen(
+            [sys.executable, __file__, *args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.popen.stdout is not None
+        for line in self.popen.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    def wait_ready(self, timeout_s: float = 15.0) -> None:
+        """Block until the peer printed `ready` (bounded); raise with its output if it died."""
+        deadline = time.monotonic() + timeout_s
+        while "ready" not in self.lines:
+            if self.popen.poll() is not None or time.monotonic() > deadline:
+                raise AssertionError("ros2 peer did not start: " + "\n".join(self.lines))
+            time.sleep(0.02)
+
+    def stop(self, timeout_s: float = 10.0) -> dict[str, Any]:
+        """SIGINT, wait (SIGKILL after timeout_s); the statistics line it printed."""
+        if self.popen.poll() is None:
+            self.popen.send_signal(signal.SIGINT)
+        try:
+            self.popen.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            self.popen.kill()
+            self.popen.wait()
+        self._reader.join(timeout_s)
+        if self.popen.stdout is not None:
+            self.popen.stdout.close()
+        for line in reversed(self.lines):
+            if line.startswith("{"):
+                stats: dict[str, Any] = json.loads(line)
+                return stats
+        raise AssertionError("ros2 peer printed no statistics: " + "\n".join(self.lines))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--listen", required=True, help="the router's endpoint (rmw_zenohd)")
+    p.add_argument("--joints", required=True, help="the controller's joints, in command order")
+    p.add_argument("--state-names", help="names in /joint_states, in its order (default joints)")
+    p.add_argument("--q0", help="initial joint positions, comma-separated")
+    p.add_argument("--distro", default="jazzy", choices=sorted(STORES))
+    p.add_argument("--domain", type=int, default=0)
+    p.add_argument("--interface", default="velocity", choices=("velocity", "position"))
+    p.add_argument("--joint-states", default="/joint_states")
+    p.add_argument("--command-topic", default="/forward_velocity_controller/commands")
+    p.add_argument("--state-type", default="sensor_msgs/msg/JointState")
+    p.add_argument("--rate", type=float, default=100.0, help="state rate [Hz]")
+    p.add_argument("--silent-after", type=float, help="stop publishing states after [s]")
+    args = p.parse_args(argv)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    peer = ArmPeer(args)
+    try:
+        print("ready", flush=True)
+        peer.run(stop)
+    finally:
+        with peer.lock:
+            stats = dict(peer.stats, q=peer.q.tolist())
+        peer.close()
+    print(json.dumps(stats), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
