@@ -30,7 +30,7 @@ from taskctl.cli.run import run_loop
 from taskctl.control.controller import Controller
 from taskctl.link.messages import Goal
 from taskctl.model.robot_model import load_robot
-from taskctl.record.recording import (
+from taskctl.record.entities import (
     EE,
     GOAL,
     JOINT_POSITION,
@@ -38,9 +38,9 @@ from taskctl.record.recording import (
     ORIENTATION_ERROR,
     POSITION_ERROR,
     SKELETON,
-    Recorder,
-    RecordingData,
 )
+from taskctl.record.reader import RecordingData
+from taskctl.record.recording import Recorder
 from taskctl.robot.sim import SimulatedRobot
 
 FloatArray = NDArray[np.float64]

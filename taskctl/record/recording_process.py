@@ -39,7 +39,8 @@ from taskctl.control.controller import TickResult
 from taskctl.errors import ConfigError
 from taskctl.link.messages import Goal
 from taskctl.model.robot_model import RobotModel
-from taskctl.record.recording import TickBuffer, check_recording_target, close_at_exit
+from taskctl.record.destination import check_recording_target, close_at_exit
+from taskctl.record.tick_buffer import TickBuffer
 
 FloatArray = NDArray[np.float64]
 

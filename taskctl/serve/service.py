@@ -395,7 +395,7 @@ def recording_paths(config: ServeConfig, names: list[str]) -> dict[str, Path]:
         rec = config.record
         return {n: rec.with_name(f"{rec.stem}-{n}{rec.suffix}") for n in names}
     if config.recording_dir is not None:
-        from taskctl.record.recording import recording_path_for
+        from taskctl.record.destination import recording_path_for
 
         start = datetime.now()
         return {n: recording_path_for(config.recording_dir, n, start) for n in names}

@@ -35,7 +35,8 @@ from _taskctl_net import (
 )
 
 from taskctl.cli.main import build_parser
-from taskctl.record.recording import JOINT_POSITION, RecordingData
+from taskctl.record.entities import JOINT_POSITION
+from taskctl.record.reader import RecordingData
 
 UNITS = sorted(DEPLOY.glob("*.service"))
 INSTANCES = ("zrobot", "ur5")

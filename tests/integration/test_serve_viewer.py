@@ -6,7 +6,8 @@ from pathlib import Path
 
 from _taskctl_net import Procs, RerunServer, free_endpoint, wait_until
 
-from taskctl.record.recording import JOINT_POSITION, RecordingData
+from taskctl.record.entities import JOINT_POSITION
+from taskctl.record.reader import RecordingData
 
 ROBOTS = Path(__file__).resolve().parents[2] / "robots"
 

@@ -26,7 +26,9 @@ from taskctl.control.controller import TickResult
 from taskctl.errors import ConfigError
 from taskctl.link.messages import Goal
 from taskctl.model.robot_model import RobotModel
-from taskctl.record.recording import Recorder, quat_xyzw_from_matrices, recording_path_for
+from taskctl.record.destination import recording_path_for
+from taskctl.record.poses import quat_xyzw_from_matrices
+from taskctl.record.recording import Recorder
 from taskctl.record.recording_process import RecorderProcess
 
 FloatArray = NDArray[np.float64]
@@ -418,15 +420,29 @@ def test_recording_path_names_robot_and_start(tmp_path: Path) -> None:
     )
 
 
-def test_quaternions_match_pinocchio(rng: np.random.Generator) -> None:
-    """quat_xyzw_from_matrices equals Pinocchio's quaternion (up to sign), near π too."""
+def _matrix_of_quat(x: float, y: float, z: float, w: float) -> FloatArray:
+    """Rotation matrix of a unit quaternion, written out (independent of Pinocchio)."""
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def test_quaternions_rotate_like_their_matrices(rng: np.random.Generator) -> None:
+    """quat_xyzw_from_matrices gives unit (x, y, z, w) quaternions of R, near π too, any shape."""
     mats = [pin.exp3(rng.normal(size=3) * s) for s in (0.1, 1.0, 3.0) for _ in range(20)]
     mats += [pin.exp3(np.array(a) * (math.pi - 1e-7)) for a in np.eye(3)]
     mats.append(np.eye(3))
     ours = quat_xyzw_from_matrices(np.array(mats))
+    assert ours.shape == (len(mats), 4)
     for R, quat in zip(mats, ours, strict=True):
-        ref = pin.Quaternion(R).coeffs()
-        assert abs(abs(float(np.dot(ref, quat))) - 1.0) < 1e-9
+        assert abs(float(np.linalg.norm(quat)) - 1.0) < 1e-12
+        np.testing.assert_allclose(_matrix_of_quat(*quat), R, atol=1e-9)
+    grid = quat_xyzw_from_matrices(np.array(mats[:6]).reshape(2, 3, 3, 3))
+    np.testing.assert_allclose(grid.reshape(6, 4), ours[:6])
 
 
 # --- crashes and signals: a recording written by a subprocess ----------------------------

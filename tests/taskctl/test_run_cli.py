@@ -23,7 +23,8 @@ from _taskctl_net import PlainClient, Procs, RerunServer, Watch, free_endpoint, 
 from taskctl.model.configuration import Configuration
 from taskctl.model.robot_model import load_robot
 from taskctl.model.rotations import quat_xyzw_to_matrix, rpy_to_quat_xyzw
-from taskctl.record.recording import JOINT_POSITION, POSITION_ERROR, RecordingData
+from taskctl.record.entities import JOINT_POSITION, POSITION_ERROR
+from taskctl.record.reader import RecordingData
 
 REPO = Path(__file__).resolve().parents[2]
 ROBOTS = REPO / "robots"
