@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml setup.py taskctl/control/_kernel.c
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e ".[dev,ros2]"
+	$(BIN)/pip install --quiet -e ".[dev,physics,ros2]"
 	touch $(STAMP)
 
 demo: $(STAMP)

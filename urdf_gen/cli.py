@@ -7,7 +7,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from urdf_gen.emit import robot_urdf
+from urdf_gen.emit import inertial_note, robot_urdf
 from urdf_gen.errors import UrdfGenError
 from urdf_gen.loader import load_robot_file
 
@@ -28,7 +28,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("-o", "--output", help="write to this file instead of stdout")
     args = parser.parse_args(argv)
     try:
-        text = robot_urdf(load_robot_file(args.robot_file))
+        robot_file = load_robot_file(args.robot_file)
+        text = robot_urdf(robot_file)
+        note = inertial_note(robot_file)
+        if note is not None:
+            print(f"urdf-gen: note: {note}", file=sys.stderr)
         if args.output:
             try:
                 Path(args.output).write_text(text, encoding="utf-8")

@@ -17,9 +17,11 @@ Naming contract (other modules and tests rely on it):
   `link{n}` by `ee_joint` with origin = end-effector DH transform (same convention) · tool.
 
 Floats are written with repr(), so the URDF reproduces the transforms to the last bit of the
-xyz/rpy values. Every link gets an <inertial> (positive mass, positive-definite inertia) and
-simple visuals: a cylinder along each joint axis and a cylinder along each segment between
-successive frame origins.
+xyz/rpy values. Visuals are simple: a cylinder along each joint axis and a cylinder along
+each segment between successive frame origins. Inertials (urdf_gen.inertia): a DH link given
+one in the robot file gets it on `link{i}` (then nothing else of that moving body weighs);
+every other link that draws a visual gets the estimate of its visuals, solid at
+ESTIMATE_DENSITY, so each moving body has mass and inertia for a dynamics engine.
 """
 
 from __future__ import annotations
@@ -32,18 +34,19 @@ from numpy.typing import NDArray
 
 from urdf_gen.dh import dh_transform, modified_dh_transform, rpy_from_rotation
 from urdf_gen.errors import UrdfGenError
+from urdf_gen.inertia import ESTIMATE_DENSITY, Inertial, box, combine, cylinder
 from urdf_gen.robot_file import RobotFile
 
 FloatArray = NDArray[np.float64]
 
 DEFAULT_VELOCITY = 2.0
 """Velocity limit [rad/s or m/s] written when the robot file gives none."""
-DEFAULT_EFFORT = 100.0
-"""Effort limit [N·m or N] written in every <limit> (the controller does not use it)."""
-LINK_MASS = 0.5
-"""Mass [kg] of every generated link: a placeholder so viewers and dynamics accept the URDF."""
-LINK_INERTIA = 1e-3
-"""Diagonal inertia [kg·m²] of every generated link."""
+EFFORT_MARGIN = 2.0
+"""<limit effort> [N·m or N] = EFFORT_MARGIN × the joint's gravity bound (see effort_limits);
+the controller does not use it, the MuJoCo robot takes it as the joint's torque limit."""
+MIN_EFFORT = 5.0
+"""The smallest <limit effort> written [N·m or N]."""
+GRAVITY = 9.81
 
 
 @dataclass(frozen=True)
@@ -114,16 +117,22 @@ def emit_urdf(rf: RobotFile) -> str:
     for name, rgba in (("joint", "0.9 0.5 0.1 1"), ("segment", "0.6 0.6 0.65 1")):
         ET.SubElement(ET.SubElement(robot, "material", name=name), "color", rgba=rgba)
     link_elements = {}
+    parts: dict[str, list[Inertial]] = {}
     for name in links:
-        element = ET.SubElement(robot, "link", name=name)
-        _inertial(element)
-        link_elements[name] = element
+        link_elements[name] = ET.SubElement(robot, "link", name=name)
+        parts[name] = []
     for joint in joints:
         offset = joint.origin[:3, 3]
         if float(np.linalg.norm(offset)) > 1e-6:
-            _segment(link_elements[joint.parent], offset, radius)
+            parts[joint.parent].append(_segment(link_elements[joint.parent], offset, radius))
         if joint.type != "fixed":
-            _joint_cylinder(link_elements[joint.child], radius, joint.type)
+            parts[joint.child].append(
+                _joint_cylinder(link_elements[joint.child], radius, joint.type)
+            )
+    inertials = link_inertials(rf, parts)
+    for name, inertial in inertials.items():
+        _inertial(link_elements[name], inertial)
+    efforts = effort_limits(joints, inertials)
     for joint in joints:
         element = ET.SubElement(robot, "joint", name=joint.name, type=joint.type)
         ET.SubElement(element, "parent", link=joint.parent)
@@ -136,7 +145,7 @@ def emit_urdf(rf: RobotFile) -> str:
                 "limit",
                 lower=_f(joint.lower),
                 upper=_f(joint.upper),
-                effort=_f(DEFAULT_EFFORT),
+                effort=_f(efforts[joint.name]),
                 velocity=_f(joint.velocity),
             )
     ET.indent(robot)
@@ -158,30 +167,99 @@ def _origin(parent: ET.Element, T: FloatArray) -> None:
     )
 
 
-def _inertial(link: ET.Element) -> None:
-    inertial = ET.SubElement(link, "inertial")
-    ET.SubElement(inertial, "origin", xyz="0 0 0", rpy="0 0 0")
-    ET.SubElement(inertial, "mass", value=_f(LINK_MASS))
-    i = _f(LINK_INERTIA)
-    ET.SubElement(inertial, "inertia", ixx=i, ixy="0", ixz="0", iyy=i, iyz="0", izz=i)
+def link_inertials(rf: RobotFile, parts: dict[str, list[Inertial]]) -> dict[str, Inertial]:
+    """The inertial of each link: given ones on `link{i}`, estimates from `parts` elsewhere.
+
+    A moving body whose DH link has a given inertial takes it whole: the estimated parts of
+    its links (`link{i}_motion` and `link{i}`) are dropped.
+    """
+    out: dict[str, Inertial] = {}
+    replaced: set[str] = set()
+    for i, spec in enumerate(rf.joints, start=1):
+        if spec.inertial is not None:
+            out[f"link{i}"] = spec.inertial
+            replaced |= {f"link{i}", f"link{i}_motion"}
+    for name, pieces in parts.items():
+        if pieces and name not in replaced:
+            out[name] = combine(pieces)
+    return out
 
 
-def _joint_cylinder(link: ET.Element, radius: float, kind: str) -> None:
-    """A cylinder along the joint axis (z of `link`) at its origin."""
+def effort_limits(joints: list[UrdfJoint], inertials: dict[str, Inertial]) -> dict[str, float]:
+    """<limit effort> of each movable joint: EFFORT_MARGIN × its gravity bound, rounded up.
+
+    The gravity bound of joint j is g·Σ m_k·(L_jk + |c_k|) over the links k after it: L_jk
+    is the length of the chain of frame origins from joint j to link k and c_k the link's
+    centre of mass, so no configuration loads the joint more (a prismatic joint: g·Σ m_k).
+    """
+    out: dict[str, float] = {}
+    for j, joint in enumerate(joints):
+        if joint.type == "fixed":
+            continue
+        bound = 0.0
+        path = 0.0
+        for later in joints[j:]:
+            if later is not joint:
+                path += float(np.linalg.norm(later.origin[:3, 3]))
+            inertial = inertials.get(later.child)
+            if inertial is not None:
+                lever = (
+                    1.0
+                    if joint.type == "prismatic"
+                    else path + float(np.linalg.norm(inertial.com))
+                )
+                bound += inertial.mass * lever
+        out[joint.name] = float(max(MIN_EFFORT, np.ceil(EFFORT_MARGIN * GRAVITY * bound)))
+    return out
+
+
+def estimated_joints(rf: RobotFile) -> list[str]:
+    """The names of the DH joints whose moving link gets the estimated inertial."""
+    if rf.urdf is not None:
+        return []
+    return [spec.name for spec in rf.joints if spec.inertial is None]
+
+
+def inertial_note(rf: RobotFile) -> str | None:
+    """One line saying which links got the estimated inertial, or None if none did."""
+    names = estimated_joints(rf)
+    if not names:
+        return None
+    which = "any joint" if len(names) == len(rf.joints) else f"joints {', '.join(names)}"
+    return (
+        f"{rf.path}: no inertial given for {which}: estimated from the drawn links, solid at "
+        f"{ESTIMATE_DENSITY:g} kg/m³ (docs/robot-files.md, 'Inertials')"
+    )
+
+
+def _inertial(link: ET.Element, value: Inertial) -> None:
+    inertial = ET.Element("inertial")
+    link.insert(0, inertial)
+    ET.SubElement(inertial, "origin", xyz=" ".join(_f(v) for v in value.com), rpy="0 0 0")
+    ET.SubElement(inertial, "mass", value=_f(value.mass))
+    ixx, iyy, izz, ixy, ixz, iyz = (_f(v) for v in value.inertia)
+    ET.SubElement(inertial, "inertia", ixx=ixx, ixy=ixy, ixz=ixz, iyy=iyy, iyz=iyz, izz=izz)
+
+
+def _joint_cylinder(link: ET.Element, radius: float, kind: str) -> Inertial:
+    """A cylinder (box if prismatic) along the joint axis (z of `link`); return its estimate."""
     visual = ET.SubElement(link, "visual", name=f"{link.get('name')}_axis")
     T = np.eye(4)
     _origin(visual, T)
     geometry = ET.SubElement(visual, "geometry")
     if kind == "revolute":
         ET.SubElement(geometry, "cylinder", radius=_f(1.6 * radius), length=_f(4.0 * radius))
+        estimate = cylinder(1.6 * radius, 4.0 * radius, ESTIMATE_DENSITY, T)
     else:
-        side = _f(2.4 * radius)
-        ET.SubElement(geometry, "box", size=f"{side} {side} {_f(5.0 * radius)}")
+        side = 2.4 * radius
+        ET.SubElement(geometry, "box", size=f"{_f(side)} {_f(side)} {_f(5.0 * radius)}")
+        estimate = box((side, side, 5.0 * radius), ESTIMATE_DENSITY, T)
     ET.SubElement(visual, "material", name="joint")
+    return estimate
 
 
-def _segment(link: ET.Element, offset: FloatArray, radius: float) -> None:
-    """A cylinder in `link` from its origin to the point `offset` [m]."""
+def _segment(link: ET.Element, offset: FloatArray, radius: float) -> Inertial:
+    """A cylinder in `link` from its origin to the point `offset` [m]; return its estimate."""
     length = float(np.linalg.norm(offset))
     z = offset / length
     helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
@@ -195,6 +273,7 @@ def _segment(link: ET.Element, offset: FloatArray, radius: float) -> None:
     geometry = ET.SubElement(visual, "geometry")
     ET.SubElement(geometry, "cylinder", radius=_f(radius), length=_f(length))
     ET.SubElement(visual, "material", name="segment")
+    return cylinder(radius, length, ESTIMATE_DENSITY, T)
 
 
 def robot_urdf(rf: RobotFile) -> str:
@@ -207,4 +286,12 @@ def robot_urdf(rf: RobotFile) -> str:
         raise UrdfGenError(f"{rf.path}: cannot read urdf {rf.urdf}: {exc}") from exc
 
 
-__all__ = ["UrdfJoint", "chain", "emit_urdf", "robot_urdf"]
+__all__ = [
+    "UrdfJoint",
+    "chain",
+    "emit_urdf",
+    "estimated_joints",
+    "inertial_note",
+    "link_inertials",
+    "robot_urdf",
+]

@@ -17,6 +17,7 @@ from typing import Literal
 
 from urdf_gen.errors import RobotFileError
 from urdf_gen.ros2_section import Ros2Section
+from urdf_gen.inertia import Inertial
 
 JointType = Literal["revolute", "prismatic"]
 Convention = Literal["standard", "modified"]
@@ -52,6 +53,8 @@ class JointSpec:
     """Maximum |q̇| in rad/s or m/s; None means the controller's default."""
     acceleration_limit: float | None = None
     """Maximum |q̈| in rad/s² or m/s², enforced by the robot's guard; None: the default."""
+    inertial: Inertial | None = None
+    """Mass, centre of mass and inertia of DH link i (frame i); None: estimated."""
 
     @property
     def initial_position(self) -> float:

@@ -37,6 +37,7 @@ from urdf_gen.robot_file import (
     physical_lines,
 )
 from urdf_gen.ros2_section import parse_ros2
+from urdf_gen.toml_inertial import INERTIAL_KEYS, Fail, parse_inertial
 
 _ROBOT_KEYS = (
     "name",
@@ -61,6 +62,7 @@ _JOINT_KEYS = (
     "upper",
     "velocity",
     "acceleration",
+    *INERTIAL_KEYS,
 )
 _TASK_KEYS = ("name", "gain", "weight")
 _PLACEMENT_KEYS = ("xyz", "rpy")
@@ -425,6 +427,7 @@ def _parse_joints(ctx: _Ctx, value: object) -> tuple[JointSpec, ...]:
                     "joints", index, key, f"joint {i}: {key} must be > 0, got {value!r}"
                 )
             rates[key] = value
+        inertial = parse_inertial(table, i, _joint_fail(ctx, index))
         joint = JointSpec(
             name,
             kind,
@@ -433,6 +436,7 @@ def _parse_joints(ctx: _Ctx, value: object) -> tuple[JointSpec, ...]:
             limits[1],
             rates["velocity"],
             rates["acceleration"],
+            inertial,
         )
         check_initial(
             ctx.path,
@@ -442,6 +446,13 @@ def _parse_joints(ctx: _Ctx, value: object) -> tuple[JointSpec, ...]:
         )
         joints.append(joint)
     return tuple(joints)
+
+
+def _joint_fail(ctx: _Ctx, index: int) -> Fail:
+    def fail(key: str | None, message: str) -> RobotFileError:
+        return ctx.fail("joints", index, key, message)
+
+    return fail
 
 
 def _parse_tasks(ctx: _Ctx, value: object) -> tuple[TaskSpec, ...]:

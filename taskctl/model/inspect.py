@@ -14,6 +14,7 @@ from taskctl.errors import TaskctlError
 from taskctl.model.configuration import Configuration
 from taskctl.model.robot_model import RobotModel, load_robot
 from urdf_gen.dh import rpy_from_rotation
+from urdf_gen.emit import inertial_note
 
 
 def urdf_command(args: argparse.Namespace) -> int:
@@ -21,7 +22,10 @@ def urdf_command(args: argparse.Namespace) -> int:
 
     The URDF is built into a Pinocchio model first, so a file that prints here also loads.
     """
-    robot, _ = load_robot(args.robot_file)
+    robot, robot_file = load_robot(args.robot_file)
+    note = inertial_note(robot_file)
+    if note is not None:
+        print(f"taskctl: note: {note}", file=sys.stderr)
     if args.output:
         try:
             Path(args.output).write_text(robot.urdf, encoding="utf-8")

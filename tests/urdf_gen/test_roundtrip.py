@@ -118,18 +118,23 @@ def test_urdf_round_trip_is_exact(case: tuple[RobotFile, list[list[float]]]) -> 
 def test_urdf_is_one_chain_with_one_leaf_and_valid_inertials(
     case: tuple[RobotFile, list[list[float]]],
 ) -> None:
-    """Each link has one parent (root excepted), ee is the only leaf, inertias are positive."""
+    """Each link has one parent (root excepted), ee is the only leaf, every moving body weighs.
+
+    Every <inertial> written has mass > 0 and a positive-definite inertia; Pinocchio's body
+    of every movable joint (its links merged) has mass > 0 and a positive-definite inertia.
+    """
     rf, _ = case
-    root = ET.fromstring(emit_urdf(rf))
+    text = emit_urdf(rf)
+    root = ET.fromstring(text)
     links = [link.get("name") for link in root.iter("link")]
     parents = {j.find("parent").get("link") for j in root.iter("joint")}  # type: ignore[union-attr]
     children = [j.find("child").get("link") for j in root.iter("joint")]  # type: ignore[union-attr]
     assert len(children) == len(set(children)) == len(links) - 1
     assert [name for name in links if name not in parents] == ["ee_link"]
     assert {j.get("type") for j in root.iter("joint")} <= {"revolute", "prismatic", "fixed"}
-    for link in root.iter("link"):
-        mass = float(link.find("inertial/mass").get("value"))  # type: ignore[union-attr, arg-type]
-        inertia = link.find("inertial/inertia")
+    for inertial in root.iter("inertial"):
+        mass = float(inertial.find("mass").get("value"))  # type: ignore[union-attr, arg-type]
+        inertia = inertial.find("inertia")
         assert mass > 0 and inertia is not None
         inertia_matrix = np.array(
             [
@@ -138,3 +143,7 @@ def test_urdf_is_one_chain_with_one_leaf_and_valid_inertials(
             ]
         )
         assert np.all(np.linalg.eigvalsh(inertia_matrix) > 0)
+    model = pin.buildModelFromXML(text)
+    for body in list(model.inertias)[1:]:
+        assert body.mass > 0
+        assert np.all(np.linalg.eigvalsh(body.inertia) > 0)

@@ -73,6 +73,13 @@ class DriverOptions:
         text = self._take(key)
         return default if text is None else text
 
+    def optional_vector(self, key: str, n: int, *, positive: bool = False) -> FloatArray | None:
+        """Like vector() for n joints, but None when the option is not given."""
+        if key not in self._options:
+            self._known.append(key)
+            return None
+        return self.vector(key, np.zeros(n), positive=positive)
+
     def choice(self, key: str, default: str, choices: Sequence[str]) -> str:
         """One of `choices`."""
         text = self._take(key)
