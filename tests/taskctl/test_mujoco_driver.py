@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from taskctl.errors import ConfigError, ModelError
-from taskctl.model import RobotModel, load_robot
+from taskctl.model.robot_model import RobotModel, load_robot
 from taskctl.robot.drivers import DriverContext, load_driver
 from taskctl.robot.drivers.kinematic import KinematicDriver
 

@@ -23,7 +23,7 @@ from urdf_gen.inertia import (
     inertial_problem,
     transformed,
 )
-from urdf_gen.robot_file import load_robot_file
+from urdf_gen.loader import load_robot_file
 
 ROBOTS = Path(__file__).resolve().parents[2] / "robots"
 
