@@ -16,8 +16,8 @@ from pathlib import Path
 from typing import Literal
 
 from urdf_gen.errors import RobotFileError
-from urdf_gen.ros2_section import Ros2Section
 from urdf_gen.inertia import Inertial
+from urdf_gen.ros2_section import Ros2Section
 
 JointType = Literal["revolute", "prismatic"]
 Convention = Literal["standard", "modified"]
