@@ -66,7 +66,7 @@ GOAL_FIELDS = (
     "source",
 )
 ESTOP_FIELDS = ("schema", "engage", "release", "reason", "source")
-STATE_FIELDS = ("schema", "q", "stamp")
+STATE_FIELDS = ("schema", "q", "stamp", "qdot", "effort")
 COMMAND_FIELDS = ("schema", "q", "qdot", "stamp", "seq")
 
 StatusState = Literal["idle", "tracking", "converged", "holding", "estop", "stopped"]
@@ -82,10 +82,16 @@ STATUS_STATES: tuple[StatusState, ...] = (
 
 @dataclass(frozen=True)
 class JointState:
-    """The robot's measured joint positions q [rad or m] at `stamp` [s, sender's clock]."""
+    """The robot's measured joint state at `stamp` [s, sender's clock].
+
+    q: positions [rad or m]; qdot: velocities [rad/s or m/s] and effort: joint torques [N·m]
+    or forces [N], both measured, None where the robot does not send them.
+    """
 
     q: FloatArray
     stamp: float
+    qdot: FloatArray | None = None
+    effort: FloatArray | None = None
 
 
 @dataclass(frozen=True)
@@ -417,12 +423,23 @@ def decode_joint_state(payload: bytes, key: str = "state", nq: int | None = None
     q = _vector(obj["q"], key, "q", nq)
     if "stamp" not in obj:
         raise MessageError("stamp", "missing; expected a time in seconds", key=key)
-    return JointState(q=q, stamp=_number(obj["stamp"], key, "stamp"))
+    qdot = None if obj.get("qdot") is None else _vector(obj["qdot"], key, "qdot", q.size)
+    effort = None if obj.get("effort") is None else _vector(obj["effort"], key, "effort", q.size)
+    return JointState(q=q, stamp=_number(obj["stamp"], key, "stamp"), qdot=qdot, effort=effort)
 
 
 def encode_joint_state(state: JointState) -> bytes:
-    """Serialise a joint state as JSON."""
-    return _dumps({"schema": SCHEMA_VERSION, "q": _list(state.q), "stamp": float(state.stamp)})
+    """Serialise a joint state as JSON (qdot and effort only when present)."""
+    obj: dict[str, Any] = {
+        "schema": SCHEMA_VERSION,
+        "q": _list(state.q),
+        "stamp": float(state.stamp),
+    }
+    if state.qdot is not None:
+        obj["qdot"] = _list(state.qdot)
+    if state.effort is not None:
+        obj["effort"] = _list(state.effort)
+    return _dumps(obj)
 
 
 def decode_command(payload: bytes, key: str = "command", nq: int | None = None) -> Command:

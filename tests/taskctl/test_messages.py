@@ -128,6 +128,21 @@ def test_joint_state_round_trip_and_length_check() -> None:
         decode_joint_state(encode_joint_state(state), "s", nq=6)
     with pytest.raises(MessageError, match="stamp"):
         decode_joint_state(b'{"q": [1]}', "s")
+    assert back.qdot is None and back.effort is None
+
+
+def test_joint_state_carries_measured_velocity_and_effort() -> None:
+    """Measured q̇ and effort survive a round trip; a wrong length or item is named."""
+    state = JointState(
+        q=np.array([0.1, 0.2]), stamp=1.0, qdot=np.array([0.5, -0.5]), effort=np.array([3.0, 4.0])
+    )
+    back = decode_joint_state(encode_joint_state(state), "s", nq=2)
+    np.testing.assert_array_equal(back.qdot, [0.5, -0.5])
+    np.testing.assert_array_equal(back.effort, [3.0, 4.0])
+    with pytest.raises(MessageError, match=r"'qdot': expected 2 numbers, got 1"):
+        decode_joint_state(b'{"q": [1, 2], "stamp": 0, "qdot": [1]}', "s")
+    with pytest.raises(MessageError, match=r"'effort': item 1: expected a number"):
+        decode_joint_state(b'{"q": [1, 2], "stamp": 0, "effort": [1, "x"]}', "s")
 
 
 def test_command_round_trip_and_validation() -> None:
