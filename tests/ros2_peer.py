@@ -57,6 +57,40 @@ def dds(ros_type: str) -> str:
     return f"{pkg}::{kind}::dds_::{name}_"
 
 
+def parse_token(key: str) -> dict[str, Any] | None:
+    """A liveliness token as liveliness_utils.cpp Entity::make(keyexpr) reads it, or None.
+
+    At least 9 parts, none empty, admin space @ros2_lv, entity NN/MP/MS/SS/SC; a non-node
+    entity has 13 parts and a QoS part of 6 ':'-fields (history "kind,depth", deadline and
+    lifespan "s,ns", liveliness "kind,s,ns"). The GID is XXH3-128 of the key, low half first.
+    """
+    parts = key.split("/")
+    if len(parts) < 9 or any(not p for p in parts) or parts[0] != "@ros2_lv":
+        return None
+    if parts[5] not in ("NN", "MP", "MS", "SS", "SC"):
+        return None
+    entity: dict[str, Any] = {
+        "zid": parts[2],
+        "kind": parts[5],
+        "node": parts[7].replace("%", "/").rstrip("/") + "/" + parts[8].replace("%", "/"),
+        "gid": int(xxhash.xxh3_128_intdigest(key.encode())).to_bytes(16, "little").hex(),
+    }
+    if parts[5] != "NN":
+        if len(parts) < 13:
+            return None
+        qos = parts[12].split(":")
+        shape = [len(q.split(",")) for q in qos]
+        if shape != [1, 1, 2, 2, 2, 3]:
+            return None
+        entity.update(
+            topic=parts[9].replace("%", "/"),
+            type=parts[10].replace("%", "/"),
+            hash=parts[11],
+            qos=parts[12],
+        )
+    return entity
+
+
 class ArmPeer:
     """The router and the ROS side of one arm; `close()` ends both."""
 
@@ -76,6 +110,7 @@ class ArmPeer:
             "bad_attachment": 0,
             "ignored": 0,
             "seqs": [],
+            "gids": [],
             "last_command": None,
             "states": 0,
         }
@@ -106,6 +141,13 @@ class ArmPeer:
         self.publisher = self.session.declare_publisher(self.state_key)
         self.entities.append(self.publisher)
         self.entities.append(self.session.declare_subscriber(self.command_key, self.on_command))
+        self.graph: dict[str, dict[str, Any]] = {}
+        self.invalid_tokens: list[str] = []
+        self.entities.append(
+            self.session.liveliness().declare_subscriber(
+                f"@ros2_lv/{args.domain}/**", self.on_token, history=True
+            )
+        )
         self.seq = 1
 
     def type_hash(self, ros_type: str) -> str:
@@ -161,11 +203,30 @@ class ArmPeer:
                 return
             self.stats["commands"] += 1
             self.stats["seqs"].append(int(seq))
+            if bytes(gid).hex() not in self.stats["gids"]:
+                self.stats["gids"].append(bytes(gid).hex())
             self.stats["last_command"] = data.tolist()
             if self.args.interface == "velocity":
                 self.qdot = data
             else:
                 self.q = data.copy()
+
+    def on_token(self, sample: zenoh.Sample) -> None:
+        """Record the graph as rmw_zenoh's graph cache parses it (Entity::make(keyexpr)).
+
+        Other processes' entities only; a withdrawn token stays, marked `gone`.
+        """
+        key = str(sample.key_expr)
+        with self.lock:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                if key in self.graph:
+                    self.graph[key]["gone"] = True
+                return
+            entity = parse_token(key)
+            if entity is None:
+                self.invalid_tokens.append(key)
+            elif entity["zid"] != self.zid:
+                self.graph[key] = entity
 
     def state_payload(self) -> bytes:
         """The CDR of the current state, names in the /joint_states order."""
@@ -288,7 +349,12 @@ def main(argv: list[str] | None = None) -> int:
         peer.run(stop)
     finally:
         with peer.lock:
-            stats = dict(peer.stats, q=peer.q.tolist())
+            stats = dict(
+                peer.stats,
+                q=peer.q.tolist(),
+                graph=sorted(peer.graph.values(), key=lambda e: (e["kind"], e.get("topic", ""))),
+                invalid_tokens=peer.invalid_tokens,
+            )
         peer.close()
     print(json.dumps(stats), flush=True)
     return 0

@@ -7,15 +7,19 @@ real ros2_control arm on rmw_zenoh would receive.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
+import zenoh
 from _taskctl_net import free_endpoint, wait_until
 from ros2_peer import PeerProcess
 
 from taskctl.errors import ConfigError, LinkError
+from taskctl.link.ros2.cdr import Codec
+from taskctl.link.ros2.names import FLOAT64_MULTI_ARRAY, distro, topic_key
 from taskctl.model.robot_model import RobotModel, load_robot
 from taskctl.robot.drivers import DriverContext, load_driver
 from taskctl.robot.drivers.ros2 import Ros2Driver
@@ -57,6 +61,21 @@ def _driver(robot: tuple[RobotModel, RobotFile], endpoint: str, **options: str) 
     return driver
 
 
+def _client_config(endpoint: str) -> zenoh.Config:
+    config = zenoh.Config()
+    config.insert_json5("mode", '"client"')
+    config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    return config
+
+
+def _taskctl_tokens(session: zenoh.Session) -> list[str]:
+    """The liveliness tokens of the node /taskctl in domain 0 (node, publisher, subscription)."""
+    replies = session.liveliness().get("@ros2_lv/0/**", timeout=1.0)
+    keys = {str(r.ok.key_expr) for r in replies if r.ok is not None}
+    return sorted(k for k in keys if k.split("/")[6:9] == ["%", "%", "taskctl"])
+
+
 def test_ros2_is_a_builtin_driver() -> None:
     """load_driver('ros2') is the Ros2Driver class."""
     assert load_driver("ros2") is Ros2Driver
@@ -73,7 +92,9 @@ def test_state_in_robot_order_and_commands_in_joint_order(
     """
     endpoint = free_endpoint()
     peer = _peer(peers, endpoint, "--distro", distro, "--state-names", "joint3,joint1,joint2")
+    observer = zenoh.open(_client_config(endpoint))
     with _driver(zrobot, endpoint, distro=distro) as driver:
+        assert wait_until(lambda: len(_taskctl_tokens(observer)) == 3, 10)
         state = driver.read()
         assert np.allclose(state.q, Q0)
         qdot = np.array([0.5, -0.25, 0.125])
@@ -84,12 +105,47 @@ def test_state_in_robot_order_and_commands_in_joint_order(
         assert np.allclose(moved / moved[0], qdot / qdot[0], atol=1e-6)
         health = driver.health()
         assert health["stale"] is False and health["states_rejected"] == 0
+    assert wait_until(lambda: _taskctl_tokens(observer) == [], 10)  # close() withdraws them
+    observer.close()  # type: ignore[no-untyped-call]
     stats = peer.stop()
     assert stats["no_attachment"] == 0 and stats["bad_attachment"] == 0
     assert stats["ignored"] == 0
     assert stats["commands"] == 21  # 20 commands and the stop close() publishes
     assert stats["seqs"] == list(range(1, 22))
     assert stats["last_command"] == [0.0, 0.0, 0.0]
+    assert stats["invalid_tokens"] == []
+    graph = {(e["kind"], e["node"], e.get("topic"), e.get("type")): e for e in stats["graph"]}
+    node = graph[("NN", "/taskctl", None, None)]
+    sub = graph[("MS", "/taskctl", "/joint_states", "sensor_msgs::msg::dds_::JointState_")]
+    pub = graph[
+        (
+            "MP",
+            "/taskctl",
+            "/forward_velocity_controller/commands",
+            "std_msgs::msg::dds_::Float64MultiArray_",
+        )
+    ]
+    hash_part = "TypeHashNotSupported" if distro == "humble" else "RIHS01_"
+    assert sub["hash"].startswith(hash_part) and pub["hash"].startswith(hash_part)
+    assert stats["gids"] == [pub["gid"]]  # the attachment's GID is the publisher token's
+    assert node["gone"] and sub["gone"] and pub["gone"]  # the arm saw them withdrawn
+
+
+def test_peer_drops_samples_without_attachment(peers: list[PeerProcess]) -> None:
+    """The peer is faithful: a command without rmw_zenoh's attachment is dropped, not taken."""
+    endpoint = free_endpoint()
+    peer = _peer(peers, endpoint)
+    config = _client_config(endpoint)
+    codec = Codec(distro("jazzy"))
+    key = topic_key(
+        0, "/forward_velocity_controller/commands", FLOAT64_MULTI_ARRAY, distro("jazzy")
+    )
+    with zenoh.open(config) as session:
+        session.put(key, codec.encode_multi_array(np.array([1.0, 2.0, 3.0])))
+        session.put(key, codec.encode_multi_array(np.ones(3)), attachment=b"\x01\x02")
+    stats = peer.stop()
+    assert stats["no_attachment"] == 1 and stats["bad_attachment"] == 1
+    assert stats["commands"] == 0
 
 
 def test_position_interface_holds_the_measured_position_on_stop(

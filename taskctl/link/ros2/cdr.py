@@ -76,22 +76,20 @@ class Codec:
         must have one entry per name.
         """
         msg = self._decode(payload, JOINT_STATE, where)
-        names = tuple(str(n) for n in msg.name)
-        arrays: dict[str, FloatArray] = {}
-        for field in ("position", "velocity", "effort"):
-            value = np.asarray(getattr(msg, field), dtype=np.float64)
+        names = tuple(msg.name)
+        position, velocity, effort = (
+            np.asarray(msg.position, dtype=np.float64),
+            np.asarray(msg.velocity, dtype=np.float64),
+            np.asarray(msg.effort, dtype=np.float64),
+        )
+        for field, value in (("position", position), ("velocity", velocity), ("effort", effort)):
             if value.size not in (0, len(names)):
                 raise MessageError(field, f"{value.size} values for {len(names)} names", key=where)
-            if not np.all(np.isfinite(value)):
+            if not np.isfinite(value).all():
                 raise MessageError(field, "not every value is finite", key=where)
-            arrays[field] = value
         stamp = msg.header.stamp
         return JointStateMsg(
-            names,
-            arrays["position"],
-            arrays["velocity"],
-            arrays["effort"],
-            int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec),
+            names, position, velocity, effort, int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
         )
 
     def encode_multi_array(self, values: FloatArray) -> bytes:
