@@ -12,19 +12,12 @@ Each wrapper adds a fraction of a µs; the instrumented tick's total is shown be
 
 from __future__ import annotations
 
-import cProfile
 import gc
-import json
-import os
-import pstats
-import socket
-import tempfile
 import time
 from collections import defaultdict
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -42,6 +35,8 @@ from taskctl.model.robot_model import RobotModel
 from taskctl.robot.sim import SimulatedRobot
 
 FloatArray = NDArray[np.float64]
+
+
 AnyFn = Callable[..., Any]
 
 
@@ -107,10 +102,20 @@ def _level_names(controller: Controller, q: FloatArray, goal: PoseGoal) -> dict[
 
 
 ASSEMBLY = "task assembly (errors, Jacobians, target velocities)"
+
+
 RECOVERY = "global-IK stall check (StallRecovery.target)"
+
+
 BOX = "limits box (C velocity_box; intersect_bounds)"
+
+
 INTEGRATION = "integration + active flags (C integrate)"
+
+
 KERNEL = "every QP level in C (solve_stack, inside solver total)"
+
+
 TOP_LEVEL = (
     "FK + Jacobians (Configuration.update)",
     BOX,
@@ -203,7 +208,7 @@ def _instrumented(
                 delattr(obj, attr)
 
 
-def _trajectory_ticks(
+def trajectory_ticks(
     controller: Controller,
     robot: RobotModel,
     goals: list[PoseGoal],
@@ -235,7 +240,7 @@ def breakdown(name: str, *, steps: int, switch_every: int = 500) -> Breakdown:
         plain_ns[i] = dt_ns
 
     gc.collect()
-    _trajectory_ticks(plain, robot, goals, steps, switch_every, keep_plain)
+    trajectory_ticks(plain, robot, goals, steps, switch_every, keep_plain)
 
     controller = Controller.from_robot_file(rf, robot, solver="hqp", dt=STEP_DT)
     levels = _level_names(controller, robot.initial_q, goals[0])
@@ -266,7 +271,7 @@ def breakdown(name: str, *, steps: int, switch_every: int = 500) -> Breakdown:
 
     gc.collect()
     with _instrumented(controller, timers, levels):
-        _trajectory_ticks(controller, robot, goals, steps, switch_every, collect)
+        trajectory_ticks(controller, robot, goals, steps, switch_every, collect)
     delattr(controller.solver, "solve_problem")
 
     parts: list[Part] = []
@@ -329,214 +334,3 @@ def _encode_part(robot: RobotModel, n: int = 5000) -> Part:
         out[i] = time.perf_counter_ns() - t0
     s = summarize(ns_to_us(out))
     return Part("publish: encode_command (JSON, outside the tick)", 1.0, 1.0, s, s.mean)
-
-
-def free_port() -> int:
-    """A free TCP port on 127.0.0.1."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def zenoh_config(*, listen: str | None = None, connect: str | None = None) -> Any:
-    """A zenoh.Config for loopback with multicast scouting off (peer when listening).
-
-    With taskctl's latency settings (taskctl.link.session): the low-latency transport, one Zenoh
-    receive worker for this process (when ZENOH_RUNTIME is not set).
-    """
-    import zenoh
-
-    from taskctl.link.session import LOW_LATENCY_TRANSPORT, ZENOH_RUNTIME
-
-    os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
-    cfg = zenoh.Config()
-    cfg.insert_json5("scouting/multicast/enabled", "false")
-    for key, value in LOW_LATENCY_TRANSPORT.items():
-        cfg.insert_json5(key, json.dumps(value))
-    if listen is not None:
-        cfg.insert_json5("mode", '"peer"')
-        cfg.insert_json5("listen/endpoints", json.dumps([listen]))
-    if connect is not None:
-        cfg.insert_json5("mode", '"client"')
-        cfg.insert_json5("connect/endpoints", json.dumps([connect]))
-    return cfg
-
-
-def publish_cost(robot: RobotModel, n: int = 3000) -> Summary | str:
-    """Zenoh put of one encoded command to a subscribed client session in this process [µs]."""
-    try:
-        import zenoh
-    except ImportError as exc:  # pragma: no cover - zenoh is a runtime dependency
-        return f"zenoh not importable: {exc}"
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    payload = encode_command(
-        Command(q=robot.initial_q.copy(), qdot=np.full(robot.nq, 0.1), stamp=1.0, seq=1)
-    )
-    received = [0]
-
-    def on_sample(sample: Any) -> None:
-        received[0] += 1
-
-    with zenoh.open(zenoh_config(listen=endpoint)) as server:
-        with zenoh.open(zenoh_config(connect=endpoint)) as client:
-            sub = client.declare_subscriber("bench/command", on_sample)
-            pub = server.declare_publisher("bench/command")
-            deadline = time.monotonic() + 5.0
-            while received[0] == 0 and time.monotonic() < deadline:
-                pub.put(payload)
-                time.sleep(0.01)
-            out = np.empty(n, dtype=np.int64)
-            for i in range(n):
-                t0 = time.perf_counter_ns()
-                pub.put(payload)
-                out[i] = time.perf_counter_ns() - t0
-                time.sleep(0.0002)
-            del sub  # undeclared when the session closes
-    return summarize(ns_to_us(out))
-
-
-@dataclass
-class RecordingCost:
-    """Recorder.log_tick cost, and the tick with and without recording [µs]."""
-
-    log_tick: Summary | None
-    tick_without: Summary | None
-    tick_with: Summary | None
-    step_without: Summary | None
-    step_with: Summary | None
-    note: str
-
-
-def recording_cost(name: str, *, steps: int, switch_every: int = 500) -> RecordingCost:
-    """Interleave blocks of ticks with and without log_tick (file sink in a tmp dir).
-
-    The recorder is what `taskctl serve` uses: RecorderProcess (a Recorder in a child process)
-    with serve's batch at 1 kHz.
-    """
-    try:
-        from taskctl.record.recording_process import RecorderProcess
-        from taskctl.serve.service import recorder_batch
-    except ImportError as exc:
-        return RecordingCost(None, None, None, None, None, f"not measured: {exc}")
-    robot, rf = load_arm(name)
-    goals = random_goals(robot, 8, salt=1)
-    controllers = [Controller.from_robot_file(rf, robot, solver="hqp", dt=STEP_DT) for _ in "ab"]
-    sims = [SimulatedRobot(robot) for _ in "ab"]
-    qs = [s.q for s in sims]
-    tick_ns = [np.empty(steps, dtype=np.int64), np.empty(steps, dtype=np.int64)]
-    step_ns = [np.empty(steps, dtype=np.int64), np.empty(steps, dtype=np.int64)]
-    log_ns = np.empty(steps, dtype=np.int64)
-    with tempfile.TemporaryDirectory() as tmp:
-        batch = recorder_batch(1000.0)
-        recorder = RecorderProcess(robot, path=Path(tmp) / "bench.rrd", flush_every=batch)
-        try:
-            gc.collect()
-            block = 250
-            for start in range(0, steps, block):
-                for which in (0, 1):  # 0 without, 1 with recording
-                    ctrl, sim = controllers[which], sims[which]
-                    for i in range(start, min(steps, start + block)):
-                        goal = goals[(i // switch_every) % len(goals)].goal
-                        t0 = time.perf_counter_ns()
-                        result = ctrl.tick(qs[which], goal, STEP_DT)
-                        t1 = time.perf_counter_ns()
-                        if which:
-                            recorder.log_tick(i * STEP_DT, qs[which], result)
-                        t2 = time.perf_counter_ns()
-                        tick_ns[which][i] = t1 - t0
-                        step_ns[which][i] = t2 - t0
-                        if which:
-                            log_ns[i] = t2 - t1
-                        qs[which] = sim.step(result.qdot, STEP_DT)
-        finally:
-            recorder.close()
-    return RecordingCost(
-        log_tick=summarize(ns_to_us(log_ns)),
-        tick_without=summarize(ns_to_us(tick_ns[0])),
-        tick_with=summarize(ns_to_us(tick_ns[1])),
-        step_without=summarize(ns_to_us(step_ns[0])),
-        step_with=summarize(ns_to_us(step_ns[1])),
-        note=(
-            "RecorderProcess(robot, path=tmp.rrd, flush_every=recorder_batch(1000 Hz) = "
-            f"{batch}), as `taskctl serve --record` records: log_tick fills a preallocated "
-            "buffer; each full batch is queued for a sender thread that pickles it into the "
-            "recording process's pipe (that thread's GIL time is part of the ticks 'with "
-            "recording'); Rerun runs in the child process."
-        ),
-    )
-
-
-@dataclass(frozen=True)
-class ProfileRow:
-    """One function of the cProfile, per tick [µs] (profiler overhead included)."""
-
-    where: str
-    calls_per_tick: float
-    tottime_per_call_us: float
-    tottime_per_tick_us: float
-    cumtime_per_tick_us: float
-
-
-@dataclass
-class Profile:
-    """cProfile of taskctl hqp ticks on one arm, sorted by own time."""
-
-    robot: str
-    ticks: int
-    total_per_tick_us: float
-    rows: list[ProfileRow]
-    cumulative: list[ProfileRow]
-    """taskctl's own functions, sorted by cumulative time."""
-
-
-def _short(path: str) -> str:
-    for marker in ("site-packages/", "/work/main/", "lib/python3.11/"):
-        if marker in path:
-            return path.split(marker, 1)[1]
-    return path
-
-
-def profile(name: str, *, steps: int, switch_every: int = 500, top: int = 18) -> Profile:
-    """Profile `steps` ticks of taskctl hqp on arm `name` along the step trajectory."""
-    robot, rf = load_arm(name)
-    goals = random_goals(robot, 8, salt=1)
-    controller = Controller.from_robot_file(rf, robot, solver="hqp", dt=STEP_DT)
-    sim = SimulatedRobot(robot)
-    q = sim.q
-    controller.tick(q, goals[0].goal, STEP_DT)  # warm-up outside the profile
-    prof = cProfile.Profile()
-    for i in range(steps):
-        goal = goals[(i // switch_every) % len(goals)].goal
-        prof.enable()
-        result = controller.tick(q, goal, STEP_DT)
-        prof.disable()
-        q = sim.step(result.qdot, STEP_DT)
-    st = pstats.Stats(prof)
-    raw: dict[Any, Any] = st.stats  # type: ignore[attr-defined]
-    rows: list[ProfileRow] = []
-    total = 0.0
-    for (path, line, func), (_cc, nc, tt, ct, _callers) in raw.items():
-        total += tt
-        where = f"{_short(path)}:{line}:{func}" if path != "~" else func
-        rows.append(
-            ProfileRow(
-                where=where,
-                calls_per_tick=nc / steps,
-                tottime_per_call_us=tt / nc * 1e6 if nc else 0.0,
-                tottime_per_tick_us=tt / steps * 1e6,
-                cumtime_per_tick_us=ct / steps * 1e6,
-            )
-        )
-    ours = sorted(
-        (r for r in rows if r.where.startswith("taskctl/")),
-        key=lambda r: r.cumtime_per_tick_us,
-        reverse=True,
-    )
-    rows.sort(key=lambda r: r.tottime_per_tick_us, reverse=True)
-    return Profile(
-        robot=name,
-        ticks=steps,
-        total_per_tick_us=total / steps * 1e6,
-        rows=rows[:top],
-        cumulative=ours[:12],
-    )

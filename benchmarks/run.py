@@ -20,14 +20,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
-from benchmarks import breakdown as bd
+from benchmarks.breakdown import breakdown
 from benchmarks.convergence import convergence
 from benchmarks.goals import ARMS, CONVERGENCE_ARMS
-from benchmarks.report import OURS, PEER_FAST, PEER_OSQP, Results, write_report
+from benchmarks.hotspots import profile
+from benchmarks.recording_cost import recording_cost
+from benchmarks.report import write_report
+from benchmarks.report_results import OURS, PEER_FAST, PEER_OSQP, Results
 from benchmarks.scaling import joints_sweep, levels_sweep
 from benchmarks.serve import bench_serve, result_json
 from benchmarks.stats import fmt_pct, fmt_ratio, fmt_us, ratio
 from benchmarks.step import bench_robot
+from benchmarks.wire_cost import publish_cost
 
 T = TypeVar("T")
 
@@ -111,10 +115,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         def parts() -> None:
             for arm in seven if not args.quick else seven[:1]:
-                res.breakdowns.append(bd.breakdown(arm, steps=sizes.breakdown_steps))
-            res.recording = bd.recording_cost("iiwa14", steps=sizes.breakdown_steps)
-            res.publish = bd.publish_cost(iiwa14_model())
-            res.profile = bd.profile("iiwa14", steps=sizes.profile_steps)
+                res.breakdowns.append(breakdown(arm, steps=sizes.breakdown_steps))
+            res.recording = recording_cost("iiwa14", steps=sizes.breakdown_steps)
+            res.publish = publish_cost(iiwa14_model())
+            res.profile = profile("iiwa14", steps=sizes.profile_steps)
 
         _timed(res, "breakdown", parts)
     if "convergence" in only:

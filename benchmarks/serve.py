@@ -46,9 +46,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from benchmarks.breakdown import free_port, zenoh_config
 from benchmarks.goals import ARMS, load_arm, random_goals
 from benchmarks.stats import Summary, summarize
+from benchmarks.wire_cost import free_port, zenoh_config
 from taskctl.control.controller import Controller
 from taskctl.link.messages import decode_command, decode_status, encode_goal
 

@@ -141,3 +141,37 @@ def test_urdf_gen_never_imports_taskctl() -> None:
     for name, path in MODULES.items():
         if name.startswith("urdf_gen"):
             assert not any(t.startswith("taskctl") for t in _imports(path)), name
+
+
+MAX_LINES = 500
+"""No source file of taskctl, urdf_gen or benchmarks is longer (issue 12: one concept a file)."""
+
+TOO_LONG_FOR_NOW = {
+    # Being rewritten by other work in flight; each is to drop out of this set when it lands:
+    "taskctl/control/stack.py",  # issue 13 splits the solver seam into control/solvers/
+    "taskctl/serve/service.py",  # issue 14 reworks the robot process and serve
+    "taskctl/link/messages.py",  # issue 12 part 2 rewrites the wire types as msgspec structs
+}
+
+
+def _source_lengths() -> dict[str, int]:
+    """Lines per .py file of taskctl, urdf_gen and benchmarks, by path from the repository."""
+    return {
+        path.relative_to(ROOT).as_posix(): len(path.read_text(encoding="utf-8").splitlines())
+        for package in (*PACKAGES, "benchmarks")
+        for path in sorted((ROOT / package).rglob("*.py"))
+    }
+
+
+def test_no_source_file_is_over_500_lines() -> None:
+    """Every source file has at most MAX_LINES lines, but the listed ones in flight."""
+    lengths = _source_lengths()
+    too_long = {p: n for p, n in lengths.items() if n > MAX_LINES and p not in TOO_LONG_FOR_NOW}
+    assert not too_long, f"over {MAX_LINES} lines, split by concept: {too_long}"
+
+
+def test_exclusions_from_the_size_rule_are_still_needed() -> None:
+    """An excluded file that is gone or got short enough must leave TOO_LONG_FOR_NOW."""
+    lengths = _source_lengths()
+    shrunk = {p for p in TOO_LONG_FOR_NOW if lengths.get(p, 0) <= MAX_LINES}
+    assert not shrunk, f"no longer over {MAX_LINES} lines, drop from TOO_LONG_FOR_NOW: {shrunk}"

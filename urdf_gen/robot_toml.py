@@ -7,11 +7,9 @@ can be found).
 
 from __future__ import annotations
 
-import math
 import re
 import tomllib
-import xml.etree.ElementTree as ET
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -34,10 +32,11 @@ from urdf_gen.robot_file import (
     check_mode,
     check_name,
     check_task,
-    physical_lines,
 )
 from urdf_gen.ros2_section import parse_ros2
+from urdf_gen.toml_context import TomlContext
 from urdf_gen.toml_inertial import INERTIAL_KEYS, Fail, parse_inertial
+from urdf_gen.urdf_input import parse_urdf_input
 
 _ROBOT_KEYS = (
     "name",
@@ -51,6 +50,8 @@ _ROBOT_KEYS = (
     "urdf",
     "initial_q",
 )
+
+
 _JOINT_KEYS = (
     "name",
     "type",
@@ -64,134 +65,24 @@ _JOINT_KEYS = (
     "acceleration",
     *INERTIAL_KEYS,
 )
+
+
 _TASK_KEYS = ("name", "gain", "weight")
+
+
 _PLACEMENT_KEYS = ("xyz", "rpy")
+
+
 _DH_UNITS = {"theta": "radians", "d": "metres", "a": "metres", "alpha": "radians"}
+
 
 RESERVED_NAMES = re.compile(
     r"world|base_link|base_joint|ee_joint|link\d+(_motion)?|joint\d+_fixed"
 )
 """Names the URDF emitter generates; user joint and frame names must not take them."""
 
+
 _TOML_POSITION = re.compile(r"\s*\(at line (\d+), column (\d+)\)|\s*\(at end of document\)")
-
-
-class _KeyLines:
-    """Line numbers of keys and table headers in TOML text, found by a line scan."""
-
-    _ARRAY = re.compile(r"\s*\[\[\s*([A-Za-z0-9_.-]+)\s*\]\]")
-    _TABLE = re.compile(r"\s*\[\s*([A-Za-z0-9_.-]+)\s*\]")
-    _KEY = re.compile(r"\s*([A-Za-z0-9_-]+(?:\s*\.\s*[A-Za-z0-9_-]+)*)\s*=")
-
-    def __init__(self, text: str) -> None:
-        self.keys: dict[tuple[str, int, str], int] = {}
-        self.headers: dict[tuple[str, int], int] = {}
-        counts: dict[str, int] = {}
-        section: tuple[str, int] = ("", 0)
-        for number, raw in enumerate(physical_lines(text), start=1):
-            if m := self._ARRAY.match(raw):
-                name = m.group(1)
-                section = (name, counts.get(name, 0))
-                counts[name] = section[1] + 1
-                self.headers.setdefault(section, number)
-            elif m := self._TABLE.match(raw):
-                section = (m.group(1), 0)
-                self.headers.setdefault(section, number)
-            elif m := self._KEY.match(raw):
-                key = re.sub(r"\s+", "", m.group(1))
-                parts = key.split(".")
-                for k in range(1, len(parts) + 1):
-                    self.keys.setdefault((section[0], section[1], ".".join(parts[:k])), number)
-
-    def line(self, section: str, index: int = 0, key: str | None = None) -> int:
-        """Line of `key` in table `section` (array element `index`), else of the table."""
-        if key is not None:
-            if (found := self.keys.get((section, index, key))) is not None:
-                return found
-            head, _, rest = section.partition(".")
-            if rest and (found := self.keys.get((head, 0, f"{rest}.{key}"))) is not None:
-                return found
-            if rest and (found := self.keys.get((head, 0, rest))) is not None:
-                return found
-        if (found := self.headers.get((section, index))) is not None:
-            return found
-        head, _, rest = section.partition(".")
-        return self.keys.get((head, 0, rest), 0) if rest else 0
-
-
-class _Ctx:
-    """The file being parsed, for error messages."""
-
-    def __init__(self, path: Path, text: str) -> None:
-        self.path = path
-        self.lines = _KeyLines(text)
-
-    def fail(self, section: str, index: int, key: str | None, message: str) -> RobotFileError:
-        """Build the error for `key` of `section`[index]."""
-        return RobotFileError(self.path, self.lines.line(section, index, key), message)
-
-    def table(
-        self, value: object, section: str, index: int, what: str, allowed: Sequence[str]
-    ) -> Mapping[str, Any]:
-        """Check that `value` is a table with only `allowed` keys."""
-        if not isinstance(value, dict):
-            raise self.fail(section, index, None, f"{what} must be a table")
-        for key in value:
-            if key not in allowed:
-                raise self.fail(
-                    section,
-                    index,
-                    key,
-                    f"{what}: unknown key {key!r}; expected one of {', '.join(allowed)}",
-                )
-        return value
-
-    def number(
-        self, table: Mapping[str, Any], section: str, index: int, key: str, what: str, unit: str
-    ) -> float:
-        """Return table[key] as a finite float."""
-        value = table[key]
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.fail(
-                section, index, key, f"{what} must be a number in {unit}, got {value!r}"
-            )
-        if not math.isfinite(value):
-            raise self.fail(
-                section, index, key, f"{what} must be a finite number in {unit}, got {value!r}"
-            )
-        return float(value)
-
-    def string(
-        self, table: Mapping[str, Any], section: str, index: int, key: str, what: str
-    ) -> str:
-        """Return table[key], which must be a string."""
-        value = table[key]
-        if not isinstance(value, str):
-            raise self.fail(section, index, key, f"{what} must be a string, got {value!r}")
-        return value
-
-    def numbers(
-        self,
-        table: Mapping[str, Any],
-        section: str,
-        key: str,
-        what: str,
-        count: int,
-        unit: str,
-    ) -> tuple[float, ...]:
-        """Return table[key] as a tuple of `count` finite floats."""
-        value = table[key]
-        ok = isinstance(value, list) and len(value) == count
-        if ok:
-            ok = all(
-                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-                for v in value
-            )
-        if not ok:
-            raise self.fail(
-                section, 0, key, f"{what} must be {count} finite numbers in {unit}, got {value!r}"
-            )
-        return tuple(float(v) for v in value)
 
 
 def _first_long_number_line(text: str) -> int:
@@ -216,7 +107,7 @@ def parse_toml(path: Path, text: str) -> RobotFile:
     except ValueError as exc:  # e.g. an integer beyond Python's digit limit
         line = _first_long_number_line(text)
         raise RobotFileError(path, line, f"invalid toml: {exc}") from exc
-    ctx = _Ctx(path, text)
+    ctx = TomlContext(path, text)
     for key in data:
         if key not in ("robot", "joints", "tasks", "ros2"):
             raise ctx.fail(
@@ -239,7 +130,7 @@ def parse_toml(path: Path, text: str) -> RobotFile:
         mode = ctx.string(robot, "robot", 0, "mode", "mode")
     tasks = _parse_tasks(ctx, data.get("tasks", []))
     if "urdf" in robot:
-        parsed = _parse_urdf_input(ctx, robot, name, check_mode(path, mode_line, mode), tasks)
+        parsed = parse_urdf_input(ctx, robot, name, check_mode(path, mode_line, mode), tasks)
         return _with_ros2(ctx, data, parsed, None)
 
     convention: Convention = "standard"
@@ -306,14 +197,14 @@ def parse_toml(path: Path, text: str) -> RobotFile:
 
 
 def _with_ros2(
-    ctx: _Ctx, data: Mapping[str, Any], parsed: RobotFile, n_joints: int | None
+    ctx: TomlContext, data: Mapping[str, Any], parsed: RobotFile, n_joints: int | None
 ) -> RobotFile:
     if "ros2" not in data:
         return parsed
     return replace(parsed, ros2=parse_ros2(ctx, data["ros2"], n_joints, ctx.path.parent))
 
 
-def _frame_name(ctx: _Ctx, robot: Mapping[str, Any]) -> str:
+def _frame_name(ctx: TomlContext, robot: Mapping[str, Any]) -> str:
     line = ctx.lines.line("robot", 0, "end_effector_frame")
     value = ctx.string(robot, "robot", 0, "end_effector_frame", "end_effector_frame")
     check_name(ctx.path, line, "end_effector_frame", value)
@@ -324,7 +215,7 @@ def _frame_name(ctx: _Ctx, robot: Mapping[str, Any]) -> str:
     return value
 
 
-def _parse_ee_row(ctx: _Ctx, value: object) -> DhParameters:
+def _parse_ee_row(ctx: TomlContext, value: object) -> DhParameters:
     what = "end_effector"
     if isinstance(value, list):
         values = ctx.numbers({what: value}, "robot", what, what, 4, "theta d a alpha")
@@ -347,7 +238,7 @@ def _parse_ee_row(ctx: _Ctx, value: object) -> DhParameters:
     )
 
 
-def _placement(ctx: _Ctx, robot: Mapping[str, Any], key: str) -> Matrix4:
+def _placement(ctx: TomlContext, robot: Mapping[str, Any], key: str) -> Matrix4:
     section = f"robot.{key}"
     table = ctx.table(robot[key], section, 0, key, _PLACEMENT_KEYS)
     xyz = (0.0, 0.0, 0.0)
@@ -362,7 +253,7 @@ def _placement(ctx: _Ctx, robot: Mapping[str, Any], key: str) -> Matrix4:
     return tuple((float(r[0]), float(r[1]), float(r[2]), float(r[3])) for r in T)
 
 
-def _parse_joints(ctx: _Ctx, value: object) -> tuple[JointSpec, ...]:
+def _parse_joints(ctx: TomlContext, value: object) -> tuple[JointSpec, ...]:
     if value is None:
         raise RobotFileError(ctx.path, 0, "missing [[joints]]: expected 1 to 64 joint tables")
     if not isinstance(value, list):
@@ -448,14 +339,14 @@ def _parse_joints(ctx: _Ctx, value: object) -> tuple[JointSpec, ...]:
     return tuple(joints)
 
 
-def _joint_fail(ctx: _Ctx, index: int) -> Fail:
+def _joint_fail(ctx: TomlContext, index: int) -> Fail:
     def fail(key: str | None, message: str) -> RobotFileError:
         return ctx.fail("joints", index, key, message)
 
     return fail
 
 
-def _parse_tasks(ctx: _Ctx, value: object) -> tuple[TaskSpec, ...]:
+def _parse_tasks(ctx: TomlContext, value: object) -> tuple[TaskSpec, ...]:
     if not isinstance(value, list):
         raise ctx.fail("", 0, "tasks", "tasks must be an array of tables ([[tasks]])")
     if len(value) > MAX_TASKS:
@@ -484,122 +375,3 @@ def _parse_tasks(ctx: _Ctx, value: object) -> tuple[TaskSpec, ...]:
             check_task(ctx.path, line, name, gain, seen)
         tasks.append(TaskSpec(name, gain, line, weight))
     return tuple(tasks)
-
-
-def _parse_urdf_input(
-    ctx: _Ctx, robot: Mapping[str, Any], name: str, mode: Any, tasks: tuple[TaskSpec, ...]
-) -> RobotFile:
-    for key in ("convention", "base", "tool", "end_effector_frame"):
-        if key in robot:
-            raise ctx.fail(
-                "robot",
-                0,
-                key,
-                f"{key} is not used with urdf input; name the end effector with "
-                'end_effector = "<frame>" and put fixed offsets in the urdf',
-            )
-    rel = ctx.string(robot, "robot", 0, "urdf", "urdf")
-    urdf_line = ctx.lines.line("robot", 0, "urdf")
-    urdf_path = ctx.path.parent / rel
-    if not urdf_path.is_file():
-        raise RobotFileError(ctx.path, urdf_line, f"urdf file {str(urdf_path)!r} does not exist")
-    try:
-        root = ET.fromstring(urdf_path.read_bytes())
-    except (OSError, ET.ParseError) as exc:
-        raise RobotFileError(
-            ctx.path, urdf_line, f"cannot read urdf {str(urdf_path)!r}: {exc}"
-        ) from exc
-    links = [str(link.get("name")) for link in root.iter("link")]
-    movable: list[tuple[str, float, float]] = []
-    for joint in _chain_order(root):
-        jtype = joint.get("type")
-        jname = str(joint.get("name"))
-        if jtype == "fixed":
-            continue
-        if jtype not in ("revolute", "prismatic"):
-            raise RobotFileError(
-                ctx.path,
-                urdf_line,
-                f"{urdf_path}: joint {jname!r} is {jtype}; expected revolute or prismatic "
-                "joints with limits (a continuous joint needs a <limit> and type revolute)",
-            )
-        limit = joint.find("limit")
-        try:
-            lower = float(limit.get("lower", "nan")) if limit is not None else math.nan
-            upper = float(limit.get("upper", "nan")) if limit is not None else math.nan
-        except ValueError:
-            lower = upper = math.nan
-        if not (math.isfinite(lower) and math.isfinite(upper)):
-            raise RobotFileError(
-                ctx.path,
-                urdf_line,
-                f"{urdf_path}: joint {jname!r} needs finite <limit lower upper>",
-            )
-        movable.append((jname, lower, upper))
-    if "end_effector" not in robot:
-        raise ctx.fail("robot", 0, None, '[robot]: urdf input needs end_effector = "<link>"')
-    ee = robot["end_effector"]
-    if not isinstance(ee, str) or ee not in links:
-        raise ctx.fail(
-            "robot",
-            0,
-            "end_effector",
-            f"end_effector {ee!r} is not a link of {urdf_path.name}; links: {links}",
-        )
-    vectors: dict[str, tuple[float, ...]] = {}
-    for key in ("initial_q", "rest_q"):
-        if key not in robot:
-            continue
-        values = ctx.numbers(robot, "robot", key, key, len(movable), "radians or metres")
-        for (jname, lower, upper), q in zip(movable, values, strict=True):
-            if not lower <= q <= upper:
-                raise ctx.fail(
-                    "robot",
-                    0,
-                    key,
-                    f"{key}: joint {jname!r}: {q!r} is outside its limits [{lower!r}, {upper!r}]",
-                )
-        vectors[key] = values
-    return RobotFile(
-        path=ctx.path,
-        name=name,
-        joints=(),
-        end_effector=DhParameters(0.0, 0.0, 0.0, 0.0),
-        tasks=tasks,
-        mode=mode,
-        urdf=urdf_path,
-        end_effector_frame=ee,
-        initial_q=vectors.get("initial_q"),
-        rest_q=vectors.get("rest_q"),
-    )
-
-
-def _chain_order(root: ET.Element) -> list[ET.Element]:
-    """The URDF's joints depth first from the root link, as Pinocchio numbers them."""
-    joints = list(root.iter("joint"))
-    children: dict[str, list[ET.Element]] = {}
-    child_links = set()
-    for joint in joints:
-        parent, child = joint.find("parent"), joint.find("child")
-        parent_name = "" if parent is None else str(parent.get("link"))
-        children.setdefault(parent_name, []).append(joint)
-        if child is not None:
-            child_links.add(str(child.get("link")))
-    roots = [str(link.get("name")) for link in root.iter("link")]
-    roots = [name for name in roots if name not in child_links]
-    ordered: list[ET.Element] = []
-    visited: set[str] = set()
-
-    def visit(link: str) -> None:
-        if link in visited:  # a cycle: Pinocchio rejects it later
-            return
-        visited.add(link)
-        for joint in children.get(link, []):
-            ordered.append(joint)
-            child = joint.find("child")
-            visit("" if child is None else str(child.get("link")))
-
-    for name in roots:
-        visit(name)
-    seen = {id(j) for j in ordered}
-    return ordered + [j for j in joints if id(j) not in seen]

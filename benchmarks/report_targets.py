@@ -1,0 +1,144 @@
+"""The report's first section: every target, its measured value and whether it is met."""
+
+from __future__ import annotations
+
+import math
+
+from benchmarks.report_results import (
+    OURS,
+    PEER_FAST,
+    PEER_OSQP,
+    TARGET_CONVERGED,
+    TARGET_GOAL_MEDIAN_US,
+    TARGET_GOAL_P99_US,
+    TARGET_LATENESS_P99_US,
+    TARGET_MEDIAN_US,
+    TARGET_OVERRUNS,
+    TARGET_P99_US,
+    TARGET_RECORD_US,
+    TARGET_VS_FAST,
+    TARGET_VS_OSQP,
+    Results,
+    find_timing,
+    meets_target,
+    robots_in,
+)
+from benchmarks.stats import (
+    fmt_pct,
+    fmt_ratio,
+    fmt_us,
+    markdown_table,
+    ratio,
+    verdict,
+)
+
+
+def targets_section(res: Results) -> str:
+    """The issue's targets, each with the value measured here and PASS/FAIL."""
+    rows: list[list[str]] = []
+    for robot in robots_in(res.steps):
+        ours = find_timing(res.steps, robot, OURS)
+        fast = find_timing(res.steps, robot, PEER_FAST)
+        slow = find_timing(res.steps, robot, PEER_OSQP)
+        if ours is None:
+            continue
+        s = ours.summary
+        rows.append(
+            [
+                f"step median, {robot}",
+                "<= 40 µs",
+                fmt_us(s.median) + " µs",
+                verdict(meets_target(s.median, TARGET_MEDIAN_US)),
+            ]
+        )
+        rows.append(
+            [
+                f"step p99, {robot}",
+                "<= 150 µs",
+                fmt_us(s.p99) + " µs",
+                verdict(meets_target(s.p99, TARGET_P99_US)),
+            ]
+        )
+        if fast is not None:
+            r = ratio(fast.summary.median, s.median)
+            rows.append(
+                [
+                    f"vs Pink + daqp (median), {robot}",
+                    ">= 2.5x faster",
+                    fmt_ratio(r),
+                    verdict(meets_target(r, TARGET_VS_FAST, below=False)),
+                ]
+            )
+        if slow is not None:
+            r = ratio(slow.summary.median, s.median)
+            rows.append(
+                [
+                    f"vs Pink + osqp (median), {robot}",
+                    ">= 20x faster",
+                    fmt_ratio(r),
+                    verdict(meets_target(r, TARGET_VS_OSQP, below=False)),
+                ]
+            )
+    for c in res.convergence:
+        if c.method == OURS:
+            rows.append(
+                [
+                    f"converged, {c.arm} ({len(c.outcomes)} goals)",
+                    ">= 99%",
+                    fmt_pct(c.rate),
+                    verdict(meets_target(c.rate, TARGET_CONVERGED, below=False)),
+                ]
+            )
+    rec = res.recording
+    if rec is not None and rec.log_tick is not None:
+        rows.append(
+            [
+                "recording cost per tick (log_tick mean)",
+                "<= 20 µs",
+                fmt_us(rec.log_tick.mean) + " µs",
+                verdict(meets_target(rec.log_tick.mean, TARGET_RECORD_US)),
+            ]
+        )
+    sv = res.serve
+    if sv is not None and sv.measured and sv.serve_lateness.get("p99") is not None:
+        p99 = float(sv.serve_lateness["p99"] or math.nan)
+        over = sv.serve_overruns / max(1, sv.serve_ticks)
+        rows.append(
+            [
+                "serve: tick lateness p99 (tick start − deadline, serve's own)",
+                "<= 250 µs",
+                fmt_us(p99) + " µs",
+                verdict(meets_target(p99, TARGET_LATENESS_P99_US)),
+            ]
+        )
+        rows.append(
+            [
+                "serve: overruns (serve's own count)",
+                "< 0.1%",
+                f"{sv.serve_overruns} of {sv.serve_ticks} ({100 * over:.3f}%)",
+                verdict(over < TARGET_OVERRUNS),
+            ]
+        )
+        if sv.goal_latency is not None:
+            g = sv.goal_latency
+            rows.append(
+                [
+                    "serve: goal → first reflecting command, median",
+                    "<= 1.0 ms",
+                    fmt_us(g.median) + " µs",
+                    verdict(meets_target(g.median, TARGET_GOAL_MEDIAN_US)),
+                ]
+            )
+            rows.append(
+                [
+                    "serve: goal → first reflecting command, p99",
+                    "<= 2.5 ms",
+                    fmt_us(g.p99) + " µs",
+                    verdict(meets_target(g.p99, TARGET_GOAL_P99_US)),
+                ]
+            )
+    elif sv is not None:
+        rows.append(["serve targets", "see issue", f"not measured: {sv.reason}", "n/a"])
+    return "## Targets (issue 6)\n\n" + markdown_table(
+        ["target", "goal", "measured", "verdict"], rows
+    )
