@@ -23,8 +23,14 @@ class _Parser(argparse.ArgumentParser):
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run `urdf-gen ROBOT_FILE [-o OUT]`; return the exit code (0 ok, 2 bad input)."""
-    parser = _Parser(prog="urdf-gen", description="write the URDF of a .dh or .toml robot file")
-    parser.add_argument("robot_file", help="a .dh or .toml robot file")
+    parser = _Parser(
+        prog="urdf-gen",
+        description="write the URDF of a robot file (.toml, or the seed's line format)",
+    )
+    parser.add_argument(
+        "robot_file",
+        help="a robot file: .toml, .urdf, or the seed's line format (.dh, .txt, any name)",
+    )
     parser.add_argument("-o", "--output", help="write to this file instead of stdout")
     args = parser.parse_args(argv)
     try:

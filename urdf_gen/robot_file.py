@@ -122,12 +122,16 @@ _DH_UNITS = {"theta": "radians", "d": "metres", "a": "metres", "alpha": "radians
 def read_text(path: Path) -> str:
     """Read `path` as UTF-8 text without NUL bytes, or raise RobotFileError."""
     if path.is_dir():
-        raise RobotFileError(path, 0, "is a directory; expected a robot file (.dh or .toml)")
+        raise RobotFileError(
+            path,
+            0,
+            "is a directory; expected a robot file (.toml, .urdf or the seed's line format)",
+        )
     try:
         data = path.read_bytes()
     except FileNotFoundError as exc:
         raise RobotFileError(
-            path, 0, "no such file; expected a robot file (.dh or .toml)"
+            path, 0, "no such file; expected a robot file (.toml, .urdf or the seed's line format)"
         ) from exc
     except OSError as exc:
         raise RobotFileError(path, 0, f"cannot read: {exc.strerror or exc}") from exc
@@ -300,6 +304,7 @@ def parse_dh(path: Path, text: str) -> RobotFile:
     line, tokens = lines.take(4, "4 end-effector dh values (theta d a alpha)")
     end_effector = _dh_row(path, line, "end effector", tokens)
 
+    _check_no_extra_dh_row(lines, n, line)
     limits: list[list[float]] = []
     for side in ("lower", "upper"):
         line, tokens = lines.take(n, f"{n} {side} joint limits")
@@ -334,6 +339,25 @@ def parse_dh(path: Path, text: str) -> RobotFile:
         )
     return RobotFile(
         path=path, name=name, joints=joints, end_effector=end_effector, tasks=tasks, mode=mode
+    )
+
+
+def _check_no_extra_dh_row(lines: _Lines, n: int, ee_line: int) -> None:
+    """Raise at `ee_line` when the file holds one dh row too many before the limits.
+
+    Read in order, an extra row of 4 dh values is taken for the end-effector row and the real
+    end-effector row for the lower limits, which would be reported one line late, as a count of
+    limits. Seen from here: the next line holds 4 values where n != 4 limits belong, and the
+    one after it holds the n lower limits.
+    """
+    ahead = lines.items[lines.pos : lines.pos + 2]
+    if n == 4 or len(ahead) < 2 or len(ahead[0][1]) != 4 or len(ahead[1][1]) != n:
+        return
+    raise RobotFileError(
+        lines.path,
+        ee_line,
+        f"one dh row too many: expected {n} joint rows, then the end-effector row, then the "
+        f"{n} lower limits (line {ahead[0][0]} holds 4 values, line {ahead[1][0]} holds {n})",
     )
 
 

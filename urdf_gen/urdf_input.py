@@ -27,13 +27,19 @@ class UrdfChain:
     """What a robot file needs of a URDF: its name, links, movable joints and leaf links.
 
     movable: (joint name, lower, upper) in Pinocchio's order (depth first from the root),
-    limits in rad or m. leaves: links that are no joint's parent.
+    limits in rad or m. leaves: links that are no joint's parent, with the number of movable
+    joints between the root and them, in file order.
     """
 
     name: str
     links: tuple[str, ...]
     movable: tuple[tuple[str, float, float], ...]
-    leaves: tuple[str, ...]
+    leaves: tuple[tuple[str, int], ...]
+
+    def end_link(self) -> str:
+        """The leaf with the most movable joints above it (ties: the first in the file)."""
+        most = max(depth for _, depth in self.leaves)
+        return next(name for name, depth in self.leaves if depth == most)
 
 
 def read_urdf_chain(urdf_path: Path, where: Path, line: int) -> UrdfChain:
@@ -49,12 +55,15 @@ def read_urdf_chain(urdf_path: Path, where: Path, line: int) -> UrdfChain:
     links = tuple(str(link.get("name")) for link in root.iter("link"))
     movable: list[tuple[str, float, float]] = []
     parents: set[str] = set()
+    depth: dict[str, int] = {}
     for joint in chain_order(root):
-        parent = joint.find("parent")
-        if parent is not None:
-            parents.add(str(parent.get("link")))
+        parent, child = joint.find("parent"), joint.find("child")
+        parent_name = "" if parent is None else str(parent.get("link"))
+        parents.add(parent_name)
         jtype = joint.get("type")
         jname = str(joint.get("name"))
+        if child is not None:
+            depth[str(child.get("link"))] = depth.get(parent_name, 0) + (jtype != "fixed")
         if jtype == "fixed":
             continue
         if jtype not in ("revolute", "prismatic"):
@@ -75,26 +84,20 @@ def read_urdf_chain(urdf_path: Path, where: Path, line: int) -> UrdfChain:
                 where, line, f"{urdf_path}: joint {jname!r} needs finite <limit lower upper>"
             )
         movable.append((jname, lower, upper))
-    leaves = tuple(name for name in links if name not in parents)
+    leaves = tuple((name, depth.get(name, 0)) for name in links if name not in parents)
     return UrdfChain(str(root.get("name", "")), links, tuple(movable), leaves)
 
 
 def parse_urdf_file(path: Path) -> RobotFile:
-    """A `.urdf` given as the robot file: name from <robot name>, the end effector its one leaf.
+    """A `.urdf` given as the robot file: name from <robot name>, end effector UrdfChain.end_link.
 
-    Tasks: DEFAULT_URDF_TASKS; mode run; initial q: zeros clipped into the limits.
+    Tasks: DEFAULT_URDF_TASKS; mode run; initial q: zeros clipped into the limits. Another end
+    effector, tasks or q: a .toml robot file with urdf input.
     """
     chain = read_urdf_chain(path, path, 0)
     name = check_name(path, 0, "urdf robot name (<robot name=...>)", chain.name)
     if not chain.movable:
         raise RobotFileError(path, 0, "the urdf has no revolute or prismatic joint to control")
-    if len(chain.leaves) != 1:
-        raise RobotFileError(
-            path,
-            0,
-            f"the urdf has {len(chain.leaves)} end links {list(chain.leaves)}; "
-            'name the end effector in a .toml robot file (urdf = "...", end_effector = "<link>")',
-        )
     return RobotFile(
         path=path,
         name=name,
@@ -103,7 +106,7 @@ def parse_urdf_file(path: Path) -> RobotFile:
         tasks=DEFAULT_URDF_TASKS,
         mode="run",
         urdf=path,
-        end_effector_frame=chain.leaves[0],
+        end_effector_frame=chain.end_link(),
     )
 
 

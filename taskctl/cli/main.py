@@ -43,7 +43,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _register_urdf(sub: argparse._SubParsersAction[_Parser]) -> None:
     p = sub.add_parser("urdf", help="write the URDF of a robot file")
-    p.add_argument("robot_file", help="a .dh or .toml robot file")
+    p.add_argument(
+        "robot_file",
+        help="a robot file: .toml, .urdf, or the seed's line format (.dh, .txt, any name)",
+    )
     p.add_argument("-o", "--output", help="write to this file instead of stdout")
 
     def handler(args: argparse.Namespace) -> int:
@@ -263,7 +266,10 @@ def _register_run(sub: argparse._SubParsersAction[_Parser]) -> None:
         description="Exit 0 when converged, 1 when not within --duration, 2 on bad input, "
         "3 when the robot cannot be reached over Zenoh (real, all).",
     )
-    p.add_argument("robot_file", help="a .dh or .toml robot file")
+    p.add_argument(
+        "robot_file",
+        help="a robot file: .toml, .urdf, or the seed's line format (.dh, .txt, any name)",
+    )
     p.add_argument(
         "--goal",
         type=float,

@@ -43,6 +43,18 @@ def test_toml_velocity_limits_and_rest_q(robots_dir: Path) -> None:
     assert not np.array_equal(robot.rest_q, robot.initial_q)
 
 
+def test_a_urdf_file_is_a_robot_like_its_toml(robots_dir: Path) -> None:
+    """ur5.urdf given directly builds the model its TOML URDF input builds (joints, limits)."""
+    direct, rf = load_robot(robots_dir / "ur5_urdf" / "ur5.urdf")
+    via_toml, _ = load_robot(robots_dir / "ur5_urdf.toml")
+    assert direct.joint_names == via_toml.joint_names
+    np.testing.assert_array_equal(direct.lower, via_toml.lower)
+    np.testing.assert_array_equal(direct.upper, via_toml.upper)
+    np.testing.assert_array_equal(direct.velocity_limit, via_toml.velocity_limit)
+    assert direct.end_effector_frame == rf.end_effector_frame == "ee_link"
+    np.testing.assert_array_equal(direct.initial_q, np.zeros(6))
+
+
 def test_unknown_frame_lists_frames(zrobot_path: Path) -> None:
     """frame_id of a missing frame raises ModelError naming it and listing the frames."""
     robot, _ = load_robot(zrobot_path)

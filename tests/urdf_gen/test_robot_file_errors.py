@@ -161,11 +161,35 @@ def test_line_numbers_count_comments_and_blank_lines(tmp_path: Path) -> None:
         load_robot_file(path)
 
 
-def test_unknown_suffix_is_rejected(tmp_path: Path) -> None:
-    """A file that is neither .dh nor .toml is refused with the expected suffixes named."""
+def test_a_file_in_no_format_says_what_was_tried(tmp_path: Path) -> None:
+    """Not the seed format, not TOML, not a URDF: one line, file:line, naming all three."""
     path = tmp_path / "robot.txt"
-    path.write_text("\n".join(SEED))
-    with pytest.raises(RobotFileError, match=r"robot\.txt: unknown robot file type '\.txt'"):
+    path.write_text("\n".join([*SEED[:2], "1 2 3", *SEED[3:]]))
+    with pytest.raises(RobotFileError) as err:
+        load_robot_file(path)
+    message = str(err.value)
+    assert "\n" not in message
+    assert message.startswith(f"{path}:3: expected 12 dh values"), message
+    assert "read as the seed's line format" in message
+    assert "not a toml robot file: " in message
+    assert "not a urdf: " in message
+
+
+@pytest.mark.parametrize(
+    ("rows", "extra_line"),
+    [
+        (["1.5708 0.08 0 0 0 0 0 1.5708 0 0 0.15 0", "0 0 0 0"], 4),
+        (["1.5708 0.08 0 0", "0 0 0 1.5708", "0 0 0.15 0", "0 0 0 0"], 6),
+    ],
+    ids=["one-line-table", "row-per-joint"],
+)
+def test_an_extra_dh_row_is_reported_at_its_line(
+    tmp_path: Path, rows: list[str], extra_line: int
+) -> None:
+    """A dh row too many is blamed on the first line past the joint rows, not one line later."""
+    path = tmp_path / "bad.dh"
+    path.write_text("\n".join([*SEED[:2], *rows, *SEED[3:]]) + "\n")
+    with pytest.raises(RobotFileError, match=rf"bad\.dh:{extra_line}: one dh row too many"):
         load_robot_file(path)
 
 
