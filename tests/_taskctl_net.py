@@ -61,11 +61,11 @@ def wait_until(condition: Callable[[], bool], timeout_s: float, poll_s: float = 
 class Proc:
     """A taskctl subprocess; stop() sends SIGINT and waits, kill() is SIGKILL."""
 
-    def __init__(self, args: Sequence[str], log: Path) -> None:
+    def __init__(self, args: Sequence[str], log: Path, env: dict[str, str] | None = None) -> None:
         self.args = list(args)
         self.log_path = log
         self._log = log.open("wb")
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env = dict(os.environ, PYTHONUNBUFFERED="1", **(env or {}))
         self.popen = subprocess.Popen(
             [*TASKCTL, *self.args], cwd=REPO, stdout=self._log, stderr=subprocess.STDOUT, env=env
         )
@@ -131,16 +131,33 @@ def _rss_kib(pid: int) -> int:
     raise AssertionError(f"no VmRSS in /proc/{pid}/status")
 
 
+TEST_ROBOT_WATCHDOG_S = 0.5
+"""The watchdog of the robots tests start (see Procs.start) [s]."""
+
+
 class Procs:
     """Start taskctl processes into a test's tmp_path; stop_all() in teardown."""
 
     def __init__(self, tmp_path: Path) -> None:
         self.tmp_path = tmp_path
+        self.state_dir = tmp_path / "state"
         self.running: list[Proc] = []
 
     def start(self, *args: str) -> Proc:
-        """Start `taskctl ARGS...`."""
-        proc = Proc(args, self.tmp_path / f"{len(self.running)}-{args[0]}.log")
+        """Start `taskctl ARGS...`.
+
+        `taskctl robot` gets `--watchdog 0.5` unless the test gives one: on a loaded shared
+        machine a process can be starved for more than the 0.1 s default, and after a watchdog
+        stop the robot waits for a new goal (supervised resume), which a test that tracks one
+        goal would not send.
+        """
+        if args and args[0] == "robot" and "--watchdog" not in args:
+            args = (*args, "--watchdog", str(TEST_ROBOT_WATCHDOG_S))
+        proc = Proc(
+            args,
+            self.tmp_path / f"{len(self.running)}-{args[0]}.log",
+            {"TASKCTL_STATE_DIR": str(self.state_dir)},  # this test's e-stop latches only
+        )
         self.running.append(proc)
         return proc
 

@@ -25,3 +25,9 @@ def robots_dir() -> Path:
 def zrobot_path() -> Path:
     """The seed's example robot file (3 revolute joints, standard DH)."""
     return ROBOTS_DIR / "zrobot.dh"
+
+
+@pytest.fixture(autouse=True)
+def _private_state_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every test's robots keep their e-stop latch files in its own tmp_path/state."""
+    monkeypatch.setenv("TASKCTL_STATE_DIR", str(tmp_path / "state"))

@@ -1,4 +1,4 @@
-"""Command-line Zenoh clients and the router: `taskctl goal`, `status` and `router`."""
+"""Command-line Zenoh clients and the router: goal, estop, resume, status, router."""
 
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ from taskctl.link.messages import (
     encode_estop,
     encode_goal,
 )
+from taskctl.link.robot_health import decode_health, encode_resume
 from taskctl.link.session import Link, LinkSettings, estop_key, robot_keys
 from taskctl.model.rotations import rpy_to_quat_xyzw
 from taskctl.runtime.signals import run_with_signals
@@ -78,6 +79,54 @@ def estop_command(args: Any) -> int:
     except MessageError as exc:
         raise ConfigError(f"bad e-stop: {exc}") from exc
     return _publish_once(args, key, payload, "estop")
+
+
+def resume_command(args: Any) -> int:
+    """Ask the robot to arm motion again after a stop; exit 0 once its health says armed.
+
+    Exit 1 when the robot refuses (its e-stop is latched) or says nothing within --wait.
+    """
+    keys = robot_keys(args.robot)
+    payload = encode_resume(args.source)
+    answers: deque[dict[str, Any]] = deque(maxlen=1)
+    heard = threading.Event()
+
+    def on_health(data: bytes) -> None:
+        try:
+            answers.append(decode_health(data, keys.health))
+        except MessageError:
+            return
+        heard.set()
+
+    def body(stop: threading.Event) -> int:
+        with Link.open(_settings(args), "connect") as link:
+            link.subscribe(keys.health, on_health)
+            pub = link.publisher(keys.resume, reliable=True)
+            matched = pub.wait_matched(args.wait)
+            sent = time.time()
+            pub.put(payload)
+            deadline = time.monotonic() + args.wait
+            while not stop.is_set() and time.monotonic() < deadline:
+                heard.wait(0.05)
+                heard.clear()
+                health = answers[-1] if answers else None
+                if health is None or float(health.get("stamp") or 0.0) < sent:
+                    continue
+                if health.get("armed") is True:
+                    print(f"taskctl resume: {args.robot}: motion armed")
+                    return EXIT_OK
+                if health.get("estop") is True:
+                    print(
+                        f"taskctl resume: {args.robot}: refused, the e-stop is latched "
+                        f"({health.get('estop_reason')}); release it first",
+                        file=sys.stderr,
+                    )
+                    return EXIT_NOBODY
+        what = "no robot subscribes to" if not matched else "no armed health after"
+        print(f"taskctl resume: {what} {keys.resume} within {args.wait:g} s", file=sys.stderr)
+        return EXIT_NOBODY
+
+    return run_with_signals(body, "taskctl resume")
 
 
 def _publish_once(args: Any, key: str, payload: bytes, name: str) -> int:

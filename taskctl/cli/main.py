@@ -162,9 +162,22 @@ def _register_serve(sub: argparse._SubParsersAction[_Parser]) -> None:
 
 
 def _register_robot(sub: argparse._SubParsersAction[_Parser]) -> None:
-    p = sub.add_parser("robot", help="a simulated robot process behind Zenoh")
+    p = sub.add_parser(
+        "robot",
+        help="one arm (simulated or real) behind its guard, on Zenoh",
+        description="Obeys only the controller holding the robot's lease; clamps or drops "
+        "commands over the limits, stale or out of order; after any stop waits for a new "
+        "goal or `taskctl resume`; latches the e-stop on disk.",
+    )
     p.add_argument("robot_file")
-    p.add_argument("--sim", action="store_true", help="simulate the robot (required)")
+    p.add_argument("--sim", action="store_true", help="the kinematic simulator (the default)")
+    p.add_argument("--driver", metavar="NAME", help="robot driver (default kinematic)")
+    p.add_argument(
+        "--driver-option",
+        action="append",
+        metavar="KEY=VALUE",
+        help="a driver setting (repeatable)",
+    )
     _add_endpoint_args(p)
     p.add_argument("--rate", type=float, default=500.0, metavar="HZ", help="default 500")
     p.add_argument(
@@ -172,7 +185,20 @@ def _register_robot(sub: argparse._SubParsersAction[_Parser]) -> None:
         type=float,
         default=0.1,
         metavar="S",
-        help="stop the joints after this long without a command (default 0.1)",
+        help="decelerate to rest after this long without a command (default 0.1)",
+    )
+    p.add_argument(
+        "--max-age",
+        type=float,
+        default=0.25,
+        metavar="S",
+        help="drop commands stamped further than this from the robot's clock (default 0.25)",
+    )
+    p.add_argument(
+        "--state-dir",
+        metavar="DIR",
+        help="where the e-stop latch file lives (default $TASKCTL_STATE_DIR, else "
+        "$XDG_STATE_HOME/taskctl, else ~/.local/state/taskctl)",
     )
     _add_realtime_arg(p, 0)
 
@@ -226,6 +252,27 @@ def _register_estop(sub: argparse._SubParsersAction[_Parser]) -> None:
         from taskctl.cli.clients import estop_command
 
         return estop_command(args)
+
+    p.set_defaults(handler=handler)
+
+
+def _register_resume(sub: argparse._SubParsersAction[_Parser]) -> None:
+    p = sub.add_parser(
+        "resume",
+        help="let a robot move again after a stop (watchdog, restart, e-stop release) "
+        "without sending a new goal",
+    )
+    p.add_argument("robot", help="robot name (as in taskctl/<robot>/resume)")
+    p.add_argument("--source", help="this sender's name")
+    p.add_argument(
+        "--wait", type=float, default=2.0, metavar="S", help="wait for the robot (default 2)"
+    )
+    _add_endpoint_args(p, listen=False)
+
+    def handler(args: argparse.Namespace) -> int:
+        from taskctl.cli.clients import resume_command
+
+        return resume_command(args)
 
     p.set_defaults(handler=handler)
 
@@ -379,6 +426,7 @@ _REGISTRARS: list[Callable[[argparse._SubParsersAction[_Parser]], None]] = [
     _register_serve,
     _register_robot,
     _register_estop,
+    _register_resume,
     _register_goal,
     _register_status,
     _register_router,

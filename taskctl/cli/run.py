@@ -347,6 +347,7 @@ def run_over_zenoh(
     wait for it. At the end (converged, out of time, or SIGINT/SIGTERM) a zero-velocity command
     and a "stopped" status are published.
     """
+    from taskctl.link.lease import LeaseHeld
     from taskctl.link.session import Link, robot_keys
     from taskctl.runtime.signals import capture_signals
     from taskctl.serve.config import ServeConfig
@@ -371,7 +372,12 @@ def run_over_zenoh(
             tasks_info = [
                 {"name": t.name, "gain": t.gain, "weight": t.weight} for t in controller.tasks
             ]
-            service = RobotService(link, robot, controller, config, tasks_info, recorder)
+            try:
+                service = RobotService(
+                    link, robot, controller, config, tasks_info, recorder, lease_kind="run"
+                )
+            except LeaseHeld as exc:
+                return str(exc)
             service.goals.on_payload(encode_goal(goal))
             return _drive(service, rate_hz, duration, wait, stop, keys.state)
 

@@ -6,9 +6,11 @@ import logging
 import math
 import threading
 import time
+from typing import Any
 
 from taskctl.errors import MessageError
 from taskctl.link.messages import JointState, decode_estop, decode_joint_state
+from taskctl.link.robot_health import decode_health
 from taskctl.runtime.problems import ProblemLog
 
 logger = logging.getLogger(__name__)
@@ -93,3 +95,28 @@ class StateInbox:
         """(state, arrival time) of the latest valid state."""
         with self._lock:
             return self.state, self.received_at
+
+
+class HealthInbox:
+    """The robot's latest health report (taskctl.link.robot_health), as a JSON object."""
+
+    def __init__(self, key: str, problems: ProblemLog) -> None:
+        self.key = key
+        self._problems = problems
+        self._lock = threading.Lock()
+        self.health: dict[str, Any] | None = None
+
+    def on_payload(self, payload: bytes) -> None:
+        """Keep one health report if it parses."""
+        try:
+            health = decode_health(payload, self.key)
+        except MessageError as exc:
+            self._problems.report(self.key, exc.field, f"robot health ignored: {exc}")
+            return
+        with self._lock:
+            self.health = health
+
+    def latest(self) -> dict[str, Any] | None:
+        """The latest health report, None before the first."""
+        with self._lock:
+            return self.health

@@ -67,7 +67,7 @@ GOAL_FIELDS = (
 )
 ESTOP_FIELDS = ("schema", "engage", "release", "reason", "source")
 STATE_FIELDS = ("schema", "q", "stamp", "qdot", "effort")
-COMMAND_FIELDS = ("schema", "q", "qdot", "stamp", "seq")
+COMMAND_FIELDS = ("schema", "q", "qdot", "stamp", "seq", "controller", "epoch", "epoch_stamp")
 
 StatusState = Literal["idle", "tracking", "converged", "holding", "estop", "stopped"]
 STATUS_STATES: tuple[StatusState, ...] = (
@@ -100,13 +100,20 @@ class Command:
 
     q: integrated joint position target [rad or m] (q_measured + qdot·dt, inside the limits);
     qdot: joint velocities [rad/s or m/s]; stamp [s, sender's clock]; seq: tick number,
-    strictly increasing for one controller run.
+    strictly increasing for one controller run. controller: the lease id of the sender
+    (taskctl.link.lease; the robot obeys only the lease holder), None: no lease. epoch: the
+    controller's goal count, raised by every goal it accepts; after any stop the robot moves
+    again only for a higher epoch (or `taskctl resume`). epoch_stamp: when that epoch's goal
+    was accepted [s, sender's clock], 0 for epoch 0.
     """
 
     q: FloatArray
     qdot: FloatArray
     stamp: float
     seq: int
+    controller: str | None = None
+    epoch: int = 0
+    epoch_stamp: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -135,6 +142,8 @@ class Status:
     realtime_priority: the SCHED_FIFO priority of the control loop, 0 for the normal policy.
     lateness_p50_us / lateness_p99_us / lateness_max_us: how late ticks started since start
     (wake-up minus deadline) [µs], from the loop's own clock; None before the first tick.
+    robot_health: the robot's own latest report, in part (holder, armed, awaiting, estop,
+    command counts, last_reason, stamp; taskctl.link.robot_health), None before the first.
     """
 
     robot: str
@@ -171,6 +180,7 @@ class Status:
     lateness_p50_us: float | None = None
     lateness_p99_us: float | None = None
     lateness_max_us: float | None = None
+    robot_health: dict[str, Any] | None = None
 
 
 def _reject_constant(name: str) -> float:
@@ -450,12 +460,29 @@ def decode_command(payload: bytes, key: str = "command", nq: int | None = None) 
             raise MessageError(name, "missing", key=key)
     q = _vector(obj["q"], key, "q", nq)
     qdot = _vector(obj["qdot"], key, "qdot", q.size)
-    seq = obj["seq"]
-    if isinstance(seq, bool) or not isinstance(seq, int) or seq < 0:
+    seq = _count(obj["seq"], key, "seq")
+    epoch = _count(obj.get("epoch", 0), key, "epoch")
+    controller = _optional_text(obj, "controller", key, MAX_SOURCE_CHARS)
+    stamp = _number(obj["stamp"], key, "stamp")
+    epoch_stamp = _number(obj.get("epoch_stamp", 0.0), key, "epoch_stamp")
+    return Command(
+        q=q,
+        qdot=qdot,
+        stamp=stamp,
+        seq=seq,
+        controller=controller,
+        epoch=epoch,
+        epoch_stamp=epoch_stamp,
+    )
+
+
+def _count(value: object, key: str, name: str) -> int:
+    """A non-negative JSON integer."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
         raise MessageError(
-            "seq", f"expected a non-negative integer, got {_clip(repr(seq))}", key=key
+            name, f"expected a non-negative integer, got {_clip(repr(value))}", key=key
         )
-    return Command(q=q, qdot=qdot, stamp=_number(obj["stamp"], key, "stamp"), seq=seq)
+    return value
 
 
 def encode_command(command: Command) -> bytes:
@@ -467,6 +494,9 @@ def encode_command(command: Command) -> bytes:
             "qdot": _list(command.qdot),
             "stamp": float(command.stamp),
             "seq": int(command.seq),
+            **({} if command.controller is None else {"controller": command.controller}),
+            "epoch": int(command.epoch),
+            "epoch_stamp": float(command.epoch_stamp),
         }
     )
 

@@ -157,6 +157,25 @@ class RobotKeys:
         """Liveliness token of the robot (or simulator) process."""
         return self._key("alive/robot")
 
+    @property
+    def health(self) -> str:
+        """Health of the robot process (lease holder, guard counts), put by the robot."""
+        return self._key("health")
+
+    @property
+    def resume(self) -> str:
+        """Resume requests: arm motion after a stop without a new goal (`taskctl resume`)."""
+        return self._key("resume")
+
+    @property
+    def lease(self) -> str:
+        """Liveliness tokens of the controllers holding (or claiming) the robot's lease."""
+        return self._key("lease/*")
+
+    def lease_token(self, controller: str) -> str:
+        """The lease token of one controller id (see taskctl.link.lease)."""
+        return self._key(f"lease/{controller}")
+
 
 def robot_keys(robot: str) -> RobotKeys:
     """Keys for `robot`; the name must be one non-empty key chunk (no '/', '*', '$', '?')."""
@@ -434,6 +453,14 @@ class Link(Closing):
     def declare_token(self, key: str) -> None:
         """Declare a liveliness token on `key`, alive until the session closes."""
         self._entities.append(self._session.liveliness().declare_token(key))
+
+    def liveliness_keys(self, key: str, timeout_s: float) -> list[str]:
+        """The keys of the liveliness tokens on `key` alive now (waits up to timeout_s)."""
+        out: list[str] = []
+        for reply in self._session.liveliness().get(key, timeout=timeout_s):
+            if reply.ok is not None:
+                out.append(str(reply.ok.key_expr))
+        return out
 
     def watch_liveliness(self, key: str, on_change: Callable[[str, bool], None]) -> None:
         """Call `on_change(token_key, alive)` for tokens on `key`, existing ones included."""

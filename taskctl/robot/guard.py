@@ -24,12 +24,16 @@ Two halves:
   velocity win. The one exemption from the ramp is the e-stop (below).
 
 Supervised resume: motion is **armed** only after a new command epoch from the holder (a new
-goal; the holder increments `epoch` on every goal it accepts) or `resume()`. It is disarmed,
-and the robot decelerates to rest at a_max, by: the watchdog (no accepted command for
-`watchdog_s`), a stall of the loop itself (a tick gap over `watchdog_s`: the process was paused
-or starved), a change of lease holder (controller restart, reconnect), an e-stop release, and
-start-up. After disarming, the epoch in force is the baseline; only a higher one (or a resume)
-arms again, so a controller that comes back after a pause does not drive on toward its old goal.
+goal; the holder increments `epoch` on every goal it accepts and stamps it, `epoch_stamp`) or
+`resume()`. It is disarmed, and the robot decelerates to rest at a_max, by: the watchdog (no
+accepted command for `watchdog_s`), a stall of the loop itself (a tick gap over `watchdog_s`:
+the process was paused or starved), a change of lease holder (controller restart, reconnect),
+an e-stop release, and start-up. After disarming, the epoch in force is the baseline; only a
+higher one (or a resume) arms again, so a controller that comes back after a pause does not
+drive on toward its old goal. The first command seen from a holder has no baseline to compare
+with: it arms only if its epoch (>= 1) began after this guard started (`epoch_stamp` >
+`started_wall`, wall clock), so that a restarted robot does not take up a goal given before
+it existed, while a new controller's first goal moves the arm.
 
 E-stop: `engage_estop()` latches; q̇ becomes 0 on the very next tick, *without* the a_max ramp
 (a category-0 stop: for a velocity-controlled arm, zero velocity now; the drive's own brake and
@@ -147,8 +151,16 @@ def braking_speed(distance: FloatArray, a_max: FloatArray, dt: float) -> FloatAr
 class Guard:
     """The guard of one robot (see the module docstring). Clocks are passed in, never read."""
 
-    def __init__(self, limits: GuardLimits, settings: GuardSettings | None = None) -> None:
+    def __init__(
+        self,
+        limits: GuardLimits,
+        settings: GuardSettings | None = None,
+        *,
+        started_wall: float = math.inf,
+    ) -> None:
+        # started_wall: when the robot started [s, wall clock]; inf: a first sight never arms
         self.limits = limits
+        self.started_wall = started_wall
         self.settings = settings or GuardSettings()
         self.counts = GuardCounts()
         n = limits.nq
@@ -231,11 +243,13 @@ class Guard:
         epoch: int,
         now: float,
         wall: float,
+        epoch_stamp: float = 0.0,
     ) -> Verdict:
         """Check one command and take it as the target if it passes.
 
         q̇ [rad/s or m/s], stamp [s, wall clock], seq, sender (the lease id it claims), epoch;
-        received at `now` [s, monotonic] when the wall clock read `wall` [s].
+        received at `now` [s, monotonic] when the wall clock read `wall` [s]; epoch_stamp:
+        when the holder's epoch began [s, wall clock].
         """
         verdict = self._check(qdot, stamp, seq, sender, epoch, wall)
         if verdict is not None:
@@ -246,7 +260,8 @@ class Guard:
             if self.estop:
                 return self._count(Verdict("held", f"e-stop latched ({self.estop_reason})"))
             if self.baseline_epoch is None:
-                self.baseline_epoch = epoch
+                fresh_goal = epoch >= 1 and epoch_stamp > self.started_wall
+                self.baseline_epoch = epoch - 1 if fresh_goal else epoch
             if epoch <= self.baseline_epoch:
                 return self._count(Verdict("held", f"{self.disarm_reason} (epoch {epoch})"))
             self.armed, self.disarm_reason = True, None

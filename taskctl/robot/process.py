@@ -1,15 +1,21 @@
-"""`taskctl robot ROBOT_FILE --sim`: a simulated robot behind Zenoh.
+"""`taskctl robot ROBOT_FILE`: one arm (simulated or real) behind its guard, on Zenoh.
 
-At `rate_hz` it integrates the latest command's joint velocities (velocity control: the
-command's `qdot` is applied to the simulator's own q; the command's `q` target is for
-position-controlled hardware and is not used here), then publishes its joint state on
-`taskctl/<robot>/state`. It declares the liveliness token `taskctl/<robot>/alive/robot`.
+At `rate_hz` the loop reads the driver, asks the guard (taskctl.robot.guard) for the joint
+velocity to apply, sends it to the driver (a velocity driver gets q̇, a position driver the
+target q + q̇·dt, an engaged e-stop `stop()`), steps the driver (simulators advance, hardware
+does nothing) and publishes the measured joint state on `taskctl/<robot>/state`; its health
+(taskctl.link.robot_health) goes on `taskctl/<robot>/health` at HEALTH_RATE_HZ.
 
-Watchdog: when no valid command has arrived for `watchdog_s` (default 0.1 s), the joints stop
-(qdot = 0) until commands come back. E-stop: it also subscribes to `taskctl/<robot>/estop`
-(taskctl.link.inboxes.EStopLatch, the same rules as the controller's): while the e-stop is engaged
-it ignores commands and keeps its joints still, whatever the controller sends, until a release.
-SIGINT/SIGTERM: stop, close the session, exit 0.
+Commands (`taskctl/<robot>/command`) are obeyed only from the controller that holds the
+robot's lease (the oldest live token on `taskctl/<robot>/lease/*`, taskctl.link.lease), and
+only when fresh, in order and within the limits (the guard clamps or drops the rest). After
+start-up, a watchdog stop, a stall, a change of controller or an e-stop release, motion waits
+for a new goal epoch or `taskctl resume` (`taskctl/<robot>/resume`). The e-stop
+(`taskctl/<robot>/estop`) is latched on disk under the state directory
+(taskctl.robot.latch_file), so it survives restarts until `estop --release`.
+
+It declares the liveliness token `taskctl/<robot>/alive/robot`. SIGINT/SIGTERM: stop the
+driver, close the session, exit 0.
 """
 
 from __future__ import annotations
@@ -25,39 +31,52 @@ from typing import Any
 
 import numpy as np
 
-from taskctl.errors import ConfigError, MessageError
+from taskctl.errors import ConfigError
 from taskctl.exit_codes import EXIT_OK
-from taskctl.link.inboxes import EStopLatch
-from taskctl.link.messages import (
-    Command,
-    FloatArray,
-    JointState,
-    decode_command,
-    encode_joint_state,
-)
+from taskctl.link.messages import FloatArray, JointState, encode_joint_state
+from taskctl.link.robot_health import HEALTH_RATE_HZ, RobotHealth, encode_health
 from taskctl.link.session import Link, LinkSettings, Role, estop_key, robot_keys
-from taskctl.model.robot_model import load_robot
-from taskctl.runtime.problems import ProblemLog
+from taskctl.model.robot_model import RobotModel, load_robot
+from taskctl.robot.drivers.driver import DriverContext, RobotDriver, load_driver
+from taskctl.robot.drivers.options import parse_option_pairs
+from taskctl.robot.guard import (
+    DEFAULT_MAX_AGE_S,
+    DEFAULT_WATCHDOG_S,
+    Guard,
+    GuardLimits,
+    GuardSettings,
+)
+from taskctl.robot.intake import RobotIntake
+from taskctl.robot.latch_file import LatchFile, default_state_dir
 from taskctl.runtime.realtime import GIL_SWITCH_INTERVAL_S, check_realtime_priority, set_realtime
 from taskctl.runtime.signals import run_with_signals
 from taskctl.runtime.ticker import Ticker
+from urdf_gen.robot_file import RobotFile
 
 logger = logging.getLogger(__name__)
 
 DEFAULT_RATE_HZ = 500.0
-DEFAULT_WATCHDOG_S = 0.1
+DEFAULT_ACCELERATION_LIMIT = 20.0
+"""|q̈| cap [rad/s² or m/s²] where the robot file gives none (the serve envelope's default)."""
 
 
 @dataclass(frozen=True)
 class RobotProcessConfig:
-    """Settings of `taskctl robot`: the robot file, rate [Hz], watchdog [s], Zenoh link.
+    """Settings of `taskctl robot`.
 
-    realtime_priority: run the loop thread under SCHED_FIFO at this priority (0: normal).
+    rate_hz [Hz]; watchdog_s and max_age_s [s] (see GuardSettings); driver and
+    driver_options (taskctl.robot.drivers); state_dir: where the e-stop latch file lives
+    (None: latch_file.default_state_dir()); realtime_priority: SCHED_FIFO priority of the
+    loop (0: normal).
     """
 
     robot_file: Path
     rate_hz: float = DEFAULT_RATE_HZ
     watchdog_s: float = DEFAULT_WATCHDOG_S
+    max_age_s: float = DEFAULT_MAX_AGE_S
+    driver: str = "kinematic"
+    driver_options: dict[str, str] = field(default_factory=dict)
+    state_dir: Path | None = None
     link: LinkSettings = field(default_factory=LinkSettings)
     realtime_priority: int = 0
 
@@ -65,115 +84,186 @@ class RobotProcessConfig:
         """Return self or raise ConfigError."""
         if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 10_000.0):
             raise ConfigError(f"--rate must be in [1, 10000] Hz, got {self.rate_hz}")
-        if not (math.isfinite(self.watchdog_s) and self.watchdog_s > 0.0):
-            raise ConfigError(
-                f"--watchdog must be a positive number of seconds, got {self.watchdog_s}"
-            )
+        for flag, value in (("--watchdog", self.watchdog_s), ("--max-age", self.max_age_s)):
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(f"{flag} must be a positive number of seconds, got {value}")
         check_realtime_priority(self.realtime_priority, "--realtime-priority")
         return self
 
 
-class CommandInbox:
-    """The latest valid command and when it arrived (perf_counter); Zenoh threads write it."""
+def guard_limits(robot: RobotModel, robot_file: RobotFile | None) -> GuardLimits:
+    """The guard's limits: the model's position and velocity limits, and acceleration.
 
-    def __init__(self, key: str, nq: int) -> None:
-        self.key = key
-        self.nq = nq
-        self._problems = ProblemLog()
-        self._lock = threading.Lock()
-        self.command: Command | None = None
-        self.received_at = -math.inf
-        self.rejected = 0
+    Acceleration: the robot file's per-joint `acceleration`, DEFAULT_ACCELERATION_LIMIT where
+    it gives none.
+    """
+    acceleration = np.full(robot.nq, DEFAULT_ACCELERATION_LIMIT)
+    if robot_file is not None and robot_file.urdf is None:
+        for i, joint in enumerate(robot_file.joints):
+            if joint.acceleration_limit is not None:
+                acceleration[i] = joint.acceleration_limit
+    return GuardLimits(
+        lower=robot.lower,
+        upper=robot.upper,
+        velocity=robot.velocity_limit,
+        acceleration=acceleration,
+    )
 
-    def on_payload(self, payload: bytes) -> None:
-        """Decode one command; keep it if valid."""
-        try:
-            command = decode_command(payload, self.key, self.nq)
-        except MessageError as exc:
-            with self._lock:
-                self.rejected += 1
-            self._problems.report(self.key, exc.field, f"command rejected: {exc}")
-            return
-        now = time.perf_counter()
-        with self._lock:
-            self.command = command
-            self.received_at = now
 
-    def latest(self) -> tuple[Command | None, float]:
-        """(command, arrival time) of the latest valid command."""
-        with self._lock:
-            return self.command, self.received_at
+class _Rate:
+    """The loop's measured rate over windows of at least half a second [Hz]."""
+
+    def __init__(self, now: float) -> None:
+        self.start, self.count = now, 0
+        self.hz: float | None = None
+
+    def add(self, now: float) -> float | None:
+        self.count += 1
+        if now - self.start >= 0.5:
+            self.hz = self.count / (now - self.start)
+            self.start, self.count = now, 0
+        return self.hz
 
 
 def run_robot(config: RobotProcessConfig, stop: threading.Event) -> int:
-    """Run the simulated robot until `stop` is set; return the exit status."""
-    from taskctl.robot.sim import SimulatedRobot
-
-    robot, _ = load_robot(config.robot_file)
+    """Run the robot until `stop` is set; return the exit status."""
+    robot, robot_file = load_robot(config.robot_file)
     keys = robot_keys(robot.name)
-    sim = SimulatedRobot(robot)
-    zeros: FloatArray = np.zeros(robot.nq)
-    inbox = CommandInbox(keys.command, robot.nq)
-    estop = EStopLatch(estop_key(robot.name), ProblemLog())
+    driver_cls = load_driver(config.driver)
+    guard = Guard(
+        guard_limits(robot, robot_file),
+        GuardSettings(max_age_s=config.max_age_s, watchdog_s=config.watchdog_s),
+        started_wall=time.time(),
+    )
+    state_dir = config.state_dir if config.state_dir is not None else default_state_dir()
+    intake = RobotIntake(
+        guard,
+        LatchFile(state_dir, robot.name),
+        robot.nq,
+        command_key=keys.command,
+        estop_key=estop_key(robot.name),
+        resume_key=keys.resume,
+    )
+    context = DriverContext(
+        robot=robot, robot_file=robot_file, rate_hz=config.rate_hz, options=config.driver_options
+    )
     role: Role = "listen" if config.link.listen else "connect"
-    with Link.open(config.link, role, wait_s=math.inf, stop=stop) as link:
+    with (
+        driver_cls(context) as driver,
+        Link.open(config.link, role, wait_s=math.inf, stop=stop) as link,
+    ):
         state_pub = link.publisher(keys.state)
-        link.subscribe(estop.key, estop.on_payload)
-        link.subscribe(keys.command, inbox.on_payload)
+        health_pub = link.publisher(keys.health)
+        link.subscribe(intake.estop_key, intake.on_estop)
+        link.subscribe(keys.resume, intake.on_resume)
+        link.watch_liveliness(keys.lease, intake.on_lease)
+        link.subscribe(keys.command, intake.on_command)
         link.declare_token(keys.alive_robot)
         where = ", ".join(link.listen or config.link.connect) or "the Zenoh config's endpoints"
         priority = set_realtime(config.realtime_priority, "taskctl robot")
         policy = f"SCHED_FIFO priority {priority}" if priority else "normal priority"
         print(
-            f"taskctl robot: {robot.name} (simulated, {robot.nq} joints) at "
-            f"{config.rate_hz:g} Hz, {policy}, watchdog {config.watchdog_s:g} s, {link.mode} "
+            f"taskctl robot: {robot.name} ({driver.name} driver, {driver.interface} interface, "
+            f"{robot.nq} joints) at {config.rate_hz:g} Hz, {policy}, watchdog "
+            f"{config.watchdog_s:g} s, e-stop latch {intake.latch.path}, {link.mode} "
             f"{'listening on' if link.listen else 'connected to'} {where}",
             file=sys.stderr,
             flush=True,
         )
         sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)  # see taskctl.serve.service
-        ticker = Ticker(config.rate_hz)
-        last = time.perf_counter()
-        stopped_by_watchdog = True
-        while not stop.is_set():
-            now = ticker.wait()
-            dt = min(now - last, 5.0 * ticker.period)
-            last = now
-            command, received_at = inbox.latest()
-            fresh = command is not None and now - received_at <= config.watchdog_s
-            engaged, _, _ = estop.latest()
-            if engaged:
-                qdot = zeros
-            elif fresh and command is not None:
-                qdot = command.qdot
-                if stopped_by_watchdog:
-                    logger.info("commands arrive: moving")
-                stopped_by_watchdog = False
-            else:
-                qdot = zeros
-                if not stopped_by_watchdog:
-                    logger.warning(
-                        "no command for %.3f s (watchdog %g s): joints stopped",
-                        now - received_at,
-                        config.watchdog_s,
-                    )
-                stopped_by_watchdog = True
-            q = sim.step(qdot, dt)
-            state_pub.put(encode_joint_state(JointState(q=np.asarray(q), stamp=time.time())))
+        _loop(config, driver, intake, state_pub.put, health_pub.put, robot.name, stop)
+        driver.stop()
+        driver.step(1.0 / config.rate_hz)
     return EXIT_OK
+
+
+def _loop(
+    config: RobotProcessConfig,
+    driver: RobotDriver,
+    intake: RobotIntake,
+    put_state: Any,
+    put_health: Any,
+    name: str,
+    stop: threading.Event,
+) -> None:
+    """The loop: read, guard, command, step, publish; at config.rate_hz until `stop`."""
+    ticker = Ticker(config.rate_hz)
+    last = time.perf_counter()
+    rate = _Rate(last)
+    health_period = 1.0 / HEALTH_RATE_HZ
+    next_health = last
+    health_seq = 0
+    while not stop.is_set():
+        now = ticker.wait()
+        dt = min(now - last, 5.0 * ticker.period)
+        last = now
+        measured = driver.read()
+        qdot, estop = intake.tick(measured.q, now, dt)
+        if estop:
+            driver.stop()
+        elif driver.interface == "velocity":
+            driver.command_velocity(qdot)
+        else:
+            driver.command_position(measured.q + qdot * dt)
+        driver.step(dt)
+        q: FloatArray = np.asarray(driver.read().q)
+        put_state(encode_joint_state(JointState(q=q, stamp=time.time())))
+        hz = rate.add(now)
+        if now >= next_health:
+            next_health = max(next_health + health_period, now)
+            health_seq += 1
+            put_health(encode_health(_health(intake, driver, name, health_seq, hz)))
+
+
+def _health(
+    intake: RobotIntake, driver: RobotDriver, name: str, seq: int, hz: float | None
+) -> RobotHealth:
+    with intake.lock:
+        g = intake.guard.health()
+        contenders = intake.lease.contenders
+    try:
+        driver_health = driver.health()
+    except Exception as exc:  # a driver's report must not stop the loop
+        driver_health = {"error": f"health() failed: {exc}"}
+    return RobotHealth(
+        robot=name,
+        seq=seq,
+        stamp=time.time(),
+        driver=driver.name,
+        interface=driver.interface,
+        holder=g["holder"],
+        contenders=contenders,
+        armed=g["armed"],
+        awaiting=g["awaiting"],
+        estop=g["estop"],
+        estop_reason=g["estop_reason"],
+        accepted=g["accepted"],
+        clamped=g["clamped"],
+        dropped=g["dropped"],
+        held=g["held"],
+        shaped_ticks=g["shaped_ticks"],
+        stops=g["stops"],
+        last_reason=g["last_reason"],
+        last_seq=g["last_seq"],
+        epoch=g["epoch"],
+        rate_hz=hz,
+        driver_health=driver_health,
+    )
 
 
 def robot_command(args: Any) -> int:
     """The `taskctl robot` handler."""
-    if not args.sim:
-        raise ConfigError(
-            "taskctl robot drives the simulator only: give --sim (a real arm needs its own "
-            "bridge speaking docs/protocol.md)"
-        )
+    driver = args.driver or "kinematic"
+    if args.sim and driver != "kinematic":
+        raise ConfigError(f"--sim is the kinematic driver; it cannot go with --driver {driver}")
     config = RobotProcessConfig(
         robot_file=Path(args.robot_file),
         rate_hz=args.rate,
         watchdog_s=args.watchdog,
+        max_age_s=args.max_age,
+        driver=driver,
+        driver_options=parse_option_pairs(args.driver_option or ()),
+        state_dir=None if args.state_dir is None else Path(args.state_dir),
         realtime_priority=args.realtime_priority,
         link=LinkSettings(
             listen=tuple(args.listen or ()),

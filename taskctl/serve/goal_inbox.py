@@ -38,6 +38,7 @@ class GoalInbox:
         self.goal: Goal | None = None
         self._reference: Goal | None = None
         self.accepted = 0
+        self.epoch_stamp = 0.0
         self.rejected = 0
         self.envelope_rejected = 0
         self.rate_limited = 0
@@ -81,6 +82,7 @@ class GoalInbox:
                 self.goal = goal
                 self._reference = goal
                 self.accepted += 1
+                self.epoch_stamp = time.time()
                 if self._wake is not None:
                     self._wake.set()
                 if notes:
@@ -92,6 +94,15 @@ class GoalInbox:
             return
         if notes:
             self._problems.report(self.key, "quat_xyzw/normalised", notes[0], logging.INFO)
+
+    @property
+    def epoch(self) -> tuple[int, float]:
+        """(goals accepted so far, when the latest was accepted [s, wall clock], 0 before).
+
+        The goal epoch: a robot resumes after a stop only on a higher one.
+        """
+        with self._lock:
+            return self.accepted, self.epoch_stamp
 
     def latest(self) -> Goal | None:
         """The goal in force (None before the first valid one)."""

@@ -39,7 +39,8 @@ import numpy as np
 from taskctl.control.controller import Controller, TickResult
 from taskctl.errors import ConfigError
 from taskctl.exit_codes import EXIT_OK
-from taskctl.link.inboxes import EStopLatch, StateInbox
+from taskctl.link.inboxes import EStopLatch, HealthInbox, StateInbox
+from taskctl.link.lease import acquire_lease
 from taskctl.link.messages import (
     SCHEMA_VERSION,
     Command,
@@ -89,6 +90,7 @@ class RobotService:
         tasks_info: list[dict[str, Any]],
         recorder: Any = None,
         wake: threading.Event | None = None,
+        lease_kind: str = "serve",
     ) -> None:
         self.robot = robot
         self.name = robot.name
@@ -108,8 +110,10 @@ class RobotService:
                 time.perf_counter(),
             )
         self.goals = GoalInbox(self.keys.goal, self.problems, self.envelope, limiter, wake)
+        self.lease_id = acquire_lease(link, robot.name, lease_kind)  # LeaseHeld: exit 3
         self.estop_key = estop_key(robot.name)
         self.estop = EStopLatch(self.estop_key, self.problems)
+        self.health = HealthInbox(self.keys.health, self.problems)
         self._releases_seen = 0
         self.states = StateInbox(self.keys.state, robot.nq, self.problems)
         self.link = link
@@ -154,6 +158,7 @@ class RobotService:
             }
         ).encode()
         link.subscribe(self.estop_key, self.estop.on_payload)
+        link.subscribe(self.keys.health, self.health.on_payload)
         link.subscribe(self.keys.goal, self.goals.on_payload)
         link.subscribe(self.keys.state, self.states.on_payload)
         link.watch_liveliness(self.keys.alive_robot, self._on_robot_liveliness)
@@ -179,11 +184,12 @@ class RobotService:
 
     def _tick(self, now: float) -> None:
         state, received_at = self.states.latest()
-        engaged, estop_reason, releases = self.estop.latest()
+        own_latch, _, releases = self.estop.latest()
         if releases != self._releases_seen:  # released since the last tick: no goal in force
             self._releases_seen = releases
-            if not engaged:
+            if not own_latch:
                 self.goals.clear()
+        engaged, estop_reason, _ = self._estop()
         if state is None:
             self.ticks_without_command += 1
             if engaged:
@@ -220,13 +226,32 @@ class RobotService:
             self.report = _Report("holding", result.message or "solver failed; holding", result)
         else:
             self.report = _Report("converged" if result.converged else "tracking", None, result)
-        command = Command(
-            q=result.q_next, qdot=result.qdot, stamp=time.time(), seq=self.tick_count
-        )
+        command = self._command(result.q_next, result.qdot)
         self.command_pub.put(encode_command(command))
         self.commands_sent += 1
         if self.recorder is not None:
             self._record(now, state, goal, result)
+
+    def _estop(self) -> tuple[bool, str | None, int]:
+        """Our latch, or the robot's (persisted on its disk, it outlives our restarts)."""
+        engaged, reason, releases = self.estop.latest()
+        health = self.health.latest()
+        if not engaged and health is not None and health.get("estop") is True:
+            return True, f"latched on the robot ({health.get('estop_reason')})", releases
+        return engaged, reason, releases
+
+    def _command(self, q: FloatArray, qdot: FloatArray) -> Command:
+        """A command of this tick, with our lease id and goal epoch (docs/protocol.md)."""
+        epoch, epoch_stamp = self.goals.epoch
+        return Command(
+            q=q,
+            qdot=qdot,
+            stamp=time.time(),
+            seq=self.tick_count,
+            controller=self.lease_id,
+            epoch=epoch,
+            epoch_stamp=epoch_stamp,
+        )
 
     def _record(
         self, now: float, state: JointState, goal: Goal | None, result: TickResult
@@ -260,9 +285,7 @@ class RobotService:
         """Command q̇ = 0 at q; the controller's next tick accelerates from rest."""
         self.controller.reset_motion()
         self.commands_sent += 1
-        command = Command(
-            q=q, qdot=np.zeros(self.robot.nq), stamp=time.time(), seq=self.tick_count
-        )
+        command = self._command(q, np.zeros(self.robot.nq))
         if reliable:
             self.link.put(self.keys.command, encode_command(command), reliable=True)
         else:
@@ -294,7 +317,7 @@ class RobotService:
             last_rejection, rejected_at = goals.last_rejection, goals.last_rejection_at
             note, goal = goals.last_note, goals.goal
             envelope_rejected, rate_limited = goals.envelope_rejected, goals.rate_limited
-        engaged, estop_reason, _ = self.estop.latest()
+        engaged, estop_reason, _ = self._estop()
         if error is None and last_rejection is not None and now - rejected_at < RECENT_PROBLEM_S:
             error = last_rejection
         _, received_at = self.states.latest()
@@ -329,6 +352,7 @@ class RobotService:
             state_age_s=None if math.isinf(received_at) else now - received_at,
             rejected_states=self.states.rejected,
             robot_alive=self.robot_alive,
+            robot_health=_robot_health(self.health.latest()),
             envelope_rejected_goals=envelope_rejected,
             rate_limited_goals=rate_limited,
             estop=engaged,
@@ -357,6 +381,19 @@ class RobotService:
             self.ticks_without_command += 1
         self.report = _Report("stopped", "shutting down", self.report.result)
         self.publish_status(time.perf_counter(), "stopped")
+
+
+ROBOT_HEALTH_IN_STATUS = (
+    "holder", "armed", "awaiting", "estop", "accepted", "clamped", "dropped", "held",
+    "last_reason", "stamp",
+)  # fmt: skip
+"""The robot health fields repeated in status (the rest: `taskctl/<robot>/health`)."""
+
+
+def _robot_health(health: dict[str, Any] | None) -> dict[str, Any] | None:
+    if health is None:
+        return None
+    return {k: health.get(k) for k in ROBOT_HEALTH_IN_STATUS}
 
 
 def _finite(value: float) -> float | None:

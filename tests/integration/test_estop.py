@@ -114,7 +114,11 @@ def test_a_malformed_estop_message_engages_the_estop(
 def test_robot_process_obeys_the_estop_whatever_the_controller_sends(
     procs: Procs, clients: list[PlainClient], tmp_path: Path
 ) -> None:
-    """A fake controller keeps commanding motion: the robot stops on estop, moves on release."""
+    """A fake lease holder keeps commanding: e-stop stops, release waits, a new epoch moves.
+
+    The robot stops on the e-stop, stays still after the release, and moves again on the
+    controller's next goal epoch.
+    """
     endpoint = free_endpoint()
     router = procs.start("router", "--listen", endpoint)
     robot = procs.start("robot", str(ROBOTS / "zrobot.dh"), "--sim", "--connect", endpoint)
@@ -122,14 +126,24 @@ def test_robot_process_obeys_the_estop_whatever_the_controller_sends(
     clients.append(client)
     state = client.watch("taskctl/zrobot/state")
     assert wait_until(lambda: state.count > 0, 20), robot.output()
+    token = client.session.liveliness().declare_token("taskctl/zrobot/lease/fake")
     stop = threading.Event()
+    epoch = [1, time.time()]  # a goal given after the robot started
 
     def fake_controller() -> None:  # 200 Hz commands of a slow, steady motion
         seq = 0
         while not stop.is_set():
             seq += 1
             q = q_now(state).tolist()
-            command = {"q": q, "qdot": [0.05, -0.05, 0.05], "stamp": time.time(), "seq": seq}
+            command = {
+                "q": q,
+                "qdot": [0.05, -0.05, 0.05],
+                "stamp": time.time(),
+                "seq": seq,
+                "controller": "fake",
+                "epoch": epoch[0],
+                "epoch_stamp": epoch[1],
+            }
             client.put("taskctl/zrobot/command", json.dumps(command).encode(), block=False)
             time.sleep(0.005)
 
@@ -141,10 +155,13 @@ def test_robot_process_obeys_the_estop_whatever_the_controller_sends(
         assert wait_until(lambda: still_for(state, 0.3), 3)
         assert still_for(state, 0.5)
         client.put(ESTOP, {"release": True})
+        assert still_for(state, 0.5)  # supervised resume: the old epoch does not move it
+        epoch[:] = [2, time.time()]
         assert moves(state, 5)
     finally:
         stop.set()
         sender.join(5)
+        token.undeclare()  # type: ignore[no-untyped-call]  # untyped in zenoh's stub
     assert robot.stop() == 0
     assert router.stop() == 0
 

@@ -30,7 +30,8 @@ from _taskctl_net import (
 from taskctl.errors import MessageError
 from taskctl.link import messages
 from taskctl.link.session import DEFAULT_ENDPOINT, RobotKeys, estop_key
-from taskctl.robot.process import DEFAULT_RATE_HZ, DEFAULT_WATCHDOG_S
+from taskctl.robot.guard import DEFAULT_WATCHDOG_S
+from taskctl.robot.process import DEFAULT_RATE_HZ
 from taskctl.serve.config import ServeConfig
 from taskctl.serve.service import RECENT_PROBLEM_S
 

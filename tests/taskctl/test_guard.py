@@ -262,3 +262,28 @@ def test_bad_limits_are_refused(bad: dict[str, list[float]]) -> None:
     values.update(bad)
     with pytest.raises(ValueError, match="guard limits"):
         GuardLimits(**{k: np.array(v) for k, v in values.items()})
+
+
+def test_a_first_sight_arms_only_for_a_goal_newer_than_the_robot() -> None:
+    """First command from a holder: epoch >= 1 begun after start-up arms; older is held."""
+    clock = Clock()
+    for epoch_stamp, outcome in ((clock.wall - 10.0, "held"), (clock.wall + 1.0, "accepted")):
+        guard = Guard(LIMITS, started_wall=clock.wall)
+        guard.set_holder("serve-a")
+        verdict = guard.offer(
+            np.zeros(2),
+            stamp=clock.wall,
+            seq=1,
+            sender="serve-a",
+            epoch=4,
+            epoch_stamp=epoch_stamp,
+            now=clock.now,
+            wall=clock.wall,
+        )
+        assert verdict.outcome == outcome
+    guard = Guard(LIMITS, started_wall=clock.wall)
+    guard.set_holder("serve-a")
+    verdict = guard.offer(
+        np.zeros(2), stamp=clock.wall, seq=1, sender="serve-a", epoch=0, now=0.0, wall=clock.wall
+    )
+    assert verdict.outcome == "held"  # epoch 0: no goal at all
