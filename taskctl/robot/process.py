@@ -206,8 +206,10 @@ def _loop(
         else:
             driver.command_position(measured.q + qdot * dt)
         driver.step(dt)
-        q: FloatArray = np.asarray(driver.read().q)
-        put_state(encode_joint_state(JointState(q=q, stamp=time.time())))
+        after = driver.read()
+        q: FloatArray = np.asarray(after.q)
+        state = JointState(q=q, stamp=time.time(), qdot=after.qdot, effort=after.effort)
+        put_state(encode_joint_state(state))
         hz = rate.add(now)
         if now >= next_health:
             next_health = max(next_health + health_period, now)
