@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -45,6 +46,7 @@ from taskctl.link.ros2.names import (
     topic_key,
     topic_name,
 )
+from taskctl.link.session import ZENOH_RUNTIME
 from taskctl.runtime.problems import ProblemLog
 
 logger = logging.getLogger(__name__)
@@ -179,6 +181,9 @@ class Ros2Node(Closing):
         """Connect to the router; retry for up to `wait_s` (until `stop`); raise LinkError."""
         settings.validate()
         config = _config(settings)
+        # the process's Zenoh runtime is built by its first session: the same one rx worker
+        # as taskctl's own sessions (taskctl.link.session), whichever opens first
+        os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
         deadline = time.monotonic() + wait_s
         while True:
             try:
@@ -280,15 +285,19 @@ class Ros2Node(Closing):
         return counts
 
     def endpoints(self, timeout_s: float = 1.0) -> list[Endpoint]:
-        """The publishers and subscriptions alive in this domain (a liveliness query)."""
-        found: list[Endpoint] = []
+        """The publishers and subscriptions alive in this domain (a liveliness query).
+
+        Each token once, though several routes may answer for it.
+        """
+        found: dict[str, Endpoint] = {}
         replies = self._session.liveliness().get(
             f"{ADMIN_SPACE}/{self.domain}/**", timeout=timeout_s
         )
         for reply in replies:
             if reply.ok is None:
                 continue
-            endpoint = parse_endpoint(str(reply.ok.key_expr))
+            key = str(reply.ok.key_expr)
+            endpoint = parse_endpoint(key)
             if endpoint is not None:
-                found.append(endpoint)
-        return found
+                found[key] = endpoint
+        return list(found.values())
