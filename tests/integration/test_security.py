@@ -314,6 +314,9 @@ def test_goal_client_goal_reaches_the_controller(open_as: OpenAs, stack: ExitSta
         ("controller", "status", "operator"),
         ("operator", "estop", "robot"),
         ("operator", "estop", "controller"),
+        ("operator", "resume", "robot"),
+        ("robot", "health", "controller"),
+        ("robot", "health", "operator"),
     ],
 )
 def test_allowed_flow_is_delivered(
@@ -345,6 +348,29 @@ def test_liveliness_and_info_work_for_their_roles(open_as: OpenAs) -> None:
         assert wait_until(lambda: info() == [b'{"urdf":"..."}'], 5.0)
     finally:
         undeclare(queryable)
+        undeclare(token)
+
+
+def test_the_robot_sees_the_controller_s_lease_and_a_client_cannot_take_one(
+    open_as: OpenAs,
+) -> None:
+    """The lease token reaches the robot and controllers; a goal client's is never seen.
+
+    Only controllers may hold a lease.
+    """
+    controller, robot, client = open_as("controller"), open_as("robot"), open_as("client-goal")
+    token = controller.liveliness().declare_token("taskctl/r1/lease/serve-a")
+    fake = client.liveliness().declare_token("taskctl/r1/lease/intruder")
+    try:
+
+        def leases(session: Any) -> list[str]:
+            replies = session.liveliness().get("taskctl/r1/lease/*", timeout=1.0)
+            return sorted(str(r.ok.key_expr) for r in replies if r.ok)
+
+        assert wait_until(lambda: leases(robot) == ["taskctl/r1/lease/serve-a"], 5.0), leases(robot)
+        assert leases(open_as("controller")) == ["taskctl/r1/lease/serve-a"]
+    finally:
+        undeclare(fake)
         undeclare(token)
 
 
