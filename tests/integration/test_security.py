@@ -367,7 +367,9 @@ def test_the_robot_sees_the_controller_s_lease_and_a_client_cannot_take_one(
             replies = session.liveliness().get("taskctl/r1/lease/*", timeout=1.0)
             return sorted(str(r.ok.key_expr) for r in replies if r.ok)
 
-        assert wait_until(lambda: leases(robot) == ["taskctl/r1/lease/serve-a"], 5.0), leases(robot)
+        assert wait_until(lambda: leases(robot) == ["taskctl/r1/lease/serve-a"], 5.0), leases(
+            robot
+        )
         assert leases(open_as("controller")) == ["taskctl/r1/lease/serve-a"]
     finally:
         undeclare(fake)
