@@ -7,7 +7,6 @@ the goal was reached is checked with a hand-written DH product on the q the robo
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import re
 import subprocess
@@ -28,7 +27,8 @@ from _taskctl_net import (
 )
 
 from taskctl.errors import MessageError
-from taskctl.link import messages
+from taskctl.link import messages, schema_doc
+from taskctl.link.schemas import MESSAGES, field_names, json_schemas
 from taskctl.link.session import DEFAULT_ENDPOINT, RobotKeys, estop_key
 from taskctl.robot.guard import DEFAULT_WATCHDOG_S
 from taskctl.robot.process import DEFAULT_RATE_HZ
@@ -143,7 +143,7 @@ def test_message_tables_list_exactly_the_fields_of_the_code() -> None:
     assert first_column("State") == [*messages.STATE_FIELDS[1:], "schema"]
     assert first_column("Command") == [*messages.COMMAND_FIELDS[1:], "schema"]
     assert first_column("E-stop") == [*messages.ESTOP_FIELDS[1:], "schema"]
-    status = ["schema", *(f.name for f in dataclasses.fields(messages.Status))]
+    status = list(field_names(messages.Status))
     assert first_column("Status") == status
     state_row = next(ln for ln in section("Status").splitlines() if ln.startswith("| `state`"))
     assert set(re.findall(r"`(\w+)`", state_row.split("|")[4])) == set(messages.STATUS_STATES)
@@ -186,3 +186,20 @@ def test_sample_rejection_is_what_the_decoder_says() -> None:
     with pytest.raises(MessageError) as caught:
         messages.decode_goal(payload, "taskctl/ur5/goal")
     assert rejection_sample() == f"goal rejected: {caught.value}"
+
+
+def test_json_schemas_in_the_doc_are_the_code_s() -> None:
+    """Every message's JSON Schema block in the doc equals msgspec's schema of its Struct."""
+    text = _text()
+    assert schema_doc.documented(text) == json_schemas()
+    assert set(json_schemas()) == set(MESSAGES)
+    assert schema_doc.update(text) == text  # `python -m taskctl.link.schema_doc` changes nothing
+
+
+def test_json_schemas_list_the_fields_of_the_tables() -> None:
+    """Each schema's properties are its section's table rows, in the same order."""
+    titles = {"goal": "Goal", "state": "State", "command": "Command", "estop": "E-stop"}
+    for name, title in titles.items():
+        properties = list(json_schemas()[name]["properties"])
+        assert sorted(properties) == sorted(first_column(title)), name
+    assert list(json_schemas()["status"]["properties"]) == first_column("Status")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -292,3 +294,90 @@ def test_encoders_never_write_non_json_numbers(bad: float) -> None:
         encode_command(Command(q=np.array([bad, 0.0]), qdot=np.zeros(2), stamp=0.0, seq=1))
     with pytest.raises(ValueError, match="not JSON compliant"):
         encode_joint_state(JointState(q=np.array([0.0, bad]), stamp=0.0))
+
+
+def test_encoded_messages_are_the_documented_json_objects_in_field_order() -> None:
+    """Each encoder writes the JSON object written by hand here: same keys, order and values."""
+    rng = np.random.default_rng(5)
+    q, qdot = rng.normal(size=6) * 1e-5, rng.normal(size=6)
+    command = json.loads(encode_command(Command(q=q, qdot=qdot, stamp=1.25, seq=9)))
+    assert list(command.items()) == [
+        ("schema", 1), ("q", q.tolist()), ("qdot", qdot.tolist()), ("stamp", 1.25), ("seq", 9)
+    ]  # fmt: skip
+    state = json.loads(encode_joint_state(JointState(q=q, stamp=2.0)))
+    assert list(state.items()) == [("schema", 1), ("q", q.tolist()), ("stamp", 2.0)]
+    goal = Goal(position=np.array([0.4, -0.1, 0.5]), angular_velocity=np.array([0, 0, 0.2]))
+    assert list(json.loads(encode_goal(goal)).items()) == [
+        ("schema", 1), ("position", [0.4, -0.1, 0.5]), ("angular_velocity", [0.0, 0.0, 0.2])
+    ]  # fmt: skip
+    estop = json.loads(encode_estop(EStop(engage=False, reason="done", source="é")))
+    assert list(estop.items()) == [
+        ("schema", 1), ("release", True), ("reason", "done"), ("source", "é")
+    ]  # fmt: skip
+    status = json.loads(encode_status(Status(robot="r", state="idle", seq=1, tick=0, stamp=0.5)))
+    assert list(status)[:6] == ["schema", "robot", "state", "seq", "tick", "stamp"]
+    assert status["tasks"] == {} and status["goal"] is None and status["overruns"] == 0
+
+
+@pytest.mark.parametrize(
+    ("decode", "body"),
+    [
+        (decode_goal, b'"position": [1, 2, 3]'),
+        (decode_joint_state, b'"q": [1], "stamp": 0'),
+        (decode_command, b'"q": [1], "qdot": [0], "stamp": 0, "seq": 1'),
+        (decode_estop, b'"engage": true'),
+    ],
+)
+def test_schema_version_written_as_a_float_is_accepted_and_others_are_not(
+    decode: Callable[[bytes], object], body: bytes
+) -> None:
+    """ "schema": 1.0 is the number 1 (as JSON Schema's enum says); 2, "1" and true are refused."""
+    decode(b'{"schema": 1.0, ' + body + b"}")
+    for bad in (b"2", b'"1"', b"true", b"1.5"):
+        with pytest.raises(MessageError, match="is not supported; expected 1") as info:
+            decode(b'{"schema": ' + bad + b", " + body + b"}")
+        assert info.value.field == "schema"
+
+
+def test_float_schema_version_does_not_let_a_bad_field_through() -> None:
+    """With "schema": 1.0, a bad field is still named (the retry validates everything)."""
+    with pytest.raises(MessageError, match="'position': expected 3 numbers, got 2"):
+        decode_goal(b'{"schema": 1.0, "position": [1, 2]}', KEY)
+    with pytest.raises(MessageError, match="'q': item 0: expected a number, got a string"):
+        decode_joint_state(b'{"schema": 1.0, "q": ["x"], "stamp": 0}', KEY)
+
+
+@pytest.mark.parametrize(
+    ("payload", "field_name", "match"),
+    [
+        (b'{"q": [' + b"1," * 64 + b'1], "stamp": 0}', "q", "expected 1 to 64 numbers, got 65"),
+        (b'{"q": [], "stamp": 0}', "q", "expected 1 to 64 numbers, got 0"),
+        (b'{"q": "x", "stamp": 0}', "q", "expected 1 to 64 numbers, got a string"),
+        (b'{"q": [1], "stamp": "now"}', "stamp", "expected a number, got a string"),
+        (b'{"q": [1], "stamp": 1e999}', "stamp", "expected a finite number, got inf"),
+        (b'{"q": [1], "stamp": 0, "seq": 1}', "seq", "unknown field"),
+        (b'{"q": [1]}', "stamp", "missing; expected a number"),
+    ],
+)
+def test_bad_joint_state_names_the_field(payload: bytes, field_name: str, match: str) -> None:
+    """Joint-state errors name the field and say what was expected and found."""
+    with pytest.raises(MessageError, match=match) as info:
+        decode_joint_state(payload, KEY)
+    assert info.value.field == field_name
+
+
+def test_bad_status_names_the_field_and_unknown_fields_are_kept() -> None:
+    """decode_status checks the Status schema, and keeps fields it does not know."""
+    good = json.loads(encode_status(Status(robot="r", state="idle", seq=1, tick=0, stamp=0.5)))
+    assert decode_status(json.dumps({**good, "battery": 0.5}).encode())["battery"] == 0.5
+    changes: list[tuple[dict[str, Any], str, str]] = [
+        ({"state": "dancing"}, "state", "expected one of idle, tracking, .*, got 'dancing'"),
+        ({"seq": "1"}, "seq", "expected an integer, got a string"),
+        ({"tasks": {"distance": ["x"]}}, "tasks", r"at tasks\[...\]\[0\]: expected float"),
+    ]
+    for change, field_name, match in changes:
+        with pytest.raises(MessageError, match=match) as info:
+            decode_status(json.dumps({**good, **change}).encode(), "taskctl/r/status")
+        assert info.value.field == field_name
+    with pytest.raises(MessageError, match="'robot': missing"):
+        decode_status(json.dumps({k: v for k, v in good.items() if k != "robot"}).encode())
