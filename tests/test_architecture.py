@@ -150,7 +150,6 @@ TOO_LONG_FOR_NOW = {
     # Being rewritten by other work in flight; each is to drop out of this set when it lands:
     "taskctl/control/stack.py",  # issue 13 splits the solver seam into control/solvers/
     "taskctl/serve/service.py",  # issue 14 reworks the robot process and serve
-    "taskctl/link/messages.py",  # issue 12 part 2 rewrites the wire types as msgspec structs
 }
 
 

@@ -331,7 +331,7 @@ def test_encoded_messages_are_the_documented_json_objects_in_field_order() -> No
 def test_schema_version_written_as_a_float_is_accepted_and_others_are_not(
     decode: Callable[[bytes], object], body: bytes
 ) -> None:
-    """ "schema": 1.0 is the number 1 (as JSON Schema's enum says); 2, "1" and true are refused."""
+    """A "schema" of 1.0 is the number 1 (as JSON Schema's enum says); 2, "1" and true are not."""
     decode(b'{"schema": 1.0, ' + body + b"}")
     for bad in (b"2", b'"1"', b"true", b"1.5"):
         with pytest.raises(MessageError, match="is not supported; expected 1") as info:
