@@ -203,3 +203,4 @@ def test_json_schemas_list_the_fields_of_the_tables() -> None:
         properties = list(json_schemas()[name]["properties"])
         assert sorted(properties) == sorted(first_column(title)), name
     assert list(json_schemas()["status"]["properties"]) == first_column("Status")
+    assert list(json_schemas()["health"]["properties"]) == first_column("Health")

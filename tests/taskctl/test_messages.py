@@ -32,6 +32,13 @@ from taskctl.link.messages import (
     encode_joint_state,
     encode_status,
 )
+from taskctl.link.robot_health import (
+    RobotHealth,
+    decode_health,
+    decode_resume,
+    encode_health,
+    encode_resume,
+)
 
 KEY = "taskctl/ur5/goal"
 
@@ -302,7 +309,8 @@ def test_encoded_messages_are_the_documented_json_objects_in_field_order() -> No
     q, qdot = rng.normal(size=6) * 1e-5, rng.normal(size=6)
     command = json.loads(encode_command(Command(q=q, qdot=qdot, stamp=1.25, seq=9)))
     assert list(command.items()) == [
-        ("schema", 1), ("q", q.tolist()), ("qdot", qdot.tolist()), ("stamp", 1.25), ("seq", 9)
+        ("schema", 1), ("q", q.tolist()), ("qdot", qdot.tolist()), ("stamp", 1.25), ("seq", 9),
+        ("epoch", 0), ("epoch_stamp", 0.0),
     ]  # fmt: skip
     state = json.loads(encode_joint_state(JointState(q=q, stamp=2.0)))
     assert list(state.items()) == [("schema", 1), ("q", q.tolist()), ("stamp", 2.0)]
@@ -381,3 +389,48 @@ def test_bad_status_names_the_field_and_unknown_fields_are_kept() -> None:
         assert info.value.field == field_name
     with pytest.raises(MessageError, match="'robot': missing"):
         decode_status(json.dumps({k: v for k, v in good.items() if k != "robot"}).encode())
+
+
+def test_health_and_resume_round_trip_and_are_validated() -> None:
+    """A health report and a resume request survive a round trip; bad ones name the field."""
+    health = RobotHealth(
+        robot="ur5", seq=2, stamp=1.5, driver="kinematic", interface="velocity",
+        holder="serve-a", contenders=["serve-a"], armed=True, stops={"watchdog": 1},
+        rate_hz=float("nan"), driver_health={"temperature": np.float64(41.5)},
+    )  # fmt: skip
+    obj = decode_health(encode_health(health), "taskctl/ur5/health")
+    assert obj["holder"] == "serve-a" and obj["stops"] == {"watchdog": 1}
+    assert obj["rate_hz"] is None and obj["driver_health"] == {"temperature": 41.5}
+    assert next(iter(obj)) == "schema"
+    with pytest.raises(MessageError, match="'armed': expected true or false, got a string"):
+        decode_health(json.dumps({**obj, "armed": "yes"}).encode(), "taskctl/ur5/health")
+    assert decode_resume(encode_resume("pendant")) == "pendant"
+    assert decode_resume(encode_resume()) is None and encode_resume() == b'{"schema":1}'
+    with pytest.raises(
+        MessageError, match="'sorce': unknown field; expected fields: schema, source"
+    ):
+        decode_resume(b'{"sorce": "x"}', "taskctl/ur5/resume")
+    with pytest.raises(MessageError, match="'source': expected printable"):
+        decode_resume(b'{"source": "a\\u0007"}', "taskctl/ur5/resume")
+
+
+def test_command_lease_fields_round_trip_and_are_validated() -> None:
+    """controller, epoch and epoch_stamp survive a round trip; epoch is written even when 0."""
+    command = Command(q=np.ones(2), qdot=np.zeros(2), stamp=1.0, seq=3)
+    assert json.loads(encode_command(command))["epoch"] == 0
+    assert "controller" not in json.loads(encode_command(command))
+    leased = Command(
+        q=np.ones(2), qdot=np.zeros(2), stamp=1.0, seq=3, controller="serve-x", epoch=2,
+        epoch_stamp=5.5,
+    )  # fmt: skip
+    back = decode_command(encode_command(leased))
+    assert (back.controller, back.epoch, back.epoch_stamp) == ("serve-x", 2, 5.5)
+    base = b'{"q": [1], "qdot": [0], "stamp": 0, "seq": 1, '
+    for bad, field_name, match in [
+        (b'"epoch": -1}', "epoch", "expected a non-negative integer, got -1"),
+        (b'"controller": ""}', "controller", "expected 1 to 64 characters, got 0"),
+        (b'"epoch_stamp": "x"}', "epoch_stamp", "expected a number, got a string"),
+    ]:
+        with pytest.raises(MessageError, match=match) as info:
+            decode_command(base + bad, "c")
+        assert info.value.field == field_name
