@@ -6,6 +6,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from benchmarks.machine import header
+from benchmarks.physics import physics_section
 from benchmarks.report_figures import (
     plot_breakdown,
     plot_convergence,
@@ -60,6 +61,7 @@ def write_report(res: Results, out: Path) -> list[Path]:
         convergence_section(res, FIGURES["convergence"]),
         scaling_section(res, FIGURES["joints"], FIGURES["levels"]),
         serve_section(res, FIGURES["serve"]),
+        physics_section(res.physics, res.physics_rtf, res.physics_goals) if res.physics else "",
     ]
     out.write_text("\n".join(parts).rstrip() + "\n", encoding="utf-8")
     return written

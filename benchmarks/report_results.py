@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 from benchmarks.breakdown import Breakdown
 from benchmarks.convergence import ConvergenceResult
+from benchmarks.physics import PhysicsResult
 from benchmarks.hotspots import Profile
 from benchmarks.recording_cost import RecordingCost
 from benchmarks.scaling import ScalingPoint
@@ -74,6 +75,9 @@ class Results:
     joints: list[ScalingPoint] = field(default_factory=list)
     levels: list[ScalingPoint] = field(default_factory=list)
     serve: ServeResult | None = None
+    physics: list[PhysicsResult] = field(default_factory=list)
+    physics_rtf: dict[str, float] = field(default_factory=dict)
+    physics_goals: int = 0
     section_wall_s: dict[str, float] = field(default_factory=dict)
     load_before: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     load_after: tuple[float, float, float] = (math.nan, math.nan, math.nan)

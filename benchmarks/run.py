@@ -2,7 +2,8 @@
 
 Sections (see each module): 1 step (benchmarks.step), 2 where the time goes
 (benchmarks.breakdown), 3 convergence (benchmarks.convergence), 4 scaling
-(benchmarks.scaling), 5 serve at 1 kHz (benchmarks.serve). Timed sections run one at a time in
+(benchmarks.scaling), 5 serve at 1 kHz (benchmarks.serve), 6 the controller against the MuJoCo
+robot (benchmarks.physics). Timed sections run one at a time in
 this process; the convergence section (not timed) uses two worker processes.
 """
 
@@ -35,7 +36,7 @@ from benchmarks.wire_cost import publish_cost
 
 T = TypeVar("T")
 
-SECTIONS = ("step", "breakdown", "convergence", "scaling", "serve")
+SECTIONS = ("step", "breakdown", "convergence", "scaling", "serve", "physics")
 
 
 @dataclass(frozen=True)
@@ -141,6 +142,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         _timed(res, "scaling", scale)
     if "serve" in only:
         res.serve = _timed(res, "serve", lambda: bench_serve("iiwa14", duration=sizes.serve_s))
+    if "physics" in only:
+        from benchmarks.physics import physics
+
+        res.physics_goals = args.goals or sizes.goals
+        res.physics, res.physics_rtf = _timed(
+            res,
+            "physics",
+            lambda: physics(
+                list(CONVERGENCE_ARMS) if not args.quick else ["iiwa14", "ur5"],
+                res.physics_goals,
+                workers=args.workers,
+            ),
+        )
     res.load_after = os.getloadavg()
     files = write_report(res, args.out)
     dump = args.out.with_suffix(".json")
@@ -192,6 +206,19 @@ def _as_json(res: Results) -> dict[str, Any]:
     ]
     if res.serve is not None:
         out["serve"] = result_json(res.serve)
+    out["physics"] = [
+        {
+            "arm": p.arm,
+            "driver": p.driver,
+            "rate": p.rate,
+            "converge_s_median": p.median("converge_s"),
+            "rest_s_median": p.median("rest_s"),
+            "tracking_q_p99": p.p99("tracking_q"),
+            "tracking_qdot_p99": p.p99("tracking_qdot"),
+        }
+        for p in res.physics
+    ]
+    out["physics_rtf"] = res.physics_rtf
     out["section_wall_s"] = res.section_wall_s
     return out
 
@@ -210,6 +237,10 @@ def _headline(res: Results) -> None:
         _log(line)
     for c in res.convergence:
         _log(f"convergence {c.arm} {c.method}: {fmt_pct(c.rate)}")
+    for p in res.physics:
+        _log(f"physics {p.arm} {p.driver}: {fmt_pct(p.rate)} converged")
+    for arm, factor in res.physics_rtf.items():
+        _log(f"physics {arm}: {factor:.1f}x real time")
 
 
 if __name__ == "__main__":

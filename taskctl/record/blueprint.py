@@ -12,6 +12,7 @@ from taskctl.record.entities import (
     ORIENTATION_ERROR,
     POSITION_ERROR,
     TASK_ERROR,
+    TRACKING,
     WORLD,
 )
 
@@ -37,9 +38,18 @@ def blueprint(robot: RobotModel, root_frame: str) -> rrb.Blueprint:
                 column_shares=[1.0, 1.0],
             ),
             rrb.Horizontal(
-                rrb.TimeSeriesView(origin=JOINT_POSITION, name="Joint positions (limits thin)"),
-                rrb.TimeSeriesView(origin=JOINT_VELOCITY, name="Joint velocities (limits thin)"),
+                rrb.TimeSeriesView(
+                    origin=JOINT_POSITION,
+                    name="Joint positions: measured, commanded (thick), limits (thin)",
+                ),
+                rrb.TimeSeriesView(
+                    origin=JOINT_VELOCITY,
+                    name="Joint velocities: commanded, measured (thick), limits (thin)",
+                ),
                 rrb.Tabs(
+                    rrb.TimeSeriesView(
+                        origin=TRACKING, name="Tracking error (commanded − measured)"
+                    ),
                     rrb.TimeSeriesView(origin=TASK_ERROR, name="Task error components"),
                     rrb.TimeSeriesView(origin="solver", name="Solver"),
                     rrb.TextLogView(origin=EVENTS, name="Events"),

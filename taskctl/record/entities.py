@@ -14,8 +14,12 @@ Entity paths (3-D entities use named coordinate frames; the URDF's link names ar
 | world/ee                          | Transform3D root → `taskctl_ee`, with TransformAxes3D   |
 | world/goal                        | Transform3D root → `taskctl_goal`, with axes + a point  |
 | world/trail                       | LineStrips3D: recent end-effector positions             |
-| joints/position[/lower, /upper]   | Scalars: q per joint [rad or m], limits                 |
-| joints/velocity[/lower, /upper]   | Scalars: q̇ per joint, ±velocity limit                   |
+| joints/position[/lower, /upper]   | Scalars: measured q per joint [rad or m], limits        |
+| joints/velocity[/lower, /upper]   | Scalars: commanded q̇ per joint, ±velocity limit         |
+| joints/position/commanded         | Scalars: the q the previous tick commanded for this one  |
+| joints/velocity/measured          | Scalars: the robot's measured q̇ (NaN if it sends none)   |
+| errors/tracking/position          | Scalars: commanded − measured q per joint [rad or m]    |
+| errors/tracking/velocity          | Scalars: commanded − measured q̇ per joint               |
 | errors/position                   | Scalars: ‖p_goal − p_ee‖ [m]                            |
 | errors/orientation                | Scalars: angle ee → goal [rad] (NaN without alignment)  |
 | errors/task/<task name>           | Scalars: each task's error vector, per component        |
@@ -41,6 +45,11 @@ GOAL = "world/goal"
 TRAIL = "world/trail"
 JOINT_POSITION = "joints/position"
 JOINT_VELOCITY = "joints/velocity"
+JOINT_POSITION_COMMANDED = "joints/position/commanded"
+JOINT_VELOCITY_MEASURED = "joints/velocity/measured"
+TRACKING = "errors/tracking"
+TRACKING_POSITION = "errors/tracking/position"
+TRACKING_VELOCITY = "errors/tracking/velocity"
 POSITION_ERROR = "errors/position"
 ORIENTATION_ERROR = "errors/orientation"
 TASK_ERROR = "errors/task"

@@ -42,8 +42,10 @@ from taskctl.record.entities import (
     GOAL,
     GOAL_FRAME,
     JOINT_POSITION,
+    JOINT_POSITION_COMMANDED,
     JOINT_TRANSFORMS,
     JOINT_VELOCITY,
+    JOINT_VELOCITY_MEASURED,
     LIMITS_PERIOD_S,
     ORIENTATION_ERROR,
     POSITION_ERROR,
@@ -52,6 +54,8 @@ from taskctl.record.entities import (
     SOLVE_TIME,
     TASK_ERROR,
     TF_STATIC,
+    TRACKING_POSITION,
+    TRACKING_VELOCITY,
     TRAIL,
     URDF_PREFIX,
     WALL_TIME,
@@ -66,7 +70,7 @@ from taskctl.record.poses import (
     urdf_joints,
 )
 from taskctl.record.static import log_static
-from taskctl.record.tick_buffer import TickBuffer
+from taskctl.record.tick_buffer import TickBuffer, Tracking, wrapped_joints
 from taskctl.record.trail import Trail
 
 FloatArray = NDArray[np.float64]
@@ -150,6 +154,9 @@ class Recorder(Closing):
             self._writer.start()
             self._free.put(TickBuffer(self.flush_every, robot.nq))
         self._buf = TickBuffer(self.flush_every, robot.nq)
+        self._tracking = Tracking(
+            robot.nq, wrapped_joints(robot.lower, robot.upper, robot.revolute)
+        )
         atexit.register(close_at_exit, weakref.ref(self))
 
     # --- public API ------------------------------------------------------------------------
@@ -192,9 +199,20 @@ class Recorder(Closing):
                 EVENTS, indexes=idx, columns=rr.TextLog.columns(text=[text], level=["INFO"])
             )
 
-    def log_tick(self, time_s: float, q: FloatArray, result: TickResult) -> None:
-        """Buffer one tick at sim time `time_s` [s]: q, result.qdot, errors, solver time, pose."""
-        if self._buf.add(time_s, time.time(), q, result):
+    def log_tick(
+        self,
+        time_s: float,
+        q: FloatArray,
+        result: TickResult,
+        qdot_measured: FloatArray | None = None,
+    ) -> None:
+        """Buffer one tick at sim time `time_s` [s]: q, result.qdot, errors, solver time, pose.
+
+        q and qdot_measured are the robot's measured state; with the previous tick's command
+        they give the tracking error (record.tick_buffer.Tracking).
+        """
+        tracking = self._tracking.update(q, qdot_measured, result)
+        if self._buf.add(time_s, time.time(), q, result, tracking):
             self._dispatch()
 
     def log_batch(self, batch: TickBuffer) -> None:
@@ -342,6 +360,10 @@ class Recorder(Closing):
         idx = self._index(t, wall)
         self._send(JOINT_POSITION, idx, rr.Scalars.columns(scalars=b.q[:n]))
         self._send(JOINT_VELOCITY, idx, rr.Scalars.columns(scalars=b.qdot[:n]))
+        self._send(JOINT_POSITION_COMMANDED, idx, rr.Scalars.columns(scalars=b.q_cmd[:n]))
+        self._send(JOINT_VELOCITY_MEASURED, idx, rr.Scalars.columns(scalars=b.qdot_meas[:n]))
+        self._send(TRACKING_POSITION, idx, rr.Scalars.columns(scalars=b.track_q[:n]))
+        self._send(TRACKING_VELOCITY, idx, rr.Scalars.columns(scalars=b.track_qdot[:n]))
         self._send(POSITION_ERROR, idx, rr.Scalars.columns(scalars=b.pos_err[:n]))
         self._send(ORIENTATION_ERROR, idx, rr.Scalars.columns(scalars=b.ori_err[:n]))
         for name, arr in b.tasks.items():

@@ -40,7 +40,7 @@ from taskctl.errors import ConfigError
 from taskctl.link.messages import Goal
 from taskctl.model.robot_model import RobotModel
 from taskctl.record.destination import check_recording_target, close_at_exit
-from taskctl.record.tick_buffer import TickBuffer
+from taskctl.record.tick_buffer import TickBuffer, Tracking, wrapped_joints
 
 FloatArray = NDArray[np.float64]
 
@@ -174,6 +174,9 @@ class RecorderProcess(Closing):
         self._free: queue.SimpleQueue[TickBuffer] = queue.SimpleQueue()
         self._free.put(TickBuffer(self.flush_every, robot.nq))
         self._buf = TickBuffer(self.flush_every, robot.nq)
+        self._tracking = Tracking(
+            robot.nq, wrapped_joints(robot.lower, robot.upper, robot.revolute)
+        )
         self._outbox: queue.SimpleQueue[tuple[Any, ...] | None] = queue.SimpleQueue()
         self._sender = threading.Thread(
             target=self._send_loop, name=f"taskctl-recorder-send-{robot.name}", daemon=True
@@ -187,9 +190,16 @@ class RecorderProcess(Closing):
         """Record the goal frame and "goal changed" at sim time `time_s` [s]."""
         self._post(("goal", time_s, time.time(), goal))
 
-    def log_tick(self, time_s: float, q: FloatArray, result: TickResult) -> None:
+    def log_tick(
+        self,
+        time_s: float,
+        q: FloatArray,
+        result: TickResult,
+        qdot_measured: FloatArray | None = None,
+    ) -> None:
         """Buffer one tick; every `flush_every` ticks the buffer goes to the child."""
-        if self._buf.add(time_s, time.time(), q, result):
+        tracking = self._tracking.update(q, qdot_measured, result)
+        if self._buf.add(time_s, time.time(), q, result, tracking):
             self._dispatch()
 
     def log_event(self, time_s: float, level: str, text: str) -> None:

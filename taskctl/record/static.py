@@ -15,12 +15,16 @@ from taskctl.record.entities import (
     INFO_ROBOT,
     INFO_URDF,
     JOINT_POSITION,
+    JOINT_POSITION_COMMANDED,
     JOINT_VELOCITY,
+    JOINT_VELOCITY_MEASURED,
     ORIENTATION_ERROR,
     PALETTE,
     POSITION_ERROR,
     SKELETON,
     SOLVE_TIME,
+    TRACKING_POSITION,
+    TRACKING_VELOCITY,
     TRAIL,
     WORLD,
 )
@@ -56,6 +60,23 @@ def log_static(rec: rr.RecordingStream, robot: RobotModel, root: str) -> None:
                 ),
                 static=True,
             )
+    for path, label in (
+        (JOINT_POSITION_COMMANDED, "commanded"),
+        (JOINT_VELOCITY_MEASURED, "measured"),
+    ):
+        rec.log(
+            path,
+            rr.SeriesLines(
+                names=[f"{n} {label}" for n in names], colors=colors, widths=[3.0] * len(names)
+            ),
+            static=True,
+        )
+    for path, unit in ((TRACKING_POSITION, "rad or m"), (TRACKING_VELOCITY, "rad/s or m/s")):
+        rec.log(
+            path,
+            rr.SeriesLines(names=[f"{n} [{unit}]" for n in names], colors=colors),
+            static=True,
+        )
     rec.log(
         POSITION_ERROR,
         rr.SeriesLines(names=["distance [m]"], colors=[(214, 39, 40)]),

@@ -13,6 +13,45 @@ from taskctl.control.controller import TickResult
 FloatArray = NDArray[np.float64]
 
 
+def wrapped_joints(
+    lower: FloatArray, upper: FloatArray, revolute: NDArray[np.bool_]
+) -> NDArray[np.bool_]:
+    """Revolute joints spanning more than one turn (the kinematic robot wraps them)."""
+    return np.asarray(revolute, dtype=bool) & (
+        np.asarray(upper) - np.asarray(lower) > 2.0 * math.pi + 1e-9
+    )
+
+
+class Tracking:
+    """Commanded against measured: what the previous tick commanded for this tick.
+
+    At tick k: q_cmd = q_{k-1} + q̇_cmd,{k-1}·dt (the command's q target), tracking error
+    e_q = q_cmd − q_k [rad or m] and e_q̇ = q̇_cmd,{k-1} − q̇_measured,k [rad/s or m/s] (NaN
+    without a measured q̇ or before the first command). Revolute joints in `wrapped` (those
+    spanning more than a turn, which a simulator may wrap) take e_q the short way round.
+    """
+
+    def __init__(self, nq: int, wrapped: NDArray[np.bool_] | None = None) -> None:
+        self.wrapped = np.zeros(nq, dtype=bool) if wrapped is None else np.asarray(wrapped)
+        self._target: FloatArray = np.full(nq, np.nan)
+        self._qdot: FloatArray = np.full(nq, np.nan)
+
+    def update(
+        self, q: FloatArray, qdot_measured: FloatArray | None, result: TickResult
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """(q_cmd, q̇_measured, e_q, e_q̇) for this tick; remembers this tick's command."""
+        q_cmd = self._target
+        e_q = q_cmd - q
+        w = self.wrapped
+        if np.any(w):
+            e_q[w] = np.mod(e_q[w] + math.pi, 2.0 * math.pi) - math.pi
+        measured = np.full(q.shape, np.nan) if qdot_measured is None else qdot_measured
+        e_qdot = self._qdot - measured
+        self._target = np.asarray(result.q_next, dtype=float).copy()
+        self._qdot = np.asarray(result.qdot, dtype=float).copy()
+        return q_cmd, measured, e_q, e_qdot
+
+
 @dataclass
 class TickBuffer:
     """Preallocated columns for up to `capacity` ticks."""
@@ -30,6 +69,10 @@ class TickBuffer:
     active: NDArray[np.bool_] = field(init=False)
     found: NDArray[np.bool_] = field(init=False)
     ee: FloatArray = field(init=False)
+    q_cmd: FloatArray = field(init=False)
+    qdot_meas: FloatArray = field(init=False)
+    track_q: FloatArray = field(init=False)
+    track_qdot: FloatArray = field(init=False)
     tasks: dict[str, FloatArray] = field(default_factory=dict)
     messages: list[tuple[int, str]] = field(default_factory=list)
 
@@ -45,6 +88,10 @@ class TickBuffer:
         self.active = np.zeros((c, nq), dtype=bool)
         self.found = np.ones(c, dtype=bool)
         self.ee = np.zeros((c, 4, 4))
+        self.q_cmd = np.full((c, nq), np.nan)
+        self.qdot_meas = np.full((c, nq), np.nan)
+        self.track_q = np.full((c, nq), np.nan)
+        self.track_qdot = np.full((c, nq), np.nan)
 
     def task_array(self, name: str, dim: int) -> FloatArray:
         """The (capacity, dim) column of task `name`, NaN where a tick did not report it."""
@@ -52,9 +99,24 @@ class TickBuffer:
         self.tasks[name] = arr
         return arr
 
-    def add(self, time_s: float, wall_s: float, q: FloatArray, result: TickResult) -> bool:
-        """Append one tick (sim time [s], wall clock [s since the epoch]); True when full."""
+    def add(
+        self,
+        time_s: float,
+        wall_s: float,
+        q: FloatArray,
+        result: TickResult,
+        tracking: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None,
+    ) -> bool:
+        """Append one tick (sim time [s], wall clock [s since the epoch]); True when full.
+
+        tracking: Tracking.update's (q_cmd, q̇_measured, e_q, e_q̇) for this tick (None: NaN).
+        """
         i = self.n
+        if tracking is None:
+            for column in (self.q_cmd, self.qdot_meas, self.track_q, self.track_qdot):
+                column[i] = np.nan
+        else:
+            self.q_cmd[i], self.qdot_meas[i], self.track_q[i], self.track_qdot[i] = tracking
         self.t[i] = time_s
         self.wall[i] = wall_s
         self.q[i] = q

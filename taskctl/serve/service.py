@@ -262,7 +262,7 @@ class RobotService:
             if goal is not None and goal is not self._recorded_goal:
                 self.recorder.log_goal(t, goal)
                 self._recorded_goal = goal
-            self.recorder.log_tick(t, state.q, result)
+            self.recorder.log_tick(t, state.q, result, state.qdot)
         except Exception as exc:
             self._recording_failed(exc)
 

@@ -86,7 +86,7 @@ def test_zero_velocity_holds_the_pose_under_gravity(arm: str) -> None:
 
 
 def test_torque_limits_saturate_and_are_reported() -> None:
-    """torque_limit=5 N·m: efforts stay within ±5 N·m and health names the saturated joints."""
+    """torque_limit=5 N·m: efforts stay within ±5 N·m; health names the saturated joints."""
     arm = _driver("iiwa14.toml", torque_limit="5")
     arm.command_velocity(np.full(7, 1.0))
     for _ in range(100):
@@ -94,9 +94,9 @@ def test_torque_limits_saturate_and_are_reported() -> None:
         effort = arm.read().effort
         assert effort is not None and np.all(np.abs(effort) <= 5.0 + 1e-9)
     report = arm.health()
-    assert {"a1", "a2"} <= set(report["saturated"])
-    assert report["saturation"][0] > 0.5 and report["saturation"][1] > 0.5
-    assert max(report["tracking_error_q"]) > 0.01
+    assert {"a2", "a4"} <= set(report["saturated"])  # shoulder and elbow cannot hold the arm
+    assert report["saturation"][1] > 0.9 and report["saturation"][3] > 0.9
+    assert max(report["tracking_error_qdot"]) > 0.5  # the arm falls instead of following
     assert arm.health()["saturation"] == [0.0] * 7  # each report covers the steps since the last
 
 

@@ -262,6 +262,10 @@ def test_recording_holds_the_entities(
         "/joints/velocity",
         "/joints/velocity/lower",
         "/joints/velocity/upper",
+        "/joints/position/commanded",
+        "/joints/velocity/measured",
+        "/errors/tracking/position",
+        "/errors/tracking/velocity",
         "/errors/position",
         "/errors/orientation",
         "/errors/task/distance",
@@ -779,3 +783,34 @@ def test_figure_renders_a_recording(
     out = tmp_path / "session.png"
     assert figure_main(["--from", str(path), "-o", str(out)]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("cls", [Recorder, RecorderProcess])
+def test_commanded_and_measured_side_by_side_with_the_tracking_error(
+    arm: RobotModel, rng: np.random.Generator, tmp_path: Path, cls: type[Recorder]
+) -> None:
+    """Tick k holds the previous tick's q target and q̇ beside the measured ones.
+
+    Their differences are the tracking error (NaN at the first tick), across buffer boundaries.
+    """
+    path = tmp_path / "tracking.rrd"
+    ticks = [_tick(arm, rng) for _ in range(23)]
+    measured = [rng.normal(size=arm.nq) for _ in ticks]
+    with cls(arm, path=path, flush_every=5) as recorder:
+        for k, ((q, result), qdot) in enumerate(zip(ticks, measured, strict=True)):
+            recorder.log_tick(0.01 * k, q, result, qdot)
+    nan_row = np.full((1, arm.nq), math.nan)
+    q_next = np.array([r.q_next for _, r in ticks])
+    q_meas = np.array([q for q, _ in ticks])
+    qdot_cmd = np.array([r.qdot for _, r in ticks])
+    qdot_meas = np.array(measured)
+    _, commanded = _scalars(path, "/joints/position/commanded")
+    np.testing.assert_array_equal(commanded, np.vstack([nan_row, q_next[:-1]]))
+    _, measured_back = _scalars(path, "/joints/velocity/measured")
+    np.testing.assert_array_equal(measured_back, qdot_meas)
+    _, e_q = _scalars(path, "/errors/tracking/position")
+    np.testing.assert_allclose(e_q, np.vstack([nan_row, q_next[:-1] - q_meas[1:]]), atol=1e-15)
+    _, e_qdot = _scalars(path, "/errors/tracking/velocity")
+    np.testing.assert_allclose(
+        e_qdot, np.vstack([nan_row, qdot_cmd[:-1] - qdot_meas[1:]]), atol=1e-15
+    )

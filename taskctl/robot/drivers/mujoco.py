@@ -2,19 +2,20 @@
 
 The model is the URDF taskctl builds (the robot file's inertials or their estimate, see
 urdf_gen.inertia), loaded with MjSpec (fixed frames kept, visuals and collision geometry
-dropped: the arm has no contacts), gravity on, one torque motor per joint, implicit-fast
-integration at `timestep` (≤ 1 ms). Each physics step runs a joint servo like a real
-arm's, in the robot file's joint order::
+dropped: the arm has no contacts), gravity on, implicit-fast integration at `timestep`
+(≤ 1 ms). Each joint has a servo like a real arm's, built from MuJoCo actuators so that it
+runs inside mj_step at every physics step (robot file joint order)::
 
-    velocity mode:  q_ref ← q_ref + q̇_cmd·h  (kept within the limits and within τ_max/kp of q)
+    velocity mode:  q_ref' = q̇_cmd  (an integrator actuator state, kept within the limits,
+                    and within τ_max/kp of q once per step() call)
                     τ = kp·(q_ref − q) + kd·(q̇_cmd − q̇)        (ros2_control velocity, UR speedj)
     position mode:  τ = kp·(q_cmd − q) − kd·q̇                    (ros2_control position)
     stopping:       τ = −kd·q̇ until every |q̇| < STOPPED_SPEED, then position mode at q
-    τ_motor = clip(τ + g(q), ±τ_max)                              (gravity compensation on)
+    τ_joint = clip(τ + g(q), ±τ_max)        (gravity compensation through the actuators)
 
 kp = M_ii·ω², kd = 2ζ·M_ii·ω with M the joint-space inertia (armature included) at the
 initial configuration, ω = `bandwidth`, ζ = `damping_ratio`, unless `kp`/`kd` are given.
-τ_max defaults to the URDF's <limit effort>. stop() holds the measured position.
+τ_max defaults to the URDF's <limit effort>.
 
 Options (``--driver-option KEY=VALUE``; a vector option takes one number or one per joint):
 interface (velocity|position), timestep [s], gravity (on|off), gravity_compensation
@@ -101,25 +102,26 @@ class MujocoDriver(RobotDriver):
         opts.finish()
 
         self.model, self.data = self._build(gravity, damping, friction, armature)
-        ids = [
-            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in robot.joint_names
-        ]
-        self._qadr = np.array([self.model.jnt_qposadr[i] for i in ids], dtype=int)
-        self._dadr = np.array([self.model.jnt_dofadr[i] for i in ids], dtype=int)
         self._lower = np.array(robot.lower, dtype=float)
         self._upper = np.array(robot.upper, dtype=float)
-        self.data.qpos[self._qadr] = robot.initial_q
+        self._bind_views()
+        self._qpos[:] = robot.initial_q
         mujoco.mj_forward(self.model, self.data)
 
         M = np.zeros((self.model.nv, self.model.nv))
         mujoco.mj_fullM(self.model, self.data, M)
-        inertia = np.diag(M)[self._dadr]
+        inertia = np.diag(M)[: self.model.nv][self._dofs]
         self.kp = inertia * bandwidth**2 if kp_given is None else kp_given
         self.kd = 2.0 * ratio * inertia * bandwidth if kd_given is None else kd_given
         self._wind = self.torque_limit / self.kp  # the largest useful |q_ref − q|
+        self._saturation_level = self.torque_limit * (1.0 - 1e-9)
+        for i in range(nq):
+            self.model.actuator_gainprm[2 * i, 0] = self.kp[i]
+            self.model.actuator_biasprm[2 * i, :3] = [0.0, -self.kp[i], -self.kd[i]]
+            self.model.actuator_gainprm[2 * i + 1, 0] = self.kd[i]
 
         self._mode: Interface | Literal["stopping"] = self.interface
-        self._q_ref = self._q().copy()
+        self._q_ref[:] = self._qpos
         self._v_ref = np.zeros(nq)
         self._pending = 0.0
         self._steps = 0
@@ -128,6 +130,26 @@ class MujocoDriver(RobotDriver):
         self._saturated_steps = np.zeros(nq, dtype=int)
         self._max_error_q = np.zeros(nq)
         self._max_error_qdot = np.zeros(nq)
+
+    def _bind_views(self) -> None:
+        """Views into MjData in the robot file's joint order (a serial chain: contiguous)."""
+        m, d, names = self.model, self.data, self.robot.joint_names
+        ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in names]
+        qadr = [int(m.jnt_qposadr[i]) for i in ids]
+        dadr = [int(m.jnt_dofadr[i]) for i in ids]
+        n = len(names)
+        if qadr != list(range(qadr[0], qadr[0] + n)) or dadr != list(range(dadr[0], dadr[0] + n)):
+            raise ModelError(
+                f"robot {self.robot.name!r}: MuJoCo orders the joints unlike the robot file"
+            )
+        q, v = slice(qadr[0], qadr[0] + n), slice(dadr[0], dadr[0] + n)
+        self._dofs = v
+        self._qpos = d.qpos[q]  # views: they see every mj_step
+        self._qvel = d.qvel[v]
+        self._effort = d.qfrc_actuator[v]
+        self._q_ref = d.act[0:n]  # the servos' integrator states (actuators 0, 2, 4, ...)
+        self._ctrl_servo = d.ctrl[0::2]
+        self._ctrl_feed = d.ctrl[1::2]
 
     def _build(
         self, gravity: bool, damping: FloatArray, friction: FloatArray, armature: FloatArray
@@ -154,11 +176,21 @@ class MujocoDriver(RobotDriver):
             joint.actgravcomp = self.gravity_compensation
             joint.actfrclimited = mujoco.mjtLimited.mjLIMITED_TRUE
             joint.actfrcrange = [-float(self.torque_limit[i]), float(self.torque_limit[i])]
-            motor = spec.add_actuator(name=f"{name}_motor", target=name)
-            motor.trntype = mujoco.mjtTrn.mjTRN_JOINT
-            motor.set_to_motor()
-            motor.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-            motor.ctrlrange = [-float(self.torque_limit[i]), float(self.torque_limit[i])]
+            limit = [-float(self.torque_limit[i]), float(self.torque_limit[i])]
+            servo = spec.add_actuator(name=f"{name}_servo", target=name)
+            servo.trntype = mujoco.mjtTrn.mjTRN_JOINT
+            servo.dyntype = mujoco.mjtDyn.mjDYN_INTEGRATOR  # act = q_ref, ctrl = q̇_cmd
+            servo.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+            servo.biastype = mujoco.mjtBias.mjBIAS_AFFINE  # gains are set after compiling
+            servo.actlimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            servo.actrange = [float(self.robot.lower[i]), float(self.robot.upper[i])]
+            servo.actearly = True
+            servo.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            servo.forcerange = limit
+            feed = spec.add_actuator(name=f"{name}_feedforward", target=name)
+            feed.trntype = mujoco.mjtTrn.mjTRN_JOINT  # kd·q̇_cmd
+            feed.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            feed.forcerange = limit
         try:
             model = spec.compile()
         except ValueError as exc:
@@ -169,9 +201,6 @@ class MujocoDriver(RobotDriver):
             ) from exc
         return model, mujoco.MjData(model)
 
-    def _q(self) -> FloatArray:
-        return np.asarray(self.data.qpos[self._qadr], dtype=float)
-
     def _check(self, what: str, x: FloatArray) -> FloatArray:
         x = np.asarray(x, dtype=float)
         if x.shape != (self.robot.nq,) or not np.all(np.isfinite(x)):
@@ -181,35 +210,35 @@ class MujocoDriver(RobotDriver):
         return x
 
     def read(self) -> MeasuredState:
-        """Measured q [rad or m], q̇ [rad/s or m/s] and motor effort [N·m or N]."""
-        d = self.data
+        """Measured q [rad or m], q̇ [rad/s or m/s] and joint actuator effort [N·m or N]."""
         return MeasuredState(
-            self._q().copy(),
-            np.array(d.qvel[self._dadr], dtype=float),
-            np.array(d.qfrc_actuator[self._dadr], dtype=float),
-            self._clock(),
+            self._qpos.copy(), self._qvel.copy(), self._effort.copy(), self._clock()
         )
+
+    def _set_reference(self, q_ref: FloatArray, v_ref: FloatArray) -> None:
+        np.clip(q_ref, self._lower, self._upper, out=self._q_ref)
+        self._v_ref = v_ref
+        self._ctrl_servo[:] = v_ref
+        self._ctrl_feed[:] = v_ref
 
     def command_velocity(self, qdot: FloatArray) -> None:
         """Servo the velocity q̇ [rad/s or m/s] (the reference position integrates it)."""
-        qdot = self._check("qdot", qdot)
-        if self._mode != "velocity":
-            self._q_ref = self._q().copy()
+        qdot = self._check("qdot", qdot).copy()
+        q_ref = self._qpos if self._mode != "velocity" else self._q_ref
         self._mode = "velocity"
-        self._v_ref = qdot.copy()
+        self._set_reference(q_ref, qdot)
 
     def command_position(self, q: FloatArray) -> None:
         """Servo to q [rad or m], with zero velocity reference."""
         q = self._check("q", q)
         self._mode = "position"
-        self._q_ref = np.clip(q, self._lower, self._upper)
-        self._v_ref = np.zeros(self.robot.nq)
+        self._set_reference(q, np.zeros(self.robot.nq))
 
     def stop(self) -> None:
         """Brake (damping only, no spring back), then hold the position where the arm rests."""
         if self._mode != "stopping":
             self._mode = "stopping"
-            self._v_ref = np.zeros(self.robot.nq)
+            self._set_reference(self._qpos, np.zeros(self.robot.nq))
 
     def step(self, dt: float) -> None:
         """Advance the physics by dt [s] in steps of `timestep` (the remainder carries over)."""
@@ -218,39 +247,36 @@ class MujocoDriver(RobotDriver):
         self._pending += dt
         n = int(self._pending / self.timestep + 1e-9)
         self._pending -= n * self.timestep
+        if n == 0:
+            return
         m, d = self.model, self.data
-        h = self.timestep
-        qadr, dadr = self._qadr, self._dadr
-        for _ in range(n):
-            q = d.qpos[qadr]
-            v = d.qvel[dadr]
-            if self._mode == "velocity":
-                ref = np.clip(self._q_ref + self._v_ref * h, self._lower, self._upper)
-                self._q_ref = np.clip(ref, q - self._wind, q + self._wind)
-            elif self._mode == "stopping":
-                self._q_ref = q.copy()
-                if float(np.max(np.abs(v))) < STOPPED_SPEED:
-                    self._mode = "position"
-            error = self._q_ref - q
-            rate_error = self._v_ref - v
-            tau = self.kp * error + self.kd * rate_error
-            total = tau + d.qfrc_gravcomp[dadr] if self.gravity_compensation else tau
-            saturated = np.abs(total) >= self.torque_limit
-            d.ctrl[:] = np.clip(tau, -self.torque_limit, self.torque_limit)
+        q_ref, qpos, qvel = self._q_ref, self._qpos, self._qvel
+        if self._mode == "velocity":  # anti-windup: q_ref no further than τ_max/kp from q
+            np.clip(q_ref, qpos - self._wind, qpos + self._wind, out=q_ref)
+        left = n
+        while self._mode == "stopping" and left > 0:  # q_ref follows q: only damping brakes
+            q_ref[:] = qpos
             mujoco.mj_step(m, d)
-            self._saturated = saturated
-            self._saturated_steps += saturated
-            np.maximum(self._max_error_q, np.abs(error), out=self._max_error_q)
-            np.maximum(self._max_error_qdot, np.abs(rate_error), out=self._max_error_qdot)
+            left -= 1
+            if float(np.max(np.abs(qvel))) < STOPPED_SPEED:
+                self._mode = "position"
+                q_ref[:] = qpos
+        if left > 0:
+            mujoco.mj_step(m, d, left)
+        self._saturated = np.abs(self._effort) >= self._saturation_level
+        self._saturated_steps += self._saturated
+        np.maximum(self._max_error_q, np.abs(q_ref - qpos), out=self._max_error_q)
+        np.maximum(self._max_error_qdot, np.abs(self._v_ref - qvel), out=self._max_error_qdot)
         self._steps += n
-        self._window_steps += n
+        self._window_steps += 1
 
     def health(self) -> dict[str, Any]:
         """Report torque saturation and tracking error since the previous call.
 
-        saturated: joints at their torque limit in the last step; saturation: share of
-        physics steps each joint spent at its limit; tracking_error_q / _qdot: the largest
-        |reference − measured| per joint [rad, rad/s]; sim_time [s]; steps (total).
+        saturated: joints at their torque limit after the last step() call; saturation: the
+        share of step() calls after which each joint was at its limit; tracking_error_q and
+        tracking_error_qdot: the largest |reference − measured| per joint [rad, rad/s];
+        sim_time [s]; physics_steps (total).
         """
         window = max(self._window_steps, 1)
         report = {
@@ -261,7 +287,7 @@ class MujocoDriver(RobotDriver):
             "tracking_error_q": self._max_error_q.round(6).tolist(),
             "tracking_error_qdot": self._max_error_qdot.round(6).tolist(),
             "sim_time": float(self.data.time),
-            "steps": self._steps,
+            "physics_steps": self._steps,
         }
         self._window_steps = 0
         self._saturated_steps[:] = 0
