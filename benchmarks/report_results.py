@@ -9,8 +9,8 @@ from dataclasses import dataclass, field
 
 from benchmarks.breakdown import Breakdown
 from benchmarks.convergence import ConvergenceResult
-from benchmarks.physics import PhysicsResult
 from benchmarks.hotspots import Profile
+from benchmarks.physics import PhysicsResult
 from benchmarks.recording_cost import RecordingCost
 from benchmarks.scaling import ScalingPoint
 from benchmarks.serve import ServeResult
