@@ -16,16 +16,13 @@ import numpy as np
 from taskctl.errors import ConfigError, MessageError
 from taskctl.exit_codes import EXIT_OK
 from taskctl.link.messages import (
-    EStop,
     Goal,
-    decode_estop,
     decode_goal,
     decode_status,
-    encode_estop,
     encode_goal,
 )
 from taskctl.link.robot_health import decode_health, encode_resume
-from taskctl.link.session import Link, LinkSettings, estop_key, robot_keys
+from taskctl.link.session import Link, LinkSettings, robot_keys
 from taskctl.model.rotations import rpy_to_quat_xyzw
 from taskctl.runtime.signals import run_with_signals
 
@@ -68,17 +65,6 @@ def goal_command(args: Any) -> int:
     except MessageError as exc:
         raise ConfigError(f"bad goal: {exc}") from exc
     return _publish_once(args, keys.goal, payload, "goal")
-
-
-def estop_command(args: Any) -> int:
-    """Engage (default) or, with --release, release a robot's e-stop; exit 1 if nobody heard."""
-    key = estop_key(args.robot)
-    payload = encode_estop(EStop(engage=not args.release, reason=args.reason, source=args.source))
-    try:
-        decode_estop(payload, key)
-    except MessageError as exc:
-        raise ConfigError(f"bad e-stop: {exc}") from exc
-    return _publish_once(args, key, payload, "estop")
 
 
 def resume_command(args: Any) -> int:

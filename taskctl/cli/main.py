@@ -14,7 +14,6 @@ from collections.abc import Callable, Sequence
 
 from taskctl.errors import TaskctlError
 from taskctl.exit_codes import EXIT_BAD_INPUT, EXIT_OK
-from urdf_gen.errors import UrdfGenError
 
 logger = logging.getLogger(__name__)
 
@@ -249,7 +248,7 @@ def _register_estop(sub: argparse._SubParsersAction[_Parser]) -> None:
     _add_endpoint_args(p, listen=False)
 
     def handler(args: argparse.Namespace) -> int:
-        from taskctl.cli.clients import estop_command
+        from taskctl.cli.estop import estop_command
 
         return estop_command(args)
 
@@ -444,6 +443,18 @@ def _configure_logging(verbosity: int) -> None:
     )
 
 
+def _is_input_error(exc: BaseException) -> bool:
+    """A TaskctlError or a UrdfGenError: bad input, exit 2.
+
+    urdf_gen is imported only by the commands that read robot files: the one-shot clients
+    start without it (and without numpy).
+    """
+    if isinstance(exc, TaskctlError):
+        return True
+    urdf_errors = sys.modules.get("urdf_gen.errors")
+    return urdf_errors is not None and isinstance(exc, urdf_errors.UrdfGenError)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; return the process exit code."""
     parser = build_parser()
@@ -452,7 +463,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     handler: Handler = args.handler
     try:
         return handler(args)
-    except (TaskctlError, UrdfGenError) as exc:
+    except Exception as exc:
+        if not _is_input_error(exc):
+            raise
         print(f"taskctl: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

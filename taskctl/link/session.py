@@ -37,7 +37,7 @@ import zenoh
 
 from taskctl.closing import Closing
 from taskctl.errors import ConfigError, LinkError
-from taskctl.link.messages import ENCODING
+from taskctl.link.schemas import ENCODING
 
 logger = logging.getLogger(__name__)
 
