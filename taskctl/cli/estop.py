@@ -18,8 +18,8 @@ from typing import Any
 
 from taskctl.errors import ConfigError
 from taskctl.exit_codes import EXIT_OK
-from taskctl.link.session import Link, LinkSettings, estop_key
 from taskctl.link.schemas import MAX_REASON_CHARS, MAX_SOURCE_CHARS, SCHEMA_VERSION
+from taskctl.link.session import Link, LinkSettings, estop_key
 from taskctl.runtime.signals import run_with_signals
 
 EXIT_NOBODY = 1
