@@ -33,7 +33,8 @@ A TOML file (see deploy/serve.toml)::
 
 The same settings can come from a standard Zenoh JSON5 file given as `--config FILE.json5`:
 its `metadata.taskctl` object holds the keys above (without `[zenoh]`), and the file itself is
-the session's Zenoh config. Flags override the file; unknown keys are rejected.
+the session's Zenoh config. Flags override the file; unknown keys are rejected. The keys and
+their types are the Structs of taskctl.serve.config_file (ServeFile).
 
 Every envelope key is optional; a goal outside the workspace (in every shape given) or farther
 than max_goal_step_m from the goal in force is rejected with its reason in status, and the
@@ -51,36 +52,12 @@ from typing import Any
 from taskctl.errors import ConfigError
 from taskctl.link.session import MODES, LinkSettings, Mode, read_zenoh_file
 from taskctl.runtime.realtime import check_realtime_priority
+from taskctl.serve.config_file import EnvelopeTable, ZenohTable, read_serve_file
 from taskctl.serve.envelope import Box, Envelope, Sphere
 
 SOLVERS = ("hqp", "weighted", "pinv")
-TOP_KEYS = (
-    "robots",
-    "rate_hz",
-    "status_rate_hz",
-    "solver",
-    "state_timeout_s",
-    "record",
-    "recording_dir",
-    "goal_rate_hz",
-    "goal_burst",
-    "goal_total_rate_hz",
-    "realtime_priority",
-    "fixed_rate",
-    "envelope",
-    "zenoh",
-)
-ENVELOPE_KEYS = (
-    "workspace_box",
-    "workspace_sphere",
-    "max_goal_step_m",
-    "max_joint_acceleration",
-    "max_ee_linear_speed",
-    "max_ee_angular_speed",
-)
 ALL_ROBOTS = "*"
 """The envelope table that applies to every robot without a table of its own."""
-ZENOH_KEYS = ("config", "mode", "listen", "connect")
 ZENOH_SUFFIXES = (".json5", ".json", ".yaml", ".yml")
 
 
@@ -247,18 +224,12 @@ def _read_file(path: Path) -> ServeConfig:
 
 
 def _from_table(table: dict[str, Any], path: Path, prefix: str) -> ServeConfig:
+    """The ServeConfig of a file's table (its types checked by config_file.ServeFile)."""
     base = path.parent
-    unknown = [k for k in table if k not in TOP_KEYS]
-    if unknown:
-        raise ConfigError(
-            f"{path}: unknown key {prefix}{unknown[0]!r}; keys: {', '.join(TOP_KEYS)}"
-        )
+    f = read_serve_file(table, path, prefix)
     out: dict[str, Any] = {"source": str(path)}
-    if "robots" in table:
-        robots = table["robots"]
-        if not (isinstance(robots, list) and all(isinstance(r, str) for r in robots)):
-            raise ConfigError(f"{path}: {prefix}robots must be a list of file paths")
-        out["robots"] = tuple(_resolve(base, r) for r in robots)
+    if f.robots is not None:
+        out["robots"] = tuple(_resolve(base, r) for r in f.robots)
     for name in (
         "rate_hz",
         "status_rate_hz",
@@ -266,141 +237,62 @@ def _from_table(table: dict[str, Any], path: Path, prefix: str) -> ServeConfig:
         "goal_rate_hz",
         "goal_burst",
         "goal_total_rate_hz",
+        "realtime_priority",
+        "fixed_rate",
+        "solver",
     ):
-        if name in table:
-            value = table[name]
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ConfigError(f"{path}: {prefix}{name} must be a number, got {value!r}")
-            out[name] = float(value)
-    if "realtime_priority" in table:
-        name = f"{path}: {prefix}realtime_priority"
-        out["realtime_priority"] = check_realtime_priority(table["realtime_priority"], name)
-    if "fixed_rate" in table:
-        if not isinstance(table["fixed_rate"], bool):
-            raise ConfigError(
-                f"{path}: {prefix}fixed_rate must be true or false, got {table['fixed_rate']!r}"
-            )
-        out["fixed_rate"] = table["fixed_rate"]
-    if "solver" in table:
-        if not isinstance(table["solver"], str):
-            raise ConfigError(f"{path}: {prefix}solver must be a string")
-        out["solver"] = table["solver"]
+        value = getattr(f, name)
+        if value is not None:
+            out[name] = value
     for name in ("record", "recording_dir"):
-        if name in table:
-            if not isinstance(table[name], str):
-                raise ConfigError(f"{path}: {prefix}{name} must be a path")
-            out[name] = _resolve(base, table[name])
-    if "envelope" in table:
-        out["envelopes"] = _envelopes_from_table(table["envelope"], path, prefix)
-    link = LinkSettings()
-    if "zenoh" in table:
-        link = _link_from_table(table["zenoh"], path, base)
+        if getattr(f, name) is not None:
+            out[name] = _resolve(base, getattr(f, name))
+    if f.envelope is not None:
+        out["envelopes"] = {
+            robot: _envelope(sub, f"{path}: {prefix}envelope.{robot}")
+            for robot, sub in f.envelope.items()
+        }
+    link = LinkSettings() if f.zenoh is None else _link(f.zenoh, path, base)
     return ServeConfig(link=link, **out)
 
 
-def _envelopes_from_table(table: object, path: Path, prefix: str) -> dict[str, Envelope]:
-    if not isinstance(table, dict):
-        raise ConfigError(
-            f"{path}: {prefix}envelope must be a table of robot names ([envelope.<robot>])"
+def _envelope(table: EnvelopeTable, where: str) -> Envelope:
+    """The Envelope of one [envelope.<robot>] table; its own checks' errors name `where`."""
+    box, sphere = table.workspace_box, table.workspace_sphere
+    acceleration = table.max_joint_acceleration
+    try:
+        return Envelope(
+            box=None if box is None else Box(_point(box.lower), _point(box.upper)),
+            sphere=None if sphere is None else Sphere(_point(sphere.center), sphere.radius),
+            max_goal_step=table.max_goal_step_m,
+            max_joint_acceleration=tuple(acceleration)
+            if isinstance(acceleration, list)
+            else acceleration,
+            **{
+                name: getattr(table, name)
+                for name in ("max_ee_linear_speed", "max_ee_angular_speed")
+                if getattr(table, name) is not None
+            },
         )
-    envelopes: dict[str, Envelope] = {}
-    for robot, sub in table.items():
-        where = f"{path}: {prefix}envelope.{robot}"
-        if not isinstance(sub, dict):
-            raise ConfigError(f"{where} must be a table; keys: {', '.join(ENVELOPE_KEYS)}")
-        unknown = [k for k in sub if k not in ENVELOPE_KEYS]
-        if unknown:
-            raise ConfigError(
-                f"{where}: unknown key {unknown[0]!r}; keys: {', '.join(ENVELOPE_KEYS)}"
-            )
-        try:
-            envelopes[robot] = _envelope(sub, where)
-        except ConfigError as exc:
-            if str(exc).startswith(where):
-                raise
-            raise ConfigError(f"{where}: {exc}") from exc
-    return envelopes
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from exc
 
 
-def _envelope(table: dict[str, Any], where: str) -> Envelope:
-    box = sphere = None
-    if "workspace_box" in table:
-        value = table["workspace_box"]
-        if not (isinstance(value, dict) and set(value) == {"lower", "upper"}):
-            raise ConfigError(
-                f"{where}: workspace_box must be {{ lower = [x, y, z], upper = [x, y, z] }} [m]"
-            )
-        lower = _point(value["lower"], where, "workspace_box.lower")
-        box = Box(lower, _point(value["upper"], where, "workspace_box.upper"))
-    if "workspace_sphere" in table:
-        value = table["workspace_sphere"]
-        if not (isinstance(value, dict) and set(value) == {"center", "radius"}):
-            raise ConfigError(
-                f"{where}: workspace_sphere must be {{ center = [x, y, z], radius = r }} [m]"
-            )
-        radius = _config_number(value["radius"], where, "workspace_sphere.radius")
-        sphere = Sphere(_point(value["center"], where, "workspace_sphere.center"), radius)
-    step = None
-    if "max_goal_step_m" in table:
-        step = _config_number(table["max_goal_step_m"], where, "max_goal_step_m")
-    acceleration: float | tuple[float, ...] | None = None
-    if "max_joint_acceleration" in table:
-        value = table["max_joint_acceleration"]
-        if isinstance(value, list):
-            acceleration = tuple(
-                _config_number(v, where, f"max_joint_acceleration[{i}]")
-                for i, v in enumerate(value)
-            )
-        else:
-            acceleration = _config_number(value, where, "max_joint_acceleration")
-    speeds = {
-        name: _config_number(table[name], where, name)
-        for name in ("max_ee_linear_speed", "max_ee_angular_speed")
-        if name in table
-    }
-    return Envelope(
-        box=box, sphere=sphere, max_goal_step=step, max_joint_acceleration=acceleration, **speeds
-    )
-
-
-def _config_number(value: object, where: str, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"{where}: {name} must be a number, got {value!r}")
-    return float(value)
-
-
-def _point(value: object, where: str, name: str) -> tuple[float, float, float]:
-    if not (isinstance(value, list) and len(value) == 3):
-        raise ConfigError(f"{where}: {name} must be 3 numbers [m], got {value!r}")
-    x, y, z = (_config_number(v, where, name) for v in value)
+def _point(values: list[float]) -> tuple[float, float, float]:
+    x, y, z = values  # three, checked by config_file.Point
     return (x, y, z)
 
 
-def _link_from_table(table: object, path: Path, base: Path) -> LinkSettings:
-    if not isinstance(table, dict):
-        raise ConfigError(f"{path}: [zenoh] must be a table")
-    unknown = [k for k in table if k not in ZENOH_KEYS]
-    if unknown:
-        raise ConfigError(
-            f"{path}: unknown key zenoh.{unknown[0]!r}; keys: {', '.join(ZENOH_KEYS)}"
-        )
-    endpoints: dict[str, tuple[str, ...]] = {}
-    for name in ("listen", "connect"):
-        value = table.get(name, [])
-        if not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
-            raise ConfigError(f"{path}: zenoh.{name} must be a list of endpoints")
-        endpoints[name] = tuple(value)
+def _link(table: ZenohTable, path: Path, base: Path) -> LinkSettings:
     config_file = None
-    if "config" in table:
-        if not isinstance(table["config"], str):
-            raise ConfigError(f"{path}: zenoh.config must be a path")
-        config_file = _resolve(base, table["config"])
+    if table.config is not None:
+        config_file = _resolve(base, table.config)
         if not config_file.is_file():
             raise ConfigError(f"{path}: zenoh.config {config_file} does not exist")
-    mode = _mode(table["mode"], f"{path}: zenoh.mode") if "mode" in table else None
+    mode = None if table.mode is None else _mode(table.mode, f"{path}: zenoh.mode")
     return LinkSettings(
-        listen=endpoints["listen"],
-        connect=endpoints["connect"],
+        listen=tuple(table.listen),
+        connect=tuple(table.connect),
         mode=mode,
         config_file=config_file,
     )
