@@ -4,13 +4,18 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test test-slow lint bench clean
 
+# pip prints a line per package: a cold install takes about 4 minutes on 2 busy cores.
 $(STAMP): pyproject.toml setup.py taskctl/control/_kernel.c
+	@echo "== creating $(VENV) (python: $(PYTHON))"
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e ".[dev,physics,ros2]"
+	@echo "== upgrading pip"
+	$(BIN)/pip install --progress-bar off --upgrade pip
+	@echo "== installing taskctl with its dev, physics and ros2 extras (compiles the C kernel)"
+	$(BIN)/pip install --progress-bar off -e ".[dev,physics,ros2]"
 	touch $(STAMP)
+	@echo "== $(VENV) ready"
 
 demo: $(STAMP)
 	$(BIN)/python -m taskctl.cli.demo
@@ -20,8 +25,13 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
 
+# The default run leaves out the tests marked slow (soak, 200-goal convergence, ...).
 test: lint
-	$(BIN)/pytest
+	$(BIN)/pytest -m "not slow"
+
+# The slow tests alone, with a generous per-test timeout (CI's second step).
+test-slow: $(STAMP)
+	$(BIN)/pytest -m slow --timeout=1800
 
 bench: $(STAMP)
 	$(BIN)/pip install --quiet -e ".[dev,bench]"

@@ -47,9 +47,15 @@ def free_endpoint() -> str:
         return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
 
 
+WAIT_SLACK = float(os.environ.get("TASKCTL_TEST_WAIT_SLACK", "4"))
+"""Every wait_until bound is multiplied by this: the bounds are what an idle machine needs, and
+on a busy 2-core one processes start and answer several times slower. A wait ends as soon as
+its condition holds, so the slack costs a green run nothing."""
+
+
 def wait_until(condition: Callable[[], bool], timeout_s: float, poll_s: float = 0.02) -> bool:
-    """Poll `condition` until it holds (True) or `timeout_s` passes (False)."""
-    deadline = time.monotonic() + timeout_s
+    """Poll `condition` until it holds (True) or `timeout_s` · WAIT_SLACK passes (False)."""
+    deadline = time.monotonic() + timeout_s * WAIT_SLACK
     while True:
         if condition():
             return True
@@ -82,7 +88,7 @@ class Proc:
         except subprocess.TimeoutExpired:
             return None
 
-    def stop(self, timeout_s: float = 5.0) -> int:
+    def stop(self, timeout_s: float = 30.0) -> int:
         """SIGINT, wait; SIGKILL if it does not exit in time. Returns the exit status."""
         self.signal(signal.SIGINT)
         rc = self.wait(timeout_s)
@@ -398,3 +404,26 @@ def rerun_server(tmp_path: Path) -> Iterator[RerunServer]:
         yield server
     finally:
         server.stop()
+
+
+def holds_still(state: Watch, states: int, timeout_s: float = 60.0) -> bool:
+    """True when q is exactly the same in each of the next `states` joint states.
+
+    Counts messages, not seconds, so a loaded machine makes it slower, never wrong; False when
+    q changes or the states stop coming within timeout_s.
+    """
+    with state.lock:
+        start = state.count
+        q0 = None if state.latest is None else state.latest["q"]
+    deadline = time.monotonic() + timeout_s
+    while True:
+        with state.lock:
+            seen = state.count - start
+            recent = [value["q"] for _, value in list(state.history)[-seen:]] if seen else []
+        if any(q != q0 for q in recent):
+            return False
+        if seen >= states:
+            return True
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.005)

@@ -5,12 +5,12 @@ from __future__ import annotations
 import logging
 import math
 import threading
-import time
 from typing import Any
 
 from taskctl.errors import MessageError
 from taskctl.link.messages import JointState, decode_estop, decode_joint_state
 from taskctl.link.robot_health import decode_health
+from taskctl.runtime.clock import MONOTONIC, Clock
 from taskctl.runtime.problems import ProblemLog
 
 logger = logging.getLogger(__name__)
@@ -66,10 +66,11 @@ class EStopLatch:
 
 
 class StateInbox:
-    """The latest valid joint state and when it arrived (perf_counter)."""
+    """The latest valid joint state and when it arrived (on `clock`, default perf_counter)."""
 
-    def __init__(self, key: str, nq: int, problems: ProblemLog) -> None:
+    def __init__(self, key: str, nq: int, problems: ProblemLog, clock: Clock = MONOTONIC) -> None:
         self.key = key
+        self._clock = clock
         self.nq = nq
         self._problems = problems
         self._lock = threading.Lock()
@@ -86,7 +87,7 @@ class StateInbox:
                 self.rejected += 1
             self._problems.report(self.key, exc.field, f"state rejected: {exc}")
             return
-        now = time.perf_counter()
+        now = self._clock.now()
         with self._lock:
             self.state = state
             self.received_at = now

@@ -1,12 +1,13 @@
-"""Tick scheduling at a fixed rate (absolute deadlines on perf_counter) and its lateness."""
+"""Tick scheduling at a fixed rate (absolute deadlines on a monotonic clock) and its lateness."""
 
 from __future__ import annotations
 
 import math
 import threading
-import time
 
 import numpy as np
+
+from taskctl.runtime.clock import MONOTONIC, Clock
 
 
 class TickLateness:
@@ -42,17 +43,19 @@ class TickLateness:
 
 
 class Ticker:
-    """Absolute-deadline scheduling: tick k is due at start + k·period (perf_counter).
+    """Absolute-deadline scheduling: tick k is due at start + k·period (on `clock`).
 
     When a tick overruns by more than a whole period, the schedule restarts from now rather
     than bursting to catch up. `lateness` records how late each tick starts (wake-up time
     minus deadline; 0 after a restart). With a wake event (taskctl serve's default), a new
-    goal starts a tick at once and the schedule from it (see `wait`).
+    goal starts a tick at once and the schedule from it (see `wait`). `clock` defaults to
+    time.perf_counter and time.sleep (runtime.clock.MONOTONIC); tests pass a manual one.
     """
 
-    def __init__(self, rate_hz: float) -> None:
+    def __init__(self, rate_hz: float, clock: Clock = MONOTONIC) -> None:
         self.period = 1.0 / rate_hz
-        self.next = time.perf_counter()
+        self.clock = clock
+        self.next = clock.now()
         self.overruns = 0
         self.early = 0
         self.lateness = TickLateness()
@@ -61,22 +64,23 @@ class Ticker:
         """Sleep until the next deadline or until `wake` is set; return the time then.
 
         A set `wake` (a goal was accepted) ends the sleep at once: that tick runs early, is
-        counted in `early`, and the next deadline is one period after it. Times are
-        perf_counter seconds.
+        counted in `early`, and the next deadline is one period after it. Times are the
+        clock's seconds.
         """
+        clock = self.clock
         self.next += self.period
-        now = time.perf_counter()
+        now = clock.now()
         delay = self.next - now
         if delay > 0.0:
             if wake is None:
-                time.sleep(delay)  # clock_nanosleep to an absolute CLOCK_MONOTONIC deadline
-            elif wake.wait(delay):  # a new goal: tick now, the schedule restarts from here
+                clock.sleep(delay)
+            elif clock.wait(wake, delay):  # a new goal: tick now, the schedule restarts here
                 wake.clear()
-                now = time.perf_counter()
+                now = clock.now()
                 self.next = now
                 self.early += 1
                 return now
-            now = time.perf_counter()
+            now = clock.now()
         elif delay < -self.period:
             self.overruns += 1
             self.next = now

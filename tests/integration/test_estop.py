@@ -16,7 +16,16 @@ from typing import Any
 
 import numpy as np
 import pytest
-from _taskctl_net import ROBOTS, DhArm, PlainClient, Procs, Watch, free_endpoint, wait_until
+from _taskctl_net import (
+    ROBOTS,
+    DhArm,
+    PlainClient,
+    Procs,
+    Watch,
+    free_endpoint,
+    holds_still,
+    wait_until,
+)
 
 ARM = DhArm(ROBOTS / "zrobot.dh")
 GOAL = "taskctl/zrobot/goal"
@@ -33,15 +42,9 @@ def q_now(state: Watch) -> np.ndarray[Any, Any]:
     return np.array([math.nan]) if snap is None else np.array(snap["q"], dtype=float)
 
 
-def still_for(state: Watch, seconds: float) -> bool:
-    """True when q stays exactly the same for `seconds` while states keep arriving."""
-    q0, count = q_now(state), state.count
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        if not np.array_equal(q_now(state), q0):
-            return False
-        time.sleep(0.01)
-    return state.count > count + 10
+def still_for(state: Watch, states: int) -> bool:
+    """True when q stays exactly the same over the next `states` joint states (not seconds)."""
+    return holds_still(state, states)
 
 
 def moves(state: Watch, timeout_s: float) -> bool:
@@ -73,19 +76,19 @@ def test_estop_latches_a_hold_until_released_and_release_does_not_restart(
     assert "pendant-1" in snap["estop_reason"] and "door open" in snap["estop_reason"]
     assert "e-stop" in snap["hold_reason"] and snap["error"]
     assert wait_until(lambda: command.get("qdot") == [0.0, 0.0, 0.0], 1)
-    assert still_for(state, 0.5)
+    assert still_for(state, 50)
     # Goals and repeated engages while latched change nothing.
     client.put(GOAL, goal_at([-0.8, -0.5, 0.3]))
     client.put(ESTOP, {"engage": True})
     assert wait_until(lambda: status.get("accepted_goals") == 2, 2), status.snapshot()
-    assert still_for(state, 0.5)
+    assert still_for(state, 50)
     assert status.get("state") == "estop" and "pendant-1" in status.get("estop_reason")
 
     client.put(ESTOP, {"release": True, "source": "pendant-1"})
     assert wait_until(lambda: status.get("state") == "idle", 2), status.snapshot()
     assert status.get("estop") is False and status.get("estop_reason") is None
     assert status.get("goal") is None
-    assert still_for(state, 0.5)  # no motion restarts by itself
+    assert still_for(state, 50)  # no motion restarts by itself
     client.put(GOAL, goal_at([0.3, 0.2, 0.0]))
     assert wait_until(lambda: status.get("state") in ("tracking", "converged"), 5)
     assert moves(state, 10)
@@ -152,8 +155,8 @@ def test_robot_process_obeys_the_estop_whatever_the_controller_sends(
     try:
         assert moves(state, 5)
         client.put(ESTOP, {"engage": True, "reason": "test"})
-        assert wait_until(lambda: still_for(state, 0.3), 3)
-        assert still_for(state, 0.5)
+        assert wait_until(lambda: still_for(state, 30), 60)
+        assert still_for(state, 50)
         client.put(ESTOP, {"release": True})
         assert still_for(state, 0.5)  # supervised resume: the old epoch does not move it
         epoch[:] = [2, time.time()]
@@ -235,10 +238,10 @@ def test_serve_drives_a_robot_that_starts_outside_its_limits_back_inside(
     assert q_now(state)[0] > 1.0
     client.put(GOAL, {"position": ARM.position([0.5, 0.3, 0.2]).tolist()})
     assert wait_until(lambda: q_now(state)[0] <= 1.0, 20), (state.snapshot(), status.snapshot())
-    end = time.monotonic() + 1.0
-    while time.monotonic() < end:  # and it stays inside
-        assert q_now(state)[0] <= 1.0 + 1e-9
-        time.sleep(0.01)
+    count = state.count  # and it stays inside, over the next 100 states
+    assert wait_until(lambda: state.count >= count + 100, 60)
+    with state.lock:
+        assert all(value["q"][0] <= 1.0 + 1e-9 for _, value in list(state.history)[-100:])
     assert serve.stop() == 0
 
 

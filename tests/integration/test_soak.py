@@ -108,6 +108,7 @@ def moving(state: Watch, timeout_s: float) -> bool:
     return wait_until(changed, timeout_s)
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(SOAK_S + 240)
 def test_soak_with_robot_and_router_restarts(procs: Procs, tmp_path: Path) -> None:
     """Minutes of streaming goals with 2 robot restarts and 1 router restart: nothing degrades."""

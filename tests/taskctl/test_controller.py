@@ -163,6 +163,7 @@ def _arm_files() -> list[Path]:
     return [f for f in files if load_robot(f)[0].nq in (6, 7)]
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(600)
 @pytest.mark.parametrize("path", _arm_files(), ids=lambda p: p.name)
 def test_random_reachable_pose_goals_converge(path: Path) -> None:

@@ -6,11 +6,11 @@ End to end (serve over Zenoh) the goals still go through tests/integration; here
 from __future__ import annotations
 
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _clock import ManualClock
 
 from taskctl.errors import ConfigError
 from taskctl.link.messages import Goal, encode_goal
@@ -24,34 +24,76 @@ ROBOTS = Path(__file__).resolve().parents[2] / "robots"
 
 
 def test_a_set_wake_ends_the_wait_early_and_restarts_the_schedule() -> None:
-    """wait(wake) returns once another thread sets wake, long before the 10 s deadline.
+    """wait(wake) with wake set returns at once, before the deadline, and restarts from there.
 
     The next deadline is then one period after that tick, and wake is cleared.
     """
-    ticker = Ticker(0.1)  # period 10 s: only the wake can end the wait within the test
+    clock = ManualClock()
+    ticker = Ticker(0.1, clock)  # period 10 s
     wake = threading.Event()
-    setter = threading.Timer(0.05, wake.set)
-    setter.start()
-    try:
-        start = time.perf_counter()
-        woke = ticker.wait(wake)
-    finally:
-        setter.cancel()
-    assert woke - start < ticker.period / 2
+    clock.advance(2.0)  # 2 s into the 10 s wait a goal arrives
+    wake.set()
+    woke = ticker.wait(wake)
+    assert woke == clock.now() == 102.0 and clock.sleeps == []
     assert ticker.early == 1 and ticker.overruns == 0
     assert not wake.is_set()
     assert ticker.next == woke  # the next tick is due one period after this one
 
 
+def test_a_wake_from_another_thread_ends_a_real_wait() -> None:
+    """On the real clock, wake.set() from another thread ends a 1000 s wait (bounded join)."""
+    ticker = Ticker(0.001)  # period 1000 s: only the wake can end the wait
+    wake = threading.Event()
+    done = threading.Event()
+
+    def tick() -> None:
+        ticker.wait(wake)
+        done.set()
+
+    waiter = threading.Thread(target=tick, daemon=True)
+    waiter.start()
+    wake.set()
+    waiter.join(timeout=60.0)
+    assert done.is_set() and ticker.early == 1
+
+
 def test_without_a_wake_the_ticks_stay_on_the_grid() -> None:
-    """With wake=None (fixed_rate), wait sleeps to each deadline: no early tick."""
-    ticker = Ticker(200.0)
+    """With wake=None (fixed_rate), wait sleeps exactly to each deadline: no early tick."""
+    clock = ManualClock()
+    ticker = Ticker(200.0, clock)
     first = ticker.next
-    for _ in range(5):
+    for k in range(1, 6):
+        clock.advance(0.001)  # 1 ms of work in a 5 ms period
         now = ticker.wait(None)
-        assert now >= ticker.next
-    assert ticker.early == 0
-    assert ticker.next == pytest.approx(first + 5 * ticker.period)
+        assert now == pytest.approx(first + k * ticker.period)
+    assert clock.sleeps == pytest.approx([0.004] * 5)
+    assert ticker.early == 0 and ticker.overruns == 0
+    assert ticker.lateness.n == 5 and ticker.lateness.max_s == pytest.approx(0.0, abs=1e-12)
+
+
+def test_a_late_wake_up_is_counted_as_lateness() -> None:
+    """Each sleep overshooting by 30 µs shows as 30 µs lateness (to within a 5 µs bin)."""
+    clock = ManualClock(oversleep_s=30e-6)
+    ticker = Ticker(1000.0, clock)
+    for _ in range(10):
+        ticker.wait(None)
+    assert ticker.lateness.n == 10
+    assert ticker.lateness.max_s == pytest.approx(30e-6)
+    p50 = ticker.lateness.percentile_us(50)
+    assert p50 == pytest.approx(30.0)  # its bin (30-35 µs) capped at the maximum
+
+
+def test_an_overrun_of_more_than_a_period_restarts_the_schedule() -> None:
+    """A tick 2.5 periods late counts one overrun; the next deadline is a period after now."""
+    clock = ManualClock()
+    ticker = Ticker(100.0, clock)  # 10 ms
+    clock.advance(0.035)
+    now = ticker.wait(None)
+    assert ticker.overruns == 1 and clock.sleeps == []
+    assert ticker.next == now == clock.now()
+    clock.advance(0.002)
+    assert ticker.wait(None) == pytest.approx(now + 0.010)
+    assert ticker.overruns == 1
 
 
 def test_only_an_accepted_goal_sets_the_wake() -> None:
