@@ -158,7 +158,7 @@ def test_robot_process_obeys_the_estop_whatever_the_controller_sends(
         assert wait_until(lambda: still_for(state, 30), 60)
         assert still_for(state, 50)
         client.put(ESTOP, {"release": True})
-        assert still_for(state, 0.5)  # supervised resume: the old epoch does not move it
+        assert still_for(state, 50)  # supervised resume: the old epoch does not move it
         epoch[:] = [2, time.time()]
         assert moves(state, 5)
     finally:
