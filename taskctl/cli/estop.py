@@ -10,15 +10,16 @@ sent.
 
 from __future__ import annotations
 
-import json
 import sys
 import threading
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
 from taskctl.errors import ConfigError
 from taskctl.exit_codes import EXIT_OK
-from taskctl.link.schemas import MAX_REASON_CHARS, MAX_SOURCE_CHARS, SCHEMA_VERSION
+from taskctl.link.schemas import MAX_REASON_CHARS, MAX_SOURCE_CHARS, EStopMessage
 from taskctl.link.session import Link, LinkSettings, estop_key
 from taskctl.runtime.signals import run_with_signals
 
@@ -35,15 +36,14 @@ def _text(value: str | None, flag: str, limit: int) -> str | None:
 
 
 def estop_payload(release: bool, reason: str | None, source: str | None) -> bytes:
-    """The e-stop message (docs/protocol.md, E-stop), checked."""
-    obj: dict[str, Any] = {"schema": SCHEMA_VERSION, "release" if release else "engage": True}
-    reason = _text(reason, "--reason", MAX_REASON_CHARS)
-    source = _text(source, "--source", MAX_SOURCE_CHARS)
-    if reason is not None:
-        obj["reason"] = reason
-    if source is not None:
-        obj["source"] = source
-    return json.dumps(obj, separators=(",", ":")).encode()
+    """The e-stop message (docs/protocol.md, E-stop; schemas.EStopMessage), checked."""
+    message = EStopMessage(
+        engage=None if release else True,
+        release=True if release else None,
+        reason=_text(reason, "--reason", MAX_REASON_CHARS),
+        source=_text(source, "--source", MAX_SOURCE_CHARS),
+    )
+    return msgspec.json.encode(message)
 
 
 def estop_command(args: Any) -> int:
