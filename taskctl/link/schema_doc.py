@@ -33,9 +33,9 @@ def render(schema: dict[str, Any]) -> str:
 
     lines = []
     for key, value in schema.items():
-        if key == "properties":
-            props = [f"    {compact(k)}: {compact(v)}" for k, v in value.items()]
-            lines.append('  "properties": {\n' + ",\n".join(props) + "\n  }")
+        if key in ("properties", "$defs"):
+            items = [f"    {compact(k)}: {compact(v)}" for k, v in value.items()]
+            lines.append(f"  {compact(key)}: {{\n" + ",\n".join(items) + "\n  }")
         else:
             lines.append(f"  {compact(key)}: {compact(value)}")
     return "```json\n{\n" + ",\n".join(lines) + "\n}\n```\n"

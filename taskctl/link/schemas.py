@@ -257,6 +257,82 @@ class ResumeMessage(_Message, frozen=True, kw_only=True):
     source: Source | None = None
 
 
+class _Output(Struct, frozen=True, kw_only=True):
+    """A part of an output message: every field always written (null when off)."""
+
+
+class TaskInfo(_Output, frozen=True, kw_only=True):
+    """One task of the stack: its name, gain [1/s] and weight."""
+
+    name: str
+    gain: float
+    weight: float
+
+
+class BoxInfo(_Output, frozen=True, kw_only=True):
+    """An axis-aligned box: its lower and upper corners [m], base frame."""
+
+    lower: list[float]
+    upper: list[float]
+
+
+class SphereInfo(_Output, frozen=True, kw_only=True):
+    """A ball: its center [m], base frame, and radius [m]."""
+
+    center: list[float]
+    radius: float
+
+
+class EnvelopeInfo(_Output, frozen=True, kw_only=True):
+    """The safety envelope in force (None: that check is off), base frame.
+
+    workspace_box {lower, upper} [m]; workspace_sphere {center [m], radius [m]};
+    max_goal_step_m [m]; max_joint_acceleration [rad/s² or m/s²], one number or one per
+    joint; max_ee_linear_speed [m/s] and max_ee_angular_speed [rad/s] per world axis.
+    """
+
+    workspace_box: BoxInfo | None = None
+    workspace_sphere: SphereInfo | None = None
+    max_goal_step_m: float | None = None
+    max_joint_acceleration: float | list[float] | None = None
+    max_ee_linear_speed: float | None = None
+    max_ee_angular_speed: float | None = None
+
+
+class Info(
+    Struct,
+    frozen=True,
+    kw_only=True,
+    forbid_unknown_fields=False,
+    tag_field="schema",
+    tag=SCHEMA_VERSION,
+):
+    """`taskctl/<robot>/info`: the controller's reply to a `get`, the robot and limits in force.
+
+    urdf: the URDF it uses; joint_names: the order of every q and qdot; lower / upper [rad or
+    m] and velocity_limit [rad/s or m/s] per joint; end_effector_frame: the frame goals move;
+    tasks: the stack, highest priority first; solver; rate_hz [Hz]; envelope; goal_rate_hz
+    [goals/s], goal_burst [goals], goal_total_rate_hz [goals/s]: the goal rate limit;
+    estop_key: `taskctl/<robot>/estop`.
+    """
+
+    robot: str
+    urdf: str
+    joint_names: list[str]
+    lower: list[float]
+    upper: list[float]
+    velocity_limit: list[float]
+    end_effector_frame: str
+    tasks: list[TaskInfo]
+    solver: str
+    rate_hz: float
+    envelope: EnvelopeInfo
+    goal_rate_hz: float
+    goal_burst: float
+    goal_total_rate_hz: float
+    estop_key: str
+
+
 MESSAGES: dict[str, type[Struct]] = {
     "goal": GoalMessage,
     "state": JointStateMessage,
@@ -265,6 +341,7 @@ MESSAGES: dict[str, type[Struct]] = {
     "status": Status,
     "health": RobotHealth,
     "resume": ResumeMessage,
+    "info": Info,
 }
 """Every message by the last chunk of its key (`taskctl/<robot>/<name>`)."""
 
@@ -277,16 +354,22 @@ def field_names(message: type[Struct]) -> tuple[str, ...]:
 def json_schemas() -> dict[str, dict[str, Any]]:
     """The JSON Schema (draft 2020-12) of every message, by key name, as in docs/protocol.md.
 
-    msgspec marks a Struct's tag as required; on the wire `schema` is optional on input
-    (absent means SCHEMA_VERSION), so it is given as optional with that default here.
+    Each is self-contained (the objects it holds under "$defs"); descriptions are the first
+    paragraph of the Structs' docstrings. msgspec marks a Struct's tag as required; on the
+    wire `schema` is optional on input (absent means SCHEMA_VERSION), so it is given as
+    optional with that default here.
     """
-    _, components = msgspec.json.schema_components(MESSAGES.values(), ref_template="{name}")
     out: dict[str, dict[str, Any]] = {}
     for name, message in MESSAGES.items():
-        schema: dict[str, Any] = components[message.__name__]
-        summary = inspect.cleandoc(message.__doc__ or "").split("\n\n")[0]
-        schema["description"] = " ".join(summary.split())
+        defs: dict[str, dict[str, Any]] = msgspec.json.schema(message)["$defs"]
+        for part in defs.values():
+            if "description" in part:
+                summary = inspect.cleandoc(part["description"]).split("\n\n")[0]
+                part["description"] = " ".join(summary.split())
+        schema = defs.pop(message.__name__)
         schema["properties"]["schema"] = {"enum": [SCHEMA_VERSION], "default": SCHEMA_VERSION}
         schema["required"] = [r for r in schema["required"] if r != "schema"]
+        if defs:
+            schema["$defs"] = defs
         out[name] = schema
     return out

@@ -23,7 +23,6 @@ and the process exits 0. A second SIGINT forces exit (status 130).
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import sys
@@ -42,7 +41,7 @@ from taskctl.exit_codes import EXIT_OK
 from taskctl.link.inboxes import EStopLatch, HealthInbox, StateInbox
 from taskctl.link.lease import acquire_lease
 from taskctl.link.messages import (
-    SCHEMA_VERSION,
+    ENCODER,
     Command,
     FloatArray,
     Goal,
@@ -52,6 +51,7 @@ from taskctl.link.messages import (
     encode_command,
     encode_status,
 )
+from taskctl.link.schemas import BoxInfo, EnvelopeInfo, Info, SphereInfo, TaskInfo
 from taskctl.link.session import Link, Publisher, RobotKeys, estop_key, robot_keys
 from taskctl.model.robot_model import RobotModel, load_robot
 from taskctl.runtime.problems import ProblemLog
@@ -137,26 +137,25 @@ class RobotService:
         self._start = time.perf_counter()
         self._recorded_goal: Goal | None = None
         self._last_state: StatusState | None = None
-        self._info = json.dumps(
-            {
-                "schema": SCHEMA_VERSION,
-                "robot": robot.name,
-                "urdf": robot.urdf,
-                "joint_names": list(robot.joint_names),
-                "lower": robot.lower.tolist(),
-                "upper": robot.upper.tolist(),
-                "velocity_limit": robot.velocity_limit.tolist(),
-                "end_effector_frame": robot.end_effector_frame,
-                "tasks": tasks_info,
-                "solver": config.solver,
-                "rate_hz": config.rate_hz,
-                "envelope": _envelope_info(self.envelope),
-                "goal_rate_hz": config.goal_rate_hz,
-                "goal_burst": config.goal_burst,
-                "goal_total_rate_hz": config.goal_total_rate_hz,
-                "estop_key": self.estop_key,
-            }
-        ).encode()
+        self._info = ENCODER.encode(
+            Info(
+                robot=robot.name,
+                urdf=robot.urdf,
+                joint_names=list(robot.joint_names),
+                lower=robot.lower.tolist(),
+                upper=robot.upper.tolist(),
+                velocity_limit=robot.velocity_limit.tolist(),
+                end_effector_frame=robot.end_effector_frame,
+                tasks=[TaskInfo(**t) for t in tasks_info],
+                solver=config.solver,
+                rate_hz=config.rate_hz,
+                envelope=_envelope_info(self.envelope),
+                goal_rate_hz=config.goal_rate_hz,
+                goal_burst=config.goal_burst,
+                goal_total_rate_hz=config.goal_total_rate_hz,
+                estop_key=self.estop_key,
+            )
+        )
         link.subscribe(self.estop_key, self.estop.on_payload)
         link.subscribe(self.keys.health, self.health.on_payload)
         link.subscribe(self.keys.goal, self.goals.on_payload)
@@ -400,21 +399,21 @@ def _finite(value: float) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def _envelope_info(envelope: Envelope) -> dict[str, Any]:
-    """The envelope as JSON for the info queryable (None: that check is off)."""
-    acc = envelope.max_joint_acceleration
-    return {
-        "workspace_box": None
-        if envelope.box is None
-        else {"lower": list(envelope.box.lower), "upper": list(envelope.box.upper)},
-        "workspace_sphere": None
-        if envelope.sphere is None
-        else {"center": list(envelope.sphere.center), "radius": envelope.sphere.radius},
-        "max_goal_step_m": envelope.max_goal_step,
-        "max_joint_acceleration": list(acc) if isinstance(acc, tuple) else acc,
-        "max_ee_linear_speed": envelope.max_ee_linear_speed,
-        "max_ee_angular_speed": envelope.max_ee_angular_speed,
-    }
+def _envelope_info(envelope: Envelope) -> EnvelopeInfo:
+    """The envelope for the info queryable (None: that check is off)."""
+    acc, box, sphere = envelope.max_joint_acceleration, envelope.box, envelope.sphere
+    return EnvelopeInfo(
+        workspace_box=None
+        if box is None
+        else BoxInfo(lower=list(box.lower), upper=list(box.upper)),
+        workspace_sphere=None
+        if sphere is None
+        else SphereInfo(center=list(sphere.center), radius=sphere.radius),
+        max_goal_step_m=envelope.max_goal_step,
+        max_joint_acceleration=list(acc) if isinstance(acc, tuple) else acc,
+        max_ee_linear_speed=envelope.max_ee_linear_speed,
+        max_ee_angular_speed=envelope.max_ee_angular_speed,
+    )
 
 
 # --- the daemon --------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 from _taskctl_net import (
@@ -28,7 +29,7 @@ from _taskctl_net import (
 
 from taskctl.errors import MessageError
 from taskctl.link import messages, schema_doc
-from taskctl.link.schemas import MESSAGES, field_names, json_schemas
+from taskctl.link.schemas import MESSAGES, Info, field_names, json_schemas
 from taskctl.link.session import DEFAULT_ENDPOINT, RobotKeys, estop_key
 from taskctl.robot.guard import DEFAULT_WATCHDOG_S
 from taskctl.robot.process import DEFAULT_RATE_HZ
@@ -127,6 +128,7 @@ def test_example_client_reaches_a_goal_and_reports_a_rejection(
         oks = [r.ok for r in replies if r.ok is not None]
         assert len(oks) == 1 and str(oks[0].encoding) == messages.ENCODING
         info = json.loads(oks[0].payload.to_bytes())
+        assert msgspec.json.decode(oks[0].payload.to_bytes(), type=Info).robot == "ur5"
         documented = {n for cell in first_column("Info") for n in cell.split(", ")}
         assert set(info) == documented
         assert info["schema"] == messages.SCHEMA_VERSION and info["robot"] == "ur5"
@@ -203,4 +205,6 @@ def test_json_schemas_list_the_fields_of_the_tables() -> None:
         properties = list(json_schemas()[name]["properties"])
         assert sorted(properties) == sorted(first_column(title)), name
     assert list(json_schemas()["status"]["properties"]) == first_column("Status")
-    assert list(json_schemas()["health"]["properties"]) == first_column("Health")
+    for title in ("Health", "Info"):
+        documented = [n for cell in first_column(title) for n in cell.split(", ")]
+        assert list(json_schemas()[title.lower()]["properties"]) == documented, title
