@@ -49,6 +49,8 @@ STORES = {
     "lyrical": Stores.ROS2_LYRICAL,
     "rolling": Stores.LATEST,
 }
+STATS_KEY = "ros2_peer/stats"
+"""Where the peer puts its statistics every 50 ms (JSON), for tests that wait on them."""
 QOS_DEFAULT_DEPTH_10 = "::,10:,:,:,,"  # reliable, volatile, keep last 10 vs rmw_zenoh's 42
 
 
@@ -257,8 +259,12 @@ class ArmPeer:
         period = 1.0 / self.args.rate
         started = time.monotonic()
         last = started
+        next_stats = started
         while not stop.wait(period):
             now = time.monotonic()
+            if now >= next_stats:  # for the tests: the statistics so far, on the router
+                self.router.put(STATS_KEY, json.dumps(self.snapshot()))
+                next_stats = now + 0.05
             with self.lock:
                 if self.args.interface == "velocity":
                     self.q = self.q + self.qdot * (now - last)
@@ -272,6 +278,16 @@ class ArmPeer:
             self.seq += 1
             self.publisher.put(payload, attachment=attachment)
             self.stats["states"] += 1
+
+    def snapshot(self) -> dict[str, Any]:
+        """The statistics, the arm's q and the graph it saw, JSON-ready."""
+        with self.lock:
+            return dict(
+                self.stats,
+                q=self.q.tolist(),
+                graph=sorted(self.graph.values(), key=lambda e: (e["kind"], e.get("topic", ""))),
+                invalid_tokens=list(self.invalid_tokens),
+            )
 
     def close(self) -> None:
         """Close the ROS session and the router."""
@@ -292,6 +308,30 @@ class PeerProcess:
         self.lines: list[str] = []
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
+        self.endpoint = args[list(args).index("--listen") + 1]
+        self._observer: zenoh.Session | None = None
+        self._latest: dict[str, Any] | None = None
+
+    def _on_stats(self, sample: zenoh.Sample) -> None:
+        self._latest = json.loads(sample.payload.to_bytes())
+
+    def wait_for(self, condition: Any, timeout_s: float = 10.0) -> bool:
+        """Poll the peer's live statistics until `condition(stats)` holds (bounded)."""
+        if self._observer is None:
+            config = zenoh.Config()
+            config.insert_json5("mode", '"client"')
+            config.insert_json5("connect/endpoints", json.dumps([self.endpoint]))
+            config.insert_json5("scouting/multicast/enabled", "false")
+            self._observer = zenoh.open(config)
+            self._observer.declare_subscriber(STATS_KEY, self._on_stats)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            latest = self._latest
+            if latest is not None and condition(latest):
+                return True
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.02)
 
     def _read(self) -> None:
         assert self.popen.stdout is not None
@@ -308,6 +348,9 @@ class PeerProcess:
 
     def stop(self, timeout_s: float = 10.0) -> dict[str, Any]:
         """SIGINT, wait (SIGKILL after timeout_s); the statistics line it printed."""
+        if self._observer is not None:
+            self._observer.close()  # type: ignore[no-untyped-call]
+            self._observer = None
         if self.popen.poll() is None:
             self.popen.send_signal(signal.SIGINT)
         try:
@@ -348,13 +391,7 @@ def main(argv: list[str] | None = None) -> int:
         print("ready", flush=True)
         peer.run(stop)
     finally:
-        with peer.lock:
-            stats = dict(
-                peer.stats,
-                q=peer.q.tolist(),
-                graph=sorted(peer.graph.values(), key=lambda e: (e["kind"], e.get("topic", ""))),
-                invalid_tokens=peer.invalid_tokens,
-            )
+        stats = peer.snapshot()
         peer.close()
     print(json.dumps(stats), flush=True)
     return 0

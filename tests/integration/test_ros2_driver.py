@@ -107,6 +107,7 @@ def test_state_in_robot_order_and_commands_in_joint_order(
         assert health["stale"] is False and health["states_rejected"] == 0
     assert wait_until(lambda: _taskctl_tokens(observer) == [], 10)  # close() withdraws them
     observer.close()  # type: ignore[no-untyped-call]
+    assert peer.wait_for(lambda s: s["commands"] == 21)
     stats = peer.stop()
     assert stats["no_attachment"] == 0 and stats["bad_attachment"] == 0
     assert stats["ignored"] == 0
@@ -141,8 +142,12 @@ def test_peer_drops_samples_without_attachment(peers: list[PeerProcess]) -> None
         0, "/forward_velocity_controller/commands", FLOAT64_MULTI_ARRAY, distro("jazzy")
     )
     with zenoh.open(config) as session:
-        session.put(key, codec.encode_multi_array(np.array([1.0, 2.0, 3.0])))
-        session.put(key, codec.encode_multi_array(np.ones(3)), attachment=b"\x01\x02")
+        publisher = session.declare_publisher(key)
+        # the stub says bool; zenoh 1.10 returns a MatchingStatus with `.matching`
+        assert wait_until(lambda: bool(getattr(publisher.matching_status, "matching", False)), 10)
+        publisher.put(codec.encode_multi_array(np.array([1.0, 2.0, 3.0])))
+        publisher.put(codec.encode_multi_array(np.ones(3)), attachment=b"\x01\x02")
+        assert peer.wait_for(lambda s: s["no_attachment"] + s["bad_attachment"] == 2)
     stats = peer.stop()
     assert stats["no_attachment"] == 1 and stats["bad_attachment"] == 1
     assert stats["commands"] == 0
@@ -158,6 +163,7 @@ def test_position_interface_holds_the_measured_position_on_stop(
         driver.command_position(np.array([0.2, -0.1, 0.4]))
         assert wait_until(lambda: np.allclose(driver.read().q, [0.2, -0.1, 0.4]), 10.0)
         driver.stop()
+    assert peer.wait_for(lambda s: s["commands"] == 3)  # the target, stop(), close()'s stop
     stats = peer.stop()
     assert np.allclose(stats["last_command"], [0.2, -0.1, 0.4])
     assert stats["no_attachment"] == 0
@@ -220,13 +226,14 @@ def test_silent_joint_states_go_stale_and_commands_become_the_stop(
     The stop of a velocity arm is zero velocities.
     """
     endpoint = free_endpoint()
-    peer = _peer(peers, endpoint, "--silent-after", "0.5")
+    peer = _peer(peers, endpoint, "--silent-after", "2")
     with _driver(zrobot, endpoint, stale_ms="100") as driver:
         assert wait_until(lambda: driver.health()["stale"], 10.0)
         stamp = driver.read().stamp
         driver.command_velocity(np.array([1.0, 1.0, 1.0]))
         assert driver.read().stamp == stamp
         assert driver.max_state_age_s == pytest.approx(0.1)
+    assert peer.wait_for(lambda s: s["commands"] == 2)  # the stop instead, close()'s stop
     stats = peer.stop()
     assert stats["last_command"] == [0.0, 0.0, 0.0]
     assert stats["no_attachment"] == 0

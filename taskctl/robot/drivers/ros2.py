@@ -221,9 +221,14 @@ class Ros2Driver(RobotDriver):
                 )
             time.sleep(0.01)
         self._check_graph()
-        if not any(
+        if any(
             e.kind == "MS" and e.topic == self.command_topic for e in self._node.endpoints(0.5)
         ):
+            # the controller subscribes: wait (bounded) for Zenoh's route to it, so the first
+            # command is not lost
+            while not self._publisher.matched and time.monotonic() < deadline:
+                time.sleep(0.01)
+        else:
             logger.warning(
                 "no subscription on %s yet: is the forward command controller loaded?",
                 self.command_topic,
