@@ -22,7 +22,9 @@ checked against an independent reading of the same source.
 
 Run: python tests/ros2_peer.py --listen tcp/127.0.0.1:PORT --joints a,b,c [...]. It prints
 one line `ready` when its endpoints are declared, and on SIGINT/SIGTERM one JSON line of
-statistics (commands taken, dropped without attachment, ignored, the last command).
+statistics (commands taken, dropped without attachment, ignored, the last command, the graph
+it saw); it puts the same statistics on `ros2_peer/stats` every 50 ms. On SIGUSR1 it stops
+publishing JointState (a hung driver), everything else goes on.
 """
 
 from __future__ import annotations
@@ -151,6 +153,7 @@ class ArmPeer:
             )
         )
         self.seq = 1
+        self.silent = threading.Event()  # SIGUSR1: stop publishing JointState (a dead driver)
 
     def type_hash(self, ros_type: str) -> str:
         """The type-hash part of keys and tokens for this distribution."""
@@ -270,7 +273,7 @@ class ArmPeer:
                     self.q = self.q + self.qdot * (now - last)
                 payload = self.state_payload()
             last = now
-            if self.args.silent_after is not None and now - started > self.args.silent_after:
+            if self.silent.is_set():
                 continue
             attachment = zenoh.ext.z_serialize(
                 (zenoh.ext.Int64(self.seq), zenoh.ext.Int64(time.time_ns()), self.gid)
@@ -315,6 +318,10 @@ class PeerProcess:
     def _on_stats(self, sample: zenoh.Sample) -> None:
         self._latest = json.loads(sample.payload.to_bytes())
 
+    def go_silent(self) -> None:
+        """SIGUSR1: the arm stops publishing JointState from now on."""
+        self.popen.send_signal(signal.SIGUSR1)
+
     def wait_for(self, condition: Any, timeout_s: float = 10.0) -> bool:
         """Poll the peer's live statistics until `condition(stats)` holds (bounded)."""
         if self._observer is None:
@@ -346,7 +353,7 @@ class PeerProcess:
                 raise AssertionError("ros2 peer did not start: " + "\n".join(self.lines))
             time.sleep(0.02)
 
-    def stop(self, timeout_s: float = 10.0) -> dict[str, Any]:
+    def stop(self, timeout_s: float = 30.0) -> dict[str, Any]:
         """SIGINT, wait (SIGKILL after timeout_s); the statistics line it printed."""
         if self._observer is not None:
             self._observer.close()  # type: ignore[no-untyped-call]
@@ -365,7 +372,10 @@ class PeerProcess:
             if line.startswith("{"):
                 stats: dict[str, Any] = json.loads(line)
                 return stats
-        raise AssertionError("ros2 peer printed no statistics: " + "\n".join(self.lines))
+        raise AssertionError(
+            f"ros2 peer (exit {self.popen.returncode}) printed no statistics: "
+            + "\n".join(self.lines)
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -381,12 +391,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--command-topic", default="/forward_velocity_controller/commands")
     p.add_argument("--state-type", default="sensor_msgs/msg/JointState")
     p.add_argument("--rate", type=float, default=100.0, help="state rate [Hz]")
-    p.add_argument("--silent-after", type=float, help="stop publishing states after [s]")
     args = p.parse_args(argv)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     peer = ArmPeer(args)
+    signal.signal(signal.SIGUSR1, lambda *_: peer.silent.set())
     try:
         print("ready", flush=True)
         peer.run(stop)

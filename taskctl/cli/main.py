@@ -12,7 +12,7 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 
-from taskctl.cli.overview import DESCRIPTION, EPILOG
+from taskctl.cli.ros2_flags import add_ros2_arguments, ros2_driver_options
 from taskctl.errors import TaskctlError
 from taskctl.exit_codes import EXIT_BAD_INPUT, EXIT_OK
 
@@ -30,16 +30,9 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the parser with every subcommand registered."""
-    parser = _Parser(
-        prog="taskctl",
-        description=DESCRIPTION,
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = _Parser(prog="taskctl", description=__doc__.splitlines()[0] if __doc__ else None)
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
-    sub = parser.add_subparsers(
-        dest="command", required=True, parser_class=_Parser, title="commands", metavar="COMMAND"
-    )
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for register in _REGISTRARS:
         register(sub)
     return parser
@@ -177,17 +170,8 @@ def _register_robot(sub: argparse._SubParsersAction[_Parser]) -> None:
         "goal or `taskctl resume`; latches the e-stop on disk.",
     )
     p.add_argument("robot_file")
-    p.add_argument(
-        "--sim",
-        nargs="?",
-        const="kinematic",
-        metavar="DRIVER",
-        help="a simulated arm: --sim alone is the exact kinematic integrator (the default), "
-        "--sim mujoco the MuJoCo physics robot",
-    )
-    p.add_argument(
-        "--driver", metavar="NAME", help="robot driver: kinematic, mujoco, ros2 or a plug-in"
-    )
+    p.add_argument("--sim", action="store_true", help="the kinematic simulator (the default)")
+    p.add_argument("--driver", metavar="NAME", help="robot driver (default kinematic)")
     p.add_argument(
         "--driver-option",
         action="append",
@@ -218,9 +202,13 @@ def _register_robot(sub: argparse._SubParsersAction[_Parser]) -> None:
     )
     _add_realtime_arg(p, 0)
 
+    add_ros2_arguments(p)
+
     def handler(args: argparse.Namespace) -> int:
         from taskctl.robot.process import robot_command
 
+        flags = ros2_driver_options(args, args.driver or "kinematic")
+        args.driver_option = [*(args.driver_option or ()), *flags]
         return robot_command(args)
 
     p.set_defaults(handler=handler)
@@ -483,7 +471,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:
         if not _is_input_error(exc):
             raise
-        print(f"taskctl {args.command}: error: {exc}", file=sys.stderr)
+        print(f"taskctl: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         return 130

@@ -231,6 +231,17 @@ class Guard:
         self._target_at = -math.inf
         self.last_reason = reason
 
+    def hold(self, kind: str, reason: str) -> None:
+        """The driver stopped the arm itself (its measurement went stale): q̇ is 0 from now.
+
+        Disarms like the watchdog (counted once under `kind`): motion needs a new goal epoch
+        or resume(), and starts from rest.
+        """
+        if self.armed:
+            self._disarm(kind, reason)
+        self._output[:] = 0.0
+        self.last_reason = reason
+
     # --- intake -----------------------------------------------------------------------------
 
     def offer(

@@ -161,6 +161,11 @@ class RobotIntake:
         if len(contenders) > 1:
             logger.warning("more than one controller claims the lease: %s", contenders)
 
+    def hold(self, kind: str, reason: str) -> None:
+        """The driver stopped the arm (see Guard.hold)."""
+        with self.lock:
+            self.guard.hold(kind, reason)
+
     def tick(self, q: FloatArray, now: float, dt: float) -> tuple[FloatArray, bool]:
         """The guarded q̇ for the next dt [s] from measured q, and whether the e-stop holds."""
         with self.lock:

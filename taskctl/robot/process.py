@@ -14,6 +14,10 @@ for a new goal epoch or `taskctl resume` (`taskctl/<robot>/resume`). The e-stop
 (`taskctl/<robot>/estop`) is latched on disk under the state directory
 (taskctl.robot.latch_file), so it survives restarts until `estop --release`.
 
+A stale measurement (a driver's `max_state_age_s`, e.g. a silent /joint_states on a ROS 2
+arm): the driver is told to stop, the guard holds (Guard.hold: disarmed, from rest, a new goal
+or resume to move again) and no state is published, so the controller holds too.
+
 It declares the liveliness token `taskctl/<robot>/alive/robot`. SIGINT/SIGTERM: stop the
 driver, close the session, exit 0.
 """
@@ -51,7 +55,6 @@ from taskctl.robot.latch_file import LatchFile, default_state_dir
 from taskctl.runtime.realtime import GIL_SWITCH_INTERVAL_S, check_realtime_priority, set_realtime
 from taskctl.runtime.signals import run_with_signals
 from taskctl.runtime.ticker import Ticker
-from urdf_gen.emit import inertial_note
 from urdf_gen.robot_file import RobotFile
 
 logger = logging.getLogger(__name__)
@@ -171,9 +174,6 @@ def run_robot(config: RobotProcessConfig, stop: threading.Event) -> int:
             file=sys.stderr,
             flush=True,
         )
-        note = inertial_note(robot_file) if driver.dynamics else None
-        if note is not None:
-            print(f"taskctl robot: note: {note}", file=sys.stderr, flush=True)
         sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)  # see taskctl.serve.service
         _loop(config, driver, intake, state_pub.put, health_pub.put, robot.name, stop)
         driver.stop()
@@ -197,23 +197,44 @@ def _loop(
     health_period = 1.0 / HEALTH_RATE_HZ
     next_health = last
     health_seq = 0
+    was_stale = False
     while not stop.is_set():
         now = ticker.wait()
         dt = min(now - last, 5.0 * ticker.period)
         last = now
         measured = driver.read()
-        qdot, estop = intake.tick(measured.q, now, dt)
-        if estop:
+        age = time.time() - measured.stamp  # DriverContext's default clock
+        stale = driver.max_state_age_s is not None and age > driver.max_state_age_s
+        if stale:
+            # no trustworthy measurement: stop, hold the guard, publish no state (the
+            # controller's state timeout then holds it too)
+            if not was_stale:
+                logger.warning(
+                    "%s driver: measurement %.3f s old (over %g s): arm stopped, no state "
+                    "published until fresh ones arrive",
+                    driver.name,
+                    age,
+                    driver.max_state_age_s,
+                )
+            intake.hold("stale", f"{driver.name} driver: stale measurement ({age:.3g} s old)")
             driver.stop()
-        elif driver.interface == "velocity":
-            driver.command_velocity(qdot)
+            driver.step(dt)
         else:
-            driver.command_position(measured.q + qdot * dt)
-        driver.step(dt)
-        after = driver.read()
-        q: FloatArray = np.asarray(after.q)
-        state = JointState(q=q, stamp=time.time(), qdot=after.qdot, effort=after.effort)
-        put_state(encode_joint_state(state))
+            if was_stale:
+                logger.warning("%s driver: fresh measurements again", driver.name)
+            qdot, estop = intake.tick(measured.q, now, dt)
+            if estop:
+                driver.stop()
+            elif driver.interface == "velocity":
+                driver.command_velocity(qdot)
+            else:
+                driver.command_position(measured.q + qdot * dt)
+            driver.step(dt)
+            after = driver.read()
+            q: FloatArray = np.asarray(after.q)
+            state = JointState(q=q, stamp=time.time(), qdot=after.qdot, effort=after.effort)
+            put_state(encode_joint_state(state))
+        was_stale = stale
         hz = rate.add(now)
         if now >= next_health:
             next_health = max(next_health + health_period, now)
@@ -259,10 +280,9 @@ def _health(
 
 def robot_command(args: Any) -> int:
     """The `taskctl robot` handler."""
-    sim: str | None = args.sim
-    if sim is not None and args.driver is not None and sim != args.driver:
-        raise ConfigError(f"--sim {sim} and --driver {args.driver} name two different drivers")
-    driver = args.driver or sim or "kinematic"
+    driver = args.driver or "kinematic"
+    if args.sim and driver != "kinematic":
+        raise ConfigError(f"--sim is the kinematic driver; it cannot go with --driver {driver}")
     config = RobotProcessConfig(
         robot_file=Path(args.robot_file),
         rate_hz=args.rate,

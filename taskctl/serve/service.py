@@ -56,7 +56,6 @@ from taskctl.link.session import Link, Publisher, RobotKeys, estop_key, robot_ke
 from taskctl.model.robot_model import RobotModel, load_robot
 from taskctl.runtime.problems import ProblemLog
 from taskctl.runtime.realtime import GIL_SWITCH_INTERVAL_S, set_realtime
-from taskctl.runtime.signals import last_words
 from taskctl.runtime.ticker import Ticker, TickLateness
 from taskctl.serve.config import ServeConfig
 from taskctl.serve.envelope import Envelope, GoalRateLimiter
@@ -548,27 +547,15 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
             )
             for service in services:
                 service.realtime_priority = priority
-
-            def stop_now() -> None:  # a second SIGINT: the zero command, then the exit
-                for service in services:
-                    service.shutdown()
-                link.close()  # flushes the command out before the process ends
-
-            with last_words(stop_now):
-                _loop(services, config.rate_hz, stop, wake)
-                for service in services:
-                    service.shutdown()
+            _loop(services, config.rate_hz, stop, wake)
+            for service in services:
+                service.shutdown()
     finally:
         for _, controller, _ in loaded:
             controller.close()
         for name, recorder in recorders.items():
             recorder.close()
-            if recorder.path is not None:
-                print(
-                    f"taskctl serve: recording of {name} written to {recorder.path}",
-                    file=sys.stderr,
-                    flush=True,
-                )
+            logger.info("recording of %s closed: %s", name, recorder.path)
     return EXIT_OK
 
 

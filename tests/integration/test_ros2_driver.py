@@ -226,8 +226,9 @@ def test_silent_joint_states_go_stale_and_commands_become_the_stop(
     The stop of a velocity arm is zero velocities.
     """
     endpoint = free_endpoint()
-    peer = _peer(peers, endpoint, "--silent-after", "2")
+    peer = _peer(peers, endpoint)
     with _driver(zrobot, endpoint, stale_ms="100") as driver:
+        peer.go_silent()
         assert wait_until(lambda: driver.health()["stale"], 10.0)
         stamp = driver.read().stamp
         driver.command_velocity(np.array([1.0, 1.0, 1.0]))
