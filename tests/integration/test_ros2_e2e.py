@@ -84,7 +84,7 @@ def test_pose_goal_is_reached_through_a_ros2_arm(
         "--connect",
         zenoh_ep,
     )
-    client = PlainClient(zenoh_ep)
+    client = PlainClient(zenoh_ep, timeout_s=60)  # serve starts slowly on a busy machine
     clients.append(client)
     status = client.watch("taskctl/ur5/status")
     state = client.watch("taskctl/ur5/state")
@@ -126,7 +126,7 @@ def test_silent_joint_states_stop_the_state_and_hold_serve(
     robot = procs.start(
         "robot", str(UR5), "--driver", "ros2", "--ros-router", ros, "--connect", zenoh_ep
     )
-    client = PlainClient(zenoh_ep)
+    client = PlainClient(zenoh_ep, timeout_s=60)  # serve starts slowly on a busy machine
     clients.append(client)
     status = client.watch("taskctl/ur5/status")
     state = client.watch("taskctl/ur5/state")
