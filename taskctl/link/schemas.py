@@ -156,7 +156,9 @@ class Status(
     state [s]; rejected_states counts bad joint states; robot_alive is the robot's liveliness
     token (None: not known yet). goal: the goal in force ({position, quat_xyzw}).
     envelope_rejected_goals counts the rejected goals that were outside the safety envelope
-    (included in rejected_goals); rate_limited_goals counts goals dropped by the per-source
+    (included in rejected_goals); superseded_goals counts goals a newer one replaced before
+    they were decoded (serve decodes the newest goal at most once a millisecond; they are in
+    no other count); rate_limited_goals counts goals dropped by the per-source
     rate limit (not in rejected_goals). estop: True while the e-stop is latched; estop_reason
     says who engaged it and why. commands_sent counts the commands published (one per tick
     once a joint state has arrived: tick == commands_sent + ticks_without_command);
@@ -192,6 +194,7 @@ class Status(
     robot_alive: bool | None = None
     envelope_rejected_goals: int = 0
     rate_limited_goals: int = 0
+    superseded_goals: int = 0
     estop: bool = False
     estop_reason: str | None = None
     commands_sent: int = 0

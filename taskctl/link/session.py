@@ -354,6 +354,24 @@ class Publisher:
         return True
 
 
+class LatestSamples:
+    """The ring of a `Link.subscribe_latest` subscriber."""
+
+    def __init__(self, subscriber: Any) -> None:
+        self._subscriber = subscriber
+
+    def drain(self) -> list[bytes]:
+        """The PUT payloads in the ring, oldest first, removing them (empty when none)."""
+        out: list[bytes] = []
+        try:
+            while (sample := self._subscriber.try_recv()) is not None:
+                if sample.kind == zenoh.SampleKind.PUT:
+                    out.append(sample.payload.to_bytes())
+        except zenoh.ZError:  # the session closed
+            pass
+        return out
+
+
 class Link(Closing):
     """One Zenoh session with taskctl's conventions. A context manager: exit closes it."""
 
@@ -449,6 +467,17 @@ class Link(Closing):
 
         handler = zenoh.handlers.Callback(on_sample, indirect=False)
         self._entities.append(self._session.declare_subscriber(key, handler))
+
+    def subscribe_latest(self, key: str, capacity: int) -> LatestSamples:
+        """Keep the newest `capacity` samples on `key` inside Zenoh, without a Python callback.
+
+        Zenoh's receiving thread stores them in a ring (older ones are dropped there, without
+        taking the interpreter lock), so a flood on `key` cannot delay the callbacks of other
+        keys; the caller drains the ring from its own thread (LatestSamples.drain).
+        """
+        subscriber = self._session.declare_subscriber(key, zenoh.handlers.RingChannel(capacity))
+        self._entities.append(subscriber)
+        return LatestSamples(subscriber)
 
     def declare_token(self, key: str) -> None:
         """Declare a liveliness token on `key`, alive until the session closes."""

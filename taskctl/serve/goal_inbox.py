@@ -16,9 +16,11 @@ from taskctl.serve.envelope import Envelope, GoalRateLimiter
 class GoalInbox:
     """The latest valid goal on one key, plus counts; written on Zenoh threads.
 
-    A decoded goal passes the rate limiter (when given), then the envelope, then replaces the
-    goal in force and sets `wake` (when given: the control loop ticks at once). The envelope's
-    goal step is measured from the last accepted goal, also after `clear()`.
+    A decoded goal passes the envelope, then the rate limiter (when given: only goals inside
+    the envelope use up a sender's rate, so a flood of invalid goals costs no valid sender
+    anything), then replaces the goal in force and sets `wake` (when given: the control loop
+    ticks at once). The envelope's goal step is measured from the last accepted goal, also
+    after `clear()`.
     """
 
     def __init__(
@@ -63,6 +65,13 @@ class GoalInbox:
         except MessageError as exc:
             self._reject(f"goal rejected: {exc}", exc.field)
             return
+        with self._lock:  # the envelope first: invalid goals never use up a sender's rate
+            envelope = self._envelope
+            reason = None if envelope is None else envelope.check_goal(goal, self._reference)
+        if reason is not None:
+            text = f"goal rejected: on {self.key!r}: outside the safety envelope: {reason}"
+            self._reject(text, "<envelope>", envelope=True)
+            return
         if self._limiter is not None:
             with self._lock:
                 allowed = self._limiter.allow(goal.source, time.perf_counter())
@@ -76,22 +85,15 @@ class GoalInbox:
                 )
                 return
         with self._lock:
-            envelope = self._envelope
-            reason = None if envelope is None else envelope.check_goal(goal, self._reference)
-            if reason is None:
-                self.goal = goal
-                self._reference = goal
-                self.accepted += 1
-                self.epoch_stamp = time.time()
-                if self._wake is not None:
-                    self._wake.set()
-                if notes:
-                    self.normalised += 1
-                    self.last_note = notes[0]
-        if reason is not None:
-            text = f"goal rejected: on {self.key!r}: outside the safety envelope: {reason}"
-            self._reject(text, "<envelope>", envelope=True)
-            return
+            self.goal = goal
+            self._reference = goal
+            self.accepted += 1
+            self.epoch_stamp = time.time()
+            if self._wake is not None:
+                self._wake.set()
+            if notes:
+                self.normalised += 1
+                self.last_note = notes[0]
         if notes:
             self._problems.report(self.key, "quat_xyzw/normalised", notes[0], logging.INFO)
 

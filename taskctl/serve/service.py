@@ -60,6 +60,7 @@ from taskctl.runtime.ticker import Ticker, TickLateness
 from taskctl.serve.config import ServeConfig
 from taskctl.serve.envelope import Envelope, GoalRateLimiter
 from taskctl.serve.goal_inbox import GoalInbox
+from taskctl.serve.goal_queue import RING_CAPACITY, GoalQueue
 
 logger = logging.getLogger(__name__)
 
@@ -158,7 +159,8 @@ class RobotService:
         )
         link.subscribe(self.estop_key, self.estop.on_payload)
         link.subscribe(self.keys.health, self.health.on_payload)
-        link.subscribe(self.keys.goal, self.goals.on_payload)
+        ring = link.subscribe_latest(self.keys.goal, RING_CAPACITY)  # no callback: see GoalQueue
+        self.goal_queue = GoalQueue(self.goals, ring, robot.name)
         link.subscribe(self.keys.state, self.states.on_payload)
         link.watch_liveliness(self.keys.alive_robot, self._on_robot_liveliness)
         link.serve(self.keys.info, lambda: self._info)
@@ -354,6 +356,7 @@ class RobotService:
             robot_health=_robot_health(self.health.latest()),
             envelope_rejected_goals=envelope_rejected,
             rate_limited_goals=rate_limited,
+            superseded_goals=self.goal_queue.superseded,
             estop=engaged,
             estop_reason=estop_reason,
             commands_sent=self.commands_sent,
@@ -378,6 +381,7 @@ class RobotService:
             self._publish_hold(self.last_q, reliable=True)
         else:
             self.ticks_without_command += 1
+        self.goal_queue.close()
         self.report = _Report("stopped", "shutting down", self.report.result)
         self.publish_status(time.perf_counter(), "stopped")
 

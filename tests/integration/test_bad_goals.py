@@ -104,7 +104,11 @@ def test_nearly_unit_quaternion_is_normalised_and_noted(stack: Stack) -> None:
 
 
 def test_flood_of_10000_goals_keeps_rate_and_memory_flat(stack: Stack) -> None:
-    """10,000 goals (half garbage) in a burst: all counted, ticks go on, RSS stays flat."""
+    """10,000 goals (half garbage) in a burst: ticks go on, RSS stays flat, the last stays.
+
+    serve decodes the newest goal at most once a millisecond (taskctl.serve.goal_queue); the
+    others are superseded, in Zenoh's ring or counted in `superseded_goals`.
+    """
     status = stack.status
     rss_before = stack.serve.rss_kib()
 
@@ -113,6 +117,7 @@ def test_flood_of_10000_goals_keeps_rate_and_memory_flat(stack: Stack) -> None:
             status.get("accepted_goals")
             + status.get("rejected_goals")
             + status.get("rate_limited_goals")
+            + status.get("superseded_goals")
         )
 
     seen_before = seen()
@@ -125,7 +130,8 @@ def test_flood_of_10000_goals_keeps_rate_and_memory_flat(stack: Stack) -> None:
     def counted() -> int:
         return seen() - seen_before
 
-    assert wait_until(lambda: counted() >= 9_900, 30), counted()
+    assert wait_until(lambda: counted() > 0, 30), counted()
+    assert counted() <= 10_000
     # The loop kept running through the burst and after it (its rate is benchmarks' business).
     assert wait_until(lambda: status.get("tick") > tick_before + 100, 60), status.snapshot()
     rss_after = stack.serve.rss_kib()
@@ -134,8 +140,6 @@ def test_flood_of_10000_goals_keeps_rate_and_memory_flat(stack: Stack) -> None:
     assert snap is not None
     assert snap["goal"]["position"] == pytest.approx(VALID["position"])
     assert snap["state"] in ("tracking", "converged")
-    # The default rate limit (500 goals/s per source, bursts of 100) dropped most good goals.
-    assert snap["rate_limited_goals"] > 1000, snap
 
 
 def test_bad_messages_are_logged_once_per_key_and_field(stack: Stack) -> None:
@@ -158,7 +162,7 @@ def test_goal_rate_is_limited_per_source(tmp_path: Path) -> None:
     config = tmp_path / "serve.toml"
     config.write_text(
         f'robots = ["{ROBOTS / "zrobot.dh"}"]\n'
-        "goal_rate_hz = 2\ngoal_burst = 3\ngoal_total_rate_hz = 100\n"
+        "goal_rate_hz = 0.01\ngoal_burst = 3\ngoal_total_rate_hz = 100\n"
     )
     procs = Procs(tmp_path)
     client: PlainClient | None = None
@@ -170,17 +174,24 @@ def test_goal_rate_is_limited_per_source(tmp_path: Path) -> None:
         status = client.watch("taskctl/zrobot/status")
         assert wait_until(lambda: status.get("robot_alive") is True, 20), serve.output()
         here = arm.position(arm.q0)
-        for i in range(50):
+
+        def handled() -> int:
+            names = ("rate_limited_goals", "superseded_goals", "accepted_goals")
+            return sum(int(status.get(n, 0)) for n in names)
+
+        for i in range(50):  # one at a time, so that serve decodes each (see GoalQueue)
             goal = {"position": (here + np.array([0.001 * i, 0.0, 0.0])).tolist(), "source": "a"}
             client.put("taskctl/zrobot/goal", goal)
-        assert wait_until(lambda: status.get("rate_limited_goals", 0) >= 46, 5), status.snapshot()
+            assert wait_until(lambda n=i + 1: handled() >= n, 5), status.snapshot()
         accepted = status.get("accepted_goals")
-        assert 3 <= accepted <= 4, status.snapshot()
+        assert accepted == 3, status.snapshot()  # the burst; 0.01 goals/s refills nothing here
+        assert status.get("rate_limited_goals") == 47, status.snapshot()
         b_goal = {"position": (here + np.array([0.0, 0.02, 0.0])).tolist(), "source": "b"}
         client.put("taskctl/zrobot/goal", b_goal)
         assert wait_until(lambda: status.get("accepted_goals") == accepted + 1, 5)
         assert status.get("goal")["position"] == pytest.approx(b_goal["position"])
-        assert status.get("rate_limited_goals") + accepted == 50
+        superseded = status.get("superseded_goals")
+        assert status.get("rate_limited_goals") + accepted + superseded == 50
         log = serve.output()
         assert log.count("over the rate limit") == 1, log  # logged once per source
         assert serve.stop() == 0
