@@ -1,12 +1,9 @@
 """Faults and attacks against a running robot and controller (#14), measured: `make attack`.
 
 Real `taskctl router`, `serve` and `robot` processes on loopback; a plain Zenoh session plays
-the attacker or the operator. Each scenario prints one row of the table in docs/security.md
-(what was tried, what happened, the measured figures). Timing figures depend on the machine's
-load: they are measurements, not assertions (the tests in tests/integration/test_robot_guard.py
-check the behaviour).
-
-    python -m benchmarks.attack [--rows A,B,...] [--markdown]
+the attacker or the operator. Each scenario prints rows of the table in docs/security.md.
+Timing figures depend on the machine's load: measurements, not assertions (the tests in
+tests/integration/test_robot_guard.py check the behaviour). `--rows forged,flood,...`.
 """
 
 from __future__ import annotations

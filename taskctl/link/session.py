@@ -37,6 +37,7 @@ import zenoh
 
 from taskctl.closing import Closing
 from taskctl.errors import ConfigError, LinkError
+from taskctl.link.ring import LatestSamples
 from taskctl.link.schemas import ENCODING
 
 logger = logging.getLogger(__name__)
@@ -354,24 +355,6 @@ class Publisher:
         return True
 
 
-class LatestSamples:
-    """The ring of a `Link.subscribe_latest` subscriber."""
-
-    def __init__(self, subscriber: Any) -> None:
-        self._subscriber = subscriber
-
-    def drain(self) -> list[bytes]:
-        """The PUT payloads in the ring, oldest first, removing them (empty when none)."""
-        out: list[bytes] = []
-        try:
-            while (sample := self._subscriber.try_recv()) is not None:
-                if sample.kind == zenoh.SampleKind.PUT:
-                    out.append(sample.payload.to_bytes())
-        except zenoh.ZError:  # the session closed
-            pass
-        return out
-
-
 class Link(Closing):
     """One Zenoh session with taskctl's conventions. A context manager: exit closes it."""
 
@@ -469,12 +452,7 @@ class Link(Closing):
         self._entities.append(self._session.declare_subscriber(key, handler))
 
     def subscribe_latest(self, key: str, capacity: int) -> LatestSamples:
-        """Keep the newest `capacity` samples on `key` inside Zenoh, without a Python callback.
-
-        Zenoh's receiving thread stores them in a ring (older ones are dropped there, without
-        taking the interpreter lock), so a flood on `key` cannot delay the callbacks of other
-        keys; the caller drains the ring from its own thread (LatestSamples.drain).
-        """
+        """Keep the newest `capacity` samples on `key` in a ring (taskctl.link.ring)."""
         subscriber = self._session.declare_subscriber(key, zenoh.handlers.RingChannel(capacity))
         self._entities.append(subscriber)
         return LatestSamples(subscriber)
@@ -485,11 +463,8 @@ class Link(Closing):
 
     def liveliness_keys(self, key: str, timeout_s: float) -> list[str]:
         """The keys of the liveliness tokens on `key` alive now (waits up to timeout_s)."""
-        out: list[str] = []
-        for reply in self._session.liveliness().get(key, timeout=timeout_s):
-            if reply.ok is not None:
-                out.append(str(reply.ok.key_expr))
-        return out
+        replies = self._session.liveliness().get(key, timeout=timeout_s)
+        return [str(reply.ok.key_expr) for reply in replies if reply.ok is not None]
 
     def watch_liveliness(self, key: str, on_change: Callable[[str, bool], None]) -> None:
         """Call `on_change(token_key, alive)` for tokens on `key`, existing ones included."""

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import threading
 
-from taskctl.link.session import LatestSamples
+from taskctl.link.ring import LatestSamples
 from taskctl.serve.goal_inbox import GoalInbox
 
 RING_CAPACITY = 16
@@ -47,6 +47,6 @@ class GoalQueue:
             self.inbox.on_payload(payloads[-1])
 
     def close(self) -> None:
-        """Stop the worker."""
+        """Stop the worker (a daemon thread: shutdown does not wait for it beyond 0.1 s)."""
         self._stop.set()
-        self._thread.join(2.0)
+        self._thread.join(0.1)

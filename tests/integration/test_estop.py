@@ -235,6 +235,7 @@ def test_serve_drives_a_robot_that_starts_outside_its_limits_back_inside(
     status = client.watch("taskctl/zrobot/status")
     state = client.watch("taskctl/zrobot/state")
     assert wait_until(lambda: status.get("robot_alive") is True, 20), serve.output()
+    assert wait_until(lambda: state.count > 0, 10)  # the token can come before the first state
     assert q_now(state)[0] > 1.0
     client.put(GOAL, {"position": ARM.position([0.5, 0.3, 0.2]).tolist()})
     assert wait_until(lambda: q_now(state)[0] <= 1.0, 20), (state.snapshot(), status.snapshot())
