@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint bench clean
+.PHONY: demo test test-slow lint bench clean attack
 
 # pip prints a line per package: a cold install takes about 4 minutes on 2 busy cores.
 $(STAMP): pyproject.toml setup.py taskctl/control/_kernel.c
@@ -36,6 +36,10 @@ test-slow: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/pip install --quiet -e ".[dev,bench]"
 	$(BIN)/python -m benchmarks.run
+
+# Faults and attacks against real robot/serve/router processes, measured (docs/security.md).
+attack: $(STAMP)
+	$(BIN)/python -m benchmarks.attack
 
 clean:
 	rm -rf $(VENV) build *.egg-info

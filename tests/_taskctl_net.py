@@ -139,6 +139,8 @@ def _rss_kib(pid: int) -> int:
 
 TEST_ROBOT_WATCHDOG_S = 0.5
 """The watchdog of the robots tests start (see Procs.start) [s]."""
+TEST_ROBOT_MAX_AGE_S = 2.0
+"""The command max age of the robots tests start (see Procs.start) [s]."""
 
 
 class Procs:
@@ -152,13 +154,15 @@ class Procs:
     def start(self, *args: str) -> Proc:
         """Start `taskctl ARGS...`.
 
-        `taskctl robot` gets `--watchdog 0.5` unless the test gives one: on a loaded shared
-        machine a process can be starved for more than the 0.1 s default, and after a watchdog
-        stop the robot waits for a new goal (supervised resume), which a test that tracks one
-        goal would not send.
+        `taskctl robot` gets `--watchdog 0.5` and `--max-age 2` unless the test gives them: on
+        a loaded shared machine a process can be starved for more than the 0.1 s default (and
+        a command delayed past 0.25 s), and after a watchdog stop the robot waits for a new
+        goal (supervised resume), which a test that tracks one goal would not send.
         """
         if args and args[0] == "robot" and "--watchdog" not in args:
             args = (*args, "--watchdog", str(TEST_ROBOT_WATCHDOG_S))
+        if args and args[0] == "robot" and "--max-age" not in args:
+            args = (*args, "--max-age", str(TEST_ROBOT_MAX_AGE_S))
         proc = Proc(
             args,
             self.tmp_path / f"{len(self.running)}-{args[0]}.log",

@@ -182,7 +182,7 @@ def test_goal_rate_is_limited_per_source(tmp_path: Path) -> None:
         for i in range(50):  # one at a time, so that serve decodes each (see GoalQueue)
             goal = {"position": (here + np.array([0.001 * i, 0.0, 0.0])).tolist(), "source": "a"}
             client.put("taskctl/zrobot/goal", goal)
-            assert wait_until(lambda n=i + 1: handled() >= n, 5), status.snapshot()
+            assert wait_until(lambda: handled() >= i + 1, 5), status.snapshot()  # noqa: B023
         accepted = status.get("accepted_goals")
         assert accepted == 3, status.snapshot()  # the burst; 0.01 goals/s refills nothing here
         assert status.get("rate_limited_goals") == 47, status.snapshot()
