@@ -176,7 +176,6 @@ class MujocoDriver(RobotDriver):
             joint.actgravcomp = self.gravity_compensation
             joint.actfrclimited = mujoco.mjtLimited.mjLIMITED_TRUE
             joint.actfrcrange = [-float(self.torque_limit[i]), float(self.torque_limit[i])]
-            limit = [-float(self.torque_limit[i]), float(self.torque_limit[i])]
             servo = spec.add_actuator(name=f"{name}_servo", target=name)
             servo.trntype = mujoco.mjtTrn.mjTRN_JOINT
             servo.dyntype = mujoco.mjtDyn.mjDYN_INTEGRATOR  # act = q_ref, ctrl = q̇_cmd
@@ -185,12 +184,10 @@ class MujocoDriver(RobotDriver):
             servo.actlimited = mujoco.mjtLimited.mjLIMITED_TRUE
             servo.actrange = [float(self.robot.lower[i]), float(self.robot.upper[i])]
             servo.actearly = True
-            servo.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
-            servo.forcerange = limit
+            servo.forcelimited = mujoco.mjtLimited.mjLIMITED_FALSE  # the joint clamps the sum
             feed = spec.add_actuator(name=f"{name}_feedforward", target=name)
             feed.trntype = mujoco.mjtTrn.mjTRN_JOINT  # kd·q̇_cmd
-            feed.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
-            feed.forcerange = limit
+            feed.forcelimited = mujoco.mjtLimited.mjLIMITED_FALSE
         try:
             model = spec.compile()
         except ValueError as exc:
