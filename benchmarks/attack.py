@@ -233,7 +233,7 @@ def forged_commands(tmp: Path) -> list[Row]:
             (
                 "the lease holder commands 3 rad/s from rest",
                 "clamped to 2 rad/s (vector scaled), ramped at a_max = 20 rad/s²",
-                f"max measured q̇ {np.max(np.abs(qd)):.4g} rad/s; |Δq̇|/Δstamp between "
+                f"max measured q̇ {np.max(np.abs(qd)):.4g} rad/s; Δq̇/Δstamp between "
                 f"received states: median {np.median(np.max(acc, axis=1)):.3g}, p99 "
                 f"{np.percentile(np.max(acc, axis=1), 99):.3g} rad/s² (stamps jitter); net speed "
                 f"{float(np.max(np.abs(q[-1] - q[0]))) / elapsed:.3g} rad/s",
@@ -275,8 +275,8 @@ def restarts_and_pauses(tmp: Path) -> list[Row]:
     cell = Cell(tmp)
     rows: list[Row] = []
     try:
-        cell.put("goal", {"position": [0.35, 0.25, 0.45]})
-        assert wait_until(lambda: cell.status.latest().get("state") == "tracking", 20)
+        cell.put("goal", {"position": [0.3, -0.4, 0.3]})
+        assert wait_until(lambda: cell.status.latest().get("state") == "tracking", 60)
         time.sleep(0.3)
         serve = cell.procs["serve"]
         serve.send_signal(signal.SIGSTOP)

@@ -38,8 +38,25 @@ def _settings(args: Any) -> LinkSettings:
     )
 
 
+def _finite_args(args: Any) -> None:
+    """Every number of `taskctl goal` must be finite: one line naming the argument (exit 2)."""
+    named = {"x y z": [args.x, args.y, args.z]}
+    for flag in ("quat", "rpy", "velocity", "angular_velocity"):
+        if getattr(args, flag, None) is not None:
+            named["--" + flag.replace("_", "-")] = list(getattr(args, flag))
+    for name, values in named.items():
+        if not all(math.isfinite(v) for v in values):
+            raise ConfigError(f"goal: {name} must be finite numbers, got {values}")
+
+
 def goal_command(args: Any) -> int:
-    """Publish one goal; exit 1 (after publishing) if no subscriber matched in time."""
+    """Publish one goal and report serve's answer: accepted (exit 0) or rejected, and why (1).
+
+    serve's answer is read from its status (the goal counts change): within --timeout. With
+    --wait S, block until the goal is reached (exit 0) or S pass (exit 1). Nobody serving the
+    robot: published anyway, exit 1. Bad numbers: exit 2 before anything is sent.
+    """
+    _finite_args(args)
     keys = robot_keys(args.robot)
     position = np.array([args.x, args.y, args.z], dtype=float)
     quat = None
@@ -64,7 +81,78 @@ def goal_command(args: Any) -> int:
         decode_goal(payload, keys.goal)
     except MessageError as exc:
         raise ConfigError(f"bad goal: {exc}") from exc
-    return _publish_once(args, keys.goal, payload, "goal")
+    return run_with_signals(lambda stop: _goal_body(args, keys, payload, stop), "taskctl goal")
+
+
+COUNTS = ("accepted_goals", "rejected_goals", "rate_limited_goals", "superseded_goals")
+
+
+def _goal_body(args: Any, keys: Any, payload: bytes, stop: threading.Event) -> int:
+    latest: deque[dict[str, Any]] = deque(maxlen=1)
+    changed = threading.Event()
+
+    def on_status(data: bytes) -> None:
+        try:
+            latest.append(decode_status(data, keys.status))
+        except MessageError:
+            return
+        changed.set()
+
+    def wait_for(cond: Any, timeout_s: float) -> dict[str, Any] | None:
+        deadline = time.monotonic() + timeout_s
+        while not stop.is_set() and time.monotonic() < deadline:
+            status = latest[-1] if latest else None
+            if status is not None and cond(status):
+                return status
+            changed.wait(0.05)
+            changed.clear()
+        return None
+
+    with Link.open(_settings(args), "connect") as link:
+        link.subscribe(keys.status, on_status)
+        pub = link.publisher(keys.goal, reliable=True)
+        first = wait_for(lambda s: True, args.timeout) if pub.wait_matched(args.timeout) else None
+        pub.put(payload)
+        print(f"{keys.goal} {payload.decode()}", flush=True)
+        if first is None:
+            print(
+                f"taskctl goal: nobody serves {args.robot!r} (no status on {keys.status} within "
+                f"{args.timeout:g} s); published anyway",
+                file=sys.stderr,
+            )
+            return EXIT_NOBODY
+        before = [int(first.get(n) or 0) for n in COUNTS]
+        answer = wait_for(lambda s: [int(s.get(n) or 0) for n in COUNTS] != before, args.timeout)
+        if answer is None:
+            print(f"taskctl goal: no answer from serve within {args.timeout:g} s", file=sys.stderr)
+            return EXIT_NOBODY
+        grew = [int(answer.get(n) or 0) > b for n, b in zip(COUNTS, before, strict=True)]
+        if not grew[0]:
+            why = (
+                answer.get("last_rejection")
+                if grew[1]
+                else "over the goal rate limit"
+                if grew[2]
+                else "superseded by a newer goal"
+            )
+            print(f"taskctl goal: rejected: {why}", file=sys.stderr)
+            return EXIT_NOBODY
+        print("taskctl goal: accepted", flush=True)
+        if args.wait is None:
+            return EXIT_OK
+        reached = wait_for(
+            lambda s: s.get("converged") is True and s.get("state") == "converged", args.wait
+        )
+        if reached is not None:
+            print(f"taskctl goal: reached (position error {reached.get('position_error')} m)")
+            return EXIT_OK
+        status = latest[-1] if latest else {}
+        print(
+            f"taskctl goal: not reached within {args.wait:g} s (state {status.get('state')}, "
+            f"position error {status.get('position_error')} m; out of reach?)",
+            file=sys.stderr,
+        )
+        return EXIT_NOBODY
 
 
 def resume_command(args: Any) -> int:
@@ -115,27 +203,8 @@ def resume_command(args: Any) -> int:
     return run_with_signals(body, "taskctl resume")
 
 
-def _publish_once(args: Any, key: str, payload: bytes, name: str) -> int:
-    """Put `payload` on `key` once (reliable); exit 1 after publishing if nobody subscribes."""
-
-    def body(stop: threading.Event) -> int:
-        with Link.open(_settings(args), "connect") as link:
-            pub = link.publisher(key, reliable=True)
-            matched = pub.wait_matched(args.wait)
-            pub.put(payload)
-            if not matched:
-                print(
-                    f"taskctl {name}: nobody subscribes to {key} (is `taskctl serve` "
-                    f"running for {args.robot!r}?); published anyway",
-                    file=sys.stderr,
-                )
-                return EXIT_NOBODY
-            print(f"{key} {payload.decode()}")
-            # Give the sample time to leave before the session closes (best effort).
-            stop.wait(0.05)
-        return EXIT_OK
-
-    return run_with_signals(body, f"taskctl {name}")
+NO_STATUS_S = 5.0
+"""`taskctl status` gives up when no status has come for this long [s] (serve sends 20/s)."""
 
 
 def status_command(args: Any) -> int:
@@ -160,7 +229,15 @@ def status_command(args: Any) -> int:
         deadline = math.inf if args.timeout is None else time.monotonic() + args.timeout
         with Link.open(_settings(args), "connect") as link:
             link.subscribe(keys.status, on_status)
+            quiet_until = time.monotonic() + NO_STATUS_S
             while not stop.is_set() and time.monotonic() < deadline:
+                if printed == 0 and time.monotonic() > quiet_until:
+                    print(
+                        f"taskctl status: nobody serves {args.robot!r}: no status on "
+                        f"{keys.status} within {NO_STATUS_S:g} s",
+                        file=sys.stderr,
+                    )
+                    return EXIT_NOBODY
                 with ready:
                     ready.wait(timeout=min(0.1, max(0.0, deadline - time.monotonic())))
                     batch = list(lines)

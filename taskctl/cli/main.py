@@ -227,7 +227,17 @@ def _register_goal(sub: argparse._SubParsersAction[_Parser]) -> None:
     p.add_argument("--angular-velocity", type=float, nargs=3, metavar="W", help="angular [rad/s]")
     p.add_argument("--source", help="this sender's name (goals are rate-limited per source)")
     p.add_argument(
-        "--wait", type=float, default=2.0, metavar="S", help="wait for a subscriber (default 2)"
+        "--timeout",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help="wait this long for serve, and for its answer (default 2)",
+    )
+    p.add_argument(
+        "--wait",
+        type=float,
+        metavar="S",
+        help="then block until the goal is reached (exit 0) or S seconds pass (exit 1)",
     )
     _add_endpoint_args(p, listen=False)
 
