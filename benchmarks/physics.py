@@ -11,7 +11,8 @@ on, 1 ms steps, servo bandwidth 50 rad/s) and `kinematic` (the exact integrator)
 Tracking error per run: the largest |q_target − q_measured| over its ticks, q_target being the
 previous tick's commanded position (q_measured + q̇·dt), and the largest |q̇_cmd − q̇_measured|.
 Physics real-time factor: simulated seconds per wall second of MujocoDriver.step (servo law
-and mj_step) alone, unthrottled, one process, while tracking a sinusoidal velocity command.
+and mj_step) alone, unthrottled, one process, while tracking a sinusoidal velocity command;
+the best of RTF_REPEATS runs of RTF_SECONDS.
 """
 
 from __future__ import annotations
@@ -44,8 +45,9 @@ SETTLE_S = 1.0
 DRIVERS = ("mujoco", "kinematic")
 GOAL_SALT = 0
 """The convergence section's goal set."""
-RTF_SECONDS = 5.0
-"""Simulated seconds stepped for the real-time factor."""
+RTF_SECONDS = 2.0
+"""Simulated seconds stepped for the real-time factor, per repeat."""
+RTF_REPEATS = 5
 
 
 @dataclass(frozen=True)
@@ -147,19 +149,24 @@ def run_chunk(arm: str, driver_name: str, indices: list[int], n_goals: int) -> l
     return out
 
 
-def real_time_factor(arm: str, seconds: float = RTF_SECONDS) -> float:
-    """Simulated / wall seconds of the MuJoCo robot stepping `seconds`, in ticks of DT."""
+def real_time_factor(arm: str, seconds: float = RTF_SECONDS, repeats: int = RTF_REPEATS) -> float:
+    """Simulated / wall seconds of the MuJoCo robot stepping `seconds` in ticks of DT.
+
+    The best of `repeats` runs (as timeit takes the minimum): on a shared machine the others
+    measure the neighbours as much as the physics.
+    """
     robot, rf = load_arm(arm)
-    driver = load_driver("mujoco")(DriverContext(robot, rf))
     phase = np.arange(robot.nq)
     ticks = int(seconds / DT)
-    t0 = time.perf_counter()
-    for k in range(ticks):
-        driver.command_velocity(0.3 * np.sin(2.0 * math.pi * 0.5 * k * DT + phase))
-        driver.step(DT)
-    wall = time.perf_counter() - t0
-    driver.close()
-    return ticks * DT / wall
+    best = 0.0
+    for _ in range(repeats):
+        with load_driver("mujoco")(DriverContext(robot, rf)) as driver:
+            t0 = time.perf_counter()
+            for k in range(ticks):
+                driver.command_velocity(0.3 * np.sin(2.0 * math.pi * 0.5 * k * DT + phase))
+                driver.step(DT)
+            best = max(best, ticks * DT / (time.perf_counter() - t0))
+    return best
 
 
 def physics(
