@@ -74,6 +74,8 @@ class Envelope:
     box, sphere: the goal workspace; a goal position must lie in every one given (their
     intersection). max_goal_step: the largest distance [m] between a goal's position and the
     previous accepted goal's (the first goal is checked against the workspace only).
+    A goal whose feed-forward twist has an axis over max_ee_linear_speed / max_ee_angular_speed
+    is rejected too.
     max_joint_acceleration: |q̈| cap [rad/s² or m/s²], one number for every joint or one per
     joint, applied by the controller as bounds on q̇ (not by `check_goal`).
     max_ee_linear_speed [m/s], max_ee_angular_speed [rad/s]: caps on each world axis of the
@@ -106,7 +108,9 @@ class Envelope:
     @property
     def checks_goals(self) -> bool:
         """True when `check_goal` can reject anything."""
-        return not (self.box is None and self.sphere is None and self.max_goal_step is None)
+        limits = (self.box, self.sphere, self.max_goal_step)
+        caps = (self.max_ee_linear_speed, self.max_ee_angular_speed)
+        return any(x is not None for x in (*limits, *caps))
 
     def check_goal(self, goal: Goal, previous: Goal | None) -> str | None:
         """The reason `goal` is outside the envelope, or None if it is acceptable.
@@ -114,6 +118,16 @@ class Envelope:
         previous: the goal in force (the last accepted one), or None before the first.
         """
         p = np.asarray(goal.position, dtype=float)
+        for name, cap, twist, unit in (
+            ("linear_velocity", self.max_ee_linear_speed, goal.linear_velocity, "m/s"),
+            ("angular_velocity", self.max_ee_angular_speed, goal.angular_velocity, "rad/s"),
+        ):
+            speed = float(np.max(np.abs(np.asarray(twist, dtype=float))))
+            if cap is not None and speed > cap:
+                return (
+                    f"feed-forward {name} {_fmt(np.asarray(twist))} {unit} is over the end "
+                    f"effector's speed cap {cap:g} {unit} (per axis)"
+                )
         if self.box is not None and not self.box.contains(p):
             return (
                 f"position {_fmt(p)} is outside the workspace box "
