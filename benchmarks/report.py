@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+from benchmarks.collision_report import collision_section
 from benchmarks.machine import header
 from benchmarks.physics import physics_section
 from benchmarks.report_figures import (
@@ -62,6 +63,7 @@ def write_report(res: Results, out: Path) -> list[Path]:
         scaling_section(res, FIGURES["joints"], FIGURES["levels"]),
         serve_section(res, FIGURES["serve"]),
         physics_section(res.physics, res.physics_rtf, res.physics_goals) if res.physics else "",
+        collision_section(res.collision_steps, res.collision_scenarios),
     ]
     out.write_text("\n".join(parts).rstrip() + "\n", encoding="utf-8")
     return written

@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from benchmarks.breakdown import Breakdown
+from benchmarks.collision import CollisionTiming, ScenarioResult
 from benchmarks.convergence import ConvergenceResult
 from benchmarks.hotspots import Profile
 from benchmarks.physics import PhysicsResult
@@ -78,6 +79,8 @@ class Results:
     physics: list[PhysicsResult] = field(default_factory=list)
     physics_rtf: dict[str, float] = field(default_factory=dict)
     physics_goals: int = 0
+    collision_steps: list[CollisionTiming] = field(default_factory=list)
+    collision_scenarios: list[ScenarioResult] = field(default_factory=list)
     section_wall_s: dict[str, float] = field(default_factory=dict)
     load_before: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     load_after: tuple[float, float, float] = (math.nan, math.nan, math.nan)

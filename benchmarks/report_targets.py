@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+from benchmarks.collision_report import collision_target_rows
 from benchmarks.report_results import (
     OURS,
     PEER_FAST,
@@ -139,6 +140,7 @@ def targets_section(res: Results) -> str:
             )
     elif sv is not None:
         rows.append(["serve targets", "see issue", f"not measured: {sv.reason}", "n/a"])
-    return "## Targets (issue 6)\n\n" + markdown_table(
+    rows += collision_target_rows(res.collision_steps, res.collision_scenarios)
+    return "## Targets (issues 6, 17)\n\n" + markdown_table(
         ["target", "goal", "measured", "verdict"], rows
     )

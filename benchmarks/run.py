@@ -3,7 +3,8 @@
 Sections (see each module): 1 step (benchmarks.step), 2 where the time goes
 (benchmarks.breakdown), 3 convergence (benchmarks.convergence), 4 scaling
 (benchmarks.scaling), 5 serve at 1 kHz (benchmarks.serve), 6 the controller against the MuJoCo
-robot (benchmarks.physics). Timed sections run one at a time in
+robot (benchmarks.physics), 7 collision avoidance (benchmarks.collision). Timed sections run
+one at a time in
 this process; the convergence section (not timed) uses two worker processes.
 """
 
@@ -22,6 +23,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from benchmarks.breakdown import breakdown
+from benchmarks.collision import bench_collision_step, collision_scenario
 from benchmarks.convergence import convergence
 from benchmarks.goals import ARMS, CONVERGENCE_ARMS
 from benchmarks.hotspots import profile
@@ -36,7 +38,7 @@ from benchmarks.wire_cost import publish_cost
 
 T = TypeVar("T")
 
-SECTIONS = ("step", "breakdown", "convergence", "scaling", "serve", "physics")
+SECTIONS = ("step", "breakdown", "convergence", "scaling", "serve", "physics", "collision")
 
 
 @dataclass(frozen=True)
@@ -49,13 +51,26 @@ class Sizes:
     goals: int
     scaling_steps: int
     serve_s: float
+    obstacle_goals: int
 
 
 FULL = Sizes(
-    steps=2000, breakdown_steps=2000, profile_steps=1000, goals=200, scaling_steps=600, serve_s=60
+    steps=2000,
+    breakdown_steps=2000,
+    profile_steps=1000,
+    goals=200,
+    scaling_steps=600,
+    serve_s=60,
+    obstacle_goals=200,
 )
 QUICK = Sizes(
-    steps=300, breakdown_steps=300, profile_steps=200, goals=20, scaling_steps=100, serve_s=5
+    steps=300,
+    breakdown_steps=300,
+    profile_steps=200,
+    goals=20,
+    scaling_steps=100,
+    serve_s=5,
+    obstacle_goals=10,
 )
 
 
@@ -155,6 +170,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                 workers=args.workers,
             ),
         )
+    if "collision" in only:
+
+        def collide() -> None:
+            for arm in seven:
+                res.collision_steps.append(bench_collision_step(arm, steps=sizes.steps))
+            for arm in seven:
+                res.collision_scenarios.append(collision_scenario(arm, sizes.obstacle_goals))
+
+        _timed(res, "collision", collide)
     res.load_after = os.getloadavg()
     files = write_report(res, args.out)
     dump = args.out.with_suffix(".json")
@@ -219,6 +243,21 @@ def _as_json(res: Results) -> dict[str, Any]:
         for p in res.physics
     ]
     out["physics_rtf"] = res.physics_rtf
+    out["collision_step"] = [
+        {"robot": t.robot, "off": t.off.as_dict(), "on": t.on.as_dict(), "rows": t.rows_mean}
+        for t in res.collision_steps
+    ]
+    out["collision_scenario"] = [
+        {
+            "robot": s.robot,
+            "goals": s.goals,
+            "skipped": s.skipped,
+            "converged": s.converged,
+            "collisions": s.collisions,
+            "min_distance": s.min_distance,
+        }
+        for s in res.collision_scenarios
+    ]
     out["section_wall_s"] = res.section_wall_s
     return out
 

@@ -107,11 +107,24 @@ def chain(rf: RobotFile) -> tuple[list[str], list[UrdfJoint]]:
     return links, joints
 
 
+SEGMENT_RADIUS_RANGE = (0.005, 0.04)
+"""Smallest and largest radius [m] of the drawn segments (and of the default capsules)."""
+
+
+def segment_radius(reach: float) -> float:
+    """Radius [m] of the drawn segments of an arm whose segments add up to `reach` [m].
+
+    reach/40, clamped to SEGMENT_RADIUS_RANGE; taskctl's default collision capsules use it too,
+    so that the capsules are the segments the viewer shows.
+    """
+    low, high = SEGMENT_RADIUS_RANGE
+    return min(max(reach / 40.0, low), high)
+
+
 def emit_urdf(rf: RobotFile) -> str:
     """Return the URDF (XML text) of the DH robot `rf`; see the module docstring for names."""
     links, joints = chain(rf)
-    reach = sum(float(np.linalg.norm(j.origin[:3, 3])) for j in joints)
-    radius = min(max(reach / 40.0, 0.005), 0.04)
+    radius = segment_radius(sum(float(np.linalg.norm(j.origin[:3, 3])) for j in joints))
 
     robot = ET.Element("robot", name=rf.name)
     for name, rgba in (("joint", "0.9 0.5 0.1 1"), ("segment", "0.6 0.6 0.65 1")):
@@ -287,6 +300,7 @@ def robot_urdf(rf: RobotFile) -> str:
 
 
 __all__ = [
+    "SEGMENT_RADIUS_RANGE",
     "UrdfJoint",
     "chain",
     "emit_urdf",
@@ -294,4 +308,5 @@ __all__ = [
     "inertial_note",
     "link_inertials",
     "robot_urdf",
+    "segment_radius",
 ]

@@ -73,6 +73,25 @@ class TaskSpec:
 
 
 @dataclass(frozen=True)
+class CollisionSpec:
+    """Collision geometry settings of a robot file (TOML `[collision]`; defaults for `.dh`).
+
+    radius: capsule radius [m] of every link without an entry in `radii` (None: the radius of
+    the drawn segments, see urdf_gen.emit.segment_radius). radii: (link name, radius [m])
+    pairs. exclude: link-name pairs never checked against each other (adjacent links are
+    always excluded). line, radii_line, exclude_line: where the table and those keys are
+    (0: not in the file), for error messages about link names.
+    """
+
+    radius: float | None = None
+    radii: tuple[tuple[str, float], ...] = ()
+    exclude: tuple[tuple[str, str], ...] = ()
+    line: int = 0
+    radii_line: int = 0
+    exclude_line: int = 0
+
+
+@dataclass(frozen=True)
 class RobotFile:
     """A parsed robot file. Either DH joints, or a URDF path (`urdf`) with named frames."""
 
@@ -97,6 +116,8 @@ class RobotFile:
     ros2: Ros2Section | None = None
     """TOML `[ros2]`: how the ros2 robot driver reaches the arm (urdf_gen.ros2_section)."""
     extras: dict[str, object] = field(default_factory=dict, compare=False)
+    collision: CollisionSpec = field(default_factory=CollisionSpec)
+    """Collision geometry settings (capsule radii, excluded link pairs)."""
 
     @property
     def n_joints(self) -> int:

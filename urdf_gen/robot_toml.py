@@ -16,6 +16,7 @@ from typing import Any
 
 from urdf_gen.dh import xyz_rpy_transform
 from urdf_gen.errors import RobotFileError
+from urdf_gen.robot_collision import parse_collision
 from urdf_gen.robot_file import (
     KNOWN_TASKS,
     MAX_JOINTS,
@@ -109,9 +110,12 @@ def parse_toml(path: Path, text: str) -> RobotFile:
         raise RobotFileError(path, line, f"invalid toml: {exc}") from exc
     ctx = TomlContext(path, text)
     for key in data:
-        if key not in ("robot", "joints", "tasks", "ros2"):
+        if key not in ("robot", "joints", "tasks", "ros2", "collision"):
             raise ctx.fail(
-                "", 0, key, f"unknown table {key!r}; expected one of robot, joints, tasks, ros2"
+                "",
+                0,
+                key,
+                f"unknown table {key!r}; expected one of robot, joints, tasks, ros2, collision",
             )
     if "robot" not in data:
         raise RobotFileError(path, 1, "missing [robot] table (name, mode, ...)")
@@ -199,6 +203,15 @@ def parse_toml(path: Path, text: str) -> RobotFile:
 def _with_ros2(
     ctx: TomlContext, data: Mapping[str, Any], parsed: RobotFile, n_joints: int | None
 ) -> RobotFile:
+    if "collision" in data:
+
+        def fail(key: str | None, message: str) -> RobotFileError:
+            return ctx.fail("collision", 0, key, message)
+
+        spec = parse_collision(
+            data["collision"], fail, lambda key: ctx.lines.line("collision", 0, key or None)
+        )
+        parsed = replace(parsed, collision=spec)
     if "ros2" not in data:
         return parsed
     return replace(parsed, ros2=parse_ros2(ctx, data["ros2"], n_joints, ctx.path.parent))

@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from taskctl.control import _kernel
+from taskctl.control.collision.collision_limit import CollisionLimit
 from taskctl.control.global_ik import IkSettings, StallRecovery
 from taskctl.control.goal import Goal
 from taskctl.control.limits import (
@@ -23,6 +24,7 @@ from taskctl.control.limits import (
     VelocityLimit,
     inequality_rows,
     intersect_bounds,
+    join_rows,
 )
 from taskctl.control.spec import build_tasks
 from taskctl.control.stack import SOLVERS, LevelProblem, Solver, StackProblem, make_solver
@@ -84,6 +86,8 @@ class Controller:
     of the end effector's linear and angular velocity J q̇ (None: off), solver constraints at
     every priority level (EndEffectorSpeedLimit: a per-axis box, so the speed is at most
     sqrt(3)·cap); pinv meets them by scaling q̇.
+    collision: self-collision and obstacle rows (taskctl.control.collision), constraints at
+    every priority level like the joint limits (None: off); holds stay holds (q̇ = 0).
     Extra keyword options go to the solver (e.g. eps, fast_path, svo_threshold).
     """
 
@@ -110,6 +114,7 @@ class Controller:
         approach_gain: float = 2.0,
         ik_settings: IkSettings | None = None,
         ik_in_background: bool = False,
+        collision: CollisionLimit | None = None,
         **solver_options: Any,
     ) -> None:
         if not (math.isfinite(dt) and dt > 0.0):
@@ -154,6 +159,7 @@ class Controller:
             self.acceleration_limit = AccelerationLimit(robot, max_joint_acceleration)
             limits.insert(0, self.acceleration_limit)
         self.limits: tuple[Limit, ...] = tuple(limits)
+        self.collision = collision
         self.solver: Solver = make_solver(solver, damping=damping, **solver_options)
         self.configuration = Configuration(robot)
         self.approach_gain = approach_gain
@@ -343,15 +349,17 @@ class Controller:
                 upper,
             ):  # a joint outside its range: the general rule
                 lower, upper = intersect_bounds(self.limits, cfg, step)
-            problem = StackProblem(tuple(levels), lower, upper)
+            rows = None
         else:
             lower, upper = intersect_bounds(self.limits, cfg, step)
             rows = inequality_rows(self.limits, cfg, step)
-            problem = (
-                StackProblem(tuple(levels), lower, upper)
-                if rows is None
-                else StackProblem(tuple(levels), lower, upper, rows.C, rows.lower, rows.upper)
-            )
+        if self.collision is not None:
+            rows = join_rows(rows, self.collision.compute_rows(cfg, step))
+        problem = (
+            StackProblem(tuple(levels), lower, upper)
+            if rows is None
+            else StackProblem(tuple(levels), lower, upper, rows.C, rows.lower, rows.upper)
+        )
         solution = self.solver.solve_problem(problem)
         found = solution.found
         message = solution.message or message

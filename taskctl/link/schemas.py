@@ -168,6 +168,9 @@ class Status(
     realtime_priority: the SCHED_FIFO priority of the control loop, 0 for the normal policy.
     lateness_p50_us / lateness_p99_us / lateness_max_us: how late ticks started since start
     (wake-up minus deadline) [µs], from the loop's own clock; None before the first tick.
+    collision: {"enabled": false, ...} or, when on, the closest checked pair ({"pair": [link,
+    link or obstacle], "distance" [m], "obstacle"}), the rows of the latest tick, the safety
+    distance [m], the obstacle names in force and the accepted/rejected obstacle-set counts.
     """
 
     robot: str
@@ -206,6 +209,7 @@ class Status(
     lateness_p99_us: float | None = None
     lateness_max_us: float | None = None
     robot_health: dict[str, Any] | None = None
+    collision: dict[str, Any] | None = None
 
 
 class RobotHealth(
@@ -336,6 +340,35 @@ class Info(
     estop_key: str
 
 
+class ObstacleItem(
+    Struct, frozen=True, kw_only=True, forbid_unknown_fields=True, omit_defaults=True
+):
+    """One obstacle in the base frame [m]: sphere, box or capsule.
+
+    sphere: position (centre), radius; box: position (centre), size (full sides), quat_xyzw
+    (optional, identity); capsule: a, b (the segment's ends), radius. Which fields a shape
+    takes, and their ranges, are checked after decoding (taskctl.control.collision.obstacles).
+    """
+
+    name: Annotated[str, Meta(min_length=1, max_length=64)]
+    shape: Literal["sphere", "box", "capsule"]
+    position: Vector3 | None = None
+    radius: float | None = None
+    size: Vector3 | None = None
+    quat_xyzw: Quaternion | None = None
+    a: Vector3 | None = None
+    b: Vector3 | None = None
+
+
+class ObstaclesMessage(_Message, frozen=True, kw_only=True):
+    """`taskctl/<robot>/obstacles`: the obstacle set that replaces the one in force.
+
+    obstacles: at most 64, unique names; [] clears the set.
+    """
+
+    obstacles: Annotated[list[ObstacleItem], Meta(max_length=64)]
+
+
 MESSAGES: dict[str, type[Struct]] = {
     "goal": GoalMessage,
     "state": JointStateMessage,
@@ -345,6 +378,7 @@ MESSAGES: dict[str, type[Struct]] = {
     "health": RobotHealth,
     "resume": ResumeMessage,
     "info": Info,
+    "obstacles": ObstaclesMessage,
 }
 """Every message by the last chunk of its key (`taskctl/<robot>/<name>`)."""
 

@@ -19,6 +19,7 @@ import time
 import weakref
 from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -32,6 +33,7 @@ from taskctl.errors import ConfigError
 from taskctl.link.messages import Goal
 from taskctl.model.robot_model import RobotModel
 from taskctl.record.blueprint import blueprint
+from taskctl.record.collision_drawing import draw_scene
 from taskctl.record.destination import check_recording_target, close_at_exit
 from taskctl.record.entities import (
     ACTIVE_LIMITS,
@@ -138,6 +140,7 @@ class Recorder(Closing):
         self._events = EventDeriver(robot)
         self._trail = Trail()
 
+        self._closest_pair: tuple[str, ...] | None = None
         self._lock = threading.Lock()  # serialises rerun calls from the writer and callers
         self._free: queue.SimpleQueue[TickBuffer] = queue.SimpleQueue()
         self._pending: queue.Queue[TickBuffer | None] | None = None
@@ -232,6 +235,17 @@ class Recorder(Closing):
         with self._lock:
             self._rec.send_columns(
                 EVENTS, indexes=idx, columns=rr.TextLog.columns(text=[text], level=[level.upper()])
+            )
+
+    def log_collision(
+        self, time_s: float, scene: dict[str, Any], wall_s: float | None = None
+    ) -> None:
+        """Draw collision geometry at `time_s` (taskctl.record.collision_drawing.draw_scene)."""
+        self._check_open()
+        wall = time.time() if wall_s is None else wall_s
+        with self._lock:
+            self._closest_pair = draw_scene(
+                self._rec, self._root, scene, time_s, wall, self._closest_pair
             )
 
     def flush(self) -> None:

@@ -101,6 +101,8 @@ def _child_main(
                 recorder.log_goal(message[1], message[3], wall_s=message[2])
             elif kind == "event":
                 recorder.log_event(message[1], message[3], message[4], wall_s=message[2])
+            elif kind == "collision":
+                recorder.log_collision(message[1], message[3], wall_s=message[2])
             elif kind == "flush":
                 recorder.flush()
                 replies.send(("flushed", message[1]))
@@ -123,7 +125,8 @@ def _child_main(
 class RecorderProcess(Closing):
     """A `taskctl.record.recording.Recorder` run in a child process (see the module doc).
 
-    Same arguments and methods as Recorder (log_goal, log_tick, log_event, flush, close). A
+    Same arguments and methods as Recorder (log_goal, log_tick, log_event, log_collision, flush,
+    close). A
     failure of the child (it died, it could not write) is raised as ConfigError from the next
     call that hands it data; a failure to start is raised here.
     """
@@ -205,6 +208,10 @@ class RecorderProcess(Closing):
     def log_event(self, time_s: float, level: str, text: str) -> None:
         """Record a text entry on the events log at `time_s`."""
         self._post(("event", time_s, time.time(), level, text))
+
+    def log_collision(self, time_s: float, scene: dict[str, Any]) -> None:
+        """Draw collision geometry at `time_s` (Recorder.log_collision)."""
+        self._post(("collision", time_s, time.time(), scene))
 
     def flush(self) -> None:
         """Send every buffered tick and wait until the child has written it."""

@@ -52,6 +52,7 @@ from typing import Any
 from taskctl.errors import ConfigError
 from taskctl.link.session import MODES, LinkSettings, Mode, read_zenoh_file
 from taskctl.runtime.realtime import check_realtime_priority
+from taskctl.serve.collision_config import CollisionSettings, collisions_from_table
 from taskctl.serve.config_file import EnvelopeTable, ZenohTable, read_serve_file
 from taskctl.serve.envelope import Box, Envelope, Sphere
 
@@ -73,7 +74,8 @@ class ServeConfig:
     (rerun+http://...). link: Zenoh session settings.
     goal_rate_hz / goal_burst: the token bucket of each goal source (0 Hz: no rate limit);
     goal_total_rate_hz: all sources of one robot together. envelopes: the safety envelope by
-    robot name ("*": every other robot), see `envelope_for`. realtime_priority: run the
+    robot name ("*": every other robot), see `envelope_for`; collisions: the collision
+    settings by robot name, see `collision_for`. realtime_priority: run the
     control-loop thread under SCHED_FIFO at this priority (1-99; 0: the normal policy), see
     runtime.realtime.set_realtime. fixed_rate: strictly periodic ticks; by default an accepted
     goal starts a tick at once and the schedule restarts from it (taskctl.runtime.ticker.Ticker).
@@ -92,10 +94,15 @@ class ServeConfig:
     goal_burst: float = 100.0
     goal_total_rate_hz: float = 2000.0
     envelopes: dict[str, Envelope] = field(default_factory=dict)
+    collisions: dict[str, CollisionSettings] = field(default_factory=dict)
     viewer_spawn: bool = False
     viewer_connect: str | None = None
     realtime_priority: int = 0
     fixed_rate: bool = False
+
+    def collision_for(self, robot: str) -> CollisionSettings:
+        """The collision settings of `robot`: its own table, else "*", else off."""
+        return self.collisions.get(robot, self.collisions.get(ALL_ROBOTS, CollisionSettings()))
 
     def envelope_for(self, robot: str) -> Envelope:
         """The envelope of `robot`: its own table, else the "*" table, else none (all off)."""
@@ -252,6 +259,8 @@ def _from_table(table: dict[str, Any], path: Path, prefix: str) -> ServeConfig:
             robot: _envelope(sub, f"{path}: {prefix}envelope.{robot}")
             for robot, sub in f.envelope.items()
         }
+    if f.collision is not None:
+        out["collisions"] = collisions_from_table(f.collision, path, prefix)
     link = LinkSettings() if f.zenoh is None else _link(f.zenoh, path, base)
     return ServeConfig(link=link, **out)
 

@@ -107,6 +107,14 @@ class ServeFile(_Table, frozen=True, kw_only=True):
         ]
         | None
     ) = None
+    collision: (
+        Annotated[
+            dict[str, dict[str, Any]],
+            _must_be("a table of robot names ([collision.<robot>])"),
+        ]
+        | None
+    ) = None
+    """Checked by taskctl.serve.collision_config (its keys, obstacles, distances)."""
     zenoh: Annotated[ZenohTable, _must_be("a table")] | None = None
 
 

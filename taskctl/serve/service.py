@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from taskctl.control.collision import collision_limit
 from taskctl.control.controller import Controller, TickResult
 from taskctl.errors import ConfigError
 from taskctl.exit_codes import EXIT_OK
@@ -57,6 +58,7 @@ from taskctl.model.robot_model import RobotModel, load_robot
 from taskctl.runtime.problems import ProblemLog
 from taskctl.runtime.realtime import GIL_SWITCH_INTERVAL_S, set_realtime
 from taskctl.runtime.ticker import Ticker, TickLateness
+from taskctl.serve.collision_intake import CollisionIntake
 from taskctl.serve.config import ServeConfig
 from taskctl.serve.envelope import Envelope, GoalRateLimiter
 from taskctl.serve.goal_inbox import GoalInbox
@@ -162,6 +164,13 @@ class RobotService:
         ring = link.subscribe_latest(self.keys.goal, RING_CAPACITY)  # no callback: see GoalQueue
         self.goal_queue = GoalQueue(self.goals, ring, robot.name)
         link.subscribe(self.keys.state, self.states.on_payload)
+        self.collision = CollisionIntake(
+            link,
+            self.keys.obstacles,
+            self.problems,
+            controller.collision,
+            controller.configuration,
+        )
         link.watch_liveliness(self.keys.alive_robot, self._on_robot_liveliness)
         link.serve(self.keys.info, lambda: self._info)
         link.declare_token(self.keys.alive_controller)
@@ -212,6 +221,7 @@ class RobotService:
             self._publish_hold(state.q)
             return
         goal = self.goals.latest()
+        self.collision.apply()  # a new obstacle set takes effect between ticks
         try:
             result = self.controller.tick(state.q, goal, self.dt)
         except Exception as exc:  # a controller bug must not stop the daemon: hold, report
@@ -300,6 +310,11 @@ class RobotService:
         if self._next_status < now:
             self._next_status = now + self._status_period
         self.publish_status(now)
+        if self.recorder is not None:
+            try:
+                self.collision.record(self.recorder, now - self._start)
+            except Exception as exc:  # recording is best effort, as in _record
+                self._recording_failed(exc)
 
     def publish_status(self, now: float, state: StatusState | None = None) -> None:
         """Publish the status of the latest tick (state overrides the tick's state)."""
@@ -321,6 +336,10 @@ class RobotService:
         engaged, estop_reason, _ = self._estop()
         if error is None and last_rejection is not None and now - rejected_at < RECENT_PROBLEM_S:
             error = last_rejection
+        obstacle_rejection, obstacle_rejected_at = self.collision.last_rejection
+        if error is None and obstacle_rejection is not None:
+            if now - obstacle_rejected_at < RECENT_PROBLEM_S:
+                error = obstacle_rejection
         _, received_at = self.states.latest()
         self.status_seq += 1
         status = Status(
@@ -367,6 +386,7 @@ class RobotService:
             lateness_p50_us=self.lateness.percentile_us(50.0),
             lateness_p99_us=self.lateness.percentile_us(99.0),
             lateness_max_us=self.lateness.max_s * 1e6 if self.lateness.n else None,
+            collision=self.collision.status(),
         )
         self.status_pub.put(encode_status(status))
 
@@ -503,9 +523,21 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
                 f"{config.source}: envelope of {robot.name}: max_joint_acceleration has "
                 f"{len(acceleration)} values; expected one number or {robot.nq} (one per joint)"
             )
+        settings = config.collision_for(robot.name)
+        collision = None
+        if settings.enabled:
+            collision = collision_limit(
+                robot,
+                rf,
+                obstacles=settings.obstacles,
+                safety_distance=settings.safety_distance,
+                detection_distance=settings.detection_distance,
+                damper_speed=settings.damper_speed,
+            )
         controller = Controller.from_robot_file(
             rf,
             robot,
+            collision=collision,
             solver=config.solver,
             dt=1 / config.rate_hz,
             max_joint_acceleration=acceleration,
@@ -520,12 +552,13 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
 
     if len(set(names)) != len(names):
         raise ConfigError(f"{config.source}: two robot files name the same robot: {names}")
-    unknown = [n for n in config.envelopes if n != ALL_ROBOTS and n not in names]
-    if unknown:
-        raise ConfigError(
-            f"{config.source}: envelope.{unknown[0]} names no robot served; robots: "
-            f"{', '.join(names)}"
-        )
+    for table, named in (("envelope", config.envelopes), ("collision", config.collisions)):
+        unknown = [n for n in named if n != ALL_ROBOTS and n not in names]
+        if unknown:
+            raise ConfigError(
+                f"{config.source}: {table}.{unknown[0]} names no robot served; robots: "
+                f"{', '.join(names)}"
+            )
     for name in names:
         robot_keys(name)
     recorders = _open_recorders(config, [robot for robot, _, _ in loaded])

@@ -29,6 +29,7 @@ from _taskctl_net import (
 
 from taskctl.errors import MessageError
 from taskctl.link import messages, schema_doc
+from taskctl.link.obstacle_messages import OBSTACLES_FIELDS
 from taskctl.link.schemas import MESSAGES, Info, field_names, json_schemas
 from taskctl.link.session import DEFAULT_ENDPOINT, RobotKeys, estop_key
 from taskctl.robot.guard import DEFAULT_WATCHDOG_S
@@ -145,6 +146,7 @@ def test_message_tables_list_exactly_the_fields_of_the_code() -> None:
     assert first_column("State") == [*messages.STATE_FIELDS[1:], "schema"]
     assert first_column("Command") == [*messages.COMMAND_FIELDS[1:], "schema"]
     assert first_column("E-stop") == [*messages.ESTOP_FIELDS[1:], "schema"]
+    assert first_column("Obstacles") == [*OBSTACLES_FIELDS[1:], "schema"]
     status = list(field_names(messages.Status))
     assert first_column("Status") == status
     state_row = next(ln for ln in section("Status").splitlines() if ln.startswith("| `state`"))

@@ -9,6 +9,7 @@ from taskctl.control.limits.limit import (
     Rows,
     inequality_rows,
     intersect_bounds,
+    join_rows,
 )
 from taskctl.control.limits.speed_limit import EndEffectorSpeedLimit
 from taskctl.control.limits.velocity_limit import VelocityLimit
@@ -24,4 +25,5 @@ __all__ = [
     "VelocityLimit",
     "inequality_rows",
     "intersect_bounds",
+    "join_rows",
 ]

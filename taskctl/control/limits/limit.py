@@ -107,3 +107,16 @@ def inequality_rows(
         np.concatenate([r.lower for r in found]),
         np.concatenate([r.upper for r in found]),
     )
+
+
+def join_rows(first: Rows | None, second: Rows | None) -> Rows | None:
+    """Two sets of rows stacked (either may be None)."""
+    if first is None:
+        return second
+    if second is None:
+        return first
+    return Rows(
+        np.concatenate([first.C, second.C]),
+        np.concatenate([first.lower, second.lower]),
+        np.concatenate([first.upper, second.upper]),
+    )
