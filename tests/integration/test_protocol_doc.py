@@ -108,6 +108,7 @@ def test_example_client_reaches_a_goal_and_reports_a_rejection(
     arm = DhArm(ROBOTS / "ur5.dh")
     endpoint = free_endpoint()
     serve = procs.start("serve", str(ROBOTS / "ur5.dh"), "--listen", endpoint)
+    assert wait_until(lambda: "taskctl serve:" in serve.output(), 90), serve.output()  # listening
     robot = procs.start("robot", str(ROBOTS / "ur5.dh"), "--sim", "--connect", endpoint)
     watcher = PlainClient(endpoint)
     try:
