@@ -16,9 +16,15 @@ from taskctl.control.collision.obstacles import Obstacle, obstacles_from_list
 from taskctl.errors import MessageError
 from taskctl.link.messages import ENCODER, decode_message
 from taskctl.link.schemas import ObstacleItem, ObstaclesMessage, field_names
+from taskctl.link.session import KEY_PREFIX, robot_keys
 
 OBSTACLES_FIELDS = field_names(ObstaclesMessage)
 _DECODER = msgspec.json.Decoder(ObstaclesMessage)
+
+
+def obstacles_key(robot: str) -> str:
+    """The obstacles key of `robot`: `taskctl/<robot>/obstacles` (put by anyone)."""
+    return f"{KEY_PREFIX}/{robot_keys(robot).robot}/obstacles"
 
 
 def decode_obstacles(payload: bytes, key: str = "obstacles") -> tuple[Obstacle, ...]:
@@ -40,4 +46,4 @@ def encode_obstacles(obstacles: Sequence[Obstacle]) -> bytes:
     return ENCODER.encode(ObstaclesMessage(obstacles=items))
 
 
-__all__ = ["OBSTACLES_FIELDS", "decode_obstacles", "encode_obstacles"]
+__all__ = ["OBSTACLES_FIELDS", "decode_obstacles", "encode_obstacles", "obstacles_key"]

@@ -144,11 +144,6 @@ class RobotKeys:
         return self._key("status")
 
     @property
-    def obstacles(self) -> str:
-        """Obstacle sets (replace the set in force), put by anyone."""
-        return self._key("obstacles")
-
-    @property
     def info(self) -> str:
         """Queryable of the controller: URDF, joints and task stack."""
         return self._key("info")

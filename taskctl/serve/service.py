@@ -52,6 +52,7 @@ from taskctl.link.messages import (
     encode_command,
     encode_status,
 )
+from taskctl.link.obstacle_messages import obstacles_key
 from taskctl.link.schemas import BoxInfo, EnvelopeInfo, Info, SphereInfo, TaskInfo
 from taskctl.link.session import Link, Publisher, RobotKeys, estop_key, robot_keys
 from taskctl.model.robot_model import RobotModel, load_robot
@@ -166,7 +167,7 @@ class RobotService:
         link.subscribe(self.keys.state, self.states.on_payload)
         self.collision = CollisionIntake(
             link,
-            self.keys.obstacles,
+            obstacles_key(robot.name),
             self.problems,
             controller.collision,
             controller.configuration,

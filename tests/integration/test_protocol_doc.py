@@ -29,7 +29,7 @@ from _taskctl_net import (
 
 from taskctl.errors import MessageError
 from taskctl.link import messages, schema_doc
-from taskctl.link.obstacle_messages import OBSTACLES_FIELDS
+from taskctl.link.obstacle_messages import OBSTACLES_FIELDS, obstacles_key
 from taskctl.link.schemas import MESSAGES, Info, field_names, json_schemas
 from taskctl.link.session import DEFAULT_ENDPOINT, RobotKeys, estop_key
 from taskctl.robot.guard import DEFAULT_WATCHDOG_S
@@ -155,10 +155,11 @@ def test_message_tables_list_exactly_the_fields_of_the_code() -> None:
 
 
 def test_key_table_lists_every_key_of_a_robot() -> None:
-    """The key table is RobotKeys' keys plus the e-stop key, nothing else."""
+    """The key table is RobotKeys' keys plus the e-stop and obstacles keys, nothing else."""
     keys = RobotKeys("<robot>")
     props = [n for n, v in vars(RobotKeys).items() if isinstance(v, property)]
-    expected = {getattr(keys, n) for n in props} | {estop_key("x").replace("x", "<robot>", 1)}
+    extra = {k("x").replace("x", "<robot>", 1) for k in (estop_key, obstacles_key)}
+    expected = {getattr(keys, n) for n in props} | extra
     assert set(first_column("Key expressions")) == expected
 
 
