@@ -248,7 +248,7 @@ def status_command(args: Any) -> int:
                     if args.count is not None and printed >= args.count:
                         return EXIT_OK
         if printed == 0:
-            print(f"taskctl status: no status on {keys.status}", file=sys.stderr)
+            print(f"taskctl status: error: no status on {keys.status}", file=sys.stderr)
             return EXIT_NOBODY
         return EXIT_OK
 

@@ -1,8 +1,10 @@
-"""The README picture: a recorded session read back from its .rrd and drawn (docs/session.png).
+"""The README picture: a recorded session read back from its .rrd and drawn as a PNG.
 
-    make demo && python -m taskctl.cli.figure --from out/demo.rrd   # the README's docs/session.png
-    python -m taskctl.cli.figure                        # records its own in-process UR5 session
+    make demo && python -m taskctl.cli.figure --from out/demo.rrd -o docs/session.png  # README's
+    python -m taskctl.cli.figure                  # records its own UR5 session: out/session.png
     python -m taskctl.cli.figure --record ur5.rrd -o /tmp/session.png
+
+The default output is out/session.png (untracked): docs/session.png changes only when named.
 
 Every number in the picture comes from the recording (read with Rerun's reader through
 taskctl.record.recording.RecordingData), not from the loop that wrote it. The layout is the seed's:
@@ -28,6 +30,8 @@ from numpy.typing import NDArray
 
 from taskctl.cli.run import run_loop
 from taskctl.control.controller import Controller
+from taskctl.errors import ConfigError, TaskctlError
+from taskctl.exit_codes import EXIT_BAD_INPUT
 from taskctl.link.messages import Goal
 from taskctl.model.robot_model import load_robot
 from taskctl.record.entities import (
@@ -42,10 +46,12 @@ from taskctl.record.entities import (
 from taskctl.record.reader import RecordingData
 from taskctl.record.recording import Recorder
 from taskctl.robot.sim import SimulatedRobot
+from urdf_gen.errors import UrdfGenError
 
 FloatArray = NDArray[np.float64]
 
-DEFAULT_OUTPUT = Path("docs/session.png")
+DEFAULT_OUTPUT = Path("out/session.png")
+"""Where the picture goes unless -o says: never the tracked docs/session.png by default."""
 GOAL_OFFSET = np.array([0.10, -0.15, 0.10])
 """Goal position = initial end-effector position + this [m], base frame."""
 GOAL_ROTATION = np.array([0.3, 0.0, 0.4])
@@ -206,26 +212,38 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=10.0, help="max sim time [s]")
     parser.add_argument("--record", type=Path, help="keep the recording at this .rrd path")
     parser.add_argument("--from", dest="source", type=Path, help="render this .rrd instead")
-    parser.add_argument("-o", "--output", type=Path, default=DEFAULT_OUTPUT)
+    parser.add_argument(
+        "-o", "--output", type=Path, default=DEFAULT_OUTPUT, help=f"PNG file ({DEFAULT_OUTPUT})"
+    )
     args = parser.parse_args(argv)
+    prog = parser.prog
     try:
         import matplotlib  # noqa: F401
     except ImportError:
         print(
-            'taskctl.cli.figure: error: needs matplotlib: pip install -e ".[docs]"',
+            f'{prog}: error: needs matplotlib: pip install -e ".[docs]"',
             file=sys.stderr,
         )
-        return 2
-    if args.source is not None:
-        render(args.source, args.output)
-    elif args.record is not None:
-        record_session(args.robot, args.record, dt=args.dt, duration=args.duration)
-        render(args.record, args.output)
-    else:
-        with tempfile.TemporaryDirectory(prefix="taskctl-figure-") as tmp:
-            rrd = Path(tmp) / "session.rrd"
-            record_session(args.robot, rrd, dt=args.dt, duration=args.duration)
-            render(rrd, args.output)
+        return EXIT_BAD_INPUT
+    try:
+        if args.source is not None:
+            if not args.source.is_file():
+                raise ConfigError(f"--from {args.source}: no such recording (a .rrd file)")
+            render(args.source, args.output)
+        elif args.record is not None:
+            record_session(args.robot, args.record, dt=args.dt, duration=args.duration)
+            render(args.record, args.output)
+        else:
+            with tempfile.TemporaryDirectory(prefix="taskctl-figure-") as tmp:
+                rrd = Path(tmp) / "session.rrd"
+                record_session(args.robot, rrd, dt=args.dt, duration=args.duration)
+                render(rrd, args.output)
+    except (TaskctlError, UrdfGenError) as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as exc:  # an unwritable output, an unreadable recording
+        print(f"{prog}: error: {exc.filename or args.output}: {exc.strerror}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     print(f"wrote {args.output}")
     return 0
 

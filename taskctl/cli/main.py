@@ -28,11 +28,37 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
 
 
+DESCRIPTION = """\
+taskctl moves a serial robot arm to end-effector goals with prioritised tasks (reach a point,
+align the tool, keep a posture) under joint position and velocity limits. It reads a robot
+file (the seed's DH format, TOML, or a URDF), runs the controller in-process or as a daemon
+that talks to robots over Zenoh, and records sessions for the Rerun viewer."""
+
+EPILOG = """\
+first steps:
+  taskctl info robots/ur5.dh                         joints, limits, tasks of a robot file
+  taskctl run robots/ur5.dh --goal 0.4 -0.1 0.5      drive a simulated arm to a goal
+  taskctl serve robots/ur5.dh & taskctl robot robots/ur5.dh --sim &
+  taskctl goal ur5 0.4 -0.1 0.5 --rpy 3.1416 0 0     the daemon, a simulated robot, a goal
+
+Every command has --help. Exit codes: 0 done, 1 ran but did not reach the goal, 2 bad input,
+3 could not start. Errors are one line: 'taskctl <command>: error: ...'.
+Docs: README.md (quick start, commands), docs/robot-files.md (robot file formats),
+docs/protocol.md (Zenoh keys and messages), docs/security.md, docs/benchmarks.md."""
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the parser with every subcommand registered."""
-    parser = _Parser(prog="taskctl", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser = _Parser(
+        prog="taskctl",
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub = parser.add_subparsers(
+        dest="command", required=True, parser_class=_Parser, title="commands", metavar="COMMAND"
+    )
     for register in _REGISTRARS:
         register(sub)
     return parser
@@ -481,7 +507,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:
         if not _is_input_error(exc):
             raise
-        print(f"taskctl: error: {exc}", file=sys.stderr)
+        print(f"taskctl {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         return 130

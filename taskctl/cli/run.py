@@ -54,13 +54,18 @@ VIEWER_SCHEMES = ("rerun://", "rerun+http://", "rerun+https://")
 """A `--connect` value with one of these prefixes is a Rerun viewer; anything else is Zenoh."""
 
 EXIT_NO_ROBOT = 3
-"""`real`/`all`: no Zenoh session, no joint state within --wait, or another controller."""
+"""`real`/`all`: no Zenoh session, no joint state within --wait, or another controller; or
+`--spawn` without a display (could not start, as `taskctl view`)."""
 
 OnTick = Callable[[float, FloatArray, TickResult], None]
 
 
 class RunArgumentError(TaskctlError):
     """A `taskctl run` argument is invalid (exit 2)."""
+
+
+class NoViewerError(Exception):
+    """`--spawn` asks for a viewer this machine cannot show (exit 3, like `taskctl view`)."""
 
 
 @dataclass(frozen=True)
@@ -209,7 +214,7 @@ def open_recorder(
             spawn = True
         else:
             print(
-                f"taskctl: note: mode {mode!r} shows the session in a viewer, but there is no "
+                f"taskctl run: note: mode {mode!r} shows the session in a viewer, but there is no "
                 "display; give --record FILE.rrd or --connect rerun+http://HOST:PORT/proxy "
                 "to keep it",
                 file=sys.stderr,
@@ -217,6 +222,19 @@ def open_recorder(
             return None
     if record is None and not spawn and not viewers:
         return None
+    if spawn and not has_display():
+        raise NoViewerError(
+            "--spawn: cannot open the viewer: no display (DISPLAY and WAYLAND_DISPLAY are "
+            "unset); give --record FILE.rrd and open it elsewhere, or --connect "
+            "rerun+http://HOST:PORT/proxy"
+        )
+    if record is not None and record.suffix == ".rrd":
+        try:  # like serve --record: a missing folder is made
+            record.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RunArgumentError(
+                f"--record {record}: cannot create folder {record.parent}: {exc.strerror}"
+            ) from exc
     from taskctl.record.recording import Recorder
 
     try:
@@ -259,11 +277,15 @@ def run_command(args: argparse.Namespace) -> int:
     controller = Controller.from_robot_file(rf, robot, solver=args.solver, dt=dt, **options)
     if goal.quat_xyzw is not None and not controller.has_alignment:
         print(
-            f"taskctl: note: {args.robot_file} has no alignment task; the goal orientation "
+            f"taskctl run: note: {args.robot_file} has no alignment task; the goal orientation "
             "is ignored",
             file=sys.stderr,
         )
-    recorder = open_recorder(robot, args, mode, viewers)
+    try:
+        recorder = open_recorder(robot, args, mode, viewers)
+    except NoViewerError as exc:
+        print(f"taskctl run: error: {exc}", file=sys.stderr)
+        return EXIT_NO_ROBOT
     try:
         if over_zenoh:
             from taskctl.link.session import LinkSettings
@@ -276,7 +298,7 @@ def run_command(args: argparse.Namespace) -> int:
                 controller, Path(args.robot_file), goal, dt, duration, wait, settings, recorder
             )
             if isinstance(outcome, str):
-                print(f"taskctl: error: {outcome}", file=sys.stderr)
+                print(f"taskctl run: error: {outcome}", file=sys.stderr)
                 return EXIT_NO_ROBOT
             result = outcome
         else:
@@ -291,6 +313,12 @@ def run_command(args: argparse.Namespace) -> int:
     finally:
         if recorder is not None:
             recorder.close()
+    if recorder is not None and recorder.path is not None:
+        print(
+            f"taskctl run: recording written to {recorder.path} "
+            f"(open it with: taskctl view {recorder.path})",
+            file=sys.stderr,
+        )
     _print_result(args, robot.name, controller.solver_name, result, wall_clock=over_zenoh)
     return EXIT_OK if result.converged else EXIT_NOT_CONVERGED
 
@@ -349,7 +377,7 @@ def run_over_zenoh(
     """
     from taskctl.link.lease import LeaseHeld
     from taskctl.link.session import Link, robot_keys
-    from taskctl.runtime.signals import capture_signals
+    from taskctl.runtime.signals import capture_signals, last_words
     from taskctl.serve.config import ServeConfig
     from taskctl.serve.service import RobotService
 
@@ -379,7 +407,13 @@ def run_over_zenoh(
             except LeaseHeld as exc:
                 return str(exc)
             service.goals.on_payload(encode_goal(goal))
-            return _drive(service, rate_hz, duration, wait, stop, keys.state)
+
+            def stop_now() -> None:  # a second SIGINT: the zero command, then the exit
+                service.shutdown()
+                link.close()
+
+            with last_words(stop_now):
+                return _drive(service, rate_hz, duration, wait, stop, keys.state)
 
 
 def _drive(

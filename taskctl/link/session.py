@@ -64,9 +64,21 @@ _RUST_LOCATION = re.compile(r"\s*at /\S+?\.rs:\d+\.?")
 _BAD_NAME_CHARS = set("/*$?#\\ \t\r\n")
 
 
+_RUST_DEBUG_MESSAGE = re.compile(r'\w+\(Message \{ msg: "((?:[^"\\]|\\.)*)".*\}\)', re.DOTALL)
+"""Rust's Debug text of a config error, e.g. `Json5Err(Message { msg: "...", location: ... })`."""
+_RUST_SINGLE = re.compile(r"\[?Single\(([^()]*)\)\]?")
+"""An endpoint list printed with Debug, e.g. `[Single(tcp/127.0.0.1:7447)]`."""
+
+
 def clean_cause(exc: BaseException) -> str:
-    """One line from a Zenoh error, without the Rust source locations."""
+    """One line from a Zenoh error, in words: no Rust source locations nor Debug structures.
+
+    `Json5Err(Message { msg: "M", location: ... })` becomes M; `[Single(EP)]` becomes EP.
+    """
     text = _RUST_LOCATION.sub("", str(exc))
+    if m := _RUST_DEBUG_MESSAGE.search(text):
+        text = text[: m.start()] + m[1].replace('\\"', '"') + text[m.end() :]
+    text = _RUST_SINGLE.sub(r"\1", text)
     return " ".join(text.split()) or type(exc).__name__
 
 

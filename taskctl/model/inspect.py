@@ -25,7 +25,7 @@ def urdf_command(args: argparse.Namespace) -> int:
     robot, robot_file = load_robot(args.robot_file)
     note = inertial_note(robot_file)
     if note is not None:
-        print(f"taskctl: note: {note}", file=sys.stderr)
+        print(f"taskctl urdf: note: {note}", file=sys.stderr)
     if args.output:
         try:
             Path(args.output).write_text(robot.urdf, encoding="utf-8")

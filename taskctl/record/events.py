@@ -7,6 +7,9 @@ import numpy as np
 from taskctl.model.robot_model import RobotModel
 from taskctl.record.tick_buffer import TickBuffer
 
+VELOCITY_AT_LIMIT = 1e-6
+"""|q̇| within this fraction of its limit counts as the velocity limit being reached."""
+
 Event = tuple[int, str, str]
 """(row in the buffer, level "INFO"/"WARN", text)."""
 
@@ -56,5 +59,19 @@ class EventDeriver:
         return texts
 
     def _limit_text(self, b: TickBuffer, r: int, j: int) -> str:
-        name = self.robot.joint_names[j]
-        return f"joint {name!r}: limit reached (q = {b.q[r, j]:.4f})"
+        """Velocity wording when |q̇| is at the joint's velocity limit, else position wording."""
+        robot = self.robot
+        name = robot.joint_names[j]
+        v_max = float(robot.velocity_limit[j])
+        qdot = float(b.qdot[r, j])
+        if abs(qdot) >= v_max * (1.0 - VELOCITY_AT_LIMIT):
+            unit = "rad/s" if robot.revolute[j] else "m/s"
+            return (
+                f"joint {name!r}: velocity limit reached (q̇ = {qdot:+.4f} {unit}, "
+                f"limit ±{v_max:.4g} {unit})"
+            )
+        unit = "rad" if robot.revolute[j] else "m"
+        return (
+            f"joint {name!r}: position limit reached (q = {b.q[r, j]:.4f} {unit}, "
+            f"limits [{robot.lower[j]:.4g}, {robot.upper[j]:.4g}] {unit})"
+        )

@@ -12,6 +12,7 @@ import rerun as rr
 from numpy.typing import NDArray
 from rerun.chunk import RrdReader
 
+from taskctl.errors import ConfigError
 from taskctl.record.entities import SIM_TIME
 
 FloatArray = NDArray[np.float64]
@@ -30,10 +31,13 @@ class RecordingData:
         self._static: dict[str, list[Any]] = {}
         with warnings.catch_warnings():  # "no footer": expected after a crash, still readable
             warnings.simplefilter("ignore", category=rr.error_utils.RerunWarning)
-            reader = RrdReader(self.path)
-            for chunk in reader.stream():
-                target = self._static if chunk.is_static else self._temporal
-                target.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
+            try:
+                reader = RrdReader(self.path)
+                for chunk in reader.stream():
+                    target = self._static if chunk.is_static else self._temporal
+                    target.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
+            except Exception as exc:  # Rerun raises bare exceptions for a file it cannot read
+                raise ConfigError(f"{self.path}: not a readable recording: {exc}") from exc
 
     @property
     def entities(self) -> set[str]:

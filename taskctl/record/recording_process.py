@@ -109,7 +109,11 @@ def _child_main(
             elif kind == "close":
                 break
     except Exception as exc:
-        print(f"taskctl: recording {options.get('path')}: {exc}", file=sys.stderr, flush=True)
+        print(
+            f"taskctl serve: error: recording {options.get('path')}: {exc}",
+            file=sys.stderr,
+            flush=True,
+        )
         try:
             replies.send(("error", str(exc)))
         except OSError:

@@ -79,8 +79,8 @@ def has_display(environ: Mapping[str, str] | None = None, platform: str | None =
 def no_display_message(path: Path) -> str:
     """What to do instead, for a machine without a display."""
     return (
-        f"taskctl: error: cannot open the viewer: no display (DISPLAY and WAYLAND_DISPLAY are "
-        f"unset)\n"
+        "taskctl view: error: cannot open the viewer: no display (DISPLAY and WAYLAND_DISPLAY "
+        "are unset)\n"
         f"  on a machine with a display:   rerun {path}\n"
         f"  or serve the web viewer here:  taskctl view --web {path}\n"
         f"    (= rerun --web-viewer --bind 127.0.0.1 {path}, then open the printed URL,\n"
@@ -117,7 +117,7 @@ def view_command(args: argparse.Namespace) -> int:
     try:
         proc = subprocess.Popen(cmd)
     except OSError as exc:
-        print(f"taskctl: error: cannot start the viewer {cmd[0]}: {exc}", file=sys.stderr)
+        print(f"taskctl view: error: cannot start the viewer {cmd[0]}: {exc}", file=sys.stderr)
         return EXIT_NO_VIEWER
     previous = signal.signal(signal.SIGTERM, _interrupt)
     try:

@@ -58,6 +58,7 @@ from taskctl.link.session import Link, Publisher, RobotKeys, estop_key, robot_ke
 from taskctl.model.robot_model import RobotModel, load_robot
 from taskctl.runtime.problems import ProblemLog
 from taskctl.runtime.realtime import GIL_SWITCH_INTERVAL_S, set_realtime
+from taskctl.runtime.signals import last_words
 from taskctl.runtime.ticker import Ticker, TickLateness
 from taskctl.serve.collision_intake import CollisionIntake
 from taskctl.serve.config import ServeConfig
@@ -585,15 +586,27 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
             )
             for service in services:
                 service.realtime_priority = priority
-            _loop(services, config.rate_hz, stop, wake)
-            for service in services:
-                service.shutdown()
+
+            def stop_now() -> None:  # a second SIGINT: the zero command, then the exit
+                for service in services:
+                    service.shutdown()
+                link.close()  # flushes the command out before the process ends
+
+            with last_words(stop_now):
+                _loop(services, config.rate_hz, stop, wake)
+                for service in services:
+                    service.shutdown()
     finally:
         for _, controller, _ in loaded:
             controller.close()
         for name, recorder in recorders.items():
             recorder.close()
-            logger.info("recording of %s closed: %s", name, recorder.path)
+            if recorder.path is not None:
+                print(
+                    f"taskctl serve: recording of {name} written to {recorder.path}",
+                    file=sys.stderr,
+                    flush=True,
+                )
     return EXIT_OK
 
 

@@ -109,7 +109,7 @@ def test_two_robots_through_a_router_each_reach_their_goal(
     """Via deploy/router.json5 and deploy/serve.toml, zrobot and ur5 each reach their goal.
 
     The router config runs in `taskctl router`, the serve config in `taskctl serve` (with the
-    endpoint and the recording overridden by flags); recordings are written.
+    endpoint and the recording overridden by flags); recordings are written, and serve says where.
     """
     endpoint = free_endpoint()
     router = procs.start("router", "--config", str(DEPLOY / "router.json5"), "--listen", endpoint)
@@ -150,6 +150,7 @@ def test_two_robots_through_a_router_each_reach_their_goal(
     for name in robots:
         path = tmp_path / f"two-{name}.rrd"
         assert path.is_file() and path.stat().st_size > 0
+        assert f"taskctl serve: recording of {name} written to {path}" in serve.output()
     assert router.stop() == 0
 
 

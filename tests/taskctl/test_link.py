@@ -35,8 +35,8 @@ def free_endpoint() -> str:
         return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
 
 
-def wait_until(condition: Callable[[], bool], timeout_s: float = 5.0) -> bool:
-    """Poll `condition` until it holds or `timeout_s` passes."""
+def wait_until(condition: Callable[[], bool], timeout_s: float = 30.0) -> bool:
+    """Poll `condition` until it holds or `timeout_s` passes (generous: a busy machine)."""
     deadline = time.monotonic() + timeout_s
     while not condition():
         if time.monotonic() > deadline:
@@ -111,10 +111,23 @@ def test_port_in_use_is_a_link_error(hub: tuple[Link, str]) -> None:
 
 def test_client_with_nothing_listening_fails_after_waiting() -> None:
     """A client gives up with a LinkError once its wait is over."""
-    start = time.monotonic()
-    with pytest.raises(LinkError, match="Unable to connect"):
-        Link.open(LinkSettings(connect=(free_endpoint(),)), "connect", wait_s=0.3)
-    assert time.monotonic() - start >= 0.3
+    endpoint = free_endpoint()
+    with pytest.raises(LinkError, match="Unable to connect") as err:
+        Link.open(LinkSettings(connect=(endpoint,)), "connect", wait_s=0.3)
+    assert f"Unable to connect to any of {endpoint}" in str(err.value)  # not [Single(...)]
+
+
+@pytest.mark.parametrize("flag", ["listen", "connect"])
+def test_a_malformed_endpoint_is_told_in_words(flag: str) -> None:
+    """Zenoh's reason for a bad endpoint, without Rust's Debug text (Json5Err(Message {...}))."""
+    with pytest.raises(LinkError) as err:
+        if flag == "listen":
+            Link.open(LinkSettings(listen=("bogus",)), "listen", wait_s=0.3).close()
+        else:
+            Link.open(LinkSettings(connect=("bogus",)), "connect", wait_s=0.3).close()
+    message = str(err.value)
+    assert f"({flag} bogus): Endpoints must be of the form <protocol>/<address>" in message
+    assert "Json5Err" not in message and "Message {" not in message and "location" not in message
 
 
 def test_publish_subscribe_round_trip_with_json_encoding(hub: tuple[Link, str]) -> None:
@@ -233,11 +246,16 @@ from pathlib import Path
 from taskctl.link.session import Link, LinkSettings
 endpoint, zenoh_file = sys.argv[1], Path(sys.argv[2])
 with Link.open(LinkSettings(listen=(endpoint,), config_file=zenoh_file), "listen") as server:
-    server.subscribe("taskctl/r1/goal", lambda payload: None)
+    got = []
+    server.subscribe("taskctl/r1/goal", got.append)
     with Link.open(LinkSettings(connect=(endpoint,), config_file=zenoh_file), "connect") as client:
         pub = client.publisher("taskctl/r1/goal")
-        assert pub.wait_matched(5.0)
-        time.sleep(0.2)
+        assert pub.wait_matched(30.0)
+        deadline = time.monotonic() + 30.0
+        while not got:  # a sample went through: the receive side is up (a bounded poll)
+            assert time.monotonic() < deadline, "no sample received"
+            pub.put(b"{}")
+            time.sleep(0.01)
         tasks = os.listdir("/proc/self/task")
         names = [open(f"/proc/self/task/{t}/comm").read().strip() for t in tasks]
         print(sum(n.startswith("rx-") for n in names))

@@ -338,13 +338,15 @@ def _events(path: Path) -> list[tuple[float, str, str]]:
 
 
 def test_events_log_goals_limits_holds_and_messages(arm: RobotModel, tmp_path: Path) -> None:
-    """Goal changes, a joint reaching its limit, a hold and a caller's event are text entries."""
+    """Goal changes, limits reached (position or velocity wording), holds, events: text entries."""
     path = tmp_path / "events.rrd"
     n = arm.nq
 
-    def result(active: list[bool], found: bool = True, message: str = "") -> TickResult:
+    def result(
+        active: list[bool], found: bool = True, message: str = "", qdot: FloatArray | None = None
+    ) -> TickResult:
         return TickResult(
-            qdot=np.zeros(n),
+            qdot=np.zeros(n) if qdot is None else qdot,
             q_next=np.zeros(n),
             position_error=0.1,
             orientation_error=None,
@@ -358,11 +360,13 @@ def test_events_log_goals_limits_holds_and_messages(arm: RobotModel, tmp_path: P
         )
 
     q = np.zeros(n)
+    at_upper = np.array([0.0, 2.0, 0.0, 0.0])  # j2 at its upper limit (2 rad)
+    fast = np.array([-2.0, 0.0, 0.0, 0.0])  # j1 at its velocity limit (2 rad/s)
     with Recorder(arm, path=path, flush_every=3) as recorder:
         recorder.log_goal(0.0, Goal(position=np.array([0.1, 0.2, 0.3]), quat_xyzw=np.eye(4)[3]))
         recorder.log_tick(0.0, q, result([False] * n))
-        recorder.log_tick(0.01, q, result([False, True, False, False]))
-        recorder.log_tick(0.02, q, result([False, True, False, False]))
+        recorder.log_tick(0.01, at_upper, result([False, True, False, False]))
+        recorder.log_tick(0.02, at_upper, result([True, True, False, False], qdot=fast))
         recorder.log_tick(0.03, q, result([False] * n, found=False, message="level 1: infeasible"))
         recorder.log_tick(
             0.035, q, result([False] * n, found=False, message="level 1: infeasible")
@@ -373,11 +377,14 @@ def test_events_log_goals_limits_holds_and_messages(arm: RobotModel, tmp_path: P
     assert events[0][0] == 0.0
     assert events[0][1].startswith("goal changed: position [0.1000, 0.2000, 0.3000]")
     assert events[0][2] == "INFO"
-    assert (0.01, "joint 'j2': limit reached (q = 0.0000)", "WARN") in events
+    position = "joint 'j2': position limit reached (q = 2.0000 rad, limits [-2, 2] rad)"
+    assert (0.01, position, "WARN") in events
+    velocity = "joint 'j1': velocity limit reached (q̇ = -2.0000 rad/s, limit ±2 rad/s)"
+    assert (0.02, velocity, "WARN") in events
     assert (0.03, "hold: level 1: infeasible", "WARN") in events
     assert (0.04, "resumed: solver found a step", "INFO") in events
     assert events[-1] == (0.045, "rejected goal: field 'position': expected 3 numbers", "WARN")
-    assert len(events) == 5
+    assert len(events) == 6
 
 
 def test_close_is_idempotent_and_the_file_verifies(
@@ -633,7 +640,7 @@ def test_view_without_display_says_how_and_exits_3(
     """No DISPLAY/WAYLAND_DISPLAY: exit 3 and name `rerun FILE` and the 127.0.0.1 web viewer."""
     assert main(["view", str(small_rrd)]) == 3
     err = capsys.readouterr().err
-    assert err.startswith("taskctl: error: cannot open the viewer: no display")
+    assert err.startswith("taskctl view: error: cannot open the viewer: no display")
     assert f"rerun {small_rrd}" in err
     assert f"rerun --web-viewer --bind 127.0.0.1 {small_rrd}" in err
 
@@ -649,7 +656,7 @@ def test_view_bad_file_is_one_line_and_exit_2(
     assert main(["view", str(path)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1
-    assert err.startswith(f"taskctl: error: {path}: ")
+    assert err.startswith(f"taskctl view: error: {path}: ")
 
 
 def test_view_web_serves_on_loopback(
@@ -814,3 +821,33 @@ def test_commanded_and_measured_side_by_side_with_the_tracking_error(
     np.testing.assert_allclose(
         e_qdot, np.vstack([nan_row, qdot_cmd[:-1] - qdot_meas[1:]]), atol=1e-15
     )
+
+
+def test_figure_leaves_docs_alone_by_default(
+    arm: RobotModel, rng: np.random.Generator, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Without -o the picture goes to out/session.png, never over the tracked docs/session.png."""
+    from taskctl.cli.figure import main as figure_main
+
+    path = tmp_path / "fig.rrd"
+    _record(arm, rng, path, 5)
+    monkeypatch.chdir(tmp_path)
+    assert figure_main(["--from", str(path)]) == 0
+    assert (tmp_path / "out" / "session.png").read_bytes()[:4] == b"\x89PNG"
+    assert not (tmp_path / "docs").exists()
+
+
+@pytest.mark.parametrize("name", ["missing.rrd", "garbage.rrd"])
+def test_figure_of_a_bad_recording_is_one_line_and_exit_2(
+    tmp_path: Path, name: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--from a missing or unreadable file: one error line naming it, exit 2, no traceback."""
+    from taskctl.cli.figure import main as figure_main
+
+    path = tmp_path / name
+    if name == "garbage.rrd":
+        path.write_bytes(b"not a recording")
+    assert figure_main(["--from", str(path), "-o", str(tmp_path / "x.png")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("python -m taskctl.cli.figure: error: ")
+    assert str(path) in err

@@ -134,7 +134,7 @@ def test_bad_file_raises_robot_file_error(tmp_path: Path, case: Case) -> None:
 
 @pytest.mark.parametrize("case", [c for c in CASES if c.cli], ids=lambda c: c.id)
 def test_bad_file_cli_exits_2_with_one_line(tmp_path: Path, case: Case) -> None:
-    """`taskctl info bad.dh` exits 2 with one stderr line 'taskctl: error: bad.dh:<line>: …'."""
+    """`taskctl info bad.dh` exits 2 with one line 'taskctl info: error: bad.dh:<line>: …'."""
     path = _make(tmp_path, case)
     result = subprocess.run(
         [sys.executable, "-m", "taskctl.cli.main", "info", str(path)],
@@ -149,7 +149,7 @@ def test_bad_file_cli_exits_2_with_one_line(tmp_path: Path, case: Case) -> None:
     lines = result.stderr.splitlines()
     assert len(lines) == 1, result.stderr
     assert "Traceback" not in result.stderr
-    assert re.match(r"taskctl: error: .*" + _where(case), lines[0]), lines[0]
+    assert re.match(r"taskctl info: error: .*" + _where(case), lines[0]), lines[0]
 
 
 def test_line_numbers_count_comments_and_blank_lines(tmp_path: Path) -> None:
