@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from taskctl.cli.main import main
-from taskctl.link.session import zenoh_error_line
+from taskctl.link.zenoh_errors import zenoh_error_line
 from taskctl.serve.check_config import check_file
 
 REPO = Path(__file__).resolve().parents[2]
