@@ -18,6 +18,8 @@ import numpy as np
 import pytest
 from _taskctl_net import ROBOTS, DhArm, PlainClient, Proc, Procs, Watch, free_endpoint, wait_until
 
+pytestmark = pytest.mark.slow  # real processes over Zenoh, seconds each: CI's second step
+
 VALID = {"position": [0.05, 0.3, 0.2]}
 
 

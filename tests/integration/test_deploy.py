@@ -38,6 +38,8 @@ from taskctl.cli.main import build_parser
 from taskctl.record.entities import JOINT_POSITION
 from taskctl.record.reader import RecordingData
 
+pytestmark = pytest.mark.slow  # real processes over Zenoh, seconds each: CI's second step
+
 UNITS = sorted(DEPLOY.glob("*.service"))
 INSTANCES = ("zrobot", "ur5")
 """The instances of taskctl-robot@.service: the robots of deploy/serve.toml."""

@@ -27,6 +27,8 @@ from _taskctl_net import (
     wait_until,
 )
 
+pytestmark = pytest.mark.slow  # real processes over Zenoh, seconds each: CI's second step
+
 ARM = DhArm(ROBOTS / "zrobot.dh")
 GOAL = "taskctl/zrobot/goal"
 ESTOP = "taskctl/zrobot/estop"

@@ -17,6 +17,8 @@ from pathlib import Path
 import pytest
 from _taskctl_net import REPO, ROBOTS, TASKCTL, PlainClient, Procs, free_endpoint, wait_until
 
+pytestmark = pytest.mark.slow  # real processes over Zenoh, seconds each: CI's second step
+
 PRIORITY = 7
 FIFO_WARNING = "warning: cannot run the control loop at SCHED_FIFO priority"
 

@@ -25,6 +25,8 @@ from taskctl.robot.drivers import DriverContext, load_driver
 from taskctl.robot.drivers.ros2 import Ros2Driver
 from urdf_gen.robot_file import RobotFile
 
+pytestmark = pytest.mark.slow  # real processes over Zenoh, seconds each: CI's second step
+
 JOINTS = "joint1,joint2,joint3"
 Q0 = [0.1, -0.2, 0.3]
 

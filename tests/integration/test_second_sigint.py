@@ -7,9 +7,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from _taskctl_net import ROBOTS, DhArm, PlainClient, Procs, free_endpoint, wait_until
 
 from taskctl.exit_codes import EXIT_FORCED
+
+pytestmark = pytest.mark.slow  # real processes over Zenoh, seconds each: CI's second step
 
 
 def _signal_pending(pid: int, sig: int) -> bool:

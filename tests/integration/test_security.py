@@ -22,6 +22,8 @@ from typing import Any
 import pytest
 import zenoh
 
+pytestmark = pytest.mark.slow  # real processes over Zenoh, seconds each: CI's second step
+
 REPO = Path(__file__).resolve().parents[2]
 SECURE = REPO / "deploy" / "secure"
 MAKE_CERTS = REPO / "deploy" / "make-certs.sh"

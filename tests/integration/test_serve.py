@@ -28,6 +28,8 @@ from _taskctl_net import (
     wait_until,
 )
 
+pytestmark = pytest.mark.slow  # real processes over Zenoh, seconds each: CI's second step
+
 REACHED_M = 2e-3
 """A goal counts as reached when FK(q) is this close [m] (the controller converges to 1e-4)."""
 

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from _taskctl_net import Procs, RerunServer, free_endpoint, wait_until
 
 from taskctl.record.entities import JOINT_POSITION
 from taskctl.record.reader import RecordingData
+
+pytestmark = pytest.mark.slow  # real processes over Zenoh, seconds each: CI's second step
 
 ROBOTS = Path(__file__).resolve().parents[2] / "robots"
 

@@ -30,6 +30,8 @@ import zenoh
 from _taskctl_net import ROBOTS, DhArm, PlainClient, Procs, Watch, free_endpoint, wait_until
 from rerun.chunk import RrdReader
 
+pytestmark = pytest.mark.slow  # real processes over Zenoh, seconds each: CI's second step
+
 SOAK_S = float(os.environ.get("TASKCTL_SOAK_SECONDS", "120"))
 RATE_HZ = 500.0
 TRACKING_M = 0.02
@@ -108,7 +110,6 @@ def moving(state: Watch, timeout_s: float) -> bool:
     return wait_until(changed, timeout_s)
 
 
-@pytest.mark.slow
 @pytest.mark.timeout(SOAK_S + 240)
 def test_soak_with_robot_and_router_restarts(procs: Procs, tmp_path: Path) -> None:
     """Minutes of streaming goals with 2 robot restarts and 1 router restart: nothing degrades."""

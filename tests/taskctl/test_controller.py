@@ -107,6 +107,7 @@ def test_goal_at_the_current_pose_is_converged() -> None:
     assert float(np.max(np.abs(r.qdot))) < 1e-9
 
 
+@pytest.mark.slow  # closed-loop runs: 6-50 s on a busy machine
 @pytest.mark.parametrize("solver", ["hqp", "weighted", "pinv"])
 def test_position_only_goals_converge_on_the_3dof_seed_robot(solver: str) -> None:
     """Reachable position goals (FK of random in-limit q) converge for the 3-DOF seed robot."""
@@ -123,6 +124,7 @@ def test_position_only_goals_converge_on_the_3dof_seed_robot(solver: str) -> Non
     assert sum(results) >= 9
 
 
+@pytest.mark.slow  # closed-loop runs: 6-50 s on a busy machine
 @pytest.mark.parametrize("solver", ["hqp", "weighted", "pinv"])
 def test_unreachable_goal_ends_bounded_inside_limits(solver: str) -> None:
     """A goal 5 m away ends finite, inside the limits at every tick, and not converged."""
@@ -134,6 +136,7 @@ def test_unreachable_goal_ends_bounded_inside_limits(solver: str) -> None:
     assert np.all(np.isfinite(q)) and np.isfinite(err) and err > 3.0
 
 
+@pytest.mark.slow  # closed-loop runs: 6-50 s on a busy machine
 @pytest.mark.parametrize("solver", ["hqp", "weighted", "pinv"])
 def test_goal_through_a_joint_limit_never_leaves_the_limits(solver: str) -> None:
     """A goal whose straight path pulls joints through their limits keeps q in range."""

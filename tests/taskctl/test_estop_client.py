@@ -30,6 +30,7 @@ def test_a_reason_or_source_the_receivers_refuse_is_refused_here(
         estop_payload(True, reason, source)
 
 
+@pytest.mark.slow  # a fresh interpreter: 8 s on a busy machine
 def test_the_client_does_not_import_numpy() -> None:
     """Importing the e-stop client loads msgspec and zenoh but not numpy (it must act fast)."""
     code = "import sys, taskctl.cli.estop; print('numpy' in sys.modules)"

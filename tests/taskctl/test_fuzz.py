@@ -41,6 +41,8 @@ from urdf_gen.errors import RobotFileError
 from urdf_gen.loader import load_robot_file
 from urdf_gen.robot_file import RobotFile
 
+pytestmark = pytest.mark.slow  # Hypothesis fuzzing: 5-50 s a test on a busy machine
+
 ROBOTS = Path(__file__).resolve().parents[2] / "robots"
 SEEDS = {p.suffix: [] for p in ROBOTS.glob("*")}  # type: dict[str, list[str]]
 for _p in sorted(ROBOTS.glob("*")):

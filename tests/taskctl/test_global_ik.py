@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pinocchio as pin
+import pytest
 from _arms import IIWA_DH, UR5_DH, dh_forward, iiwa, ur5
 from numpy.typing import NDArray
 
@@ -34,6 +35,7 @@ def _goal(robot: RobotModel, q: FloatArray) -> Goal:
     )
 
 
+@pytest.mark.slow  # global IK searches: 10-13 s on a busy machine
 def test_solutions_reach_the_pose_by_an_independent_dh_product() -> None:
     """Each found q is in the joint box and its DH-product pose is the goal (1e-6 m, 1e-5 rad)."""
     for robot, dh in ((ur5(), UR5_DH), (iiwa(), IIWA_DH)):
@@ -102,6 +104,7 @@ def test_recovery_converges_where_the_local_controller_stalls() -> None:
     assert full.recovery is not None and full.recovery.last_solution is not None
 
 
+@pytest.mark.slow  # global IK searches: 10-13 s on a busy machine
 def test_background_search_recovers_too() -> None:
     """With the search on a worker thread the ticks go on and the goal still converges."""
     robot = iiwa()
@@ -125,6 +128,7 @@ def test_background_search_recovers_too() -> None:
         c.close()
 
 
+@pytest.mark.slow  # global IK searches: 10-13 s on a busy machine
 def test_resending_the_same_goal_does_not_restart_the_stall_clock() -> None:
     """The stall timer runs across equal goals and restarts only for a different one."""
     robot = iiwa()

@@ -13,10 +13,13 @@ import math
 from typing import Any
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from taskctl.robot.guard import Guard, GuardLimits, GuardSettings
+
+pytestmark = pytest.mark.slow  # Hypothesis fuzzing: about 30 s a test on a busy machine
 
 TOL = 1e-9
 SENDERS = ("serve-a", "serve-b", None)

@@ -529,6 +529,7 @@ def _wait_gone(pid: int, timeout_s: float) -> None:
     raise AssertionError(f"recorder process {pid} still running {timeout_s} s after its parent")
 
 
+@pytest.mark.slow  # subprocesses: seconds each
 def test_process_recorder_closes_the_file_when_its_parent_is_killed(tmp_path: Path) -> None:
     """Parent killed with -9: the recording process sees the pipe close and writes the footer.
 
@@ -573,6 +574,7 @@ def test_process_recorder_rejects_a_bad_path_before_starting(
         RecorderProcess(arm, path=tmp_path / "missing" / "x.rrd")
 
 
+@pytest.mark.slow  # subprocesses: seconds each
 def test_sigkill_keeps_everything_flushed(tmp_path: Path) -> None:
     """After kill -9, the file reads back with every tick up to the last flush() intact."""
     path = tmp_path / "crash.rrd"
@@ -595,6 +597,7 @@ def test_sigkill_keeps_everything_flushed(tmp_path: Path) -> None:
     np.testing.assert_array_equal(dist[:60, 0], 1.0 / (k[:60] + 1))
 
 
+@pytest.mark.slow  # subprocesses: seconds each
 def test_sigterm_then_close_leaves_a_complete_file(tmp_path: Path) -> None:
     """A process that closes its recorder on SIGTERM leaves a verified file with every tick."""
     path = tmp_path / "term.rrd"
@@ -659,6 +662,7 @@ def test_view_bad_file_is_one_line_and_exit_2(
     assert err.startswith(f"taskctl view: error: {path}: ")
 
 
+@pytest.mark.slow  # subprocesses: seconds each
 def test_view_web_serves_on_loopback(
     small_rrd: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -702,6 +706,7 @@ def _alive(pid: int) -> bool:
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
+@pytest.mark.slow  # subprocesses: seconds each
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_stopping_view_stops_the_viewer(small_rrd: Path, sig: signal.Signals) -> None:
     """`taskctl view --web` runs the viewer binary itself; a signal to taskctl ends both."""
@@ -748,6 +753,7 @@ def test_stopping_view_stops_the_viewer(small_rrd: Path, sig: signal.Signals) ->
 # --- a real session: controller + simulated robot --------------------------------------
 
 
+@pytest.mark.slow  # subprocesses: seconds each
 def test_real_session_round_trips_tick_for_tick(tmp_path: Path) -> None:
     """run_loop with the Recorder as on_tick: q and errors read back equal the controller's."""
     from taskctl.cli.run import run_loop

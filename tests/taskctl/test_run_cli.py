@@ -160,6 +160,7 @@ def _fk(path: Path, q: Any) -> Any:
     return Configuration(robot, np.array(q, dtype=float)).end_effector_transform.translation
 
 
+@pytest.mark.slow  # Zenoh processes or long runs: 10-60 s on a busy machine
 def test_real_mode_drives_the_robot_over_zenoh_to_the_goal(
     procs: Procs, clients: list[PlainClient]
 ) -> None:
@@ -191,6 +192,7 @@ def test_real_mode_drives_the_robot_over_zenoh_to_the_goal(
     assert "Traceback" not in out.stderr
 
 
+@pytest.mark.slow  # Zenoh processes or long runs: 10-60 s on a busy machine
 def test_all_mode_records_the_session_it_drives_over_zenoh(
     procs: Procs, clients: list[PlainClient], tmp_path: Path
 ) -> None:
@@ -245,6 +247,7 @@ def test_spawn_without_a_display_is_one_line_and_exit_3() -> None:
     assert "--record FILE.rrd" in lines[0] and "Traceback" not in out.stderr
 
 
+@pytest.mark.slow  # Zenoh processes or long runs: 10-60 s on a busy machine
 def test_connect_url_streams_the_session_to_a_viewer(rerun_server: RerunServer) -> None:
     """--connect rerun+http://...: a Rerun server (rerun --save) receives every tick."""
     path = ROBOTS / "zrobot.dh"
@@ -265,6 +268,7 @@ def test_connect_url_streams_the_session_to_a_viewer(rerun_server: RerunServer) 
     assert wait_until(all_ticks_saved, 20)
 
 
+@pytest.mark.slow  # Zenoh processes or long runs: 10-60 s on a busy machine
 def test_real_mode_without_a_robot_exits_3(procs: Procs) -> None:
     """Nothing listening, or a router with no robot behind it: exit 3 with one error line."""
     path = ROBOTS / "zrobot.dh"
@@ -280,6 +284,7 @@ def test_real_mode_without_a_robot_exits_3(procs: Procs) -> None:
     assert len(errors) == 1 and "Traceback" not in no_robot.stderr
 
 
+@pytest.mark.slow  # Zenoh processes or long runs: 10-60 s on a busy machine
 def test_real_mode_refuses_a_robot_that_serve_already_controls(
     procs: Procs, clients: list[PlainClient]
 ) -> None:
@@ -300,6 +305,7 @@ def test_real_mode_refuses_a_robot_that_serve_already_controls(
     np.testing.assert_allclose(states.get("q") or [], robot.initial_q, atol=1e-9)
 
 
+@pytest.mark.slow  # Zenoh processes or long runs: 10-60 s on a busy machine
 def test_stall_recovery_converges_where_local_stalls() -> None:
     """A PUMA 560 pose goal that stalls the purely local loop (`--local`) converges by default."""
     path = ROBOTS / "puma560.dh"
