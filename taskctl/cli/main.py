@@ -12,8 +12,9 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 
-from taskctl.cli.ros2_flags import add_ros2_arguments, ros2_driver_options
 from taskctl.cli.overview import DESCRIPTION, EPILOG
+from taskctl.cli.ros2_flags import add_ros2_arguments, ros2_driver_options
+from taskctl.cli.shared_args import add_endpoint_args, add_realtime_arg
 from taskctl.errors import TaskctlError
 from taskctl.exit_codes import EXIT_BAD_INPUT, EXIT_OK
 
@@ -105,34 +106,6 @@ def _register_check_config(sub: argparse._SubParsersAction[_Parser]) -> None:
     p.set_defaults(handler=handler)
 
 
-def _add_endpoint_args(p: argparse.ArgumentParser, *, listen: bool = True) -> None:
-    """--listen/--connect EP (repeatable) and --zenoh-config FILE.json5."""
-    if listen:
-        p.add_argument(
-            "--listen", action="append", metavar="EP", help="listen on a Zenoh endpoint"
-        )
-    p.add_argument(
-        "--connect",
-        action="append",
-        metavar="EP",
-        help="connect to a Zenoh endpoint (default: tcp/127.0.0.1:7447)",
-    )
-    p.add_argument(
-        "--zenoh-config", metavar="FILE", help="a standard Zenoh JSON5 config (flags override)"
-    )
-
-
-def _add_realtime_arg(p: argparse.ArgumentParser, default: int | None) -> None:
-    p.add_argument(
-        "--realtime-priority",
-        type=int,
-        default=default,
-        metavar="N",
-        help="run the control loop under SCHED_FIFO at priority N, 1-99 (needs CAP_SYS_NICE; "
-        "without it: a warning, normal priority); 0: off (default)",
-    )
-
-
 def _register_serve(sub: argparse._SubParsersAction[_Parser]) -> None:
     p = sub.add_parser(
         "serve",
@@ -141,7 +114,7 @@ def _register_serve(sub: argparse._SubParsersAction[_Parser]) -> None:
     )
     p.add_argument("robot_files", nargs="*", metavar="ROBOT_FILE", help="robot files to serve")
     p.add_argument("--config", metavar="FILE", help="serve config (.toml, or Zenoh .json5)")
-    _add_endpoint_args(p)
+    add_endpoint_args(p)
     p.add_argument("--rate", type=float, metavar="HZ", help="control rate (default 500)")
     p.add_argument("--status-rate", type=float, metavar="HZ", help="status rate (default 20)")
     p.add_argument("--solver", help="hqp (default), weighted or pinv")
@@ -152,7 +125,7 @@ def _register_serve(sub: argparse._SubParsersAction[_Parser]) -> None:
     p.add_argument(
         "--state-timeout", type=float, metavar="S", help="hold when state is older (default 0.2)"
     )
-    _add_realtime_arg(p, None)
+    add_realtime_arg(p, None)
     p.add_argument(
         "--fixed-rate",
         action="store_true",
@@ -186,7 +159,7 @@ def _register_robot(sub: argparse._SubParsersAction[_Parser]) -> None:
         metavar="KEY=VALUE",
         help="a driver setting (repeatable)",
     )
-    _add_endpoint_args(p)
+    add_endpoint_args(p)
     p.add_argument("--rate", type=float, default=500.0, metavar="HZ", help="default 500")
     p.add_argument(
         "--watchdog",
@@ -208,7 +181,7 @@ def _register_robot(sub: argparse._SubParsersAction[_Parser]) -> None:
         help="where the e-stop latch file lives (default $TASKCTL_STATE_DIR, else "
         "$XDG_STATE_HOME/taskctl, else ~/.local/state/taskctl)",
     )
-    _add_realtime_arg(p, 0)
+    add_realtime_arg(p, 0)
 
     add_ros2_arguments(p)
 
@@ -247,7 +220,7 @@ def _register_goal(sub: argparse._SubParsersAction[_Parser]) -> None:
         metavar="S",
         help="then block until the goal is reached (exit 0) or S seconds pass (exit 1)",
     )
-    _add_endpoint_args(p, listen=False)
+    add_endpoint_args(p, listen=False)
 
     def handler(args: argparse.Namespace) -> int:
         from taskctl.cli.clients import goal_command
@@ -268,7 +241,7 @@ def _register_estop(sub: argparse._SubParsersAction[_Parser]) -> None:
     p.add_argument(
         "--wait", type=float, default=2.0, metavar="S", help="wait for a subscriber (default 2)"
     )
-    _add_endpoint_args(p, listen=False)
+    add_endpoint_args(p, listen=False)
 
     def handler(args: argparse.Namespace) -> int:
         from taskctl.cli.estop import estop_command
@@ -289,7 +262,7 @@ def _register_resume(sub: argparse._SubParsersAction[_Parser]) -> None:
     p.add_argument(
         "--wait", type=float, default=2.0, metavar="S", help="wait for the robot (default 2)"
     )
-    _add_endpoint_args(p, listen=False)
+    add_endpoint_args(p, listen=False)
 
     def handler(args: argparse.Namespace) -> int:
         from taskctl.cli.clients import resume_command
@@ -304,7 +277,7 @@ def _register_status(sub: argparse._SubParsersAction[_Parser]) -> None:
     p.add_argument("robot")
     p.add_argument("--count", type=int, metavar="N", help="exit after N lines")
     p.add_argument("--timeout", type=float, metavar="S", help="exit after S seconds")
-    _add_endpoint_args(p, listen=False)
+    add_endpoint_args(p, listen=False)
 
     def handler(args: argparse.Namespace) -> int:
         from taskctl.cli.clients import status_command

@@ -1,0 +1,34 @@
+"""Arguments several taskctl commands share: Zenoh endpoints, real-time priority."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_endpoint_args(p: argparse.ArgumentParser, *, listen: bool = True) -> None:
+    """--listen/--connect EP (repeatable) and --zenoh-config FILE.json5."""
+    if listen:
+        p.add_argument(
+            "--listen", action="append", metavar="EP", help="listen on a Zenoh endpoint"
+        )
+    p.add_argument(
+        "--connect",
+        action="append",
+        metavar="EP",
+        help="connect to a Zenoh endpoint (default: tcp/127.0.0.1:7447)",
+    )
+    p.add_argument(
+        "--zenoh-config", metavar="FILE", help="a standard Zenoh JSON5 config (flags override)"
+    )
+
+
+def add_realtime_arg(p: argparse.ArgumentParser, default: int | None) -> None:
+    """--realtime-priority N (SCHED_FIFO for the control loop; 0 off)."""
+    p.add_argument(
+        "--realtime-priority",
+        type=int,
+        default=default,
+        metavar="N",
+        help="run the control loop under SCHED_FIFO at priority N, 1-99 (needs CAP_SYS_NICE; "
+        "without it: a warning, normal priority); 0: off (default)",
+    )
