@@ -375,7 +375,7 @@ def run_over_zenoh(
     wait for it. At the end (converged, out of time, or SIGINT/SIGTERM) a zero-velocity command
     and a "stopped" status are published.
     """
-    from taskctl.link.lease import LeaseHeld
+    from taskctl.link.lease import LeaseHeld, lease_holders
     from taskctl.link.session import Link, robot_keys
     from taskctl.runtime.signals import capture_signals, last_words
     from taskctl.serve.config import ServeConfig
@@ -393,9 +393,10 @@ def run_over_zenoh(
             return str(exc)
         with link:
             if link.get(keys.info, timeout_s=min(wait, 2.0)):
+                holders = lease_holders(link, robot.name) or ["unknown"]
                 return (
-                    f"another controller serves {robot.name!r} (it answers {keys.info}); stop "
-                    "it before `taskctl run --mode real`"
+                    f"another controller serves {robot.name!r} (it answers {keys.info}; lease "
+                    f"holder {holders[0]!r}); stop it before `taskctl run --mode real`"
                 )
             tasks_info = [
                 {"name": t.name, "gain": t.gain, "weight": t.weight} for t in controller.tasks

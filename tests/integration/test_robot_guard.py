@@ -172,3 +172,23 @@ def test_after_a_robot_restart_nothing_moves_until_resume(
     assert wait_until(lambda: status.get("state") == "converged", 30), status.snapshot()
     assert restarted.stop() == 0
     assert serve.stop() == 0
+
+
+def test_run_mode_real_refuses_a_robot_another_controller_holds(
+    procs: Procs, clients: list[PlainClient]
+) -> None:
+    """`run --mode real` against a served robot exits 3, one line naming the lease holder."""
+    endpoint = free_endpoint()
+    serve = procs.start("serve", str(ROBOTS / "zrobot.dh"), "--listen", endpoint)
+    client = PlainClient(endpoint)
+    clients.append(client)
+    assert wait_until(lambda: client.alive(f"{KEY}/lease/*"), 30), serve.output()
+    target = ARM.position(ARM.q0 + np.array([0.2, 0.1, 0.0]))
+    run = procs.start(
+        "run", str(ROBOTS / "zrobot.dh"), "--mode", "real", "--connect", endpoint,
+        "--goal", *map(str, target),
+    )  # fmt: skip
+    assert run.wait(60) == 3, run.output()
+    lines = [ln for ln in run.output().splitlines() if "error" in ln]
+    assert len(lines) == 1 and "lease holder 'serve-" in lines[0], run.output()
+    assert serve.stop() == 0
