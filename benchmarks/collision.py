@@ -1,4 +1,4 @@
-"""Section 6: collision avoidance — step time with self-collision on, and obstacle scenarios.
+"""Section 7: collision avoidance — step time with self-collision on, and obstacle scenarios.
 
 Step: `Controller.tick` with and without the collision limit (self-collision, every pair of
 the robot file checked each tick), on the same closed loop toward random reachable goals as
@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 
 from benchmarks.goals import load_arm, random_goals
 from benchmarks.stats import Summary, ns_to_us, summarize
-from taskctl.control.collision import CollisionLimit, collision_limit, obstacles_from_list
+from taskctl.control.collision import CollisionLimit, build_collision_limit, obstacles_from_list
 from taskctl.control.controller import Controller
 from taskctl.model.robot_model import RobotModel
 from taskctl.robot.sim import SimulatedRobot
@@ -100,7 +100,7 @@ def bench_collision_step(
 ) -> CollisionTiming:
     """Tick times with self-collision off and on (same goals, interleaved blocks)."""
     robot, rf = load_arm(arm)
-    limit = collision_limit(robot, rf)
+    limit = build_collision_limit(robot, rf)
     rows: list[int] = []
     on = Controller.from_robot_file(rf, robot, collision=limit, dt=STEP_DT, global_ik=False)
     off = Controller.from_robot_file(rf, robot, dt=STEP_DT, global_ik=False)
@@ -154,7 +154,7 @@ def collision_scenario(arm: str, n: int = 200, *, duration: float = 10.0) -> Sce
     """Goals behind a sphere on the straight path (see the module docstring)."""
     t0 = time.perf_counter()
     robot, rf = load_arm(arm)
-    limit = collision_limit(robot, rf)
+    limit = build_collision_limit(robot, rf)
     data = robot.model.createData()
     pin.framesForwardKinematics(robot.model, data, robot.initial_q)
     start = np.array(data.oMf[robot.end_effector_id].translation)

@@ -72,7 +72,7 @@ def collision_section(timings: list[CollisionTiming], scenarios: list[ScenarioRe
         ]
         for s in scenarios
     ]
-    parts = ["## 6. Collision avoidance (issue 17)", "", doc, ""]
+    parts = ["## 7. Collision avoidance (issue 17)", "", doc, ""]
     if step_rows:
         parts += [
             markdown_table(

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from taskctl.control.collision import collision_limit
+from taskctl.control.collision import build_collision_limit
 from taskctl.control.controller import Controller, TickResult
 from taskctl.errors import ConfigError
 from taskctl.exit_codes import EXIT_OK
@@ -528,7 +528,7 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
         settings = config.collision_for(robot.name)
         collision = None
         if settings.enabled:
-            collision = collision_limit(
+            collision = build_collision_limit(
                 robot,
                 rf,
                 obstacles=settings.obstacles,

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 from taskctl.control.collision import (
     CollisionLimit,
-    collision_limit,
+    build_collision_limit,
     obstacles_from_list,
 )
 from taskctl.control.controller import Controller
@@ -64,7 +64,7 @@ def _distances(limit: CollisionLimit, robot: RobotModel, q: FloatArray) -> Float
 def test_dh_capsules_follow_the_segments_and_skip_adjacent_links() -> None:
     """iiwa14: one capsule per non-zero DH segment, adjacent capsules never paired."""
     robot, rf = _arm("iiwa14.toml")
-    limit = collision_limit(robot, rf)
+    limit = build_collision_limit(robot, rf)
     cm = limit.collision_model
     assert [p.link for p in cm.parts] == ["link1", "link3", "link5", "link7"]
     assert [cm.pair_names(k) for k in range(len(cm.pairs))] == [
@@ -85,7 +85,7 @@ def test_toml_radii_and_exclusions_apply(tmp_path: Path) -> None:
     path = tmp_path / "arm.toml"
     path.write_text(text)
     robot, rf = load_robot(path)
-    cm = collision_limit(robot, rf).collision_model
+    cm = build_collision_limit(robot, rf).collision_model
     assert [p.shape.radius for p in cm.parts] == [0.05, 0.05, 0.05, 0.02]
     assert ("link1", "link7") not in [cm.pair_names(k) for k in range(len(cm.pairs))]
 
@@ -98,14 +98,14 @@ def test_unknown_link_in_exclusions_names_file_and_line(tmp_path: Path) -> None:
     robot, rf = load_robot(path)
     line = text.splitlines().index('exclude = [["link1", "nope"]]') + 1
     with pytest.raises(ModelError, match=rf"arm\.toml:{line}: \[collision\] exclude: 'nope'"):
-        collision_limit(robot, rf)
+        build_collision_limit(robot, rf)
 
 
 @pytest.mark.parametrize("arm", ["panda.toml", "iiwa14.toml", "ur5.dh"])
 def test_rows_match_finite_differences(arm: str) -> None:
     """Each row equals the central difference of its pair's distance where d(q) is smooth."""
     robot, rf = _arm(arm)
-    limit = collision_limit(
+    limit = build_collision_limit(
         robot, rf, obstacles=obstacles_from_list(OBSTACLES), detection_distance=10.0
     )
     cfg = Configuration(robot)
@@ -139,7 +139,7 @@ def test_rows_match_finite_differences(arm: str) -> None:
 def test_bound_is_the_velocity_damper() -> None:
     """ḋ >= −ξ(d − d_a)/(d_i − d_a), capped by (d − d_a)/dt, 0 within d_a = d_s + 1 mm."""
     robot, rf = _arm("iiwa14.toml")
-    limit = collision_limit(
+    limit = build_collision_limit(
         robot, rf, safety_distance=0.009, detection_distance=0.05, damper_speed=0.4
     )
     assert limit.bound(0.03, 0.002) == pytest.approx(-0.4 * 0.02 / 0.04)
@@ -168,7 +168,7 @@ def test_a_constrained_step_never_takes_a_pair_below_the_margin(
     """
     robot, rf = _arm("iiwa14.toml")
     obstacle = {"name": "s", "shape": "sphere", "position": list(centre), "radius": radius}
-    limit = collision_limit(robot, rf, obstacles=obstacles_from_list([obstacle]))
+    limit = build_collision_limit(robot, rf, obstacles=obstacles_from_list([obstacle]))
     controller = Controller.from_robot_file(rf, robot, collision=limit, global_ik=False)
     rng = np.random.default_rng(seed)
     q = rng.uniform(robot.lower, robot.upper)
@@ -190,7 +190,7 @@ def test_goal_through_an_obstacle_stops_at_the_margin(arm: str) -> None:
     target = start + np.array([0.0, 0.0, -0.35])
     centre = start + np.array([0.0, 0.0, -0.17])
     sphere = {"name": "wall", "shape": "sphere", "position": centre.tolist(), "radius": 0.07}
-    limit = collision_limit(robot, rf, obstacles=obstacles_from_list([sphere]))
+    limit = build_collision_limit(robot, rf, obstacles=obstacles_from_list([sphere]))
     controller = Controller.from_robot_file(rf, robot, collision=limit, global_ik=False)
     sim = SimulatedRobot(robot, robot.initial_q)
     goal = Goal(position=target)
@@ -221,7 +221,7 @@ def test_a_pair_inside_the_margin_may_separate_but_not_approach() -> None:
         "position": (ee + np.array([0.0, 0.0, 0.07])).tolist(),
         "radius": 0.06,
     }
-    limit = collision_limit(robot, rf, obstacles=obstacles_from_list([sphere]))
+    limit = build_collision_limit(robot, rf, obstacles=obstacles_from_list([sphere]))
     controller = Controller.from_robot_file(rf, robot, collision=limit, global_ik=False)
     sim = SimulatedRobot(robot, robot.initial_q)
     before = float(_all_distances(robot, limit, sim.q).min())

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from taskctl.control.collision import collision_limit, obstacles_from_list
+from taskctl.control.collision import build_collision_limit, obstacles_from_list
 from taskctl.control.collision.scene import capsule_scene, closest_scene, obstacle_scene
 from taskctl.model.configuration import Configuration
 from taskctl.model.robot_model import load_robot
@@ -22,7 +22,7 @@ ROBOTS = Path(__file__).resolve().parents[2] / "robots"
 def test_capsule_scene_puts_each_capsule_on_its_segment() -> None:
     """A capsule's two ends, placed in its frame at q, are the segment's link origins."""
     robot, rf = load_robot(ROBOTS / "iiwa14.toml")
-    limit = collision_limit(robot, rf)
+    limit = build_collision_limit(robot, rf)
     cfg = Configuration(robot, robot.initial_q)
     scene = {c["link"]: c for c in capsule_scene(limit)}
     c = scene["link3"]  # d3 = 0.42 m from the link2/link3_motion origin to link3
@@ -56,7 +56,7 @@ def test_recording_has_capsules_obstacles_and_the_closest_pair(tmp_path: Path) -
             },
         ]
     )
-    limit = collision_limit(robot, rf, obstacles=obstacles)
+    limit = build_collision_limit(robot, rf, obstacles=obstacles)
     cfg = Configuration(robot, robot.initial_q)
     closest = limit.closest(cfg)
     assert closest is not None

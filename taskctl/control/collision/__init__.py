@@ -21,7 +21,7 @@ from taskctl.model.robot_model import RobotModel
 from urdf_gen.robot_file import RobotFile
 
 
-def collision_limit(
+def build_collision_limit(
     robot: RobotModel,
     robot_file: RobotFile,
     *,
@@ -54,7 +54,7 @@ __all__ = [
     "CollisionModel",
     "Obstacle",
     "Part",
-    "collision_limit",
+    "build_collision_limit",
     "obstacle_from_mapping",
     "obstacles_from_list",
     "robot_parts",
