@@ -169,4 +169,9 @@ class RobotIntake:
     def tick(self, q: FloatArray, now: float, dt: float) -> tuple[FloatArray, bool]:
         """The guarded q̇ for the next dt [s] from measured q, and whether the e-stop holds."""
         with self.lock:
-            return self.guard.tick(q, now, dt), self.guard.estop
+            was_armed = self.guard.armed
+            qdot = self.guard.tick(q, now, dt)
+            estop, armed, why = self.guard.estop, self.guard.armed, self.guard.disarm_reason
+        if was_armed and not armed:
+            logger.warning("motion disarmed: %s", why)
+        return qdot, estop
