@@ -24,7 +24,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 import taskctl.control.controller as controller_module
-import taskctl.control.stack as stack_module
 from benchmarks.goals import PoseGoal, load_arm, random_goals
 from benchmarks.stats import Summary, ns_to_us, summarize
 from benchmarks.step import STEP_DT
@@ -64,7 +63,6 @@ class Breakdown:
     parts: list[Part]
     plain_tick: Summary
     instrumented_tick: Summary
-    fast_path_all: float
     """Fraction of ticks solved entirely by the closed form (no QP)."""
 
 
@@ -90,30 +88,16 @@ class _Timers:
         return timed
 
 
-def _level_names(controller: Controller, q: FloatArray, goal: PoseGoal) -> dict[int, str]:
-    """Map 'rows of the levels above' to 'level k (task)' from one tick's task errors."""
-    result = controller.tick(q, goal.goal, STEP_DT)
-    names: dict[int, str] = {}
-    rows = 0
-    for k, (task, err) in enumerate(result.task_errors.items(), start=1):
-        names[rows] = f"level {k} ({task})"
-        rows += len(err)
-    return names
-
-
 ASSEMBLY = "task assembly (errors, Jacobians, target velocities)"
 
 
 RECOVERY = "global-IK stall check (StallRecovery.target)"
 
 
-BOX = "limits box (C velocity_box; intersect_bounds)"
+BOX = "limits box and rows (limit_constraints)"
 
 
 INTEGRATION = "integration + active flags (C integrate)"
-
-
-KERNEL = "every QP level in C (solve_stack, inside solver total)"
 
 
 TOP_LEVEL = (
@@ -127,71 +111,22 @@ TOP_LEVEL = (
 """The parts timed directly inside the tick (not nested); the rest of the tick is the remainder."""
 
 
-def _per_level(timers: _Timers, levels: dict[int, str]) -> AnyFn:
-    """_kernel.solve_stack that also books each level's own time (its level_ns output)."""
-    names = list(levels.values())
-    solve = _kernel.solve_stack
-
-    def solve_stack(stack: Any, *args: Any, **kwargs: Any) -> int:
-        ns = np.zeros(len(stack))
-        kwargs["level_ns"] = ns
-        result = solve(stack, *args, **kwargs)
-        for k, value in enumerate(ns):
-            name = names[k] if k < len(names) and len(stack) == len(names) else f"level {k + 1}"
-            label = f"{name}: QP (C kernel)"
-            timers.ns[label] += int(value)
-            timers.calls[label] += 1
-        return result
-
-    return solve_stack
-
-
 @contextmanager
-def _instrumented(
-    controller: Controller, timers: _Timers, levels: dict[int, str]
-) -> Iterator[None]:
+def _instrumented(controller: Controller, timers: _Timers) -> Iterator[None]:
     """Wrap the tick's collaborators with timers; undo on exit."""
-
-    def level_of(m_higher: int) -> str:
-        return levels.get(m_higher, f"level (m_higher={m_higher})")
-
-    def as_label(J: FloatArray, v: FloatArray, C: FloatArray | None, *rest: Any) -> str:
-        return f"{level_of(0 if C is None else C.shape[0])}: SVD active set (fallback)"
-
-    def daqp_label(H: FloatArray, g: FloatArray, E: FloatArray | None, *rest: Any) -> str:
-        return f"{level_of(0 if E is None else E.shape[0])}: QP (daqp)"
-
-    def kkt_label(H: FloatArray, g: FloatArray, E: FloatArray | None, *rest: Any) -> str:
-        return f"{level_of(0 if E is None else E.shape[0])}: KKT active set (fallback)"
-
-    def osqp_label(qp: Any, *rest: Any) -> str:
-        return f"{level_of(qp.m_higher)}: OSQP (fallback)"
-
     cfg = controller.configuration
     solver = controller.solver
+    assemble = getattr(controller_module, "assemble_level")  # noqa: B009 - not re-exported
+    bounds = getattr(controller_module, "limit_constraints")  # noqa: B009 - not re-exported
     patches: list[tuple[object, str, AnyFn]] = [
         (cfg, "update", timers.wrap(cfg.update, "FK + Jacobians (Configuration.update)")),
-        (solver, "solve_problem", timers.wrap(solver.solve_problem, "solver total")),
-    ]
-    closed_form = getattr(solver, "_closed_form", None)
-    if closed_form is not None:
-        label = "closed form (damped pinv + null space, all levels)"
-        patches.append((solver, "_closed_form", timers.wrap(closed_form, label)))
-    bounds = getattr(controller_module, "intersect_bounds")  # noqa: B009 - not re-exported
-    patches += [
-        (controller_module, "intersect_bounds", timers.wrap(bounds, BOX)),
-        (_kernel, "velocity_box", timers.wrap(_kernel.velocity_box, BOX)),
+        (solver, "solve", timers.wrap(solver.solve, "solver total")),
+        (controller_module, "limit_constraints", timers.wrap(bounds, BOX)),
+        (controller_module, "assemble_level", timers.wrap(assemble, ASSEMBLY)),
         (_kernel, "integrate", timers.wrap(_kernel.integrate, INTEGRATION)),
-        (_kernel, "solve_stack", timers.wrap(_per_level(timers, levels), KERNEL)),
-        (stack_module, "_level_active_set", timers.wrap(stack_module._level_active_set, as_label)),
-        (stack_module, "_daqp_level", timers.wrap(stack_module._daqp_level, daqp_label)),
-        (stack_module, "_kkt_level", timers.wrap(stack_module._kkt_level, kkt_label)),
-        (stack_module._LevelQP, "solve", timers.wrap(stack_module._LevelQP.solve, osqp_label)),
-        (stack_module, "residuals_of", timers.wrap(stack_module.residuals_of, "residuals")),
     ]
     for task in controller.tasks:
-        for method in ("compute_error", "compute_jacobian", "target_velocity_from_error"):
-            patches.append((task, method, timers.wrap(getattr(task, method), ASSEMBLY)))
+        patches.append((task, "compute_error", timers.wrap(task.compute_error, ASSEMBLY)))
     if controller.recovery is not None:
         recovery = controller.recovery
         patches.append((recovery, "target", timers.wrap(recovery.target, RECOVERY)))
@@ -243,21 +178,10 @@ def breakdown(name: str, *, steps: int, switch_every: int = 500) -> Breakdown:
     trajectory_ticks(plain, robot, goals, steps, switch_every, keep_plain)
 
     controller = Controller.from_robot_file(rf, robot, solver="hqp", dt=STEP_DT)
-    levels = _level_names(controller, robot.initial_q, goals[0])
     timers = _Timers()
     per_part: dict[str, NDArray[np.int64]] = {}
     calls: dict[str, int] = defaultdict(int)
     total_ns = np.empty(steps, dtype=np.int64)
-    fast_all = 0
-    original_solve = controller.solver.solve_problem
-
-    def count_fast(problem: stack_module.StackProblem) -> stack_module.StackSolution:
-        nonlocal fast_all
-        sol = original_solve(problem)
-        fast_all += int(sol.qp_levels == 0 and sol.fast_path == len(problem.levels))
-        return sol
-
-    setattr(controller.solver, "solve_problem", count_fast)  # noqa: B010 - instance patch
 
     def collect(i: int, q: FloatArray, result: TickResult, dt_ns: int) -> None:
         total_ns[i] = dt_ns
@@ -270,9 +194,8 @@ def breakdown(name: str, *, steps: int, switch_every: int = 500) -> Breakdown:
         timers.reset()
 
     gc.collect()
-    with _instrumented(controller, timers, levels):
+    with _instrumented(controller, timers):
         trajectory_ticks(controller, robot, goals, steps, switch_every, collect)
-    delattr(controller.solver, "solve_problem")
 
     parts: list[Part] = []
     for part, arr in per_part.items():
@@ -307,7 +230,6 @@ def breakdown(name: str, *, steps: int, switch_every: int = 500) -> Breakdown:
         parts=parts,
         plain_tick=summarize(ns_to_us(plain_ns)),
         instrumented_tick=summarize(ns_to_us(total_ns)),
-        fast_path_all=fast_all / steps,
     )
 
 

@@ -34,15 +34,13 @@ def step_section(res: Results, figure: str) -> str:
         "in blocks of 250 steps; timed with `time.perf_counter_ns`. "
         "'limits active' is the fraction of steps with a joint within 0.02 rad of a limit "
         "(taskctl: as reported by the tick, including velocity bounds reached). "
-        "How taskctl hqp solves a step: one call into its C kernel (`taskctl/control/_kernel.c`) "
-        "solves every priority level's QP exactly, in order, by the Goldfarb-Idnani dual "
-        "active-set method (equalities holding the levels above, then the box); the joint box "
-        "and the integration are C calls too, the rest of the step (Pinocchio, the tasks' "
-        "errors and Jacobians, the stall check) is Python. When the kernel declines "
-        "(degenerate constraints, damping 0), the Python paths solve the step: the closed "
-        "form, each level on daqp, a KKT active-set method, an SVD variant and OSQP (one "
-        "problem per level, set up once). BLAS/LAPACK run single-threaded in this process "
-        "(`taskctl.control.stack.limit_blas_threads`, for Pink too): OpenBLAS's thread pool cost "
+        "How taskctl hqp solves a step: the tick builds one StackProblem (the tasks' levels "
+        "with Levenberg-Marquardt targets, the limits' box and rows) and hands it to the QP "
+        "backend of the solver seam (`taskctl/control/solvers`): daqp solves the whole "
+        "hierarchy in one call on a `daqp.Model` set up once; osqp solves one workspace per "
+        "level, set up once, updated and warm-started. BLAS/LAPACK run single-threaded in this "
+        "process (`taskctl.control.solvers.blas.limit_blas_threads`, for Pink too): OpenBLAS's "
+        "thread pool cost "
         "milliseconds per tiny LAPACK call on this shared 2-core machine.",
         "",
         f"![step times]({figure})",
@@ -100,15 +98,10 @@ def breakdown_section(res: Results, figure: str) -> str:
         "## 2. Where the time goes",
         "",
         "The real `Controller.tick` (hqp) along the same trajectory, with its collaborators "
-        "wrapped by timers from outside (`Configuration.update`, the box (`_kernel.velocity_box`, "
-        "or `intersect_bounds` when a joint is outside its range), the tasks' "
-        "`compute_error`/`compute_jacobian`/`target_velocity_from_error`, the global-IK stall "
-        "check, `solve_problem` and inside it `_kernel.solve_stack`, the C kernel that solves "
-        "every level's QP (Goldfarb-Idnani dual active set) in one call, each level timed by "
-        "the kernel itself (its `level_ns` output: the level's Hessian, QP and clip); the "
-        "Python fallbacks when it declines: closed form, each level's QP on "
-        "daqp, KKT active set, SVD active set, OSQP; the integration `_kernel.integrate`; "
-        "`residuals_of` is lazy and "
+        "wrapped by timers from outside (`Configuration.update`, the limits' box and rows "
+        "(`limit_constraints`), the tasks' `compute_error` and `assemble_level` (Jacobian, "
+        "target, Levenberg-Marquardt damping), the global-IK stall check, the backend's "
+        "`solve` and the integration `_kernel.integrate`; the residuals are "
         "not called by the tick). 'ran' is the share of ticks in which a part ran; 'mean per "
         "tick' spreads its cost over all ticks, so those add up (to the instrumented tick, "
         "which carries the timers' overhead) — parts nested in 'solver total' are indented "
@@ -139,8 +132,7 @@ def breakdown_section(res: Results, figure: str) -> str:
             f"Plain tick: median {fmt_us(b.plain_tick.median)} µs, p99 "
             f"{fmt_us(b.plain_tick.p99)} µs, mean {fmt_us(b.plain_tick.mean)} µs; instrumented: "
             f"median {fmt_us(b.instrumented_tick.median)} µs, mean "
-            f"{fmt_us(b.instrumented_tick.mean)} µs. Ticks with no constraint active at any level "
-            f"(the closed-form solution): {fmt_pct(b.fast_path_all)}.",
+            f"{fmt_us(b.instrumented_tick.mean)} µs.",
             "",
             markdown_table(
                 [

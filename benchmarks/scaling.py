@@ -29,8 +29,9 @@ from benchmarks.goals import PoseGoal, random_goals
 from benchmarks.stats import Summary
 from benchmarks.step import STEP_DT, Loop, MethodTiming, OursLoop, PinkLoop, timed_loops
 from taskctl.control.limits import Limit
+from taskctl.control.solvers import make_solver
+from taskctl.control.solvers.assemble import build_problem
 from taskctl.control.spec import build_limits
-from taskctl.control.stack import make_solver
 from taskctl.control.tasks import AlignmentTask, PositionTask, PostureTask, Task
 from taskctl.model.configuration import Configuration
 from taskctl.model.robot_model import RobotModel
@@ -131,7 +132,7 @@ LEVEL_NAMES = (
 
 
 class StackLoop:
-    """taskctl's Stack API with k levels: update, HqpSolver.solve, integrate (timed)."""
+    """taskctl's solver seam with k levels: update, build_problem, solve, integrate (timed)."""
 
     def __init__(self, robot: RobotModel, levels: int, dt: float = STEP_DT) -> None:
         self.name = f"taskctl hqp, {levels} levels"
@@ -169,7 +170,7 @@ class StackLoop:
         """FK + Jacobians, assembly + every level, integration: timed."""
         t0 = time.perf_counter_ns()
         self.cfg.update(self.q)
-        sol = self.solver.solve(self.cfg, self.levels, self.limits, self.dt)
+        sol = self.solver.solve(build_problem(self.cfg, self.levels, self.limits, self.dt))
         np.clip(self.q + sol.dq * self.dt, self.robot.lower, self.robot.upper)
         t1 = time.perf_counter_ns()
         self.q = self.sim.step(sol.dq, self.dt)

@@ -62,13 +62,14 @@ class OursLoop:
         rf: RobotFile,
         *,
         solver: str = "hqp",
+        qp: str = "daqp",
         qp_solver: str | None = None,
         dt: float = STEP_DT,
         name: str | None = None,
     ) -> None:
         self.name = name or f"taskctl {solver}"
         self.controller = Controller.from_robot_file(
-            rf, robot, solver=solver, dt=dt, qp_solver=qp_solver
+            rf, robot, solver=solver, qp=qp, dt=dt, qp_solver=qp_solver
         )
         self.sim = SimulatedRobot(robot)
         self.dt = dt
@@ -202,6 +203,9 @@ MethodFactory = Callable[[RobotModel, RobotFile], Loop]
 
 METHODS: dict[str, MethodFactory] = {
     "taskctl hqp": lambda robot, rf: OursLoop(robot, rf, solver="hqp"),
+    "taskctl hqp (osqp)": lambda robot, rf: OursLoop(
+        robot, rf, solver="hqp", qp="osqp", name="taskctl hqp (osqp)"
+    ),
     "taskctl weighted (daqp)": lambda robot, rf: OursLoop(
         robot, rf, solver="weighted", qp_solver="daqp", name="taskctl weighted (daqp)"
     ),

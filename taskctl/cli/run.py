@@ -274,7 +274,9 @@ def run_command(args: argparse.Namespace) -> int:
         options["qp_solver"] = args.qp_solver
     if getattr(args, "local", False):
         options["global_ik"] = False
-    controller = Controller.from_robot_file(rf, robot, solver=args.solver, dt=dt, **options)
+    controller = Controller.from_robot_file(
+        rf, robot, solver=args.solver, qp=args.qp, dt=dt, **options
+    )
     if goal.quat_xyzw is not None and not controller.has_alignment:
         print(
             f"taskctl run: note: {args.robot_file} has no alignment task; the goal orientation "
@@ -286,6 +288,9 @@ def run_command(args: argparse.Namespace) -> int:
     except NoViewerError as exc:
         print(f"taskctl run: error: {exc}", file=sys.stderr)
         return EXIT_NO_ROBOT
+    if recorder is not None:  # which solver (and QP backend) made this recording
+        qp_name = f" on {controller.qp_name}" if controller.solver_name == "hqp" else ""
+        recorder.log_event(0.0, "INFO", f"solver: {controller.solver_name}{qp_name}")
     try:
         if over_zenoh:
             from taskctl.link.session import LinkSettings
@@ -319,20 +324,30 @@ def run_command(args: argparse.Namespace) -> int:
             f"(open it with: taskctl view {recorder.path})",
             file=sys.stderr,
         )
-    _print_result(args, robot.name, controller.solver_name, result, wall_clock=over_zenoh)
+    qp = controller.qp_name if controller.solver_name == "hqp" else None
+    _print_result(args, robot.name, controller.solver_name, qp, result, wall_clock=over_zenoh)
     return EXIT_OK if result.converged else EXIT_NOT_CONVERGED
 
 
 def _print_result(
-    args: argparse.Namespace, robot_name: str, solver: str, result: RunResult, *, wall_clock: bool
+    args: argparse.Namespace,
+    robot_name: str,
+    solver: str,
+    qp: str | None,
+    result: RunResult,
+    *,
+    wall_clock: bool,
 ) -> None:
+    unreachable = result.last is not None and result.last.unreachable
     if args.json:
         print(
             json.dumps(
                 {
                     "robot": robot_name,
                     "solver": solver,
+                    "qp": qp,
                     "converged": result.converged,
+                    "unreachable": unreachable,
                     "steps": result.steps,
                     "time": result.time,
                     "position_error": result.position_error,
@@ -346,10 +361,13 @@ def _print_result(
         return
     orient = "n/a" if result.orientation_error is None else f"{result.orientation_error:.3g} rad"
     state = "converged" if result.converged else "NOT converged"
+    if unreachable:  # at rest as near the goal as the arm gets
+        state = f"UNREACHABLE (remaining distance {result.position_error:.3g} m)"
     clock = "wall clock" if wall_clock else "simulated"
+    method = solver if qp is None else f"{solver} on {qp}"
     print(
         f"{robot_name}: {state} after {result.steps} steps ({result.time:.3f} s {clock}, "
-        f"{solver}); position error {result.position_error:.3g} m, "
+        f"{method}); position error {result.position_error:.3g} m, "
         f"orientation error {orient}; within limits: {result.within_limits}; "
         f"median solve {result.solve_time_us:.1f} us"
     )

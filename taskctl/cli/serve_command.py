@@ -22,6 +22,7 @@ def serve_command(args: Any) -> int:
         robots=args.robot_files,
         rate_hz=args.rate,
         solver=args.solver,
+        qp=args.qp,
         state_timeout_s=args.state_timeout,
         status_rate_hz=args.status_rate,
         realtime_priority=args.realtime_priority,

@@ -1,6 +1,7 @@
 """Type stub of the C extension taskctl.control._kernel (source: taskctl/_kernel.c)."""
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -8,7 +9,7 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 
 def solve_stack(
-    levels: Sequence[tuple[FloatArray, FloatArray, bool]],
+    levels: Sequence[tuple[Any, ...]],
     lower: FloatArray,
     upper: FloatArray,
     damping: float,

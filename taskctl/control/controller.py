@@ -22,13 +22,22 @@ from taskctl.control.limits import (
     JointPositionLimit,
     Limit,
     VelocityLimit,
-    inequality_rows,
-    intersect_bounds,
     join_rows,
 )
+from taskctl.control.limits.limit import Rows
+from taskctl.control.solvers import (
+    DEFAULT_QP,
+    QP_BACKENDS,
+    REGULARIZATION,
+    SOLVERS,
+    Backend,
+    LevelProblem,
+    StackProblem,
+    make_solver,
+)
+from taskctl.control.solvers.assemble import Damping, assemble_level, limit_constraints
 from taskctl.control.spec import build_tasks
-from taskctl.control.stack import SOLVERS, LevelProblem, Solver, StackProblem, make_solver
-from taskctl.control.tasks import AlignmentTask, PositionTask, PostureTask, Task
+from taskctl.control.tasks import AlignmentTask, PositionTask, Task
 from taskctl.errors import SolverError, TaskDefinitionError
 from taskctl.model.configuration import Configuration
 from taskctl.model.robot_model import RobotModel
@@ -49,6 +58,8 @@ class TickResult(NamedTuple):
     posture: q_rest − q). active_limits: per joint, True where a limit constraint is active.
     end_effector: 4×4 world pose of the end effector at q. solve_time_us: the solver's wall
     time for this tick [µs]. found: False when a solver failed and the tick holds (qdot = 0).
+    unreachable: the goal is not met and the arm has come to rest as near it as it gets
+    (position_error is then the remaining distance [m]; see Controller).
     """
 
     qdot: FloatArray
@@ -62,6 +73,7 @@ class TickResult(NamedTuple):
     solve_time_us: float
     found: bool = True
     message: str = ""
+    unreachable: bool = False
 
 
 class Controller:
@@ -70,9 +82,17 @@ class Controller:
     Priorities follow `tasks` (a robot file's TaskSpecs): each task is one level in the file's
     order, posture always last. Limits are always on: joint position limits (velocity damper
     `limit_gain`, activation `limit_margin` [rad or m]) and the robot's velocity limits.
-    solver: "hqp" (strict priorities, default) | "weighted" (soft; `qp_solver` names any
-    qpsolvers backend) | "pinv" (SVO pseudo-inverse, clips at limits). damping: ‖q̇‖² weight
-    (hqp, weighted). Converged: position error < position_tolerance [m] and, with an active
+    solver: "hqp" (strict priorities, default, on the QP backend `qp`: "daqp" | "osqp" |
+    "kernel", see taskctl.control.solvers) | "weighted" (soft; `qp_solver` names any
+    qpsolvers backend; damping: its ‖q̇‖² weight) | "pinv" (SVO pseudo-inverse, clips at
+    limits). regularization: the problem's relative ‖q̇‖² weight ρ (hqp).
+    singularity_damping: λ = error·‖e‖² + bias of each task level's Levenberg-Marquardt
+    target (taskctl.control.solvers.assemble; None: off): near and beyond the workspace
+    boundary the arm comes to rest at the reachable point closest to the goal. A goal is
+    `unreachable` (TickResult.unreachable) while not converged and the distance task's
+    approach speed −d‖η‖/dt = ηᵀJq̇/‖η‖ predicts more than `unreachable_time` seconds to go
+    (scaled by the task gain: a tracked goal predicts 1/gain), for `stall_time`/4 of ticks.
+    Converged: position error < position_tolerance [m] and, with an active
     alignment task, orientation error < orientation_tolerance [rad].
     global_ik: when a goal's error stalls for `stall_time` seconds of ticks (a local minimum or
     a joint limit), find the goal's configuration by multi-start IK (taskctl.control.global_ik) and
@@ -88,7 +108,7 @@ class Controller:
     sqrt(3)·cap); pinv meets them by scaling q̇.
     collision: self-collision and obstacle rows (taskctl.control.collision), constraints at
     every priority level like the joint limits (None: off); holds stay holds (q̇ = 0).
-    Extra keyword options go to the solver (e.g. eps, fast_path, svo_threshold).
+    Extra keyword options go to the solver (e.g. svo_threshold).
     """
 
     def __init__(
@@ -97,8 +117,12 @@ class Controller:
         tasks: Sequence[TaskSpec],
         *,
         solver: str = "hqp",
+        qp: str = DEFAULT_QP,
         dt: float = 0.002,
         damping: float = 1e-6,
+        regularization: float = REGULARIZATION,
+        singularity_damping: Damping | None = Damping(),  # noqa: B008 - a frozen tuple
+        unreachable_time: float = 20.0,
         qp_solver: str | None = None,
         limit_gain: float = 0.5,
         limit_margin: float = 0.02,
@@ -121,6 +145,8 @@ class Controller:
             raise TaskDefinitionError(f"dt must be a positive number of seconds, got {dt}")
         if solver not in SOLVERS:
             raise SolverError(f"unknown solver {solver!r}; solvers: {list(SOLVERS)}")
+        if qp not in QP_BACKENDS:
+            raise SolverError(f"unknown QP backend {qp!r}; backends: {', '.join(QP_BACKENDS)}")
         if qp_solver is not None:
             if solver != "weighted":
                 raise SolverError(
@@ -131,6 +157,13 @@ class Controller:
         self.robot = robot
         self.dt = float(dt)
         self.solver_name = solver
+        self.qp_name = qp
+        self.regularization = float(regularization)
+        self.singularity_damping = singularity_damping
+        self.unreachable_time = float(unreachable_time)
+        self._slow_ticks = 0.0
+        """Seconds of consecutive ticks whose approach speed predicted an unreachable goal."""
+        self._unreachable_after = stall_time / 4.0
         self.position_tolerance = position_tolerance
         self.orientation_tolerance = orientation_tolerance
         self.tasks: list[Task] = build_tasks(
@@ -160,7 +193,7 @@ class Controller:
             limits.insert(0, self.acceleration_limit)
         self.limits: tuple[Limit, ...] = tuple(limits)
         self.collision = collision
-        self.solver: Solver = make_solver(solver, damping=damping, **solver_options)
+        self.solver: Backend = make_solver(solver, qp=qp, damping=damping, **solver_options)
         self.configuration = Configuration(robot)
         self.approach_gain = approach_gain
         self.recovery: StallRecovery | None = (
@@ -173,35 +206,10 @@ class Controller:
         self._eye = np.eye(robot.nq)
         self._eye.setflags(write=False)
         self._shape = (robot.nq,)
-        self._task_plan: list[tuple[Task, float, FloatArray | None, bool]] = []
-        """Per task: sqrt(weight), its scaled identity Jacobian (posture) or None, and whether
-        ẋ* is plain gain·e without a feed-forward (no max_velocity)."""
-        for task in self.tasks:
-            scale = math.sqrt(task.weight) if task.weight != 1.0 else 1.0
-            identity_J: FloatArray | None = None
-            if isinstance(task, PostureTask):
-                identity_J = scale * task.compute_jacobian(self.configuration)
-                identity_J.setflags(write=False)
-            plain = task.max_velocity is None and type(task).target_velocity_from_error is (
-                Task.target_velocity_from_error
-            )
-            self._task_plan.append((task, scale, identity_J, plain))
         self._goal_key: tuple[bytes | None, ...] | None = None
         self._goal_object: Goal | None = None
         self._goal_position = np.zeros(3)
         self._goal_moving = False
-        second = self.limits[1] if len(self.limits) == 2 else None
-        velocity_limit = second if isinstance(second, VelocityLimit) else None
-        self._plain_limits = velocity_limit is not None and self.limits[0] is self._position_limit
-        """The limits are the position limit then the velocity limit, no more (fixed after
-        construction): tick computes the box inline."""
-        vmax = robot.velocity_limit if velocity_limit is None else velocity_limit.velocity_limit
-        self._vmax = np.array(vmax, dtype=float)
-        self._box_step = math.nan
-        self._box_k = 0.0
-        self._box_lower = np.zeros(robot.nq)
-        self._box_upper = np.zeros(robot.nq)
-        self._vmin = -self._vmax
         margin = self._position_limit.margin
         self._near_lower = self._position_limit.lower + margin
         self._near_upper = self._position_limit.upper - margin
@@ -258,6 +266,7 @@ class Controller:
         if self.alignment is not None and quat is not None:
             self.alignment.set_target(quat_xyzw_to_matrix(quat), goal.angular_velocity)
         self._goal_key = key
+        self._slow_ticks = 0.0
         self._goal_position = pos.copy()
         self._goal_moving = bool(lin.any() or ang.any())
         return self._goal_moving
@@ -282,30 +291,17 @@ class Controller:
         errors: dict[str, FloatArray] = {}
         position_error = math.nan
         orientation_error: float | None = None
-        for task, scale, identity_J, plain in self._task_plan:
+        damping = self.singularity_damping
+        for task in self.tasks:
+            if task is self.alignment and not orientation:
+                continue
+            e = task.compute_error(cfg)
             if task is self.alignment:
-                if not orientation:
-                    continue
-                e = task.compute_error(cfg)
                 orientation_error = math.sqrt(e @ e)
-            else:
-                e = task.compute_error(cfg)
-                if task is self.distance:
-                    position_error = math.sqrt(e @ e)
+            elif task is self.distance:
+                position_error = math.sqrt(e @ e)
             errors[task.name] = e
-            if identity_J is not None:
-                J = identity_J
-            elif scale == 1.0:
-                J = task.compute_jacobian(cfg)
-            else:
-                J = scale * task.compute_jacobian(cfg)
-            if plain and not moving:
-                v = (task.gain * scale) * e  # sqrt(weight)·gain·e in one ufunc
-            else:
-                v = task.target_velocity_from_error(e)
-                if scale != 1.0:
-                    v = scale * v
-            levels.append(LevelProblem(J, v, identity_J is not None))
+            levels.append(assemble_level(task, cfg, e, moving=moving, damping=damping))
         pose = cfg.end_effector_transform
         if self.distance is None:
             eta = self._goal_position - pose.translation
@@ -328,39 +324,20 @@ class Controller:
                 message = "recovering: joint-space approach to a global IK solution"
                 v = self.approach_gain * (target - q)
                 levels = [LevelProblem(J=self._eye, v=v, identity=True)]
-        if self._plain_limits:
-            # only the position limit then the velocity limit: the box in a few ufuncs
-            if step != self._box_step:  # gain/dt·(limits), cached per dt
-                k = self._position_limit.gain / step
-                self._box_step = step
-                self._box_k = k
-                self._box_lower = k * self._position_limit.lower
-                self._box_upper = k * self._position_limit.upper
-            lower = np.empty(self._shape)
-            upper = np.empty(self._shape)
-            if not _kernel.velocity_box(
-                q,
-                self._box_k,
-                self._box_lower,
-                self._box_upper,
-                self._vmin,
-                self._vmax,
-                lower,
-                upper,
-            ):  # a joint outside its range: the general rule
-                lower, upper = intersect_bounds(self.limits, cfg, step)
-            rows = None
-        else:
-            lower, upper = intersect_bounds(self.limits, cfg, step)
-            rows = inequality_rows(self.limits, cfg, step)
+        lower, upper, C, c_lower, c_upper = limit_constraints(self.limits, cfg, step)
         if self.collision is not None:
-            rows = join_rows(rows, self.collision.compute_rows(cfg, step))
-        problem = (
-            StackProblem(tuple(levels), lower, upper)
-            if rows is None
-            else StackProblem(tuple(levels), lower, upper, rows.C, rows.lower, rows.upper)
+            rows = join_rows(
+                None
+                if C is None or c_lower is None or c_upper is None
+                else Rows(C, c_lower, c_upper),
+                self.collision.compute_rows(cfg, step),
+            )
+            if rows is not None:
+                C, c_lower, c_upper = rows.C, rows.lower, rows.upper
+        problem = StackProblem(
+            tuple(levels), lower, upper, C, c_lower, c_upper, self.regularization
         )
-        solution = self.solver.solve_problem(problem)
+        solution = self.solver.solve(problem)
         found = solution.found
         message = solution.message or message
         dq = solution.dq if found else np.zeros(self.robot.nq)
@@ -370,6 +347,16 @@ class Controller:
             dq = np.zeros(self.robot.nq)
         if self.acceleration_limit is not None:
             self.acceleration_limit.remember(dq)
+        unreachable = False
+        if self.distance is not None and found and not converged and not message:
+            eta = errors[self.distance.name]
+            approach = float(eta @ (self.distance.compute_jacobian(cfg) @ dq))  # ‖η‖·speed
+            # time to go ‖η‖/speed, in units of the task's time constant 1/gain
+            slow = approach * self.unreachable_time <= self.distance.gain * (eta @ eta)
+            self._slow_ticks = self._slow_ticks + step if slow else 0.0
+            unreachable = self._slow_ticks >= self._unreachable_after
+        else:
+            self._slow_ticks = 0.0
         q_next = np.empty(self._shape)
         active = np.empty(self._shape, dtype=bool)
         _kernel.integrate(
@@ -397,6 +384,7 @@ class Controller:
             solution.solve_time * 1e6,
             found,
             message,
+            unreachable,
         )
 
     def close(self) -> None:

@@ -53,11 +53,14 @@ Source = Annotated[str, Meta(min_length=1, max_length=MAX_SOURCE_CHARS)]
 Reason = Annotated[str, Meta(min_length=1, max_length=MAX_REASON_CHARS)]
 Count = Annotated[int, Meta(ge=0)]
 
-StatusState = Literal["idle", "tracking", "converged", "holding", "estop", "stopped"]
+StatusState = Literal[
+    "idle", "tracking", "converged", "unreachable", "holding", "estop", "stopped"
+]
 STATUS_STATES: tuple[StatusState, ...] = (
     "idle",
     "tracking",
     "converged",
+    "unreachable",
     "holding",
     "estop",
     "stopped",
@@ -144,7 +147,9 @@ class Status(
     included), and a reader ignores fields it does not know (they may be added within a schema
     version, see docs/protocol.md, Versioning).
 
-    state: "idle" (no goal yet, holding), "tracking", "converged", "holding" (see
+    state: "idle" (no goal yet, holding), "tracking", "converged", "unreachable" (the arm has
+    come to rest as near the goal as it gets; position_error is the remaining distance),
+    "holding" (see
     hold_reason: no state yet, stale state, solver failure), "estop" (the e-stop is latched:
     zero velocity until a release) or "stopped" (shutting down).
     position_error [m] and orientation_error [rad] are None when not defined (no goal, no
@@ -171,6 +176,7 @@ class Status(
     collision: {"enabled": false, ...} or, when on, the closest checked pair ({"pair": [link,
     link or obstacle], "distance" [m], "obstacle"}), the rows of the latest tick, the safety
     distance [m], the obstacle names in force and the accepted/rejected obstacle-set counts.
+    qp: the QP backend of the hqp solver ("daqp", "osqp"); None for weighted and pinv.
     """
 
     robot: str
@@ -210,6 +216,7 @@ class Status(
     lateness_max_us: float | None = None
     robot_health: dict[str, Any] | None = None
     collision: dict[str, Any] | None = None
+    qp: str | None = None
 
 
 class RobotHealth(
@@ -320,7 +327,8 @@ class Info(
     m] and velocity_limit [rad/s or m/s] per joint; end_effector_frame: the frame goals move;
     tasks: the stack, highest priority first; solver; rate_hz [Hz]; envelope; goal_rate_hz
     [goals/s], goal_burst [goals], goal_total_rate_hz [goals/s]: the goal rate limit;
-    estop_key: `taskctl/<robot>/estop`.
+    estop_key: `taskctl/<robot>/estop`. qp: hqp's QP backend ("daqp", "osqp"; None for
+    weighted and pinv).
     """
 
     robot: str
@@ -338,6 +346,7 @@ class Info(
     goal_burst: float
     goal_total_rate_hz: float
     estop_key: str
+    qp: str | None = None
 
 
 class ObstacleItem(

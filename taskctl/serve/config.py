@@ -6,6 +6,7 @@ A TOML file (see deploy/serve.toml)::
     rate_hz = 500              # controller ticks per second, per robot
     status_rate_hz = 20        # status messages per second, per robot
     solver = "hqp"             # hqp | weighted | pinv
+    qp = "daqp"                # hqp's QP backend: daqp | osqp
     state_timeout_s = 0.2      # hold when the latest state is older than this
     recording_dir = "recordings"   # a serve-<time>.rrd per run (`record` names one file)
     goal_rate_hz = 500         # goals per second per source (0: no rate limit)
@@ -49,6 +50,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from taskctl.control.solvers import QP_BACKENDS
 from taskctl.errors import ConfigError
 from taskctl.link.session import MODES, LinkSettings, Mode, read_zenoh_file
 from taskctl.runtime.realtime import check_realtime_priority
@@ -85,6 +87,7 @@ class ServeConfig:
     rate_hz: float = 500.0
     status_rate_hz: float = 20.0
     solver: str = "hqp"
+    qp: str = "daqp"
     state_timeout_s: float = 0.2
     record: Path | None = None
     recording_dir: Path | None = None
@@ -130,6 +133,10 @@ class ServeConfig:
                 f"got {self.state_timeout_s}"
             )
         check_realtime_priority(self.realtime_priority, f"{where}: realtime_priority")
+        if self.qp not in QP_BACKENDS:
+            raise ConfigError(
+                f"{where}: unknown qp backend {self.qp!r}; backends: {', '.join(QP_BACKENDS)}"
+            )
         if self.solver not in SOLVERS:
             raise ConfigError(
                 f"{where}: unknown solver {self.solver!r}; solvers: {', '.join(SOLVERS)}"
@@ -160,6 +167,7 @@ def load_serve_config(
     rate_hz: float | None = None,
     status_rate_hz: float | None = None,
     solver: str | None = None,
+    qp: str | None = None,
     state_timeout_s: float | None = None,
     realtime_priority: int | None = None,
     fixed_rate: bool | None = None,
@@ -191,6 +199,7 @@ def load_serve_config(
         ("rate_hz", rate_hz),
         ("status_rate_hz", status_rate_hz),
         ("solver", solver),
+        ("qp", qp),
         ("state_timeout_s", state_timeout_s),
         ("realtime_priority", realtime_priority),
         ("fixed_rate", fixed_rate),
@@ -247,6 +256,7 @@ def _from_table(table: dict[str, Any], path: Path, prefix: str) -> ServeConfig:
         "realtime_priority",
         "fixed_rate",
         "solver",
+        "qp",
     ):
         value = getattr(f, name)
         if value is not None:

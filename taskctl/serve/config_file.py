@@ -84,6 +84,7 @@ class ServeFile(_Table, frozen=True, kw_only=True):
     rate_hz: Number | None = None
     status_rate_hz: Number | None = None
     solver: Annotated[str, _must_be("a string")] | None = None
+    qp: Annotated[str, _must_be("a string")] | None = None
     state_timeout_s: Number | None = None
     record: FilePath | None = None
     recording_dir: FilePath | None = None

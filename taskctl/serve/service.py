@@ -141,7 +141,10 @@ class RobotService:
         self._tick_failure_logged = False
         self._start = time.perf_counter()
         self._recorded_goal: Goal | None = None
+        self._solver_recorded = False
         self._last_state: StatusState | None = None
+        self.qp: str | None = controller.qp_name if controller.solver_name == "hqp" else None
+        """The strict-priority QP backend in use (None for weighted and pinv)."""
         self._info = ENCODER.encode(
             Info(
                 robot=robot.name,
@@ -153,6 +156,7 @@ class RobotService:
                 end_effector_frame=robot.end_effector_frame,
                 tasks=[TaskInfo(**t) for t in tasks_info],
                 solver=config.solver,
+                qp=self.qp,
                 rate_hz=config.rate_hz,
                 envelope=_envelope_info(self.envelope),
                 goal_rate_hz=config.goal_rate_hz,
@@ -238,7 +242,8 @@ class RobotService:
         elif not result.found:
             self.report = _Report("holding", result.message or "solver failed; holding", result)
         else:
-            self.report = _Report("converged" if result.converged else "tracking", None, result)
+            moving: StatusState = "unreachable" if result.unreachable else "tracking"
+            self.report = _Report("converged" if result.converged else moving, None, result)
         command = self._command(result.q_next, result.qdot)
         self.command_pub.put(encode_command(command))
         self.commands_sent += 1
@@ -272,6 +277,10 @@ class RobotService:
         """Log the tick (and a goal change) to this robot's Recorder (taskctl.record.recording)."""
         t = now - self._start
         try:
+            if not self._solver_recorded:  # which solver (and QP backend) made this recording
+                backend = "" if self.qp is None else f" on {self.qp}"
+                self.recorder.log_event(t, "INFO", f"solver: {self.config.solver}{backend}")
+                self._solver_recorded = True
             if goal is not None and goal is not self._recorded_goal:
                 self.recorder.log_goal(t, goal)
                 self._recorded_goal = goal
@@ -389,6 +398,7 @@ class RobotService:
             lateness_p99_us=self.lateness.percentile_us(99.0),
             lateness_max_us=self.lateness.max_s * 1e6 if self.lateness.n else None,
             collision=self.collision.status(),
+            qp=self.qp,
         )
         self.status_pub.put(encode_status(status))
 
@@ -541,6 +551,7 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
             robot,
             collision=collision,
             solver=config.solver,
+            qp=config.qp,
             dt=1 / config.rate_hz,
             max_joint_acceleration=acceleration,
             max_ee_linear_speed=envelope.max_ee_linear_speed,

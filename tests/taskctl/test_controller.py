@@ -11,7 +11,7 @@ from _arms import iiwa, zrobot
 from numpy.typing import NDArray
 
 from taskctl.control.controller import Controller
-from taskctl.control.stack import StackProblem, StackSolution
+from taskctl.control.solvers import StackProblem, StackSolution
 from taskctl.link.messages import Goal
 from taskctl.model.configuration import Configuration
 from taskctl.model.robot_model import RobotModel, load_robot
@@ -71,7 +71,7 @@ def test_a_non_finite_step_from_the_solver_is_never_commanded(
     c = Controller(robot, POSE_TASKS, dt=0.01)
     q = robot.initial_q
     goal = _goal_at(robot, q + 0.1)
-    real = c.solver.solve_problem
+    real = c.solver.solve
 
     def faulty(problem: StackProblem) -> StackSolution:
         solution = real(problem)
@@ -79,7 +79,7 @@ def test_a_non_finite_step_from_the_solver_is_never_commanded(
         solution.dq[3] = bad
         return solution
 
-    monkeypatch.setattr(c.solver, "solve_problem", faulty)
+    monkeypatch.setattr(c.solver, "solve", faulty)
     r = c.tick(q, goal)
     assert not r.found and "non-finite" in r.message
     np.testing.assert_array_equal(r.qdot, np.zeros(7))

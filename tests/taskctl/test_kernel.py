@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from scipy.optimize import lsq_linear
 
 from taskctl.control import _kernel
-from taskctl.control.stack import HqpSolver, LevelProblem, StackProblem
+from taskctl.control.solvers import LevelProblem, StackProblem
 
 FloatArray = NDArray[np.float64]
 
@@ -152,16 +152,6 @@ def test_every_level_is_the_optimum_of_its_qp(rows: bool, rng: np.random.Generat
     assert compared >= 0.9 * levels  # daqp solved nearly all of them too
 
 
-def test_kernel_and_the_python_paths_agree(rng: np.random.Generator) -> None:
-    """HqpSolver with the kernel equals HqpSolver without it (closed form, daqp, KKT)."""
-    with_kernel, without = HqpSolver(), HqpSolver(kernel=False)
-    for trial in range(200):
-        problem = _random_problem(rng, rows=trial % 3 == 0)
-        a, b = with_kernel.solve_problem(problem), without.solve_problem(problem)
-        assert a.found and b.found
-        np.testing.assert_allclose(a.dq, b.dq, atol=1e-7)
-
-
 def test_leading_counts_the_levels_with_nothing_active() -> None:
     """A box that binds only the second level: one leading level."""
     J1 = np.array([[1.0, 0.0, 0.0]])
@@ -192,10 +182,6 @@ def test_declines_what_it_cannot_solve() -> None:
         bad_J = LevelProblem(np.array([[1.0, bad, 0.0]]), lv.v)
         assert _kernel.solve_stack((bad_J,), lower, upper, 1e-6, out) == -1
     np.testing.assert_array_equal(out, 7.0)
-    solver = HqpSolver(damping=0.0)  # the kernel declines: the Python path solves it
-    solution = solver.solve_problem(StackProblem((lv,), lower, upper))
-    assert solution.found
-    np.testing.assert_allclose(solution.dq, [0.1, 0.0, 0.0], atol=1e-9)
 
 
 def test_level_ns_reports_a_time_per_level() -> None:

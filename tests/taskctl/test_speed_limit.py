@@ -11,7 +11,16 @@ from numpy.typing import NDArray
 
 from taskctl.control.controller import Controller
 from taskctl.control.limits import EndEffectorSpeedLimit, inequality_rows
-from taskctl.control.stack import HqpSolver, LevelProblem, PinvSolver, StackProblem, WeightedSolver
+from taskctl.control.solvers import (
+    QP_BACKENDS,
+    LevelProblem,
+    StackProblem,
+    make_backend,
+    residuals_of,
+)
+from taskctl.control.solvers.pinv import PinvSolver
+from taskctl.control.solvers.problem import FEASIBILITY_TOL
+from taskctl.control.solvers.weighted import WeightedSolver
 from taskctl.errors import TaskDefinitionError
 from taskctl.link.messages import Goal
 from taskctl.model.configuration import Configuration
@@ -21,7 +30,7 @@ from urdf_gen.robot_file import TaskSpec
 FloatArray = NDArray[np.float64]
 POSE_TASKS = (TaskSpec("distance", 1.0), TaskSpec("alignment", 1.0), TaskSpec("posture", 0.1))
 LIN, ANG = 0.05, 0.2
-DAMPING = 1e-6
+DAMPING = 1e-9
 
 
 def _far_goal(q: FloatArray) -> Goal:
@@ -96,17 +105,17 @@ def _reference_hierarchy(problem: StackProblem) -> FloatArray:
     return x
 
 
-def test_priorities_hold_under_the_caps(rng: np.random.Generator) -> None:
-    """Capped: level 1's J q̇ equals level 1 alone under the cap, and q̇ the reference optimum."""
+@pytest.mark.parametrize("qp", QP_BACKENDS)
+def test_priorities_hold_under_the_caps(qp: str, rng: np.random.Generator) -> None:
+    """Capped: level 1's J q̇ equals level 1 alone under the cap, and each level the reference."""
     robot = iiwa()
-    fast, osqp_only = HqpSolver(damping=DAMPING), HqpSolver(damping=DAMPING, fast_path=False)
+    backend = make_backend(qp)
     for _ in range(10):
         q = rng.uniform(0.6 * robot.lower, 0.6 * robot.upper)
         problem = _capped_problem(q, rng)
         assert problem.C is not None
-        alone = fast.solve_problem(problem._replace(levels=problem.levels[:1]))
-        full = fast.solve_problem(problem)
-        slow = osqp_only.solve_problem(problem)
+        alone = backend.solve(problem._replace(levels=problem.levels[:1]))
+        full = backend.solve(problem)
         assert alone.found and full.found
         J1 = problem.levels[0].J
         # the cap binds: level 1 alone cannot reach its target
@@ -114,11 +123,12 @@ def test_priorities_hold_under_the_caps(rng: np.random.Generator) -> None:
         np.testing.assert_allclose(J1 @ full.dq, J1 @ alone.dq, atol=1e-6)
         ref = _reference_hierarchy(problem)
         np.testing.assert_allclose(J1 @ full.dq, J1 @ ref, atol=1e-5)
-        np.testing.assert_allclose(full.dq, ref, atol=1e-4)
-        if slow.found and not slow.message:  # OSQP alone can stop short on these (λ = 1e-6)
-            np.testing.assert_allclose(full.dq, slow.dq, atol=1e-4)
+        np.testing.assert_allclose(
+            full.residuals, residuals_of(problem, ref), rtol=1e-4, atol=1e-6
+        )
         c = problem.C @ full.dq
-        assert np.all(c <= problem.c_upper + 1e-8) and np.all(c >= problem.c_lower - 1e-8)  # type: ignore[operator]
+        tol = FEASIBILITY_TOL  # the seam's feasibility tolerance (OSQP meets it, not 1e-9)
+        assert np.all(c <= problem.c_upper + tol) and np.all(c >= problem.c_lower - tol)  # type: ignore[operator]
 
 
 @pytest.fixture
@@ -133,11 +143,11 @@ def test_weighted_and_pinv_respect_the_rows(rng: np.random.Generator) -> None:
     problem = _capped_problem(q, rng)
     assert problem.C is not None
     for solver in (WeightedSolver(qp_solver="daqp"), WeightedSolver(qp_solver="osqp")):
-        dq = solver.solve_problem(problem).dq
+        dq = solver.solve(problem).dq
         c = problem.C @ dq
         assert np.all(np.abs(c[:3]) <= LIN + 1e-6) and np.all(np.abs(c[3:]) <= ANG + 1e-6)
-    uncapped = PinvSolver().solve_problem(problem._replace(C=None, c_lower=None, c_upper=None))
-    capped = PinvSolver().solve_problem(problem)
+    uncapped = PinvSolver().solve(problem._replace(C=None, c_lower=None, c_upper=None))
+    capped = PinvSolver().solve(problem)
     c = problem.C @ capped.dq
     assert np.all(np.abs(c[:3]) <= LIN + 1e-9) and np.all(np.abs(c[3:]) <= ANG + 1e-9)
     scale = float(capped.dq @ uncapped.dq) / float(uncapped.dq @ uncapped.dq)

@@ -40,7 +40,7 @@ class Limit(abc.ABC):
 
     has_box: False for a limit that only gives rows (its box is skipped by intersect_bounds).
     A limit with rows overrides `compute_rows`; the hqp and weighted solvers honour the rows
-    as constraints at every priority level, pinv by scaling q̇ (see taskctl.control.stack).
+    as constraints at every priority level, pinv by scaling q̇ (see taskctl.control.solvers).
     """
 
     has_box: ClassVar[bool] = True

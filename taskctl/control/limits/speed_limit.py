@@ -32,7 +32,7 @@ class EndEffectorSpeedLimit(Limit):
     axis of the frame origin's linear velocity and of the angular velocity: a per-axis box,
     not a ball. The speed itself is therefore at most sqrt(3)·cap (along a diagonal) and at
     least cap when it saturates along an axis. Either cap may be None (no rows for it).
-    These are rows c_lower <= C q̇ <= c_upper of the solver problem (control.stack), not a box:
+    These are rows c_lower <= C q̇ <= c_upper of the solver problem (control.solvers), not a box:
     hqp and weighted keep them at every priority level (the priorities hold under the cap),
     pinv scales q̇ down uniformly to meet them.
     """

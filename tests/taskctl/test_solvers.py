@@ -1,4 +1,4 @@
-"""Stack solvers: strict priority, agreement, limits and singularities."""
+"""The solver seam: strict priority, agreement, limits, rows, singularities, failure contract."""
 
 from __future__ import annotations
 
@@ -8,15 +8,19 @@ from _arms import iiwa, ur5
 from numpy.typing import NDArray
 
 from taskctl.control.limits import JointPositionLimit, VelocityLimit, intersect_bounds
-from taskctl.control.stack import (
-    HqpSolver,
+from taskctl.control.solvers import (
+    QP_BACKENDS,
     LevelProblem,
-    PinvSolver,
     StackProblem,
-    WeightedSolver,
+    Status,
+    make_backend,
     make_solver,
     residuals_of,
 )
+from taskctl.control.solvers.daqp_backend import equalize_rows
+from taskctl.control.solvers.pinv import PinvSolver
+from taskctl.control.solvers.problem import agree
+from taskctl.control.solvers.weighted import WeightedSolver
 from taskctl.errors import SolverError
 from taskctl.model.configuration import Configuration
 from taskctl.model.robot_model import RobotModel
@@ -54,9 +58,9 @@ def _projected_optimum(
     return np.asarray(x1 + Z @ z)
 
 
-@pytest.mark.parametrize("fast_path", [True, False])
+@pytest.mark.parametrize("qp", QP_BACKENDS)
 def test_strict_priority_keeps_the_higher_level_velocity(
-    fast_path: bool, rng: np.random.Generator
+    qp: str, rng: np.random.Generator
 ) -> None:
     """With conflicting levels, level 1's velocity equals level 1 alone; level 2 gets the rest."""
     robot = ur5()
@@ -65,9 +69,9 @@ def test_strict_priority_keeps_the_higher_level_velocity(
     lv1 = LevelProblem(J=J[:3].copy(), v=np.array([0.3, -0.1, 0.2]))
     lv2 = LevelProblem(J=np.eye(6), v=rng.normal(size=6), identity=True)  # conflicts with lv1
     lo, up = _box(6)
-    solver = HqpSolver(damping=0.0, fast_path=fast_path)
-    alone = solver.solve_problem(StackProblem((lv1,), lo, up))
-    full = solver.solve_problem(StackProblem((lv1, lv2), lo, up))
+    backend = make_backend(qp)
+    alone = backend.solve(StackProblem((lv1,), lo, up))
+    full = backend.solve(StackProblem((lv1, lv2), lo, up))
     assert alone.found and full.found
     np.testing.assert_allclose(lv1.J @ full.dq, lv1.J @ alone.dq, atol=1e-6)
     np.testing.assert_allclose(lv1.J @ full.dq, lv1.v, atol=1e-6)
@@ -77,13 +81,11 @@ def test_strict_priority_keeps_the_higher_level_velocity(
     assert full.residuals[1] > 1e-2  # the levels really conflict
 
 
-@pytest.mark.parametrize("fast_path", [True, False])
-def test_lower_level_never_raises_a_higher_residual(
-    fast_path: bool, rng: np.random.Generator
-) -> None:
+@pytest.mark.parametrize("qp", QP_BACKENDS)
+def test_lower_level_never_raises_a_higher_residual(qp: str, rng: np.random.Generator) -> None:
     """Adding lower levels leaves each higher level's residual as it was, limits active."""
     robot = iiwa()
-    solver = HqpSolver(fast_path=fast_path)
+    backend = make_backend(qp)
     for _ in range(10):
         q = rng.uniform(0.7 * robot.lower, 0.7 * robot.upper)
         levels = _pose_levels(robot, q, rng)
@@ -91,70 +93,31 @@ def test_lower_level_never_raises_a_higher_residual(
         posture = LevelProblem(J=np.eye(7), v=rng.normal(size=7), identity=True)
         lo, up = _box(7, 0.5)
         stacks = [levels[:1], levels, [*levels, posture]]
-        res = [solver.solve_problem(StackProblem(tuple(s), lo, up)).residuals for s in stacks]
+        res = [backend.solve(StackProblem(tuple(s), lo, up)).residuals for s in stacks]
         for k in range(1, len(res)):
             for j in range(len(res[k - 1])):
-                assert res[k][j] <= res[k - 1][j] + 1e-5
+                assert res[k][j] <= res[k - 1][j] * (1 + 1e-6) + 1e-6
 
 
-def test_fast_path_active_set_and_osqp_agree(rng: np.random.Generator) -> None:
-    """The closed form/active-set path and pure OSQP give the same q̇, with and without limits."""
+def test_backends_agree_with_and_without_limits(rng: np.random.Generator) -> None:
+    """Every QP backend gives the same per-level residuals, box wide or active."""
     robot = iiwa()
-    fast, qp = HqpSolver(), HqpSolver(fast_path=False)
+    backends = [make_backend(qp) for qp in QP_BACKENDS]
     for k in range(20):
         q = rng.uniform(0.7 * robot.lower, 0.7 * robot.upper)
         levels = _pose_levels(robot, q, rng)
         levels.append(LevelProblem(J=np.eye(7), v=rng.normal(size=7) * 0.1, identity=True))
-        bound = WIDE if k % 2 == 0 else 0.15
-        lo, up = _box(7, bound)
-        problem = StackProblem(tuple(levels), lo, up)
-        a, b = fast.solve_problem(problem), qp.solve_problem(problem)
-        assert a.found and b.found
-        if b.message:  # OSQP gave up on a level: the exact path must be lexicographically better
-            for ra, rb in zip(a.residuals, b.residuals, strict=True):
-                assert ra <= rb + 1e-6
-                if ra < rb - 1e-6:
-                    break
-        else:
-            np.testing.assert_allclose(a.dq, b.dq, atol=1e-5)
-        assert b.qp_levels == 3 and a.qp_levels <= 3
-        if bound == WIDE:  # nothing active: no OSQP; a fresh solver takes the closed form
-            assert a.qp_levels == 0
-            assert HqpSolver().solve_problem(problem).fast_path == 3
+        problem = StackProblem(tuple(levels), *_box(7, WIDE if k % 2 == 0 else 0.15))
+        solutions = [b.solve(problem) for b in backends]
+        assert all(s.found for s in solutions)
+        for s in solutions[1:]:
+            assert agree(problem, s.dq, solutions[0].dq), (s.residuals, solutions[0].residuals)
 
 
-@pytest.mark.parametrize("split", [(3, 3), (6,), (2, 2, 2), (3,)], ids=str)
-@pytest.mark.parametrize("posture", [True, False], ids=["posture", "tasks-only"])
-def test_kernel_matches_the_closed_form_inside_the_box(
-    split: tuple[int, ...], posture: bool, rng: np.random.Generator
-) -> None:
-    """The C kernel (an active-set QP per level) equals the closed form when nothing is active."""
-    solver = HqpSolver()
-    for _ in range(10):
-        J = rng.normal(size=(6, 7))
-        v = rng.normal(size=6)
-        levels: list[LevelProblem] = []
-        a = 0
-        for rows in split:
-            levels.append(LevelProblem(J=J[a : a + rows], v=v[a : a + rows]))
-            a += rows
-        if posture:
-            s = float(np.sqrt(0.1))
-            levels.append(LevelProblem(J=s * np.eye(7), v=rng.normal(size=7), identity=True))
-        problem = StackProblem(tuple(levels), *_box(7))
-        ref = solver._closed_form_cholesky(problem)
-        assert ref is not None
-        solution = solver.solve_problem(problem)
-        assert solution.fast_path == len(levels)  # every level: nothing active
-        np.testing.assert_allclose(solution.dq, ref[:, -1], atol=1e-9, rtol=1e-9)
-
-
-def test_three_solvers_agree_without_limits_or_regularization(rng: np.random.Generator) -> None:
-    """hqp, weighted (osqp and daqp) and pinv give the same step on a non-singular 6-DOF arm."""
+def test_three_solvers_agree_without_limits(rng: np.random.Generator) -> None:
+    """Hqp (every backend), weighted (osqp and daqp) and pinv agree on a square, regular stack."""
     robot = ur5()
-    solvers = [
-        HqpSolver(damping=0.0),
-        HqpSolver(damping=0.0, fast_path=False),
+    solvers = [make_backend(qp) for qp in QP_BACKENDS] + [
         WeightedSolver(damping=0.0, qp_solver="osqp"),
         WeightedSolver(damping=0.0, qp_solver="daqp"),
         PinvSolver(svo_threshold=0.0, svo_damping=0.0),
@@ -167,7 +130,7 @@ def test_three_solvers_agree_without_limits_or_regularization(rng: np.random.Gen
             np.concatenate([lv.v for lv in problem.levels]),
         )
         for solver in solvers:
-            sol = solver.solve_problem(problem)
+            sol = solver.solve(problem)
             assert sol.found, solver
             np.testing.assert_allclose(sol.dq, ref, atol=1e-5, err_msg=repr(solver))
 
@@ -194,17 +157,18 @@ def test_singular_configurations_give_finite_bounded_steps(
     lower, upper = intersect_bounds(limits, cfg, 0.01)
     for _ in range(5):
         levels = _pose_levels(robot, q, rng)
-        sol = solver.solve_problem(StackProblem(tuple(levels), lower, upper))
+        sol = solver.solve(StackProblem(tuple(levels), lower, upper))
         assert sol.found
         assert np.all(np.isfinite(sol.dq))
         assert np.all(np.abs(sol.dq) <= robot.velocity_limit + 1e-6)
     # unconstrained, pinv's SVO regularisation alone bounds the step
     wide = StackProblem(tuple(_pose_levels(robot, q, rng)), *_box(6))
-    dq = PinvSolver().solve_problem(wide).dq
+    dq = PinvSolver().solve(wide).dq
     assert np.all(np.isfinite(dq)) and float(np.linalg.norm(dq)) < 100.0
 
 
-def test_joint_outside_its_limits_gets_a_box_pointing_back() -> None:
+@pytest.mark.parametrize("qp", QP_BACKENDS)
+def test_joint_outside_its_limits_gets_a_box_pointing_back(qp: str) -> None:
     """A joint beyond its upper limit gets a non-empty box of negative velocities."""
     robot = ur5()
     q = np.array(robot.initial_q)
@@ -214,43 +178,107 @@ def test_joint_outside_its_limits_gets_a_box_pointing_back() -> None:
     assert np.all(lower <= upper)
     assert upper[2] < 0.0
     assert lower[2] >= -robot.velocity_limit[2]
-    sol = HqpSolver().solve_problem(
+    sol = make_backend(qp).solve(
         StackProblem(tuple(_pose_levels(robot, q, np.random.default_rng(0))), lower, upper)
     )
     assert sol.found and sol.dq[2] < 0.0
 
 
 def test_residuals_are_per_level_norms(rng: np.random.Generator) -> None:
-    """StackSolution.residuals[k] is ‖J_k q̇ − ẋ*_k‖."""
+    """StackSolution.residuals[k] is ‖J_k q̇ − ẋ*_k‖, written out by hand."""
     robot = iiwa()
     problem = StackProblem(tuple(_pose_levels(robot, robot.initial_q, rng)), *_box(7, 0.2))
-    sol = HqpSolver().solve_problem(problem)
-    np.testing.assert_allclose(sol.residuals, residuals_of(problem, sol.dq))
-    assert sol.solve_time > 0.0
+    sol = make_backend("daqp").solve(problem)
+    by_hand = [float(np.sqrt(np.sum((lv.J @ sol.dq - lv.v) ** 2))) for lv in problem.levels]
+    np.testing.assert_allclose(sol.residuals, by_hand)
+    np.testing.assert_allclose(residuals_of(problem, sol.dq), by_hand)
+    assert sol.solve_time > 0.0 and sol.backend == "daqp"
 
 
-def test_unknown_solver_names_list_the_options() -> None:
-    """Unknown solver or QP backend names raise SolverError listing what exists."""
+def test_unknown_names_list_the_options() -> None:
+    """Unknown solver, QP backend or qpsolvers names raise SolverError listing what exists."""
     with pytest.raises(SolverError, match=r"unknown solver 'nope'; solvers: \['hqp'"):
         make_solver("nope")
+    with pytest.raises(SolverError, match=r"unknown QP backend 'nope'; backends: daqp, osqp"):
+        make_backend("nope")
     with pytest.raises(SolverError, match=r"unknown QP solver 'nope'; installed: \[.*'osqp'"):
         WeightedSolver(qp_solver="nope")
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
-@pytest.mark.parametrize("kernel", [True, False])
-def test_hqp_holds_on_a_non_finite_level(bad: float, kernel: bool) -> None:
-    """A nan/inf target or Jacobian entry: found False, q̇ = 0, whichever hqp path runs."""
+@pytest.mark.parametrize("name", [*QP_BACKENDS, "weighted", "pinv"])
+def test_every_solver_holds_on_a_non_finite_level(bad: float, name: str) -> None:
+    """A nan/inf target or Jacobian entry: NON_FINITE, q̇ = 0, whichever solver runs."""
     lower, upper = _box(3)
     good = LevelProblem(np.array([[1.0, 0.0, 0.0]]), np.array([0.1]))
     bad_levels = [
         LevelProblem(good.J, np.array([bad])),
         LevelProblem(np.array([[1.0, bad, 0.0]]), good.v),
     ]
+    solver = make_backend(name) if name in QP_BACKENDS else make_solver(name)
     for level in bad_levels:
-        solution = HqpSolver(kernel=kernel).solve_problem(
-            StackProblem((good, level), lower, upper)
-        )
-        assert not solution.found
+        solution = solver.solve(StackProblem((good, level), lower, upper))
+        assert solution.status is Status.NON_FINITE and not solution.found
         assert "not finite" in solution.message
         np.testing.assert_array_equal(solution.dq, np.zeros(3))
+
+
+@pytest.mark.parametrize("name", [*QP_BACKENDS, "weighted", "pinv"])
+def test_an_empty_box_or_infeasible_rows_are_infeasible(name: str) -> None:
+    """Lower > upper, or rows the box cannot meet: INFEASIBLE and q̇ = 0 from every solver."""
+    solver = make_backend(name) if name in QP_BACKENDS else make_solver(name)
+    level = LevelProblem(np.eye(2), np.array([0.3, 0.1]), identity=True)
+    empty = StackProblem((level,), np.array([0.0, 1.0]), np.array([1.0, 0.5]))
+    assert solver.solve(empty).status is Status.INFEASIBLE
+    C = np.array([[1.0, 1.0]])
+    rows = StackProblem(
+        (level,), -np.ones(2), np.ones(2), C, np.array([3.0]), np.array([4.0])
+    )  # x1 + x2 >= 3 inside |x| <= 1
+    solution = solver.solve(rows)
+    assert solution.status is Status.INFEASIBLE, solution
+    np.testing.assert_array_equal(solution.dq, np.zeros(2))
+
+
+@pytest.mark.parametrize("qp", QP_BACKENDS)
+def test_hard_rows_bind_every_level(qp: str) -> None:
+    """A hard row c_lower <= C q̇ <= c_upper holds, and the level meets what is left."""
+    level = LevelProblem(np.eye(2), np.array([1.0, 1.0]), identity=True)
+    C = np.array([[1.0, 1.0]])
+    problem = StackProblem(
+        (level,), -np.full(2, 5.0), np.full(2, 5.0), C, np.array([-np.inf]), np.array([1.0])
+    )
+    sol = make_backend(qp).solve(problem)
+    assert sol.found
+    np.testing.assert_allclose(sol.dq, [0.5, 0.5], atol=1e-6)  # the projection onto x1+x2 <= 1
+
+
+@pytest.mark.parametrize("qp", ["daqp", "osqp"])
+def test_level_rows_are_soft_at_their_level_and_hard_below(qp: str) -> None:
+    """Rows of level 1 are met as far as they can be, then held against level 2's wish.
+
+    Level 1: x1 >= 2 inside |x| <= 1 (violation minimised: x1 = 1). Level 2 wants x = (-1, 0.3):
+    it may not lower x1 (level 1's achieved side), so x = (1, 0.3).
+    """
+    level1 = LevelProblem(
+        np.zeros((0, 2)), np.zeros(0), G=np.array([[1.0, 0.0]]),
+        g_lower=np.array([2.0]), g_upper=np.array([np.inf]),
+    )  # fmt: skip
+    level2 = LevelProblem(np.eye(2), np.array([-1.0, 0.3]), identity=True)
+    sol = make_backend(qp).solve(StackProblem((level1, level2), -np.ones(2), np.ones(2)))
+    assert sol.found, sol
+    np.testing.assert_allclose(sol.dq, [1.0, 0.3], atol=1e-6)
+
+
+def test_equalize_rows_keeps_the_least_squares_and_equalizes_the_norms(
+    rng: np.random.Generator,
+) -> None:
+    """T J has rows of one norm and ‖T(J x − v)‖ = ‖J x − v‖ at random x (T orthogonal)."""
+    for m, n in [(2, 3), (3, 7), (6, 7), (12, 20)]:
+        J = rng.normal(size=(m, n)) * np.logspace(-3, 3, m)[:, None]
+        v = rng.normal(size=m)
+        A, b = equalize_rows(J, v)
+        norms = np.sum(A * A, axis=1)
+        np.testing.assert_allclose(norms, np.full(m, norms.mean()), rtol=1e-9)
+        for _ in range(3):
+            x = rng.normal(size=n)
+            assert np.linalg.norm(A @ x - b) == pytest.approx(np.linalg.norm(J @ x - v), rel=1e-9)

@@ -1,0 +1,79 @@
+"""The solver seam: StackProblem → Backend.solve → StackSolution (see problem.py).
+
+Strict-priority backends (`--qp`): daqp (the reference: the whole hierarchy in one call),
+osqp (one workspace per level), kernel (the C hot path, certified, else daqp). The soft
+`weighted` and the seed's `pinv` solvers sit on the same seam.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from taskctl.control.solvers.blas import limit_blas_once
+from taskctl.control.solvers.daqp_backend import DaqpBackend
+from taskctl.control.solvers.osqp_backend import OsqpBackend
+from taskctl.control.solvers.problem import (
+    REGULARIZATION,
+    RESIDUAL_RTOL,
+    Backend,
+    LevelProblem,
+    StackProblem,
+    StackSolution,
+    Status,
+    residuals_of,
+)
+from taskctl.errors import SolverError
+
+SOLVERS: tuple[str, ...] = ("hqp", "weighted", "pinv")
+"""Solver names: hqp (strict priorities, on a QP backend), weighted (soft), pinv (seed's J#)."""
+QP_BACKENDS: tuple[str, ...] = ("daqp", "osqp")
+"""The strict-priority backends, selected by `--qp` (default first)."""
+DEFAULT_QP = "daqp"
+
+__all__ = [
+    "DEFAULT_QP",
+    "QP_BACKENDS",
+    "REGULARIZATION",
+    "RESIDUAL_RTOL",
+    "SOLVERS",
+    "Backend",
+    "DaqpBackend",
+    "LevelProblem",
+    "OsqpBackend",
+    "StackProblem",
+    "StackSolution",
+    "Status",
+    "make_backend",
+    "make_solver",
+    "residuals_of",
+]
+
+
+def make_backend(name: str = DEFAULT_QP, **options: Any) -> Backend:
+    """A strict-priority backend by name: "daqp" | "osqp"."""
+    if name == "daqp":
+        return DaqpBackend(**options)
+    if name == "osqp":
+        return OsqpBackend(**options)
+    raise SolverError(f"unknown QP backend {name!r}; backends: {', '.join(QP_BACKENDS)}")
+
+
+def make_solver(
+    name: str = "hqp", *, qp: str = DEFAULT_QP, damping: float = 1e-6, **options: Any
+) -> Backend:
+    """A solver by name: "hqp" (on the QP backend `qp`) | "weighted" | "pinv".
+
+    damping: the ‖q̇‖² weight of weighted; options go to the solver's constructor.
+    """
+    limit_blas_once()
+    if name == "hqp":
+        return make_backend(qp, **options)
+    if name == "weighted":
+        from taskctl.control.solvers.weighted import WeightedSolver
+
+        return WeightedSolver(damping=damping, **options)
+    if name == "pinv":
+        from taskctl.control.solvers.pinv import PinvSolver
+
+        return PinvSolver(**options)
+    raise SolverError(f"unknown solver {name!r}; solvers: {list(SOLVERS)}")

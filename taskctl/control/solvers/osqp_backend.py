@@ -1,0 +1,253 @@
+"""The osqp backend: one OSQP workspace per level, set up once, updated and warm-started.
+
+Level k is the QP (taskctl.control.solvers.problem) over z = [q̇; t], t the slacks of its own
+inequality rows (each normalised to unit norm):
+
+    min ‖J_k q̇ − v_k‖²/r_k² + ‖t‖² + ρ‖q̇‖²
+    s.t. lower <= q̇ <= upper, c_lower <= C q̇ <= c_upper,
+         J_j q̇ = J_j q̇*_j and the achieved sides of G_j (every level j above),
+         g_lower <= Ĝ_k q̇ − t <= g_upper.
+
+Every entry that can be non-zero is allocated at setup (dense pattern), so each tick only
+updates values (Px, Ax, q, l, u) and warm-starts from the level's previous primal and dual
+solution. Tolerances are tight (1e-9): OSQP's defaults (1e-3) give steps visibly off the
+optimum (shared/NOTES.md). Polishing is off: at 1e-9 it changes no level's residual by more
+than RESIDUAL_RTOL in the differential fuzz, and osqp 1.1 prints "Polishing not needed" to
+stdout on every such solve, whatever `verbose` says. A level OSQP does not solve to its
+tolerances (inaccurate, iteration cap) makes the whole solve FAILED: never a silent
+approximate answer.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from taskctl.control.solvers.problem import (
+    Backend,
+    LevelProblem,
+    StackProblem,
+    StackSolution,
+    Status,
+    level_scale2,
+)
+
+FloatArray = NDArray[np.float64]
+
+_INF = 1e30
+"""OSQP's infinity."""
+
+SETTINGS: dict[str, Any] = {
+    "verbose": False,
+    "eps_abs": 1e-7,
+    "eps_rel": 1e-7,
+    "eps_prim_inf": 1e-9,
+    "eps_dual_inf": 1e-9,
+    "polishing": True,
+    "polish_refine_iter": 3,
+    "warm_starting": True,
+    "rho": 0.1,
+    "max_iter": 20000,
+    "check_termination": 10,
+}
+"""Tight tolerances, no polishing (see the module doc)."""
+
+_INFEASIBLE = {
+    osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
+    osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE,
+}
+
+
+def _anchor(P: FloatArray, q: FloatArray, A: FloatArray, lo: FloatArray, up: FloatArray) -> None:
+    """The anchor: min ½(w − 1)² s.t. w = 0, a constraint active at every optimum (y = 1).
+
+    OSQP's polishing prints "Polishing not needed" to stdout whenever it finds no active
+    constraint, whatever `verbose` says; the anchor is always active, so it never prints.
+    It changes nothing else (w is decoupled from q̇ and the slacks).
+    """
+    P[-1, -1] = 1.0
+    q[-1] = -1.0
+    A[-1, -1] = 1.0
+    lo[-1] = up[-1] = 0.0
+
+
+class _LevelQP:
+    """One level's OSQP workspace: n joints, r own slacks, `rows` constraint rows."""
+
+    def __init__(self, n: int, r: int, rows: int) -> None:
+        self.n, self.r, self.rows = n, r, rows
+        nz = n + r + 1  # the last variable is the anchor w (see _anchor)
+        rows += 1
+        iu, ju = np.triu_indices(nz)
+        order = np.lexsort((iu, ju))  # CSC order: column by column
+        self.p_rows, self.p_cols = iu[order], ju[order]
+        P = sp.csc_matrix((np.ones(iu.size), (self.p_rows, self.p_cols)), shape=(nz, nz))
+        A = sp.csc_matrix(np.ones((rows, nz)))
+        if P.nnz != iu.size or A.nnz != rows * nz:  # pragma: no cover - a dense pattern
+            raise RuntimeError("osqp: sparsity pattern lost entries")
+        self.P = np.zeros((nz, nz))
+        self.A = np.zeros((rows, nz))
+        self.q = np.zeros(nz)
+        self.l = np.zeros(rows)
+        self.u = np.zeros(rows)
+        _anchor(self.P, self.q, self.A, self.l, self.u)
+        self._P_pattern, self._A_pattern = P, A
+        self.solver = osqp.OSQP()
+        self.solver.setup(P, self.q, A, -np.ones(rows), np.ones(rows), **SETTINGS)
+        self.x0: FloatArray | None = None
+        self.y0: FloatArray | None = None
+
+    def _setup(self, Px: FloatArray, Ax: FloatArray) -> None:
+        P, A = self._P_pattern.copy(), self._A_pattern.copy()
+        P.data[:] = Px
+        A.data[:] = Ax
+        self.solver = osqp.OSQP()
+        self.solver.setup(P, self.q, A, self.l, self.u, **SETTINGS)
+
+    def solve(self) -> tuple[FloatArray | None, Any, Any]:
+        """Update and solve, warm-started; a failed warm start is retried once from zero."""
+        Px = self.P[self.p_rows, self.p_cols]
+        Ax = self.A.ravel(order="F")
+        self.solver.update(q=self.q, l=self.l, u=self.u, Px=Px, Ax=Ax)
+        warm = self.x0 is not None and self.y0 is not None
+        if warm:
+            self.solver.warm_start(x=self.x0, y=self.y0)
+        for attempt in range(2):
+            result = self.solver.solve(raise_error=False)
+            status = result.info.status_val
+            if status == osqp.SolverStatus.OSQP_SOLVED:
+                x = np.asarray(result.x, dtype=float)
+                y = np.asarray(result.y, dtype=float)
+                if bool(np.isfinite(x).all()):
+                    self.x0, self.y0 = x, y
+                    return x, y, status
+            if attempt:
+                break
+            # the state a workspace keeps from other problems of this shape (iterate, adapted
+            # ρ) can stall ADMM: solve once more in a workspace set up on this problem
+            self._setup(Px, Ax)
+        self.x0 = self.y0 = None
+        return None, None, status
+
+
+class OsqpBackend(Backend):
+    """Strict hierarchy, one OSQP solve per level (see the module doc)."""
+
+    name = "osqp"
+
+    def __init__(self) -> None:
+        self._qps: dict[tuple[int, ...], _LevelQP] = {}
+
+    def _qp(self, key: tuple[int, ...], n: int, r: int, rows: int) -> _LevelQP:
+        qp = self._qps.get(key)
+        if qp is None:
+            if len(self._qps) > 64:
+                self._qps.clear()
+            qp = self._qps[key] = _LevelQP(n, r, rows)
+        return qp
+
+    def _solve(self, problem: StackProblem, start: float) -> StackSolution:
+        n, p = problem.nv, problem.rows
+        rho = problem.regularization
+        # inequality rows kept from above: (matrix, lower, upper); equalities as a basis
+        kept_A: list[FloatArray] = []
+        kept_l: list[FloatArray] = []
+        kept_u: list[FloatArray] = []
+        if p and problem.C is not None and problem.c_lower is not None:
+            if problem.c_upper is None:  # pragma: no cover - check_shapes guarantees it
+                raise ValueError("rows without an upper bound")
+            kept_A.append(problem.C)
+            kept_l.append(problem.c_lower)
+            kept_u.append(problem.c_upper)
+        equalities: list[FloatArray] = []
+        Z = np.eye(n)  # q̇ = x + Z y: Z spans the null space of the levels' task rows above
+        levels: list[LevelProblem] = list(problem.levels)
+        if not levels:  # only the hard level: any feasible q̇ (the smallest)
+            levels = [LevelProblem(np.zeros((0, n)), np.zeros(0))]
+        x = np.zeros(n)
+        first = True
+        duals: list[FloatArray] = []
+        for k, lv in enumerate(levels):
+            m, r = lv.J.shape[0], lv.rows
+            s2 = level_scale2(lv.J)
+            d = Z.shape[1]
+            if (s2 == 0.0 and r == 0 and k < len(levels) - 1) or (d == 0 and r == 0):
+                continue  # a zero level, or no freedom left: keeps nothing new
+            higher = sum(a.shape[0] for a in kept_A)
+            qp = self._qp((n, d, r, higher), d, r, n + higher + r)
+            P, q, A = qp.P, qp.q, qp.A
+            P.fill(0.0)
+            q.fill(0.0)
+            A.fill(0.0)
+            _anchor(P, q, A, qp.l, qp.u)
+            # ‖J(x + Zy) − v‖²/s2 + ρ‖x + Zy‖² + ‖t‖², as ½ zᵀPz + qᵀz
+            P[:d, :d] = (2.0 * rho) * np.eye(d)
+            q[:d] = (2.0 * rho) * (Z.T @ x)
+            if s2 > 0.0:
+                JZ = lv.J @ Z
+                P[:d, :d] += (JZ.T @ JZ) * (2.0 / s2)
+                q[:d] += (JZ.T @ (lv.J @ x - lv.v)) * (2.0 / s2)
+            if r:
+                P[d : d + r, d : d + r] = 2.0 * np.eye(r)
+            A[:n, :d] = Z
+            # below the first level, y = 0 (the point found above) stays feasible: the bounds
+            # are widened by what the levels above missed them by (OSQP's tolerance)
+            slack = _INF if first else 0.0
+            np.minimum(problem.lower - x, slack, out=qp.l[:n])
+            np.maximum(problem.upper - x, -slack, out=qp.u[:n])
+            row = n
+            for Ak, lk, uk in zip(kept_A, kept_l, kept_u, strict=True):
+                h = Ak.shape[0]
+                A[row : row + h, :d] = Ak @ Z
+                c = Ak @ x
+                np.clip(np.minimum(lk - c, slack), -_INF, _INF, out=qp.l[row : row + h])
+                np.clip(np.maximum(uk - c, -slack), -_INF, _INF, out=qp.u[row : row + h])
+                row += h
+            Gn: FloatArray | None = None
+            gl = gu = np.zeros(0)
+            if r and lv.G is not None and lv.g_lower is not None and lv.g_upper is not None:
+                norms = np.linalg.norm(lv.G, axis=1)
+                norms[norms == 0.0] = 1.0
+                Gn = lv.G / norms[:, None]
+                gl, gu = lv.g_lower / norms, lv.g_upper / norms
+                c = Gn @ x
+                A[row : row + r, :d] = Gn @ Z
+                A[row : row + r, d : d + r] = -np.eye(r)
+                np.clip(gl - c, -_INF, _INF, out=qp.l[row : row + r])
+                np.clip(gu - c, -_INF, _INF, out=qp.u[row : row + r])
+            z, y, status = qp.solve()
+            if z is None:
+                if status in _INFEASIBLE and first:  # the first level: the hard rows
+                    return self.hold(
+                        problem,
+                        Status.INFEASIBLE,
+                        "osqp: the box and the hard rows admit no q̇",
+                        start,
+                    )
+                return self.hold(
+                    problem, Status.FAILED, f"osqp: level {k + 1} not solved ({status})", start
+                )
+            first = False
+            x = x + Z @ z[:d]
+            duals.append(y)
+            if m and s2 > 0.0 and d:
+                equalities.append(lv.J)
+                Z = _null_space(np.concatenate(equalities), n)
+            if Gn is not None:
+                a = Gn @ x
+                kept_A.append(Gn)
+                kept_l.append(np.minimum(gl, a))
+                kept_u.append(np.maximum(gu, a))
+        return self.optimal(problem, x, start, duals=duals)
+
+
+def _null_space(E: FloatArray, n: int) -> FloatArray:
+    """An orthonormal basis (n, d) of {y : E y = 0}; rank by singular values > 1e-10·σ_max."""
+    _u, s, Vt = np.linalg.svd(E, full_matrices=True)
+    rank = int(np.count_nonzero(s > 1e-10 * (float(s[0]) if s.size else 0.0)))
+    out: FloatArray = Vt[rank:].T
+    return out
