@@ -148,7 +148,6 @@ MAX_LINES = 500
 
 TOO_LONG_FOR_NOW = {
     # Being rewritten by other work in flight; each is to drop out of this set when it lands:
-    "taskctl/control/stack.py",  # issue 13 splits the solver seam into control/solvers/
     "taskctl/serve/service.py",  # issue 14 reworks the robot process and serve
 }
 

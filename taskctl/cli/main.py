@@ -18,9 +18,6 @@ from taskctl.cli.shared_args import add_endpoint_args, add_realtime_arg
 from taskctl.errors import TaskctlError
 from taskctl.exit_codes import EXIT_BAD_INPUT, EXIT_OK
 
-QP_BACKENDS = ("daqp", "osqp")
-"""hqp's QP backends, as taskctl.control.solvers.QP_BACKENDS (not imported: a fast start)."""
-
 logger = logging.getLogger(__name__)
 
 Handler = Callable[[argparse.Namespace], int]
@@ -121,7 +118,7 @@ def _register_serve(sub: argparse._SubParsersAction[_Parser]) -> None:
     p.add_argument("--rate", type=float, metavar="HZ", help="control rate (default 500)")
     p.add_argument("--status-rate", type=float, metavar="HZ", help="status rate (default 20)")
     p.add_argument("--solver", help="hqp (default), weighted or pinv")
-    p.add_argument("--qp", choices=QP_BACKENDS, help="hqp's QP backend (default daqp)")
+    p.add_argument("--qp", choices=("daqp", "osqp"), help="hqp's QP backend (default daqp)")
     p.add_argument("--record", metavar="FILE.rrd", help="record to this Rerun file")
     p.add_argument(
         "--spawn", action="store_true", help="also stream to a newly spawned Rerun viewer"
@@ -349,9 +346,7 @@ def _register_run(sub: argparse._SubParsersAction[_Parser]) -> None:
     p.add_argument(
         "--solver", choices=("hqp", "weighted", "pinv"), default="hqp", help="default hqp"
     )
-    p.add_argument(
-        "--qp", choices=QP_BACKENDS, default="daqp", help="hqp's QP backend (default daqp)"
-    )
+    p.add_argument("--qp", choices=("daqp", "osqp"), default="daqp", help="hqp's QP backend")
     p.add_argument("--qp-solver", metavar="NAME", help="qpsolvers backend (weighted solver)")
     p.add_argument(
         "--local",

@@ -2,7 +2,10 @@
 
 `random_stack` draws the hard cases on purpose: rows scaled by 10^±3, rows that repeat
 another row (exactly, or to 1e-7), posture-like s·I levels, 1-6 levels over 1-50 joints, boxes
-that are wide, tight, one-sided, empty, and hard rows that the box cannot meet. `compare` says
+that are wide, tight, far on one side, empty, and hard rows that the box cannot meet. Boxes
+are finite, as every controller problem's is: with an unbounded box a near-singular level's
+optimum depends on the regularization, which daqp applies its own way (not settable), so such
+a problem has no backend-independent answer. `compare` says
 whether a set of answers to one problem is consistent with the seam's contract: every two
 OPTIMAL answers agree on each level's residual (`problem.agree`), and no backend calls a
 problem INFEASIBLE that another solved.
@@ -29,9 +32,15 @@ FloatArray = NDArray[np.float64]
 
 
 def random_stack(
-    rng: np.random.Generator, max_joints: int = 50, max_levels: int = 6
+    rng: np.random.Generator, max_joints: int = 50, max_levels: int = 6, *, harsh: bool = True
 ) -> StackProblem:
-    """One random problem (see the module doc)."""
+    """One random problem (see the module doc).
+
+    harsh=False: rows scaled by 10^±1 and repeated rows exact copies only (no 1e-7 near-copies):
+    problems whose optimal residuals do not hinge on a backend's regularization.
+    """
+    scale = 3.0 if harsh else 1.0
+    near = [0.0, 1e-7] if harsh else [0.0]
     n = int(rng.integers(1, max_joints + 1))
     K = int(rng.integers(1, max_levels + 1))
     rows_so_far: list[FloatArray] = []
@@ -42,12 +51,12 @@ def random_stack(
             levels.append(LevelProblem(s * np.eye(n), rng.normal(size=n), identity=True))
             continue
         m = int(rng.integers(1, min(n + 2, 8) + 1))
-        J = rng.normal(size=(m, n)) * (10.0 ** rng.uniform(-3, 3, size=(m, 1)))
+        J = rng.normal(size=(m, n)) * (10.0 ** rng.uniform(-scale, scale, size=(m, 1)))
         if rows_so_far and rng.random() < 0.3:  # repeat a row of a level above
             above = np.concatenate(rows_so_far)
-            J[0] = above[int(rng.integers(above.shape[0]))] * (1.0 + rng.choice([0.0, 1e-7]))
+            J[0] = above[int(rng.integers(above.shape[0]))] * (1.0 + rng.choice(near))
         if m > 1 and rng.random() < 0.3:  # dependent rows within the level
-            J[-1] = J[0] * (1.0 + rng.choice([0.0, 1e-7]))
+            J[-1] = J[0] * (1.0 + rng.choice(near))
         v = rng.normal(size=m) * (10.0 ** rng.uniform(-2, 2))
         rows_so_far.append(J)
         levels.append(LevelProblem(J, v))
@@ -55,10 +64,10 @@ def random_stack(
     width = 10.0 ** rng.uniform(-2, 1, size=n)
     centre = rng.normal(size=n) * width * (0.5 if kind < 0.8 else 2.0)
     lower, upper = centre - width, centre + width
-    if kind < 0.1:
-        lower, upper = np.full(n, -np.inf), np.full(n, np.inf)
-    elif kind < 0.2:
-        upper = np.full(n, np.inf)
+    if kind < 0.1:  # wide: nothing active
+        lower, upper = np.full(n, -1e3), np.full(n, 1e3)
+    elif kind < 0.2:  # one side far
+        upper = np.full(n, 1e3)
     elif kind < 0.25:  # an empty box
         j = int(rng.integers(n))
         lower[j], upper[j] = upper[j], lower[j]

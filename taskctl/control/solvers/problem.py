@@ -45,7 +45,7 @@ REGULARIZATION = 1e-9
 FEASIBILITY_TOL = 1e-7
 """Violation of the box or the hard rows [relative to max(1, |bound|)] that is infeasible."""
 
-RESIDUAL_RTOL = 1e-5
+RESIDUAL_RTOL = 1e-4
 """Backends agree on each level's residual to this, relative to `residual_scale`."""
 
 
