@@ -44,8 +44,9 @@ DEFAULT_VELOCITY = 2.0
 EFFORT_MARGIN = 2.0
 """<limit effort> [N·m or N] = EFFORT_MARGIN × the joint's gravity bound (see effort_limits);
 the controller does not use it, the MuJoCo robot takes it as the joint's torque limit."""
-MIN_EFFORT = 5.0
-"""The smallest <limit effort> written [N·m or N]."""
+MIN_EFFORT = 10.0
+"""The smallest <limit effort> written [N·m or N]: a wrist with little to hold still drives its
+rotor inertia, damping and friction (armature 0.1 kg·m² at 20 rad/s² alone takes 2 N·m)."""
 GRAVITY = 9.81
 
 
