@@ -57,9 +57,13 @@ def _distance(arm: DhArm, state: Any, target: Any) -> float:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("distro", ["humble", "jazzy"])
+@pytest.mark.parametrize(("distro", "interface"), [("humble", "velocity"), ("jazzy", "velocity")])
 def test_pose_goal_is_reached_through_a_ros2_arm(
-    procs: Procs, clients: list[PlainClient], peers: list[PeerProcess], distro: str
+    procs: Procs,
+    clients: list[PlainClient],
+    peers: list[PeerProcess],
+    distro: str,
+    interface: str,
 ) -> None:
     """A UR5 pose goal is reached by a ros2_control arm on rmw_zenoh (Humble and Jazzy keys).
 
@@ -68,8 +72,19 @@ def test_pose_goal_is_reached_through_a_ros2_arm(
     """
     arm = DhArm(UR5)
     ros, zenoh_ep = free_endpoint(), free_endpoint()
+    topic = f"/forward_{interface}_controller/commands"
     peer = _start_peer(
-        peers, ros, arm.q0, "--distro", distro, "--state-names", ",".join(UR5_JOINTS[::-1])
+        peers,
+        ros,
+        arm.q0,
+        "--distro",
+        distro,
+        "--state-names",
+        ",".join(UR5_JOINTS[::-1]),
+        "--interface",
+        interface,
+        "--command-topic",
+        topic,
     )
     serve = procs.start("serve", str(UR5), "--listen", zenoh_ep)
     robot = procs.start(
@@ -81,6 +96,12 @@ def test_pose_goal_is_reached_through_a_ros2_arm(
         ros,
         "--distro",
         distro,
+        "--interface",
+        interface,
+        "--command-topic",
+        topic,
+        "--driver-option",
+        "stale_ms=5000",  # the peer's 100 Hz JointState stalls for seconds on a busy machine
         "--connect",
         zenoh_ep,
     )
@@ -101,12 +122,12 @@ def test_pose_goal_is_reached_through_a_ros2_arm(
     )
     robot.signal(signal.SIGTERM)
     assert robot.wait(15) == 0, robot.output()
+    assert peer.wait_for(lambda s: s["last_command"] == [0.0] * 6)
     stats = peer.stop()
     assert stats["no_attachment"] == 0 and stats["bad_attachment"] == 0
     assert stats["ignored"] == 0
     assert stats["commands"] > 10
     assert stats["seqs"] == list(range(1, stats["commands"] + 1))
-    assert stats["last_command"] == [0.0] * 6
     assert np.linalg.norm(arm.position(np.array(stats["q"])) - pose[:3, 3]) < REACHED_M
     assert serve.stop() == 0
 
@@ -166,6 +187,19 @@ def test_wrong_joint_names_exit_2_with_both_sets(procs: Procs, peers: list[PeerP
     errors = [line for line in robot.output().splitlines() if "error" in line]
     assert len(errors) == 1, robot.output()
     assert "'elbow_joint'" in errors[0] and "'joint1'" in errors[0]
+    assert "Traceback" not in robot.output()
+
+
+def test_wrong_type_on_the_state_topic_exits_2(procs: Procs, peers: list[PeerProcess]) -> None:
+    """A Float64MultiArray on /joint_states: exit 2, one line naming the topic and the type."""
+    arm = DhArm(UR5)
+    ros = free_endpoint()
+    _start_peer(peers, ros, arm.q0, "--state-type", "std_msgs/msg/Float64MultiArray")
+    robot = procs.start(
+        "robot", str(UR5), "--driver", "ros2", "--ros-router", ros, "--connect", free_endpoint()
+    )
+    assert robot.wait(60) == 2, robot.output()
+    assert "/joint_states is published as std_msgs/msg/Float64MultiArray" in robot.output()
     assert "Traceback" not in robot.output()
 
 
