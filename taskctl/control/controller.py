@@ -86,7 +86,7 @@ class Controller:
     "kernel", see taskctl.control.solvers) | "weighted" (soft; `qp_solver` names any
     qpsolvers backend; damping: its ‖q̇‖² weight) | "pinv" (SVO pseudo-inverse, clips at
     limits). regularization: the problem's relative ‖q̇‖² weight ρ (hqp).
-    singularity_damping: λ = error·‖e‖² + bias of each task level's Levenberg-Marquardt
+    singularity_damping: λ = error·dt·‖e‖² + bias of each task level's Levenberg-Marquardt
     target (taskctl.control.solvers.assemble; None: off): near and beyond the workspace
     boundary the arm comes to rest at the reachable point closest to the goal. A goal is
     `unreachable` (TickResult.unreachable) while not converged and the distance task's
@@ -301,7 +301,7 @@ class Controller:
             elif task is self.distance:
                 position_error = math.sqrt(e @ e)
             errors[task.name] = e
-            levels.append(assemble_level(task, cfg, e, moving=moving, damping=damping))
+            levels.append(assemble_level(task, cfg, e, moving=moving, damping=damping, dt=step))
         pose = cfg.end_effector_transform
         if self.distance is None:
             eta = self._goal_position - pose.translation

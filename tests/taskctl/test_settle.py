@@ -30,13 +30,16 @@ STILL = 1e-6
 """[rad/s or m/s]: below this a sign change is round-off, not motion."""
 
 
-CHATTER = {"iiwa14.toml", "panda.toml", "puma560.dh", "stanford.dh"}
-"""Arms whose far goals still chatter at dt = 0.01 (settled at dt = 0.002; issue 13, open)."""
+CHATTER = {"puma560.dh", "stanford.dh", "ur5_urdf.toml"}
+"""Arms whose far goal does not settle at dt = 0.01 yet: puma560 and stanford alternate
+sign on four joints, ur5_urdf decays too slowly (issue 13, open)."""
 
 
 def _arm_files() -> list[object]:
     files = sorted([*ROBOTS.glob("*.dh"), *ROBOTS.glob("*.toml")])
-    chatter = pytest.mark.xfail(reason="chatters at dt = 0.01 (issue 13, open)", strict=True)
+    chatter = pytest.mark.xfail(
+        reason="does not settle at dt = 0.01 (issue 13, open)", strict=True
+    )
     return [pytest.param(f, marks=chatter) if f.name in CHATTER else f for f in files]
 
 

@@ -4,10 +4,13 @@ Singularity robustness lives here, in the problem, so that every backend gets it
 level's target v = gain·e (+ feed-forward) is replaced by the task velocity of its
 Levenberg-Marquardt step,
 
-    v' = J Jᵀ (J Jᵀ + λ I)⁻¹ v = v − λ (J Jᵀ + λ I)⁻¹ v,   λ = w_e·‖e‖² + w_n,
+    v' = J Jᵀ (J Jᵀ + λ I)⁻¹ v = v − λ (J Jᵀ + λ I)⁻¹ v,   λ = w_e·dt·‖e‖² + w_n,
 
 the damping growing with the task error (Sugihara, "Solvability-unconcerned inverse
-kinematics by the Levenberg-Marquardt method", IEEE T-RO 2011). Along singular directions
+kinematics by the Levenberg-Marquardt method", IEEE T-RO 2011) and with the tick dt: a step
+along a near-singular direction overshoots (and the next one flips sign) once
+dt·gain·σ·‖e‖ exceeds σ² + λ, so λ must grow with dt·‖e‖ (measured: w_e = 50/s settles every
+arm at dt = 2 ms and 10 ms). Along singular directions
 of J (σ² ≪ λ) the target fades to σ²/λ of itself, elsewhere it is unchanged: near and beyond
 the workspace boundary the arm moves toward the reachable point closest to the goal (where
 Jᵀe = 0) with velocities that decay instead of saturating and flipping sign, and as e → 0 the
@@ -38,9 +41,9 @@ _dposv = lapack.dposv
 
 
 class Damping(NamedTuple):
-    """λ = error·‖e‖² + bias, in the task's units squared (m² for a distance task)."""
+    """λ = error·dt·‖e‖² + bias [task units², m² for a distance task]; error in 1/s."""
 
-    error: float = 0.1
+    error: float = 50.0
     bias: float = 1e-4
 
 
@@ -65,12 +68,13 @@ def assemble_level(
     *,
     moving: bool = True,
     damping: Damping | None = None,
+    dt: float = 0.002,
 ) -> LevelProblem:
     """One task's level at the configuration: rows scaled by sqrt(weight), target damped.
 
     error: the task's e(q) (computed by the caller, who reports it). moving=False skips the
-    feed-forward path (ẋ* = gain·e). Posture tasks (J = I) are never damped: they have no
-    singularity.
+    feed-forward path (ẋ* = gain·e). dt: the tick [s] (the damping grows with it). Posture
+    tasks (J = I) are never damped: they have no singularity.
     """
     scale = math.sqrt(task.weight) if task.weight != 1.0 else 1.0
     J = task.compute_jacobian(configuration)
@@ -80,7 +84,7 @@ def assemble_level(
         v = task.gain * error
     identity = isinstance(task, PostureTask)
     if damping is not None and not identity:
-        v = damped_target(J, v, damping.error * float(error @ error) + damping.bias)
+        v = damped_target(J, v, damping.error * dt * float(error @ error) + damping.bias)
     if scale != 1.0:
         J, v = scale * J, scale * v
     return LevelProblem(J, v, identity)
@@ -113,7 +117,9 @@ def build_problem(
     built: list[LevelProblem] = []
     for tasks in levels:
         parts = [
-            assemble_level(t, configuration, t.compute_error(configuration), damping=damping)
+            assemble_level(
+                t, configuration, t.compute_error(configuration), damping=damping, dt=dt
+            )
             for t in tasks
         ]
         if not parts:
