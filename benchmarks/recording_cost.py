@@ -37,7 +37,7 @@ def recording_cost(name: str, *, steps: int, switch_every: int = 500) -> Recordi
     """
     try:
         from taskctl.record.recording_process import RecorderProcess
-        from taskctl.serve.service import recorder_batch
+        from taskctl.serve.daemon import recorder_batch
     except ImportError as exc:
         return RecordingCost(None, None, None, None, None, f"not measured: {exc}")
     robot, rf = load_arm(name)

@@ -146,10 +146,8 @@ def test_urdf_gen_never_imports_taskctl() -> None:
 MAX_LINES = 500
 """No source file of taskctl, urdf_gen or benchmarks is longer (issue 12: one concept a file)."""
 
-TOO_LONG_FOR_NOW = {
-    # Being rewritten by other work in flight; each is to drop out of this set when it lands:
-    "taskctl/serve/service.py",  # issue 14 reworks the robot process and serve
-}
+TOO_LONG_FOR_NOW: set[str] = set()
+"""Files excused while other work rewrites them (none left)."""
 
 
 def _source_lengths() -> dict[str, int]:

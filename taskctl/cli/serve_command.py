@@ -9,7 +9,7 @@ from taskctl.cli.run import split_connect
 from taskctl.errors import ConfigError
 from taskctl.runtime.signals import run_with_signals
 from taskctl.serve.config import load_serve_config
-from taskctl.serve.service import run_serve
+from taskctl.serve.daemon import run_serve
 
 
 def serve_command(args: Any) -> int:

@@ -25,20 +25,14 @@ from __future__ import annotations
 
 import logging
 import math
-import sys
 import threading
 import time
 from dataclasses import dataclass
-from datetime import datetime
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from taskctl.control.collision import build_collision_limit
 from taskctl.control.controller import Controller, TickResult
-from taskctl.errors import ConfigError
-from taskctl.exit_codes import EXIT_OK
 from taskctl.link.inboxes import EStopLatch, HealthInbox, StateInbox
 from taskctl.link.lease import acquire_lease
 from taskctl.link.messages import (
@@ -55,11 +49,9 @@ from taskctl.link.messages import (
 from taskctl.link.obstacle_messages import obstacles_key
 from taskctl.link.schemas import BoxInfo, EnvelopeInfo, Info, SphereInfo, TaskInfo
 from taskctl.link.session import Link, Publisher, RobotKeys, estop_key, robot_keys
-from taskctl.model.robot_model import RobotModel, load_robot
+from taskctl.model.robot_model import RobotModel
 from taskctl.runtime.problems import ProblemLog
-from taskctl.runtime.realtime import GIL_SWITCH_INTERVAL_S, set_realtime
-from taskctl.runtime.signals import last_words
-from taskctl.runtime.ticker import Ticker, TickLateness
+from taskctl.runtime.ticker import TickLateness
 from taskctl.serve.collision_intake import CollisionIntake
 from taskctl.serve.config import ServeConfig
 from taskctl.serve.envelope import Envelope, GoalRateLimiter
@@ -450,192 +442,3 @@ def _envelope_info(envelope: Envelope) -> EnvelopeInfo:
         max_ee_linear_speed=envelope.max_ee_linear_speed,
         max_ee_angular_speed=envelope.max_ee_angular_speed,
     )
-
-
-# --- the daemon --------------------------------------------------------------------------------
-
-
-def recording_paths(config: ServeConfig, names: list[str]) -> dict[str, Path]:
-    """One .rrd file per robot.
-
-    `record` itself for one robot, `<stem>-<robot>.rrd` beside it for several; with
-    `recording_dir`, `<dir>/<robot>_<time>.rrd`.
-    """
-    if config.record is not None:
-        if len(names) == 1:
-            return {names[0]: config.record}
-        rec = config.record
-        return {n: rec.with_name(f"{rec.stem}-{n}{rec.suffix}") for n in names}
-    if config.recording_dir is not None:
-        from taskctl.record.destination import recording_path_for
-
-        start = datetime.now()
-        return {n: recording_path_for(config.recording_dir, n, start) for n in names}
-    return {}
-
-
-RECORDER_BATCH_S = 0.1
-"""Ticks go to the recording process in batches this long (killed, serve loses one batch)."""
-
-
-def recorder_batch(rate_hz: float) -> int:
-    """Ticks per Recorder batch at `rate_hz`: RECORDER_BATCH_S worth, at least 50.
-
-    Each batch is pickled into the recording process's pipe by a sender thread (a memory copy
-    under the GIL, tens of µs at 1 kHz); Rerun's own work happens in that process.
-    """
-    return max(50, round(rate_hz * RECORDER_BATCH_S))
-
-
-def _open_recorders(config: ServeConfig, robots: list[RobotModel]) -> dict[str, Any]:
-    """A Recorder per robot when recording is asked for, each in a child process.
-
-    taskctl.record.recording_process: Rerun then never holds the control loop's GIL.
-    """
-    paths = recording_paths(config, [r.name for r in robots])
-    viewer = config.viewer_spawn or config.viewer_connect is not None
-    if not paths and not viewer:
-        return {}
-    from taskctl.record.recording_process import RecorderProcess
-
-    recorders: dict[str, Any] = {}
-    try:
-        for robot in robots:
-            path = paths.get(robot.name)
-            if path is not None:
-                path.parent.mkdir(parents=True, exist_ok=True)
-            recorders[robot.name] = RecorderProcess(
-                robot,
-                path=path,
-                spawn=config.viewer_spawn,
-                connect=config.viewer_connect,
-                recording_name=f"serve {robot.name}",
-                flush_every=recorder_batch(config.rate_hz),
-            )
-    except BaseException:
-        for recorder in recorders.values():
-            recorder.close()
-        raise
-    return recorders
-
-
-def run_serve(config: ServeConfig, stop: threading.Event) -> int:
-    """Build every robot's controller, open the session, tick until `stop` is set.
-
-    Raise TaskctlError/UrdfGenError for bad robot files (exit 2), LinkError when the session
-    cannot be opened (exit 3).
-    """
-    loaded = []
-    for path in config.robots:
-        robot, rf = load_robot(path)
-        envelope = config.envelope_for(robot.name)
-        acceleration = envelope.max_joint_acceleration
-        if isinstance(acceleration, tuple) and len(acceleration) != robot.nq:
-            raise ConfigError(
-                f"{config.source}: envelope of {robot.name}: max_joint_acceleration has "
-                f"{len(acceleration)} values; expected one number or {robot.nq} (one per joint)"
-            )
-        settings = config.collision_for(robot.name)
-        collision = None
-        if settings.enabled:
-            collision = build_collision_limit(
-                robot,
-                rf,
-                obstacles=settings.obstacles,
-                safety_distance=settings.safety_distance,
-                detection_distance=settings.detection_distance,
-                damper_speed=settings.damper_speed,
-            )
-        controller = Controller.from_robot_file(
-            rf,
-            robot,
-            collision=collision,
-            solver=config.solver,
-            qp=config.qp,
-            dt=1 / config.rate_hz,
-            max_joint_acceleration=acceleration,
-            max_ee_linear_speed=envelope.max_ee_linear_speed,
-            max_ee_angular_speed=envelope.max_ee_angular_speed,
-            ik_in_background=True,  # a stalled goal's search never delays a tick
-        )
-        tasks_info = [{"name": t.name, "gain": t.gain, "weight": t.weight} for t in rf.tasks]
-        loaded.append((robot, controller, tasks_info))
-    names = [robot.name for robot, _, _ in loaded]
-    from taskctl.serve.config import ALL_ROBOTS
-
-    if len(set(names)) != len(names):
-        raise ConfigError(f"{config.source}: two robot files name the same robot: {names}")
-    for table, named in (("envelope", config.envelopes), ("collision", config.collisions)):
-        unknown = [n for n in named if n != ALL_ROBOTS and n not in names]
-        if unknown:
-            raise ConfigError(
-                f"{config.source}: {table}.{unknown[0]} names no robot served; robots: "
-                f"{', '.join(names)}"
-            )
-    for name in names:
-        robot_keys(name)
-    recorders = _open_recorders(config, [robot for robot, _, _ in loaded])
-    try:
-        with Link.open(config.link, "listen", wait_s=math.inf, stop=stop) as link:
-            wake = None if config.fixed_rate else threading.Event()
-            services = [
-                RobotService(
-                    link, robot, controller, config, info, recorders.get(robot.name), wake
-                )
-                for robot, controller, info in loaded
-            ]
-            where = ", ".join(link.listen) or ", ".join(config.link.connect) or "zenoh"
-            logger.info("serving %s at %g Hz on %s", ", ".join(names), config.rate_hz, where)
-            # this thread runs the loop; Zenoh's and the recorder's threads already exist
-            priority = set_realtime(config.realtime_priority, "taskctl serve")
-            policy = f"SCHED_FIFO priority {priority}" if priority else "normal priority"
-            print(
-                f"taskctl serve: {', '.join(names)} at {config.rate_hz:g} Hz, {policy} "
-                f"({link.mode}, {'listening on' if link.listen else 'connected to'} {where})",
-                file=sys.stderr,
-                flush=True,
-            )
-            for service in services:
-                service.realtime_priority = priority
-
-            def stop_now() -> None:  # a second SIGINT: the zero command, then the exit
-                for service in services:
-                    service.shutdown()
-                link.close()  # flushes the command out before the process ends
-
-            with last_words(stop_now):
-                _loop(services, config.rate_hz, stop, wake)
-                for service in services:
-                    service.shutdown()
-    finally:
-        for _, controller, _ in loaded:
-            controller.close()
-        for name, recorder in recorders.items():
-            recorder.close()
-            if recorder.path is not None:
-                print(
-                    f"taskctl serve: recording of {name} written to {recorder.path}",
-                    file=sys.stderr,
-                    flush=True,
-                )
-    return EXIT_OK
-
-
-def _loop(
-    services: list[RobotService],
-    rate_hz: float,
-    stop: threading.Event,
-    wake: threading.Event | None = None,
-) -> None:
-    """Tick every service at `rate_hz` until `stop`; a set `wake` (new goal) ticks at once."""
-    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
-    ticker = Ticker(rate_hz)
-    for service in services:
-        service.lateness = ticker.lateness
-    now = time.perf_counter()
-    while not stop.is_set():
-        for service in services:
-            service.overruns = ticker.overruns
-            service.tick(now)
-            service.maybe_status(now)
-        now = ticker.wait(wake)

@@ -17,7 +17,7 @@ from taskctl.robot.process import RobotProcessConfig
 from taskctl.runtime.realtime import set_realtime
 from taskctl.runtime.ticker import TickLateness
 from taskctl.serve.config import load_serve_config
-from taskctl.serve.service import recorder_batch
+from taskctl.serve.daemon import recorder_batch
 
 ROBOTS = Path(__file__).resolve().parents[2] / "robots"
 
