@@ -1,10 +1,15 @@
-"""Rotation conversions shared by the controller, the CLI, the clients and the recorder."""
+"""Rotation conversions shared by the controller, the CLI, the clients and the recorder.
+
+rpy → quaternion stays a closed form so that `taskctl goal` need not import Pinocchio (about
+0.5 s); the quaternion → matrix conversion of the controller uses Pinocchio (Eigen).
+"""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
@@ -26,14 +31,6 @@ def rpy_to_quat_xyzw(roll: float, pitch: float, yaw: float) -> FloatArray:
 
 
 def quat_xyzw_to_matrix(quat_xyzw: FloatArray) -> FloatArray:
-    """Rotation matrix of a unit quaternion (x, y, z, w); normalises it first."""
+    """Rotation matrix of a quaternion (x, y, z, w), normalised first (Pinocchio's Eigen)."""
     x, y, z, w = (float(v) for v in np.asarray(quat_xyzw, dtype=float).reshape(4))
-    norm = math.sqrt(x * x + y * y + z * z + w * w)  # Python floats: a goal change is a tick
-    x, y, z, w = x / norm, y / norm, z / norm, w / norm
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return np.array(pin.Quaternion(w, x, y, z).normalized().toRotationMatrix())
