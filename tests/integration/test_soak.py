@@ -203,7 +203,8 @@ def test_soak_with_robot_and_router_restarts(procs: Procs, tmp_path: Path) -> No
         assert final is not None
         rss_end = serve.rss_kib()
         rec_end = serve.children_rss_kib()
-        assert serve.stop(10) == 0, serve.output()
+        # closing a 2-minute recording takes more than 10 s on a busy machine
+        assert serve.stop(60) == 0, serve.output()
     finally:
         stop_goals.set()
         if sender is not None:
