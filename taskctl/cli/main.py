@@ -152,8 +152,17 @@ def _register_robot(sub: argparse._SubParsersAction[_Parser]) -> None:
         "goal or `taskctl resume`; latches the e-stop on disk.",
     )
     p.add_argument("robot_file")
-    p.add_argument("--sim", action="store_true", help="the kinematic simulator (the default)")
-    p.add_argument("--driver", metavar="NAME", help="robot driver (default kinematic)")
+    p.add_argument(
+        "--sim",
+        nargs="?",
+        const="kinematic",
+        metavar="DRIVER",
+        help="a simulated arm: --sim alone is the exact kinematic integrator (the default), "
+        "--sim mujoco the MuJoCo physics robot",
+    )
+    p.add_argument(
+        "--driver", metavar="NAME", help="robot driver: kinematic, mujoco, ros2 or a plug-in"
+    )
     p.add_argument(
         "--driver-option",
         action="append",

@@ -55,6 +55,7 @@ from taskctl.robot.latch_file import LatchFile, default_state_dir
 from taskctl.runtime.realtime import GIL_SWITCH_INTERVAL_S, check_realtime_priority, set_realtime
 from taskctl.runtime.signals import run_with_signals
 from taskctl.runtime.ticker import Ticker
+from urdf_gen.emit import inertial_note
 from urdf_gen.robot_file import RobotFile
 
 logger = logging.getLogger(__name__)
@@ -174,6 +175,9 @@ def run_robot(config: RobotProcessConfig, stop: threading.Event) -> int:
             file=sys.stderr,
             flush=True,
         )
+        note = inertial_note(robot_file) if driver.dynamics else None
+        if note is not None:
+            print(f"taskctl robot: note: {note}", file=sys.stderr, flush=True)
         sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)  # see taskctl.serve.service
         _loop(config, driver, intake, state_pub.put, health_pub.put, robot.name, stop)
         driver.stop()
@@ -280,9 +284,10 @@ def _health(
 
 def robot_command(args: Any) -> int:
     """The `taskctl robot` handler."""
-    driver = args.driver or "kinematic"
-    if args.sim and driver != "kinematic":
-        raise ConfigError(f"--sim is the kinematic driver; it cannot go with --driver {driver}")
+    sim: str | None = args.sim
+    if sim is not None and args.driver is not None and sim != args.driver:
+        raise ConfigError(f"--sim {sim} and --driver {args.driver} name two different drivers")
+    driver = args.driver or sim or "kinematic"
     config = RobotProcessConfig(
         robot_file=Path(args.robot_file),
         rate_hz=args.rate,

@@ -131,3 +131,29 @@ def test_driver_options_are_checked() -> None:
     assert parse_option_pairs(["kp=400", "mode = position"]) == {"kp": "400", "mode": "position"}
     with pytest.raises(ConfigError, match="--driver-option expects KEY=VALUE, got 'kp'"):
         parse_option_pairs(["kp"])
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--sim", "mujoco", "--driver", "kinematic"], "--sim mujoco and --driver kinematic name"),
+        (["--sim", "nope"], "unknown robot driver 'nope'; known drivers: kinematic, mujoco"),
+        (["--driver", "kinematic", "--driver-option", "kp=1"], "unknown option 'kp'"),
+    ],
+)
+def test_robot_cli_refuses_bad_driver_choices_with_exit_2(
+    args: list[str],
+    message: str,
+    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """`taskctl robot` names a driver conflict, an unknown driver or option in one line."""
+    from taskctl.cli.main import main
+
+    monkeypatch.setenv("TASKCTL_STATE_DIR", str(tmp_path))
+    robot_file = Path(__file__).resolve().parents[2] / "robots" / "zrobot.dh"
+    listen = ["--listen", "tcp/127.0.0.1:0"]
+    assert main(["robot", str(robot_file), *args, *listen]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]

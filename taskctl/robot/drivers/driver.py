@@ -97,6 +97,8 @@ class RobotDriver(abc.ABC):
     """
 
     name: ClassVar[str]
+    dynamics: ClassVar[bool] = False
+    """True for a driver whose arm has mass (a physics simulator): it uses the inertials."""
     interface: Interface
     max_state_age_s: float | None = None
     """A measurement older than this [s] (its stamp against the driver's clock) is stale: the

@@ -72,6 +72,7 @@ class MujocoDriver(RobotDriver):
     """A MuJoCo arm behind joint servos; health reports torque saturation and tracking error."""
 
     name: ClassVar[str] = "mujoco"
+    dynamics: ClassVar[bool] = True
 
     def __init__(self, context: DriverContext) -> None:
         robot = context.robot
