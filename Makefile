@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint bench clean attack
+.PHONY: demo demo-physics test test-slow lint bench clean attack
 
 # pip prints a line per package: a cold install takes about 4 minutes on 2 busy cores.
 $(STAMP): pyproject.toml setup.py taskctl/control/_kernel.c
@@ -19,6 +19,10 @@ $(STAMP): pyproject.toml setup.py taskctl/control/_kernel.c
 
 demo: $(STAMP)
 	$(BIN)/python -m taskctl.cli.demo
+
+# The same demo on the MuJoCo physics robot (taskctl robot --sim mujoco).
+demo-physics: $(STAMP)
+	$(BIN)/python -m taskctl.cli.demo --sim mujoco
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

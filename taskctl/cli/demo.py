@@ -1,9 +1,11 @@
 """The quick-start demo (`make demo`): a simulated UR5 and the controller daemon over Zenoh.
 
-Starts `taskctl robot robots/ur5.dh --sim` and `taskctl serve robots/ur5.dh --record
-out/demo.rrd` as processes on loopback, publishes three goals as a client, prints the errors
-shrinking until each goal is reached, stops both processes with SIGINT and checks that they
-exit 0. Bounded in time; exits 1 if a goal is not reached, 3 if the processes do not start.
+Starts `taskctl robot robots/ur5.dh --sim [DRIVER]` (`make demo`: the kinematic robot;
+`make demo-physics`: `--sim mujoco`, the MuJoCo physics robot) and `taskctl serve
+robots/ur5.dh --record out/demo.rrd` (out/demo-physics.rrd) as processes on loopback,
+publishes three goals as a client, prints the errors shrinking until each goal is reached,
+stops both processes with SIGINT and checks that they exit 0. Bounded in time; exits 1 if a
+goal is not reached, 3 if the processes do not start.
 """
 
 from __future__ import annotations
@@ -26,15 +28,15 @@ from taskctl.link.messages import Goal, decode_status, encode_goal
 from taskctl.link.session import DEFAULT_ENDPOINT, Link, LinkSettings, robot_keys
 from taskctl.model.robot_model import RobotModel, load_robot
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 GOAL_OFFSETS = (
     (0.25, -0.2, 0.2, 0.15, 0.2, -0.15),
     (-0.3, 0.1, -0.25, 0.2, -0.2, 0.3),
     (0.05, 0.15, 0.1, -0.3, 0.1, 0.2),
 )
 """Joint offsets from the initial pose: each goal is FK(q0 + offset), reachable."""
-GOAL_TIMEOUT_S = 15.0
-START_TIMEOUT_S = 20.0
+GOAL_TIMEOUT_S = 30.0
+START_TIMEOUT_S = 60.0
 
 
 def _endpoint() -> str:
@@ -90,31 +92,39 @@ def _stop(proc: subprocess.Popen[bytes], name: str) -> int:
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
     try:
-        rc = proc.wait(5.0)
+        rc = proc.wait(20.0)
     except subprocess.TimeoutExpired:
         proc.kill()
         rc = proc.wait()
-        print(f"  {name} did not stop within 5 s after SIGINT: killed")
+        print(f"  {name} did not stop within 20 s after SIGINT: killed")
         return rc if rc else 1
     print(f"  {name} exited {rc}")
     return rc
 
 
-def run_demo(robot_file: Path, out: Path) -> int:
-    """Run the demo; return the exit status."""
+def run_demo(robot_file: Path, out: Path, driver: str = "kinematic") -> int:
+    """Run the demo with the robot driver `driver` (kinematic, mujoco); return the exit status."""
     robot, _ = load_robot(robot_file)
     keys = robot_keys(robot.name)
     out.mkdir(parents=True, exist_ok=True)
-    record = out / "demo.rrd"
+    name = (
+        "demo" if driver == "kinematic" else f"demo-{'physics' if driver == 'mujoco' else driver}"
+    )
+    record = out / f"{name}.rrd"
     endpoint = _endpoint()
-    print(f"taskctl demo: {robot.name} ({robot.nq} joints) over Zenoh on {endpoint}")
-    serve_log = (out / "demo-serve.log").open("wb")
-    robot_log = (out / "demo-robot.log").open("wb")
+    print(
+        f"taskctl demo: {robot.name} ({robot.nq} joints, {driver} robot) over Zenoh on {endpoint}"
+    )
+    serve_log = (out / f"{name}-serve.log").open("wb")
+    robot_log = (out / f"{name}-robot.log").open("wb")
     serve = _start(
         ["serve", str(robot_file), "--listen", endpoint, "--record", str(record)], serve_log
     )
-    sim = _start(["robot", str(robot_file), "--sim", "--connect", endpoint], robot_log)
-    print(f"  started taskctl serve (pid {serve.pid}) and taskctl robot --sim (pid {sim.pid})")
+    sim = _start(["robot", str(robot_file), "--sim", driver, "--connect", endpoint], robot_log)
+    print(
+        f"  started taskctl serve (pid {serve.pid}) and taskctl robot --sim {driver} "
+        f"(pid {sim.pid})"
+    )
     reached = 0
     status = _Status()
     link: Link | None = None
@@ -196,9 +206,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m taskctl.cli.demo", description=__doc__)
     parser.add_argument("robot_file", nargs="?", default=str(REPO / "robots" / "ur5.dh"))
     parser.add_argument("--out", default=str(REPO / "out"), help="recording and logs folder")
+    parser.add_argument(
+        "--sim",
+        default="kinematic",
+        metavar="DRIVER",
+        help="the simulated robot: kinematic (default) or mujoco (physics)",
+    )
     args = parser.parse_args(argv)
     try:
-        return run_demo(Path(args.robot_file), Path(args.out))
+        return run_demo(Path(args.robot_file), Path(args.out), args.sim)
     except KeyboardInterrupt:
         return 130
 
