@@ -18,13 +18,15 @@ checked against an independent reading of the same source.
   or with one that does not deserialize, is dropped and counted, as rmw_zenoh's subscription
   drops it (rmw_subscription_data.cpp); a command whose length is not the number of joints is
   ignored, as forward_command_controller ignores it.
-- The arm integrates velocity commands (q += v·dt at its rate) or applies position commands.
+- The arm integrates velocity commands (q += v·dt at its rate) or applies position commands
+  (q = the last command at each of its ticks, the velocity it reports being the change of q
+  over the tick, as joint_state_broadcaster reports a position-controlled joint's velocity).
 
 Run: python tests/ros2_peer.py --listen tcp/127.0.0.1:PORT --joints a,b,c [...]. It prints
 one line `ready` when its endpoints are declared, and on SIGINT/SIGTERM one JSON line of
 statistics (commands taken, dropped without attachment, ignored, the last command, the graph
 it saw); it puts the same statistics on `ros2_peer/stats` every 50 ms. On SIGUSR1 it stops
-publishing JointState (a hung driver), everything else goes on.
+publishing JointState (a hung driver), everything else goes on; `--silent` starts that way.
 """
 
 from __future__ import annotations
@@ -105,6 +107,7 @@ class ArmPeer:
         n = len(self.joints)
         self.q = np.array([float(v) for v in args.q0.split(",")]) if args.q0 else np.zeros(n)
         self.qdot = np.zeros(n)
+        self.q_command: np.ndarray[Any, np.dtype[np.float64]] | None = None
         self.store = get_typestore(STORES[args.distro])
         self.hashes = args.distro != "humble"
         self.lock = threading.Lock()
@@ -154,6 +157,8 @@ class ArmPeer:
         )
         self.seq = 1
         self.silent = threading.Event()  # SIGUSR1: stop publishing JointState (a dead driver)
+        if args.silent:
+            self.silent.set()
 
     def type_hash(self, ros_type: str) -> str:
         """The type-hash part of keys and tokens for this distribution."""
@@ -214,7 +219,7 @@ class ArmPeer:
             if self.args.interface == "velocity":
                 self.qdot = data
             else:
-                self.q = data.copy()
+                self.q_command = data.copy()
 
     def on_token(self, sample: zenoh.Sample) -> None:
         """Record the graph as rmw_zenoh's graph cache parses it (Entity::make(keyexpr)).
@@ -271,6 +276,9 @@ class ArmPeer:
             with self.lock:
                 if self.args.interface == "velocity":
                     self.q = self.q + self.qdot * (now - last)
+                elif self.q_command is not None:
+                    self.qdot = (self.q_command - self.q) / max(now - last, 1e-6)
+                    self.q = self.q_command.copy()
                 payload = self.state_payload()
             last = now
             if self.silent.is_set():
@@ -340,12 +348,19 @@ class PeerProcess:
                 return False
             time.sleep(0.02)
 
+    def latest(self, timeout_s: float = 10.0) -> dict[str, Any]:
+        """The peer's latest live statistics (waits, bounded, for the first)."""
+        if not self.wait_for(lambda _: True, timeout_s):
+            raise AssertionError("ros2 peer put no statistics: " + "\n".join(self.lines))
+        assert self._latest is not None
+        return self._latest
+
     def _read(self) -> None:
         assert self.popen.stdout is not None
         for line in self.popen.stdout:
             self.lines.append(line.rstrip("\n"))
 
-    def wait_ready(self, timeout_s: float = 15.0) -> None:
+    def wait_ready(self, timeout_s: float = 60.0) -> None:
         """Block until the peer printed `ready` (bounded); raise with its output if it died."""
         deadline = time.monotonic() + timeout_s
         while "ready" not in self.lines:
@@ -391,6 +406,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--command-topic", default="/forward_velocity_controller/commands")
     p.add_argument("--state-type", default="sensor_msgs/msg/JointState")
     p.add_argument("--rate", type=float, default=100.0, help="state rate [Hz]")
+    p.add_argument("--silent", action="store_true", help="publish no JointState (as SIGUSR1)")
     args = p.parse_args(argv)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

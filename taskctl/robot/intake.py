@@ -166,6 +166,12 @@ class RobotIntake:
         with self.lock:
             self.guard.hold(kind, reason)
 
+    @property
+    def armed(self) -> bool:
+        """Whether the guard lets the holder's commands move the arm."""
+        with self.lock:
+            return self.guard.armed
+
     def tick(self, q: FloatArray, now: float, dt: float) -> tuple[FloatArray, bool]:
         """The guarded q̇ for the next dt [s] from measured q, and whether the e-stop holds."""
         with self.lock:

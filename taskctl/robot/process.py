@@ -1,8 +1,10 @@
 """`taskctl robot ROBOT_FILE`: one arm (simulated or real) behind its guard, on Zenoh.
 
 At `rate_hz` the loop reads the driver, asks the guard (taskctl.robot.guard) for the joint
-velocity to apply, sends it to the driver (a velocity driver gets q̇, a position driver the
-target q + q̇·dt, an engaged e-stop `stop()`), steps the driver (simulators advance, hardware
+velocity to apply, sends it to the driver (a velocity driver gets q̇; a position driver the
+guarded q̇ integrated from the measured q where motion starts, taskctl.robot.setpoint, and
+`stop()`, which holds the measured q, once the guard has brought the arm to rest and
+disarmed; an engaged e-stop `stop()`), steps the driver (simulators advance, hardware
 does nothing) and publishes the measured joint state on `taskctl/<robot>/state`; its health
 (taskctl.link.robot_health) goes on `taskctl/<robot>/health` at HEALTH_RATE_HZ.
 
@@ -52,6 +54,7 @@ from taskctl.robot.guard import (
 )
 from taskctl.robot.intake import RobotIntake
 from taskctl.robot.latch_file import LatchFile, default_state_dir
+from taskctl.robot.setpoint import PositionSetpoint
 from taskctl.runtime.realtime import GIL_SWITCH_INTERVAL_S, check_realtime_priority, set_realtime
 from taskctl.runtime.signals import run_with_signals
 from taskctl.runtime.ticker import Ticker
@@ -150,7 +153,11 @@ def run_robot(config: RobotProcessConfig, stop: threading.Event) -> int:
         resume_key=keys.resume,
     )
     context = DriverContext(
-        robot=robot, robot_file=robot_file, rate_hz=config.rate_hz, options=config.driver_options
+        robot=robot,
+        robot_file=robot_file,
+        rate_hz=config.rate_hz,
+        options=config.driver_options,
+        stop=stop,
     )
     role: Role = "listen" if config.link.listen else "connect"
     with (
@@ -179,7 +186,8 @@ def run_robot(config: RobotProcessConfig, stop: threading.Event) -> int:
         if note is not None:
             print(f"taskctl robot: note: {note}", file=sys.stderr, flush=True)
         sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)  # see taskctl.serve.service
-        _loop(config, driver, intake, state_pub.put, health_pub.put, robot.name, stop)
+        setpoint = PositionSetpoint(robot)
+        _loop(config, driver, intake, setpoint, state_pub.put, health_pub.put, robot.name, stop)
         driver.stop()
         driver.step(1.0 / config.rate_hz)
     return EXIT_OK
@@ -189,6 +197,7 @@ def _loop(
     config: RobotProcessConfig,
     driver: RobotDriver,
     intake: RobotIntake,
+    setpoint: PositionSetpoint,
     put_state: Any,
     put_health: Any,
     name: str,
@@ -221,6 +230,7 @@ def _loop(
                     driver.max_state_age_s,
                 )
             intake.hold("stale", f"{driver.name} driver: stale measurement ({age:.3g} s old)")
+            setpoint.reset()
             driver.stop()
             driver.step(dt)
         else:
@@ -228,11 +238,15 @@ def _loop(
                 logger.warning("%s driver: fresh measurements again", driver.name)
             qdot, estop = intake.tick(measured.q, now, dt)
             if estop:
+                setpoint.reset()
                 driver.stop()
             elif driver.interface == "velocity":
                 driver.command_velocity(qdot)
+            elif not intake.armed and not np.any(qdot):
+                setpoint.reset()  # at rest and disarmed (watchdog, start-up): hold measured q
+                driver.stop()
             else:
-                driver.command_position(measured.q + qdot * dt)
+                driver.command_position(setpoint.advance(measured.q, qdot, dt))
             driver.step(dt)
             after = driver.read()
             q: FloatArray = np.asarray(after.q)

@@ -57,7 +57,10 @@ def _distance(arm: DhArm, state: Any, target: Any) -> float:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("distro", "interface"), [("humble", "velocity"), ("jazzy", "velocity")])
+@pytest.mark.parametrize(
+    ("distro", "interface"),
+    [("humble", "velocity"), ("jazzy", "velocity"), ("humble", "position"), ("jazzy", "position")],
+)
 def test_pose_goal_is_reached_through_a_ros2_arm(
     procs: Procs,
     clients: list[PlainClient],
@@ -67,8 +70,10 @@ def test_pose_goal_is_reached_through_a_ros2_arm(
 ) -> None:
     """A UR5 pose goal is reached by a ros2_control arm on rmw_zenoh (Humble and Jazzy keys).
 
-    /joint_states lists the joints in reverse order; every command the arm took carried the
-    attachment; SIGTERM makes the robot process publish zero velocities before it exits.
+    Velocity interface (the arm integrates q̇) and position interface (the arm applies each
+    position it gets). /joint_states lists the joints in reverse order; every command the arm
+    took carried the attachment; SIGTERM makes the robot process publish the stop (zero
+    velocities, or the arm's measured position) before it exits.
     """
     arm = DhArm(UR5)
     ros, zenoh_ep = free_endpoint(), free_endpoint()
@@ -122,7 +127,11 @@ def test_pose_goal_is_reached_through_a_ros2_arm(
     )
     robot.signal(signal.SIGTERM)
     assert robot.wait(15) == 0, robot.output()
-    assert peer.wait_for(lambda s: s["last_command"] == [0.0] * 6)
+    if interface == "velocity":
+        assert peer.wait_for(lambda s: s["last_command"] == [0.0] * 6)
+    else:  # the last position sent is where taskctl last measured the arm (still settling)
+        last_q = state.snapshot()["q"]  # type: ignore[index]
+        assert peer.wait_for(lambda s: np.allclose(s["last_command"], last_q, atol=1e-3))
     stats = peer.stop()
     assert stats["no_attachment"] == 0 and stats["bad_attachment"] == 0
     assert stats["ignored"] == 0
@@ -130,6 +139,115 @@ def test_pose_goal_is_reached_through_a_ros2_arm(
     assert stats["seqs"] == list(range(1, stats["commands"] + 1))
     assert np.linalg.norm(arm.position(np.array(stats["q"])) - pose[:3, 3]) < REACHED_M
     assert serve.stop() == 0
+
+
+def _stops(health: Any) -> int:
+    """How many stops (zero velocity, or the measured position) the ros2 driver sent."""
+    return int((health.get("driver_health") or {}).get("stops_sent", 0))
+
+
+def _comes_to_rest(peer: PeerProcess, timeout_s: float = 20.0) -> bool:
+    """The arm's q is the same, within 1e-9, across 20 commands it takes (bounded wait)."""
+
+    def still() -> bool:
+        before = peer.latest()
+        if not peer.wait_for(lambda s: s["commands"] > before["commands"] + 20, timeout_s):
+            return False
+        return bool(np.allclose(peer.latest()["q"], before["q"], rtol=0.0, atol=1e-9))
+
+    return wait_until(still, timeout_s)
+
+
+@pytest.mark.slow
+def test_position_arm_holds_its_measured_position_when_commands_stop(
+    procs: Procs, clients: list[PlainClient], peers: list[PeerProcess]
+) -> None:
+    """A position arm whose commands stop (serve killed) is stopped and held where it is.
+
+    The guard's watchdog decelerates the arm to rest, then the robot process sends the
+    measured position: the arm's last command is where it is, and it stays there.
+    """
+    arm = DhArm(UR5)
+    ros, zenoh_ep = free_endpoint(), free_endpoint()
+    topic = "/forward_position_controller/commands"
+    peer = _start_peer(peers, ros, arm.q0, "--interface", "position", "--command-topic", topic)
+    robot = procs.start(
+        "robot",
+        str(UR5),
+        "--driver",
+        "ros2",
+        "--ros-router",
+        ros,
+        "--interface",
+        "position",
+        "--command-topic",
+        topic,
+        "--driver-option",
+        "stale_ms=5000",  # the peer's 100 Hz JointState stalls for seconds on a busy machine
+        "--listen",  # the robot listens: killing serve leaves the client connected
+        zenoh_ep,
+    )
+    serve = procs.start("serve", str(UR5), "--connect", zenoh_ep)
+    client = PlainClient(zenoh_ep, timeout_s=60)  # serve starts slowly on a busy machine
+    clients.append(client)
+    status = client.watch("taskctl/ur5/status")
+    health = client.watch("taskctl/ur5/health")
+    assert wait_until(lambda: status.get("robot_alive") is True, 30), robot.output()
+    assert wait_until(lambda: status.get("state") == "idle", 10), status.snapshot()
+    far = arm.pose(arm.q0 + np.array([0.6, -0.4, 0.4, 0.3, 0.3, 0.3]))
+    client.put("taskctl/ur5/goal", {"position": far[:3, 3].tolist()})
+    q0 = np.asarray(arm.q0)
+    moved = peer.wait_for(lambda s: float(np.max(np.abs(np.array(s["q"]) - q0))) > 0.05, 30)
+    assert moved, (status.snapshot(), robot.output())
+    serve.kill()  # commands stop mid-motion
+    assert wait_until(lambda: health.get("armed") is False, 20), health.snapshot()
+    assert wait_until(lambda: _stops(health) > 0, 20), health.snapshot()  # stop(): measured q
+    assert _comes_to_rest(peer), peer.latest()
+    held = np.array(peer.latest()["q"])
+    stops = _stops(health)
+    assert wait_until(lambda: _stops(health) > stops + 20, 20)  # it goes on holding ...
+    assert _comes_to_rest(peer)
+    assert np.allclose(peer.latest()["q"], held, rtol=0.0, atol=1e-9)  # ... right there
+    # the arm stopped short of the goal: it was held, not driven on
+    assert np.linalg.norm(arm.position(np.array(held)) - far[:3, 3]) > 1e-2
+    assert robot.stop() == 0
+    stats = peer.stop()
+    assert stats["no_attachment"] == 0 and stats["bad_attachment"] == 0
+
+
+@pytest.mark.slow
+def test_sigterm_while_waiting_for_the_first_joint_state_exits_at_once(
+    procs: Procs, peers: list[PeerProcess]
+) -> None:
+    """SIGTERM while the ros2 driver waits for /joint_states exits 0 at once, sending nothing.
+
+    At once: long before the start timeout. Nothing: there is no measured state to hold.
+    """
+    arm = DhArm(UR5)
+    ros = free_endpoint()
+    peer = _start_peer(peers, ros, arm.q0, "--silent")
+    robot = procs.start(
+        "robot",
+        str(UR5),
+        "--driver",
+        "ros2",
+        "--ros-router",
+        ros,
+        "--driver-option",
+        "start_timeout_s=600",
+        "--connect",
+        free_endpoint(),
+    )
+
+    def waiting(stats: dict[str, Any]) -> bool:  # taskctl's subscription is in the graph
+        return any(e["kind"] == "MS" and e["topic"] == "/joint_states" for e in stats["graph"])
+
+    assert peer.wait_for(waiting, 60), robot.output()
+    robot.signal(signal.SIGTERM)
+    assert robot.wait(60) == 0, robot.output()  # 60 s: a tenth of the start timeout
+    assert "Traceback" not in robot.output()
+    stats = peer.stop()
+    assert stats["commands"] == 0 and stats["no_attachment"] == 0 and stats["ignored"] == 0
 
 
 @pytest.mark.slow

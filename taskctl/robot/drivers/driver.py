@@ -4,7 +4,7 @@ The robot process owns the loop, at its rate (see taskctl.robot.process)::
 
     state = driver.read()                 # MEASURED q, q̇ (and effort where the driver has it)
     ... the guard checks the latest command (limits, freshness, lease, e-stop) ...
-    driver.command_velocity(qdot)         # or command_position(q), or stop()
+    driver.command_velocity(qdot)         # or command_position(q_target), or stop()
     driver.step(dt)                       # a simulator advances dt; hardware does nothing
     publish(state)
 
@@ -21,6 +21,7 @@ from __future__ import annotations
 import abc
 import importlib
 import importlib.metadata
+import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -78,7 +79,9 @@ class DriverContext:
     options: driver-specific settings as text (``--driver-option KEY=VALUE``), each driver
     parses and checks its own and raises ConfigError naming an unknown key (see
     taskctl.robot.drivers.options); clock: the time source of MeasuredState.stamp [s]
-    (a benchmark that steps a simulator faster than real time passes simulated time).
+    (a benchmark that steps a simulator faster than real time passes simulated time); stop:
+    set by the robot process's SIGINT/SIGTERM handler: a driver that waits while it starts
+    (for a router, a first measurement) gives up at once when it is set, raising LinkError.
     """
 
     robot: RobotModel
@@ -86,6 +89,7 @@ class DriverContext:
     rate_hz: float = 500.0
     options: Mapping[str, str] = field(default_factory=dict)
     clock: Callable[[], float] = time.time
+    stop: threading.Event = field(default_factory=threading.Event)
 
 
 class RobotDriver(abc.ABC):

@@ -14,10 +14,12 @@ command_topic, interface, domain_id, distro, router, zenoh_config, node_name, st
 start_timeout_s.
 
 Start-up (ConfigError, exit 2, on a mismatch; LinkError, exit 3, if the arm cannot be
-reached): the router must answer within start_timeout_s; a publisher of another type (or of
-another distribution's type hash) on the state topic, or a subscription of another type on the
-command topic, is refused; the first JointState must name exactly the robot's joints
-(`joint_names`, default the robot file's), else one line lists both sets.
+reached; SIGINT/SIGTERM, the context's stop event, ends every wait at once, publishing
+nothing: there is no measured state to hold yet): the router must answer within
+start_timeout_s; a publisher of another type (or of another distribution's type hash) on
+the state topic, or a subscription of another type on the command topic, is refused; the
+first JointState must name exactly the robot's joints (`joint_names`, default the robot
+file's), else one line lists both sets.
 
 Safety: a JointState older than `stale_ms` (default 100 ms) is stale: read() keeps returning
 the last one with its old stamp (the robot process then publishes no state, which holds the
@@ -186,7 +188,8 @@ class Ros2Driver(RobotDriver):
         self._stops = 0
         self._closed = False
         self._inbox = _StateInbox(self.codec, self.joint_states, self.joints, self._clock)
-        self._node = Ros2Node.open(self.settings, wait_s=start_timeout)
+        self._stop = context.stop
+        self._node = Ros2Node.open(self.settings, wait_s=start_timeout, stop=self._stop)
         try:
             self._counts = self._node.subscribe(
                 self.joint_states, JOINT_STATE, self._inbox.on_sample
@@ -209,6 +212,11 @@ class Ros2Driver(RobotDriver):
                 raise ConfigError(f"driver 'ros2': {mismatch}")
             if state is not None:
                 break
+            if self._stop.is_set():
+                raise LinkError(
+                    f"driver 'ros2': stopped while waiting for the first JointState on "
+                    f"{self.joint_states}"
+                )
             now = time.monotonic()
             if now >= next_graph:
                 self._check_graph()
@@ -219,7 +227,7 @@ class Ros2Driver(RobotDriver):
                     f"within {timeout_s:g} s (domain {self.settings.domain_id}, distro "
                     f"{self.distro.name}); is the joint_state_broadcaster active?"
                 )
-            time.sleep(0.01)
+            self._stop.wait(0.01)
         self._check_graph()
         if any(
             e.kind == "MS" and e.topic == self.command_topic for e in self._node.endpoints(0.5)
@@ -227,7 +235,8 @@ class Ros2Driver(RobotDriver):
             # the controller subscribes: wait (bounded) for Zenoh's route to it, so the first
             # command is not lost
             while not self._publisher.matched and time.monotonic() < deadline:
-                time.sleep(0.01)
+                if self._stop.wait(0.01):
+                    raise LinkError("driver 'ros2': stopped while waiting for the command route")
         else:
             logger.warning(
                 "no subscription on %s yet: is the forward command controller loaded?",
@@ -295,7 +304,11 @@ class Ros2Driver(RobotDriver):
         self._publisher.put(self.codec.encode_multi_array(values))
 
     def command_velocity(self, qdot: FloatArray) -> None:
-        """Velocity interface: publish q̇; position interface: the measured q + q̇·period."""
+        """Velocity interface: publish q̇; position interface: the last target + q̇·period.
+
+        (`taskctl robot` sends a position driver its own integrated target,
+        taskctl.robot.setpoint, through command_position.)
+        """
         qdot = self._check("qdot", qdot)
         state, fresh = self._fresh()
         if not fresh:
