@@ -7,6 +7,8 @@ from pathlib import Path
 
 from benchmarks.collision_report import collision_section
 from benchmarks.machine import header
+from benchmarks.multi_robot_report import FIGURE as ROBOTS_FIGURE
+from benchmarks.multi_robot_report import multi_robot_section, plot_multi_robot
 from benchmarks.physics import physics_section
 from benchmarks.report_figures import (
     plot_breakdown,
@@ -24,6 +26,7 @@ from benchmarks.report_sections import (
     step_section,
 )
 from benchmarks.report_targets import targets_section
+from benchmarks.settle import settle_section
 
 FIGURES = {
     "step": "bench-step.png",
@@ -32,6 +35,7 @@ FIGURES = {
     "joints": "bench-scaling-joints.png",
     "levels": "bench-scaling-levels.png",
     "serve": "bench-serve.png",
+    "robots": ROBOTS_FIGURE,
 }
 
 
@@ -47,6 +51,7 @@ def write_report(res: Results, out: Path) -> list[Path]:
         "joints": lambda p: plot_scaling(res.joints, p, xlabel="joints", log=True),
         "levels": lambda p: plot_scaling(res.levels, p, xlabel="priority levels", log=False),
         "serve": lambda p: plot_serve(res.serve, p),
+        "robots": lambda p: plot_multi_robot(res.robots, p),
     }
     for key, fn in plots.items():
         path = folder / FIGURES[key]
@@ -60,8 +65,10 @@ def write_report(res: Results, out: Path) -> list[Path]:
         step_section(res, FIGURES["step"]),
         breakdown_section(res, FIGURES["breakdown"]),
         convergence_section(res, FIGURES["convergence"]),
+        settle_section(res.settle),
         scaling_section(res, FIGURES["joints"], FIGURES["levels"]),
         serve_section(res, FIGURES["serve"]),
+        multi_robot_section(res.robots, FIGURES["robots"]),
         physics_section(res.physics, res.physics_rtf, res.physics_goals) if res.physics else "",
         collision_section(res.collision_steps, res.collision_scenarios),
     ]

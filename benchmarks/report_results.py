@@ -11,10 +11,12 @@ from benchmarks.breakdown import Breakdown
 from benchmarks.collision import CollisionTiming, ScenarioResult
 from benchmarks.convergence import ConvergenceResult
 from benchmarks.hotspots import Profile
+from benchmarks.multi_robot import CountResult
 from benchmarks.physics import PhysicsResult
 from benchmarks.recording_cost import RecordingCost
 from benchmarks.scaling import ScalingPoint
 from benchmarks.serve import ServeResult
+from benchmarks.settle import SettleFigures
 from benchmarks.stats import (
     Summary,
 )
@@ -76,6 +78,8 @@ class Results:
     joints: list[ScalingPoint] = field(default_factory=list)
     levels: list[ScalingPoint] = field(default_factory=list)
     serve: ServeResult | None = None
+    robots: list[CountResult] = field(default_factory=list)
+    settle: list[SettleFigures] = field(default_factory=list)
     physics: list[PhysicsResult] = field(default_factory=list)
     physics_rtf: dict[str, float] = field(default_factory=dict)
     physics_goals: int = 0

@@ -33,10 +33,58 @@ from benchmarks.stats import (
     verdict,
 )
 
+OURS_OSQP = "taskctl hqp (osqp)"
+SEVEN_DOF = ("iiwa14", "panda")
+TARGET_FASTEST_US = 20.0
+TARGET_DAQP_US = 40.0
+TARGET_OSQP_VS_PINK = 5.0
+
+
+def backend_target_rows(res: Results) -> list[list[str]]:
+    """Issue 13's step targets for the 7-DOF arms: fastest backend, daqp, osqp vs Pink+OSQP."""
+    rows: list[list[str]] = []
+    for robot in SEVEN_DOF:
+        ours = [m for m in res.steps if m.robot == robot and m.method.startswith(OURS)]
+        daqp = find_timing(res.steps, robot, OURS)
+        osqp = find_timing(res.steps, robot, OURS_OSQP)
+        pink = find_timing(res.steps, robot, PEER_OSQP)
+        if not ours or daqp is None:
+            continue
+        best = min(ours, key=lambda m: m.summary.median)
+        rows.append(
+            [
+                f"step median, fastest backend ({best.method}), {robot}",
+                f"<= {TARGET_FASTEST_US:g} µs",
+                f"{fmt_us(best.summary.median)} µs (p99 {fmt_us(best.summary.p99)})",
+                verdict(meets_target(best.summary.median, TARGET_FASTEST_US)),
+            ]
+        )
+        rows.append(
+            [
+                f"step median, daqp backend, {robot}",
+                f"<= {TARGET_DAQP_US:g} µs",
+                f"{fmt_us(daqp.summary.median)} µs (p99 {fmt_us(daqp.summary.p99)})",
+                verdict(meets_target(daqp.summary.median, TARGET_DAQP_US)),
+            ]
+        )
+        if osqp is not None and pink is not None:
+            r = ratio(pink.summary.median, osqp.summary.median)
+            rows.append(
+                [
+                    f"osqp backend vs Pink + osqp (median), {robot}",
+                    f">= {TARGET_OSQP_VS_PINK:g}x faster",
+                    f"{fmt_ratio(r)} ({fmt_us(osqp.summary.median)} vs "
+                    f"{fmt_us(pink.summary.median)} µs; p99 {fmt_us(osqp.summary.p99)} vs "
+                    f"{fmt_us(pink.summary.p99)})",
+                    verdict(meets_target(r, TARGET_OSQP_VS_PINK, below=False)),
+                ]
+            )
+    return rows
+
 
 def targets_section(res: Results) -> str:
     """The issue's targets, each with the value measured here and PASS/FAIL."""
-    rows: list[list[str]] = []
+    rows: list[list[str]] = backend_target_rows(res)
     for robot in robots_in(res.steps):
         ours = find_timing(res.steps, robot, OURS)
         fast = find_timing(res.steps, robot, PEER_FAST)
@@ -141,6 +189,6 @@ def targets_section(res: Results) -> str:
     elif sv is not None:
         rows.append(["serve targets", "see issue", f"not measured: {sv.reason}", "n/a"])
     rows += collision_target_rows(res.collision_steps, res.collision_scenarios)
-    return "## Targets (issues 6, 17)\n\n" + markdown_table(
+    return "## Targets (issues 6, 13, 17; issue 15's are in section 6)\n\n" + markdown_table(
         ["target", "goal", "measured", "verdict"], rows
     )

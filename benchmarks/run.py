@@ -38,7 +38,17 @@ from benchmarks.wire_cost import publish_cost
 
 T = TypeVar("T")
 
-SECTIONS = ("step", "breakdown", "convergence", "scaling", "serve", "physics", "collision")
+SECTIONS = (
+    "step",
+    "breakdown",
+    "convergence",
+    "settle",
+    "scaling",
+    "serve",
+    "robots",
+    "physics",
+    "collision",
+)
 
 
 @dataclass(frozen=True)
@@ -52,6 +62,8 @@ class Sizes:
     scaling_steps: int
     serve_s: float
     obstacle_goals: int
+    settle_trials: int
+    robots_s: float
 
 
 FULL = Sizes(
@@ -62,6 +74,8 @@ FULL = Sizes(
     scaling_steps=600,
     serve_s=60,
     obstacle_goals=200,
+    settle_trials=3,
+    robots_s=20,
 )
 QUICK = Sizes(
     steps=300,
@@ -71,6 +85,8 @@ QUICK = Sizes(
     scaling_steps=100,
     serve_s=5,
     obstacle_goals=10,
+    settle_trials=1,
+    robots_s=3,
 )
 
 
@@ -148,6 +164,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 workers=args.workers,
             ),
         )
+    if "settle" in only:
+        from benchmarks.settle import settle
+
+        res.settle = _timed(res, "settle", lambda: settle(sizes.settle_trials))
     if "scaling" in only:
 
         def scale() -> None:
@@ -157,6 +177,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         _timed(res, "scaling", scale)
     if "serve" in only:
         res.serve = _timed(res, "serve", lambda: bench_serve("iiwa14", duration=sizes.serve_s))
+    if "robots" in only:
+        from benchmarks.multi_robot import bench_multi_robot
+
+        res.robots = _timed(
+            res, "robots", lambda: bench_multi_robot("iiwa14", duration=sizes.robots_s)
+        )
     if "physics" in only:
         from benchmarks.physics import physics
 
@@ -258,6 +284,8 @@ def _as_json(res: Results) -> dict[str, Any]:
         }
         for s in res.collision_scenarios
     ]
+    out["settle"] = [vars(f) for f in res.settle]
+    out["robots"] = [vars(r) for r in res.robots]
     out["section_wall_s"] = res.section_wall_s
     return out
 

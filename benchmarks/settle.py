@@ -1,0 +1,184 @@
+"""Section 3b: goals at and beyond the workspace boundary, every arm in robots/ (issue 13).
+
+Per arm, `trials` random directions from the first joint; in each, two position goals: *far*
+(1.5 times the farthest of 2000 sampled end-effector points from the first joint) and
+*boundary* (the sampled point farthest along that direction). The hqp controller (daqp,
+dt = 10 ms, no global IK) drives the exact kinematic robot for 10 s from the robot file's
+initial configuration. Figures per arm, over every trial:
+- flips: sign changes of q̇ between consecutive ticks in the last second (|q̇| > 1e-6);
+- last |q̇|: the largest joint speed of the last second [rad/s or m/s], and the ratio to the
+  largest of the first second;
+- rest time: first time after which every |q̇| stays below 1e-3 [s] (nan: never);
+- unreachable: far goals reported `unreachable` at the end, and the remaining distance minus
+  the nearest sampled reachable point's distance [mm] (the worst trial; <= 1 mm is "as near
+  as the samples").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from benchmarks.stats import markdown_table
+from taskctl.control.controller import Controller
+from taskctl.link.messages import Goal
+from taskctl.model.robot_model import RobotModel, load_robot
+from taskctl.robot.sim import SimulatedRobot
+
+FloatArray = NDArray[np.float64]
+ROBOTS_DIR = Path(__file__).resolve().parents[1] / "robots"
+DT = 0.01
+SECONDS = 10.0
+REST = 1e-3
+"""[rad/s or m/s]: every joint slower than this is at rest."""
+
+
+@dataclass(frozen=True)
+class SettleFigures:
+    """One arm's figures over every trial (worst trial for each column)."""
+
+    arm: str
+    trials: int
+    flips: int
+    last_speed: float
+    decay: float
+    rest_s: float
+    unreachable: int
+    excess_mm: float
+
+
+def _samples(robot: RobotModel, n: int, seed: int) -> tuple[FloatArray, FloatArray]:
+    rng = np.random.default_rng(seed)
+    data = robot.model.createData()
+    points = np.empty((n, 3))
+    for i in range(n):
+        pin.framesForwardKinematics(robot.model, data, rng.uniform(robot.lower, robot.upper))
+        points[i] = data.oMf[robot.end_effector_id].translation
+    pin.framesForwardKinematics(robot.model, data, robot.initial_q)
+    return points, np.array(data.oMi[1].translation)
+
+
+def _drive(
+    robot: RobotModel, controller: Controller, goal: Goal
+) -> tuple[FloatArray, bool, float]:
+    """q̇ of every tick, and the last tick's unreachable flag and position error [m]."""
+    sim = SimulatedRobot(robot, robot.initial_q)
+    qdots = np.empty((int(SECONDS / DT), robot.nq))
+    unreachable, error = False, math.nan
+    for k in range(qdots.shape[0]):
+        r = controller.tick(sim.q, goal, DT)
+        qdots[k] = r.qdot
+        unreachable, error = r.unreachable, r.position_error
+        sim.step(r.qdot, DT)
+    return qdots, unreachable, error
+
+
+def _motion(qdots: FloatArray) -> tuple[int, float, float, float]:
+    """(flips in the last second, last second's max |q̇|, its ratio to the first's, rest time)."""
+    window = int(1.0 / DT)
+    last = qdots[-window:]
+    moving = np.abs(last) > 1e-6
+    flips = int(np.sum((np.sign(last[1:]) != np.sign(last[:-1])) & moving[1:] & moving[:-1]))
+    speed = np.max(np.abs(qdots), axis=1)
+    last_speed = float(np.max(speed[-window:]))
+    decay = last_speed / max(float(np.max(speed[:window])), 1e-12)
+    above = np.nonzero(speed >= REST)[0]
+    if above.size == 0:
+        rest = 0.0
+    elif above[-1] == speed.size - 1:
+        rest = math.nan
+    else:
+        rest = float(above[-1] + 1) * DT
+    return flips, last_speed, decay, rest
+
+
+def settle_arm(path: Path, trials: int = 3, seed: int = 13) -> SettleFigures:
+    """Figures of one robot file (see the module docstring)."""
+    robot, rf = load_robot(path)
+    points, base = _samples(robot, 2000, seed)
+    radius = float(np.max(np.linalg.norm(points - base, axis=1)))
+    rng = np.random.default_rng(seed + 1)
+    flips, unreachable = 0, 0
+    last_speed, decay, rest, excess = 0.0, 0.0, 0.0, -math.inf
+    for _ in range(trials):
+        direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        far = base + 1.5 * radius * direction
+        boundary = points[int(np.argmax((points - base) @ direction))]
+        for goal, is_far in ((far, True), (boundary, False)):
+            controller = Controller.from_robot_file(rf, robot, dt=DT, global_ik=False)
+            qdots, unreach, error = _drive(robot, controller, Goal(position=goal))
+            f, s, d, t = _motion(qdots)
+            flips += f
+            last_speed, decay = max(last_speed, s), max(decay, d)
+            rest = math.nan if math.isnan(t) or math.isnan(rest) else max(rest, t)
+            if is_far:
+                unreachable += int(unreach)
+                best = float(np.min(np.linalg.norm(points - goal, axis=1)))
+                excess = max(excess, 1e3 * (error - best))
+            controller.close()
+    return SettleFigures(path.name, trials, flips, last_speed, decay, rest, unreachable, excess)
+
+
+def settle(trials: int = 3) -> list[SettleFigures]:
+    """Every .dh and .toml arm in robots/."""
+    files = sorted([*ROBOTS_DIR.glob("*.dh"), *ROBOTS_DIR.glob("*.toml")])
+    return [settle_arm(f, trials) for f in files]
+
+
+def settle_section(rows: list[SettleFigures]) -> str:
+    """The report's table and how it was measured."""
+    if not rows:
+        return ""
+    doc = (__doc__ or "").split("\n\n", 1)[1].strip()
+    table = [
+        [
+            r.arm,
+            str(2 * r.trials),
+            str(r.flips),
+            f"{r.last_speed:.2e}",
+            f"{r.decay:.1e}",
+            "never" if math.isnan(r.rest_s) else f"{r.rest_s:.2f}",
+            f"{r.unreachable}/{r.trials}",
+            f"{r.excess_mm:+.2f}",
+        ]
+        for r in rows
+    ]
+    header = [
+        "arm",
+        "goals",
+        "flips (last s)",
+        "last |q̇| max",
+        "last/first",
+        "rest time s (worst)",
+        "far goals unreachable",
+        "distance − nearest sample mm (worst)",
+    ]
+    return "\n".join(
+        [
+            "## 3b. Settling at the workspace boundary",
+            "",
+            doc,
+            "",
+            markdown_table(header, table),
+            "",
+        ]
+    )
+
+
+def main() -> None:
+    """`python -m benchmarks.settle [--trials N]`: print the table."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trials", type=int, default=3)
+    print(settle_section(settle(parser.parse_args().trials)))
+
+
+if __name__ == "__main__":
+    main()
