@@ -216,7 +216,10 @@ def _register_goal(sub: argparse._SubParsersAction[_Parser]) -> None:
     rot.add_argument("--quat", type=float, nargs=4, metavar=("X", "Y", "Z", "W"))
     p.add_argument("--velocity", type=float, nargs=3, metavar="V", help="linear [m/s]")
     p.add_argument("--angular-velocity", type=float, nargs=3, metavar="W", help="angular [rad/s]")
-    p.add_argument("--source", help="this sender's name (goals are rate-limited per source)")
+    p.add_argument(
+        "--source",
+        help="this sender's name (goals are rate-limited and superseded per source)",
+    )
     p.add_argument(
         "--timeout",
         type=float,

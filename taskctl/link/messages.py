@@ -199,6 +199,29 @@ def decode_goal(payload: bytes, key: str = "goal", notes: list[str] | None = Non
     )
 
 
+class _GoalSource(msgspec.Struct):
+    """Only a goal's `source`; every other field is ignored (peek_goal_source)."""
+
+    source: str | None = None
+
+
+_GOAL_SOURCE = msgspec.json.Decoder(_GoalSource)
+
+
+def peek_goal_source(payload: bytes) -> str | None:
+    """The `source` of a goal payload, without validating the rest (about 1 µs).
+
+    Raise MessageError (field `source`) when the payload is too large, is not a JSON object,
+    or has a `source` that is not a string; decode_goal then says precisely what is wrong.
+    Lets the goal intake keep the latest goal of each source before decoding any.
+    """
+    check_size(payload, "goal")
+    try:
+        return _GOAL_SOURCE.decode(payload).source
+    except msgspec.DecodeError as exc:
+        raise MessageError("source", "unreadable goal", key="goal") from exc
+
+
 def encode_goal(goal: Goal) -> bytes:
     """Serialise a goal as JSON (quat_xyzw, a zero twist and no source omitted)."""
     linear = _finite_list(goal.linear_velocity, "linear_velocity")

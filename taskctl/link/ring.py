@@ -19,11 +19,18 @@ class LatestSamples:
     def __init__(self, subscriber: Any) -> None:
         self._subscriber = subscriber
 
-    def drain(self) -> list[bytes]:
-        """The PUT payloads in the ring, oldest first, removing them (empty when none)."""
+    def drain(self, limit: int) -> list[bytes]:
+        """Up to `limit` PUT payloads from the ring, oldest first, removing them.
+
+        Empty when none. The limit bounds one call's work while samples keep arriving (a flood
+        refills the ring as fast as it is read); the rest stay for the next call.
+        """
         out: list[bytes] = []
         try:
-            while (sample := self._subscriber.try_recv()) is not None:
+            for _ in range(limit):
+                sample = self._subscriber.try_recv()
+                if sample is None:
+                    break
                 if sample.kind == zenoh.SampleKind.PUT:
                     out.append(sample.payload.to_bytes())
         except zenoh.ZError:  # the session closed

@@ -1,32 +1,66 @@
-"""Goal intake off Zenoh's receiving thread, so that no goal traffic delays an e-stop.
+"""Goal intake off Zenoh's receiving thread: the latest goal per source, no e-stop delayed.
 
 All of a process's subscriber callbacks run on one Zenoh receive thread (taskctl.link.session)
 and each takes the interpreter lock. A flood of goals (tens of kHz) handled by a Python callback
 would keep that thread and the lock busy and queue the e-stop and state samples behind them.
 So goals are not delivered by callback: Zenoh keeps the newest RING_CAPACITY goal samples in a
-ring (Link.subscribe_latest, dropping older ones without the lock), and a worker thread takes
-the newest one every POLL_S, decodes and checks it (GoalInbox.on_payload). The goals that a
-newer one superseded in between are dropped undecoded and counted (`superseded`). A sender
-that streams goals loses only intermediate ones; under a flood from others a single goal may be
-superseded too (by the flooder's, not yet known to be invalid): see docs/security.md.
+ring (Link.subscribe_latest, dropping the oldest without the lock), and a worker thread drains
+it every POLL_S (at most RING_CAPACITY samples at a time, about 3.5 µs each: a flood costs the
+worker CPU in proportion to its rate, bounded).
+
+Of the goals drained, the worker keeps the latest of each source (the goal's `source` field,
+read without decoding the rest: messages.peek_goal_source; goals without one share the
+anonymous slot, unreadable payloads one of their own) and hands those to the GoalInbox in
+arrival order: the envelope, then the rate limit, then the goal in force (the last accepted).
+So a sender's goals are superseded only by its own newer goals (counted in `superseded`), and
+a flood of invalid goals from one source costs one decode per poll and cannot shut out another
+source's valid goal. What a flood can still do: push more than RING_CAPACITY goals into the
+ring between two polls (then Zenoh drops the oldest, whatever their source), and, if its goals
+are valid, replace the goal in force after the other sender's (the latest accepted goal wins);
+see docs/security.md.
 """
 
 from __future__ import annotations
 
 import threading
 
+from taskctl.errors import MessageError
+from taskctl.link.messages import peek_goal_source
 from taskctl.link.ring import LatestSamples
 from taskctl.serve.goal_inbox import GoalInbox
 
-RING_CAPACITY = 16
-"""Goal samples Zenoh keeps for the worker (newest first out of the ring)."""
+RING_CAPACITY = 1024
+"""Goal samples Zenoh keeps between two polls (of all sources; beyond: the oldest dropped)."""
 
 POLL_S = 0.001
-"""The worker looks at the ring this often [s]: at most 1/POLL_S goal decodes a second."""
+"""The worker drains the ring this often [s]."""
+
+ANONYMOUS = ""
+"""The slot of goals without a `source` (a source name has at least one character)."""
+
+UNREADABLE = "\x00unreadable"
+"""The slot of payloads whose source cannot be read (not printable: no valid source)."""
+
+
+def source_slot(payload: bytes) -> str:
+    """The intake slot of one goal payload: its source, ANONYMOUS or UNREADABLE."""
+    try:
+        source = peek_goal_source(payload)
+    except MessageError:
+        return UNREADABLE
+    return ANONYMOUS if source is None else source
+
+
+def latest_per_source(payloads: list[bytes]) -> list[bytes]:
+    """The last payload of each slot (source_slot), in the order those last ones arrived."""
+    last: dict[str, tuple[int, bytes]] = {}
+    for index, payload in enumerate(payloads):
+        last[source_slot(payload)] = (index, payload)
+    return [payload for _, payload in sorted(last.values(), key=lambda item: item[0])]
 
 
 class GoalQueue:
-    """A worker thread that feeds the newest goal of a ring to a GoalInbox."""
+    """A worker thread that feeds the latest goal of each source from a ring to a GoalInbox."""
 
     def __init__(self, inbox: GoalInbox, ring: LatestSamples, name: str) -> None:
         self.inbox = inbox
@@ -39,12 +73,14 @@ class GoalQueue:
 
     def _run(self) -> None:
         while not self._stop.wait(POLL_S):
-            payloads = self._ring.drain()
+            payloads = self._ring.drain(RING_CAPACITY)
             if not payloads:
                 continue
+            latest = latest_per_source(payloads)
             self.received += len(payloads)
-            self.superseded += len(payloads) - 1
-            self.inbox.on_payload(payloads[-1])
+            self.superseded += len(payloads) - len(latest)
+            for payload in latest:
+                self.inbox.on_payload(payload)
 
     def close(self) -> None:
         """Stop the worker (a daemon thread: shutdown does not wait for it beyond 0.1 s)."""

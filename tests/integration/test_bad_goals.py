@@ -108,7 +108,7 @@ def test_nearly_unit_quaternion_is_normalised_and_noted(stack: Stack) -> None:
 def test_flood_of_10000_goals_keeps_rate_and_memory_flat(stack: Stack) -> None:
     """10,000 goals (half garbage) in a burst: ticks go on, RSS stays flat, the last stays.
 
-    serve decodes the newest goal at most once a millisecond (taskctl.serve.goal_queue); the
+    serve reads the latest goal of each source once a millisecond (taskctl.serve.goal_queue); the
     others are superseded, in Zenoh's ring or counted in `superseded_goals`.
     """
     status = stack.status
