@@ -1,13 +1,23 @@
-"""Build of the C part: taskctl.control._kernel (everything else is declared in pyproject.toml)."""
+"""Build of the C parts: taskctl.control._kernel and taskctl.control.solvers._fast.
+
+Everything else is declared in pyproject.toml.
+"""
 
 from setuptools import Extension, setup
+
+COMPILE_ARGS = ["-O2", "-std=c99", "-Wall", "-Wextra", "-Wno-unused-parameter"]
 
 setup(
     ext_modules=[
         Extension(
             "taskctl.control._kernel",
             sources=["taskctl/control/_kernel.c"],
-            extra_compile_args=["-O2", "-std=c99", "-Wall", "-Wextra", "-Wno-unused-parameter"],
-        )
+            extra_compile_args=COMPILE_ARGS,
+        ),
+        Extension(
+            "taskctl.control.solvers._fast",
+            sources=["taskctl/control/solvers/_fast.c"],
+            extra_compile_args=COMPILE_ARGS,
+        ),
     ]
 )

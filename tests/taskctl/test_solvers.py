@@ -190,8 +190,9 @@ def test_residuals_are_per_level_norms(rng: np.random.Generator) -> None:
     problem = StackProblem(tuple(_pose_levels(robot, robot.initial_q, rng)), *_box(7, 0.2))
     sol = make_backend("daqp").solve(problem)
     by_hand = [float(np.sqrt(np.sum((lv.J @ sol.dq - lv.v) ** 2))) for lv in problem.levels]
-    np.testing.assert_allclose(sol.residuals, by_hand)
-    np.testing.assert_allclose(residuals_of(problem, sol.dq), by_hand)
+    # the C residual sums in its own order: equal to round-off (ulp·‖J‖‖q̇‖)
+    np.testing.assert_allclose(sol.residuals, by_hand, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(residuals_of(problem, sol.dq), by_hand, rtol=1e-12, atol=1e-14)
     assert sol.solve_time > 0.0 and sol.backend == "daqp"
 
 

@@ -23,6 +23,7 @@ import daqp
 import numpy as np
 from numpy.typing import NDArray
 
+from taskctl.control.solvers._fast import equalize_rows as equalize_rows_c
 from taskctl.control.solvers.problem import Backend, StackProblem, StackSolution, Status
 
 FloatArray = NDArray[np.float64]
@@ -41,7 +42,7 @@ def equalize_rows(J: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]
     Chan and Li's construction (1983) gets there with m − 1 plane rotations, each setting one
     diagonal entry to the mean. ‖T(J q̇ − v)‖ = ‖J q̇ − v‖, so the least squares is unchanged.
     The rotations act on the m×m Gram matrix G = J Jᵀ (plain floats: m is small), then T is
-    applied once.
+    applied once. The reference of `_fast.equalize_rows` (C, what the backend runs).
     """
     m = J.shape[0]
     if m < 2:
@@ -118,12 +119,11 @@ class _Model:
         for lv in problem.levels:
             m = lv.J.shape[0]
             if lv.identity:
-                J, v = lv.J, lv.v
-            else:
-                J, v = equalize_rows(lv.J, lv.v)
-            A[row : row + m] = J
-            bu[n + row : n + row + m] = v
-            bl[n + row : n + row + m] = v
+                A[row : row + m] = lv.J
+                bu[n + row : n + row + m] = lv.v
+            else:  # T J, T v straight into the model's rows
+                equalize_rows_c(lv.J, lv.v, A[row : row + m], bu[n + row : n + row + m])
+            bl[n + row : n + row + m] = bu[n + row : n + row + m]
             row += m
             if lv.G is not None and lv.g_lower is not None and lv.g_upper is not None:
                 r = lv.G.shape[0]

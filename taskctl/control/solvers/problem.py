@@ -35,6 +35,7 @@ from typing import Any, ClassVar, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from taskctl.control.solvers._fast import all_finite, ordered, residual, violation
 from taskctl.errors import SolverError
 
 FloatArray = NDArray[np.float64]
@@ -156,12 +157,7 @@ class StackSolution:
 
 def residuals_of(problem: StackProblem, dq: FloatArray) -> FloatArray:
     """‖J_k q̇ − v_k‖ for each level (nan where the level is not finite)."""
-    out = np.empty(len(problem.levels))
-    with np.errstate(invalid="ignore", over="ignore"):  # a non-finite level: nan, no warning
-        for k, lv in enumerate(problem.levels):
-            r = lv.J @ dq - lv.v
-            out[k] = math.sqrt(float(r @ r))
-    return out
+    return np.array([residual(lv.J, lv.v, dq) for lv in problem.levels])
 
 
 def agree(
@@ -205,7 +201,25 @@ def level_scale2(J: FloatArray) -> float:
 
 
 def rows_violation(problem: StackProblem, dq: FloatArray) -> float:
-    """Largest relative violation of the box and the hard rows by dq (0 when satisfied)."""
+    """Largest relative violation of the box and the hard rows by dq (0 when satisfied).
+
+    A side's violation is (bound − value)/max(1, |bound|); infinite sides are never violated,
+    a nan value is an infinite violation. C (`_fast.violation`); `rows_violation_reference`
+    is the numpy statement of the same.
+    """
+    if problem.C is not None and problem.c_lower is not None and problem.c_upper is not None:
+        return float(
+            violation(
+                problem.lower, problem.upper, dq, problem.C, problem.c_lower, problem.c_upper
+            )
+        )
+    return float(violation(problem.lower, problem.upper, dq))
+
+
+def rows_violation_reference(problem: StackProblem, dq: FloatArray) -> float:
+    """Numpy reference of `rows_violation` (tests compare the two)."""
+    if not np.all(np.isfinite(dq)):
+        return math.inf
     lo, up = problem.lower, problem.upper
     with np.errstate(invalid="ignore"):  # ±inf sides: never violated
         below = np.where(np.isfinite(lo), (lo - dq) / np.maximum(1.0, np.abs(lo)), 0.0)
@@ -265,8 +279,20 @@ def precheck(problem: StackProblem) -> tuple[Status, str] | None:
     """The failures every backend reports the same way, found before solving (None: none).
 
     NON_FINITE: a nan/inf in a J, v, G, C or in the box (±inf box sides are allowed), or nan
-    in a bound. INFEASIBLE: an empty box or a hard row with c_lower > c_upper.
+    in a bound. INFEASIBLE: an empty box or a hard row with c_lower > c_upper. One pass in C
+    answers the common case (nothing wrong); only a problem with a fault is examined here.
     """
+    levels = problem.levels
+    if all_finite(problem.C, *[a for lv in levels for a in (lv.J, lv.v, lv.G)]) and (
+        ordered(
+            problem.lower,
+            problem.upper,
+            problem.c_lower,
+            problem.c_upper,
+            *[b for lv in levels for b in (lv.g_lower, lv.g_upper)],
+        )
+    ):
+        return None
     for k, lv in enumerate(problem.levels):
         if not _finite(lv.J, lv.v, lv.G):
             return Status.NON_FINITE, f"level {k + 1}: a Jacobian, target or row is not finite"

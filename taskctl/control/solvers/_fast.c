@@ -1,0 +1,335 @@
+/* taskctl.control.solvers._fast: the solver seam's per-tick checks and row equalisation in C.
+ *
+ * Pure functions on float64 arrays, each the exact counterpart of a Python reference in
+ * taskctl/control/solvers (problem.py, daqp_backend.py) that the tests compare it with:
+ *   all_finite(*arrays)            every entry of every array is finite (None skipped)
+ *   ordered(lo1, hi1, lo2, hi2...) no nan in any bound and lo <= hi entrywise, per pair
+ *   residual(J, v, x)              ‖J x − v‖₂
+ *   violation(lower, upper, x)     largest relative violation max((lo − x)/max(1,|lo|), ...)
+ *   equalize_rows(J, v, TJ, Tv)    TJ = T J, Tv = T v with T orthogonal and the rows of T J of
+ *                                  equal norm (Chan and Li's m − 1 plane rotations)
+ * Everything else of the seam is Python; these run on every tick of every backend.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* A float64 view of any shape (strided); 0 or -1 with an exception set. */
+static int view_of(PyObject *obj, Py_buffer *view, int writable, const char *what) {
+    int flags = PyBUF_STRIDES | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, view, flags) != 0) {
+        PyErr_Format(PyExc_TypeError, "%s: expected a float64 array", what);
+        return -1;
+    }
+    if (view->itemsize != 8 || view->format == NULL || strcmp(view->format, "d") != 0) {
+        PyBuffer_Release(view);
+        PyErr_Format(PyExc_ValueError, "%s: expected a float64 array", what);
+        return -1;
+    }
+    return 0;
+}
+
+/* Entry i of a 1-D view, entry (i, j) of a 2-D view. */
+#define AT1(b, i) (*(const double *)((const char *)(b).buf + (i) * (b).strides[0]))
+#define AT2(b, i, j) \
+    (*(const double *)((const char *)(b).buf + (i) * (b).strides[0] + (j) * (b).strides[1]))
+
+/* Visit every entry of an N-D view; returns 0 at the first entry `ok` rejects. */
+static int all_entries(const Py_buffer *b, int (*ok)(double)) {
+    if (b->ndim == 0) return ok(*(const double *)b->buf);
+    Py_ssize_t idx[8] = {0};
+    if (b->ndim > 8) return -1;
+    for (int d = 0; d < b->ndim; d++)
+        if (b->shape[d] == 0) return 1;
+    for (;;) {
+        const char *p = (const char *)b->buf;
+        for (int d = 0; d < b->ndim; d++) p += idx[d] * b->strides[d];
+        if (!ok(*(const double *)p)) return 0;
+        int d = b->ndim - 1;
+        while (d >= 0 && ++idx[d] == b->shape[d]) idx[d--] = 0;
+        if (d < 0) return 1;
+    }
+}
+
+static int is_finite(double x) { return isfinite(x); }
+
+static PyObject *fast_all_finite(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    for (Py_ssize_t k = 0; k < nargs; k++) {
+        if (args[k] == Py_None) continue;
+        Py_buffer b;
+        if (view_of(args[k], &b, 0, "all_finite") != 0) return NULL;
+        int r = all_entries(&b, is_finite);
+        PyBuffer_Release(&b);
+        if (r < 0) {
+            PyErr_SetString(PyExc_ValueError, "all_finite: more than 8 dimensions");
+            return NULL;
+        }
+        if (!r) Py_RETURN_FALSE;
+    }
+    Py_RETURN_TRUE;
+}
+
+static PyObject *fast_ordered(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs % 2) {
+        PyErr_SetString(PyExc_TypeError, "ordered: expected pairs (lower, upper)");
+        return NULL;
+    }
+    for (Py_ssize_t k = 0; k < nargs; k += 2) {
+        if (args[k] == Py_None && args[k + 1] == Py_None) continue;
+        Py_buffer lo, hi;
+        if (view_of(args[k], &lo, 0, "ordered: lower") != 0) return NULL;
+        if (view_of(args[k + 1], &hi, 0, "ordered: upper") != 0) {
+            PyBuffer_Release(&lo);
+            return NULL;
+        }
+        int ok = lo.ndim == 1 && hi.ndim == 1 && lo.shape[0] == hi.shape[0];
+        for (Py_ssize_t i = 0; ok && i < lo.shape[0]; i++) ok = AT1(lo, i) <= AT1(hi, i);
+        PyBuffer_Release(&lo);
+        PyBuffer_Release(&hi);
+        if (!ok) Py_RETURN_FALSE; /* a nan compares false: not ordered */
+    }
+    Py_RETURN_TRUE;
+}
+
+static PyObject *fast_residual(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "residual(J, v, x)");
+        return NULL;
+    }
+    Py_buffer J, v, x;
+    if (view_of(args[0], &J, 0, "J") != 0) return NULL;
+    if (view_of(args[1], &v, 0, "v") != 0) {
+        PyBuffer_Release(&J);
+        return NULL;
+    }
+    if (view_of(args[2], &x, 0, "x") != 0) {
+        PyBuffer_Release(&J);
+        PyBuffer_Release(&v);
+        return NULL;
+    }
+    PyObject *ret = NULL;
+    if (J.ndim != 2 || v.ndim != 1 || x.ndim != 1 || J.shape[0] != v.shape[0] ||
+        J.shape[1] != x.shape[0]) {
+        PyErr_SetString(PyExc_ValueError, "residual: J (m, n), v (m,), x (n,) expected");
+    } else {
+        double sum = 0.0;
+        for (Py_ssize_t i = 0; i < J.shape[0]; i++) {
+            double r = -AT1(v, i);
+            for (Py_ssize_t j = 0; j < J.shape[1]; j++) r += AT2(J, i, j) * AT1(x, j);
+            sum += r * r;
+        }
+        ret = PyFloat_FromDouble(sqrt(sum));
+    }
+    PyBuffer_Release(&J);
+    PyBuffer_Release(&v);
+    PyBuffer_Release(&x);
+    return ret;
+}
+
+/* max over i of the relative violations of lower_i <= y_i <= upper_i (infinite sides never
+ * violated); a nan y_i is an infinite violation. */
+static double worst_violation(const Py_buffer *lo, const Py_buffer *hi, const double *y) {
+    double worst = 0.0;
+    for (Py_ssize_t i = 0; i < lo->shape[0]; i++) {
+        double l = AT1(*lo, i), u = AT1(*hi, i), yi = y[i];
+        if (isnan(yi)) return INFINITY;
+        if (isfinite(l)) worst = fmax(worst, (l - yi) / fmax(1.0, fabs(l)));
+        if (isfinite(u)) worst = fmax(worst, (yi - u) / fmax(1.0, fabs(u)));
+    }
+    return worst;
+}
+
+/* violation(lower, upper, x[, C, c_lower, c_upper]): the box on x, then the rows on C x. */
+static PyObject *fast_violation(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 3 && nargs != 6) {
+        PyErr_SetString(PyExc_TypeError, "violation(lower, upper, x[, C, c_lower, c_upper])");
+        return NULL;
+    }
+    Py_buffer b[6];
+    int got = 0;
+    PyObject *ret = NULL;
+    double *cx = NULL;
+    for (; got < (int)nargs; got++)
+        if (view_of(args[got], &b[got], 0, "violation") != 0) goto done;
+    Py_ssize_t n = b[2].shape[0];
+    if (b[0].ndim != 1 || b[1].ndim != 1 || b[2].ndim != 1 || b[0].shape[0] != n ||
+        b[1].shape[0] != n) {
+        PyErr_SetString(PyExc_ValueError, "violation: lower, upper, x of one length expected");
+        goto done;
+    }
+    double *x = malloc((size_t)(n ? n : 1) * sizeof(double));
+    if (x == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    for (Py_ssize_t i = 0; i < n; i++) x[i] = AT1(b[2], i);
+    double worst = worst_violation(&b[0], &b[1], x);
+    if (nargs == 6) {
+        Py_ssize_t p = b[3].ndim == 2 ? b[3].shape[0] : -1;
+        if (p < 0 || b[3].shape[1] != n || b[4].ndim != 1 || b[5].ndim != 1 ||
+            b[4].shape[0] != p || b[5].shape[0] != p) {
+            free(x);
+            PyErr_SetString(PyExc_ValueError, "violation: C (p, n), c_lower, c_upper (p,)");
+            goto done;
+        }
+        cx = malloc((size_t)(p ? p : 1) * sizeof(double));
+        if (cx == NULL) {
+            free(x);
+            PyErr_NoMemory();
+            goto done;
+        }
+        for (Py_ssize_t i = 0; i < p; i++) {
+            double s = 0.0;
+            for (Py_ssize_t j = 0; j < n; j++) s += AT2(b[3], i, j) * x[j];
+            cx[i] = s;
+        }
+        worst = fmax(worst, worst_violation(&b[4], &b[5], cx));
+        if (worst != worst) worst = INFINITY;
+    }
+    free(x);
+    ret = PyFloat_FromDouble(worst);
+done:
+    free(cx);
+    for (int i = 0; i < got; i++) PyBuffer_Release(&b[i]);
+    return ret;
+}
+
+/* Chan and Li (1983): m − 1 plane rotations of the Gram matrix G = J Jᵀ, each setting one
+ * diagonal entry to the mean μ; T accumulates them. Returns 1 when any rotation was made. */
+static int equalize(double *G, double *T, double *d, Py_ssize_t m) {
+    double mu = 0.0;
+    for (Py_ssize_t i = 0; i < m; i++) mu += d[i] = G[i * m + i];
+    mu /= (double)m;
+    double tol = 1e-12 * mu;
+    for (Py_ssize_t i = 0; i < m; i++)
+        for (Py_ssize_t j = 0; j < m; j++) T[i * m + j] = i == j ? 1.0 : 0.0;
+    int rotated = 0;
+    for (Py_ssize_t it = 0; it + 1 < m; it++) {
+        Py_ssize_t i = 0, j = 0; /* the first largest and first smallest diagonal entries */
+        for (Py_ssize_t k = 1; k < m; k++) {
+            if (d[k] > d[i]) i = k;
+            if (d[k] < d[j]) j = k;
+        }
+        double a_i = d[i] - mu, a_j = d[j] - mu;
+        if (a_i <= tol || a_j >= -tol) break;
+        rotated = 1;
+        double g = G[i * m + j];
+        double t = (-g + sqrt(g * g - a_i * a_j)) / a_i;
+        double c = 1.0 / sqrt(1.0 + t * t), s = t * c;
+        double gii = G[i * m + i], gjj = G[j * m + j];
+        for (Py_ssize_t k = 0; k < m; k++) {
+            double gik = G[i * m + k], gjk = G[j * m + k];
+            G[j * m + k] = c * gjk + s * gik;
+            G[i * m + k] = c * gik - s * gjk;
+        }
+        for (Py_ssize_t k = 0; k < m; k++) {
+            G[k * m + j] = G[j * m + k];
+            G[k * m + i] = G[i * m + k];
+        }
+        G[j * m + j] = c * c * gjj + 2.0 * c * s * g + s * s * gii;
+        G[i * m + i] = c * c * gii - 2.0 * c * s * g + s * s * gjj;
+        G[i * m + j] = G[j * m + i] = (c * c - s * s) * g + c * s * (gii - gjj);
+        d[j] = mu;
+        d[i] = G[i * m + i];
+        for (Py_ssize_t k = 0; k < m; k++) {
+            double ti = T[i * m + k], tj = T[j * m + k];
+            T[j * m + k] = c * tj + s * ti;
+            T[i * m + k] = c * ti - s * tj;
+        }
+    }
+    return rotated;
+}
+
+/* equalize_rows(J, v, TJ, Tv) -> bool: writes T J and T v (or J and v when no rotation). */
+static PyObject *fast_equalize_rows(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "equalize_rows(J, v, TJ, Tv)");
+        return NULL;
+    }
+    Py_buffer b[4];
+    int got = 0;
+    PyObject *ret = NULL;
+    double *work = NULL;
+    for (; got < 4; got++)
+        if (view_of(args[got], &b[got], got >= 2, got >= 2 ? "TJ/Tv" : "J/v") != 0) goto done;
+    if (b[0].ndim != 2 || b[1].ndim != 1 || b[2].ndim != 2 || b[3].ndim != 1) {
+        PyErr_SetString(PyExc_ValueError, "equalize_rows: J, TJ (m, n) and v, Tv (m,)");
+        goto done;
+    }
+    Py_ssize_t m = b[0].shape[0], n = b[0].shape[1];
+    if (b[1].shape[0] != m || b[2].shape[0] != m || b[2].shape[1] != n || b[3].shape[0] != m) {
+        PyErr_SetString(PyExc_ValueError, "equalize_rows: shapes do not match");
+        goto done;
+    }
+    size_t size = (size_t)(2 * m * m + m + m * n + m + 1);
+    work = malloc(size * sizeof(double));
+    if (work == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    double *G = work, *T = G + m * m, *d = T + m * m, *Jc = d + m, *vc = Jc + m * n;
+    for (Py_ssize_t i = 0; i < m; i++) {
+        vc[i] = AT1(b[1], i);
+        for (Py_ssize_t j = 0; j < n; j++) Jc[i * n + j] = AT2(b[0], i, j);
+    }
+    for (Py_ssize_t i = 0; i < m; i++)
+        for (Py_ssize_t k = i; k < m; k++) {
+            double s = 0.0;
+            for (Py_ssize_t j = 0; j < n; j++) s += Jc[i * n + j] * Jc[k * n + j];
+            G[i * m + k] = G[k * m + i] = s;
+        }
+    int rotated = m >= 2 && equalize(G, T, d, m);
+#define OUT1(i) (*(double *)((char *)b[3].buf + (i) * b[3].strides[0]))
+#define OUT2(i, j) (*(double *)((char *)b[2].buf + (i) * b[2].strides[0] + (j) * b[2].strides[1]))
+    for (Py_ssize_t i = 0; i < m; i++) {
+        if (!rotated) {
+            OUT1(i) = vc[i];
+            for (Py_ssize_t j = 0; j < n; j++) OUT2(i, j) = Jc[i * n + j];
+            continue;
+        }
+        double s = 0.0;
+        for (Py_ssize_t k = 0; k < m; k++) s += T[i * m + k] * vc[k];
+        OUT1(i) = s;
+        for (Py_ssize_t j = 0; j < n; j++) {
+            double a = 0.0;
+            for (Py_ssize_t k = 0; k < m; k++) a += T[i * m + k] * Jc[k * n + j];
+            OUT2(i, j) = a;
+        }
+    }
+#undef OUT1
+#undef OUT2
+    ret = PyBool_FromLong(rotated);
+done:
+    free(work);
+    for (int i = 0; i < got; i++) PyBuffer_Release(&b[i]);
+    return ret;
+}
+
+static PyMethodDef methods[] = {
+    {"all_finite", (PyCFunction)(void (*)(void))fast_all_finite, METH_FASTCALL,
+     "all_finite(*arrays) -> bool: every entry finite (None arguments skipped)"},
+    {"ordered", (PyCFunction)(void (*)(void))fast_ordered, METH_FASTCALL,
+     "ordered(lo1, hi1, ...) -> bool: no nan and lo <= hi entrywise in every pair"},
+    {"residual", (PyCFunction)(void (*)(void))fast_residual, METH_FASTCALL,
+     "residual(J, v, x) -> float: ‖J x − v‖"},
+    {"violation", (PyCFunction)(void (*)(void))fast_violation, METH_FASTCALL,
+     "violation(lower, upper, x[, C, c_lower, c_upper]) -> float: largest relative violation"},
+    {"equalize_rows", (PyCFunction)(void (*)(void))fast_equalize_rows, METH_FASTCALL,
+     "equalize_rows(J, v, TJ, Tv) -> bool: T J, T v with rows of equal norm, T orthogonal"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_fast",
+    "The solver seam's per-tick checks and row equalisation in C (see the file's header).", -1,
+    methods, NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__fast(void) { return PyModule_Create(&module); }

@@ -1,0 +1,28 @@
+"""Type stub of the C extension taskctl.control.solvers._fast (source: _fast.c beside it)."""
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+def all_finite(*arrays: FloatArray | None) -> bool:
+    """Every entry of every array is finite (None arguments are skipped)."""
+
+def ordered(*pairs: FloatArray | None) -> bool:
+    """Arguments taken as (lower, upper) pairs: no nan, lower <= upper entrywise in each."""
+
+def residual(J: FloatArray, v: FloatArray, x: FloatArray) -> float:
+    """‖J x − v‖₂."""
+
+def violation(
+    lower: FloatArray,
+    upper: FloatArray,
+    x: FloatArray,
+    C: FloatArray = ...,
+    c_lower: FloatArray = ...,
+    c_upper: FloatArray = ...,
+) -> float:
+    """Largest relative violation of lower <= x <= upper (and c_lower <= C x <= c_upper)."""
+
+def equalize_rows(J: FloatArray, v: FloatArray, TJ: FloatArray, Tv: FloatArray) -> bool:
+    """Write T J into TJ and T v into Tv (T orthogonal, rows of T J of equal norm)."""
