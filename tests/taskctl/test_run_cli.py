@@ -23,7 +23,15 @@ from taskctl.cli.main import main
 from taskctl.model.configuration import Configuration
 from taskctl.model.robot_model import load_robot
 from taskctl.model.rotations import quat_xyzw_to_matrix, rpy_to_quat_xyzw
-from taskctl.record.entities import JOINT_POSITION, POSITION_ERROR
+from taskctl.record.entities import (
+    JOINT_POSITION,
+    JOINT_POSITION_COMMANDED,
+    JOINT_VELOCITY,
+    JOINT_VELOCITY_MEASURED,
+    POSITION_ERROR,
+    TRACKING_POSITION,
+    TRACKING_VELOCITY,
+)
 from taskctl.record.reader import RecordingData
 
 REPO = Path(__file__).resolve().parents[2]
@@ -213,6 +221,56 @@ def test_all_mode_records_the_session_it_drives_over_zenoh(
     assert len(t) >= data["steps"] and np.all(np.diff(t) >= 0)
     np.testing.assert_allclose(q[-1], data["q"], atol=1e-12)
     assert err[0, 0] > 1e-2 and err[-1, 0] < 1e-4
+
+
+@pytest.mark.slow  # Zenoh processes and a physics robot: 10-60 s on a busy machine
+def test_real_mode_records_the_measured_state_beside_the_command(
+    procs: Procs, clients: list[PlainClient], tmp_path: Path
+) -> None:
+    """--mode real --record on the MuJoCo robot: measured q and q̇ beside the command.
+
+    Read back: every tick has the measured q and q̇ (the robot's state messages), the previous
+    tick's command beside them and their differences as the tracking error. The measured q̇
+    is the arm's own, not an echo of the command: it differs from it (the arm has inertia and
+    lags) and it integrates to the measured motion.
+    """
+    path = ROBOTS / "zrobot.dh"
+    endpoint = free_endpoint()
+    # --watchdog 1: a loop starved for over 0.1 s on a busy machine disarms the guard (a stall),
+    # and run has no new goal to arm it again
+    procs.start(
+        "robot", str(path), "--sim", "mujoco", "--listen", endpoint, "--watchdog", "1"
+    )  # fmt: skip
+    states = _watch_states(clients, endpoint, "zrobot")
+    assert wait_until(lambda: states.get("qdot") is not None, 30), "the robot sends no state"
+    record = tmp_path / "real.rrd"
+    out = _taskctl(
+        "run", str(path), "--mode", "real", "--connect", endpoint, "--goal",
+        *_reachable(path, 0.25), "--record", str(record), "--json", "--duration", "90",
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    rec = RecordingData(record)
+    t, q = rec.scalars(JOINT_POSITION)
+    _, qdot_cmd = rec.scalars(JOINT_VELOCITY)
+    _, q_cmd = rec.scalars(JOINT_POSITION_COMMANDED)
+    _, qdot_meas = rec.scalars(JOINT_VELOCITY_MEASURED)
+    _, e_q = rec.scalars(TRACKING_POSITION)
+    _, e_qdot = rec.scalars(TRACKING_VELOCITY)
+    n = len(t)
+    assert n >= data["steps"] > 10
+    for rows in (qdot_cmd, q_cmd, qdot_meas, e_q, e_qdot):
+        assert rows.shape == q.shape == (n, 3)
+    assert np.all(np.isfinite(qdot_meas)) and np.all(np.isfinite(q_cmd[1:]))
+    np.testing.assert_allclose(q[-1], data["q"], atol=1e-12)
+    # the tracking error is the previous tick's command against this tick's measurement
+    np.testing.assert_allclose(e_qdot[1:], qdot_cmd[:-1] - qdot_meas[1:], atol=1e-12)
+    np.testing.assert_allclose(e_q[1:], q_cmd[1:] - q[1:], atol=1e-12)
+    # the arm's own velocity: not the command, but what moved the measured q
+    assert float(np.max(np.abs(qdot_meas[1:] - qdot_cmd[:-1]))) > 1e-3
+    travel = q[-1] - q[0]
+    integral = np.sum(0.5 * (qdot_meas[1:] + qdot_meas[:-1]) * np.diff(t)[:, None], axis=0)
+    assert float(np.max(np.abs(integral - travel))) < 0.2 * float(np.max(np.abs(travel)))
 
 
 def test_run_mode_record_holds_every_simulated_tick(tmp_path: Path) -> None:
