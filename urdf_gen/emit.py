@@ -147,6 +147,7 @@ def emit_urdf(rf: RobotFile) -> str:
     for name, inertial in inertials.items():
         _inertial(link_elements[name], inertial)
     efforts = effort_limits(joints, inertials)
+    efforts.update({j.name: j.effort_limit for j in rf.joints if j.effort_limit is not None})
     for joint in joints:
         element = ET.SubElement(robot, "joint", name=joint.name, type=joint.type)
         ET.SubElement(element, "parent", link=joint.parent)

@@ -55,6 +55,9 @@ class JointSpec:
     """Maximum |q̈| in rad/s² or m/s², enforced by the robot's guard; None: the default."""
     inertial: Inertial | None = None
     """Mass, centre of mass and inertia of DH link i (frame i); None: estimated."""
+    effort_limit: float | None = None
+    """Maximum |torque| [N·m] (or force [N], prismatic) of the joint's actuator, the URDF's
+    <limit effort>; None: estimated from the gravity load (urdf_gen.emit.effort_limits)."""
 
     @property
     def initial_position(self) -> float:

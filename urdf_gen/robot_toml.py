@@ -64,6 +64,7 @@ _JOINT_KEYS = (
     "upper",
     "velocity",
     "acceleration",
+    "effort",
     *INERTIAL_KEYS,
 )
 
@@ -321,8 +322,13 @@ def _parse_joints(ctx: TomlContext, value: object) -> tuple[JointSpec, ...]:
                 raise ctx.fail("joints", index, None, f"joint {i}: missing key {key!r} ({unit})")
             limits.append(ctx.number(table, "joints", index, key, f"joint {i}: {key}", unit))
         check_limits(ctx.path, ctx.lines.line("joints", index, "upper"), i, *limits)
-        rates: dict[str, float | None] = {"velocity": None, "acceleration": None}
-        for key, rate_unit in (("velocity", f"{unit}/s"), ("acceleration", f"{unit}/s²")):
+        rates: dict[str, float | None] = {"velocity": None, "acceleration": None, "effort": None}
+        effort_unit = "N·m" if kind == "revolute" else "N"
+        for key, rate_unit in (
+            ("velocity", f"{unit}/s"),
+            ("acceleration", f"{unit}/s²"),
+            ("effort", effort_unit),
+        ):
             if key not in table:
                 continue
             value = ctx.number(table, "joints", index, key, f"joint {i}: {key}", rate_unit)
@@ -341,6 +347,7 @@ def _parse_joints(ctx: TomlContext, value: object) -> tuple[JointSpec, ...]:
             rates["velocity"],
             rates["acceleration"],
             inertial,
+            rates["effort"],
         )
         check_initial(
             ctx.path,

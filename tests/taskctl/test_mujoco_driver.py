@@ -100,6 +100,33 @@ def test_torque_limits_saturate_and_are_reported() -> None:
     assert arm.health()["saturation"] == [0.0] * 7  # each report covers the steps since the last
 
 
+def test_toml_effort_key_is_the_torque_limit_and_saturates(tmp_path: Path) -> None:
+    """iiwa14.toml with `effort = 5.0` on a2: its torque limit; holding the arm saturates it.
+
+    The other joints keep the estimated limit (the file without the key) and do not saturate;
+    a2's effort never exceeds 5 N·m and the health report names it.
+    """
+    text = (ROBOTS / "iiwa14.toml").read_text()
+    marker = 'name = "a2"\n'
+    assert text.count(marker) == 1
+    path = tmp_path / "iiwa14.toml"
+    path.write_text(text.replace(marker, marker + "effort = 5.0\n"))
+    plain = _driver("iiwa14.toml")
+    robot, rf = load_robot(path)
+    arm = MujocoDriver(DriverContext(robot, rf))
+    assert arm.torque_limit[1] == 5.0 < plain.torque_limit[1]
+    np.testing.assert_array_equal(np.delete(arm.torque_limit, 1), np.delete(plain.torque_limit, 1))
+    arm.command_velocity(np.zeros(7))
+    for _ in range(100):
+        arm.step(TICK)
+        effort = arm.read().effort
+        assert effort is not None and abs(effort[1]) <= 5.0 + 1e-9
+    report = arm.health()
+    assert report["saturated"] == ["a2"], report
+    assert report["saturation"][1] > 0.9
+    assert report["tracking_error_q"][1] > 1e-3  # a2 cannot hold the arm up: it sags
+
+
 def test_stop_brakes_within_100_ms_and_then_holds() -> None:
     """Moving at 0.5 rad/s per joint, stop(): |q̇| < 0.02 rad/s after 0.1 s, then the arm stays."""
     arm = _driver("iiwa14.toml")
