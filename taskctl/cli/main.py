@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 from taskctl.cli.overview import DESCRIPTION, EPILOG
 from taskctl.cli.ros2_flags import add_ros2_arguments, ros2_driver_options
 from taskctl.cli.shared_args import add_endpoint_args, add_realtime_arg
+from taskctl.cli.tasks_args import register_tasks
 from taskctl.errors import TaskctlError
 from taskctl.exit_codes import EXIT_BAD_INPUT, EXIT_OK
 
@@ -438,6 +439,7 @@ _REGISTRARS: list[Callable[[argparse._SubParsersAction[_Parser]], None]] = [
     _register_resume,
     _register_goal,
     _register_status,
+    register_tasks,
     _register_router,
     _register_run,
     _register_view,

@@ -37,6 +37,8 @@ from taskctl.control.solvers import (
 )
 from taskctl.control.solvers.assemble import Damping, assemble_level, limit_constraints
 from taskctl.control.spec import build_tasks
+from taskctl.control.stack_ramp import StackRamp
+from taskctl.control.task_stack import BuiltStack, stack_of_tasks
 from taskctl.control.tasks import AlignmentTask, PositionTask, Task
 from taskctl.errors import SolverError, TaskDefinitionError
 from taskctl.model.configuration import Configuration
@@ -80,8 +82,11 @@ class Controller:
     """Task-priority IK: from q and a goal, one tick's q̇ (pure: no I/O, no clock but timing).
 
     Priorities follow `tasks` (a robot file's TaskSpecs): each task is one level in the file's
-    order, posture always last. Limits are always on: joint position limits (velocity damper
-    `limit_gain`, activation `limit_margin` [rad or m]) and the robot's velocity limits.
+    order, posture always last. `set_stack` replaces the stack at run time (a BuiltStack of
+    taskctl.control.task_stack: any task kinds, several per level), ramping it in over its
+    ramp time (taskctl.control.stack_ramp). Limits are always on: joint position limits
+    (velocity damper `limit_gain`, activation `limit_margin` [rad or m]) and the robot's
+    velocity limits.
     solver: "hqp" (strict priorities, default, on the QP backend `qp`: "daqp" | "osqp" |
     "kernel", see taskctl.control.solvers) | "weighted" (soft; `qp_solver` names any
     qpsolvers backend; damping: its ‖q̇‖² weight) | "pinv" (SVO pseudo-inverse, clips at
@@ -166,19 +171,15 @@ class Controller:
         self._unreachable_after = stall_time / 4.0
         self.position_tolerance = position_tolerance
         self.orientation_tolerance = orientation_tolerance
-        self.tasks: list[Task] = build_tasks(
+        self.max_linear_velocity = max_linear_velocity
+        self.max_angular_velocity = max_angular_velocity
+        built = build_tasks(
             robot,
             tasks,
             max_linear_velocity=max_linear_velocity,
             max_angular_velocity=max_angular_velocity,
         )
-        self.distance: PositionTask | None = next(
-            (t for t in self.tasks if isinstance(t, PositionTask)), None
-        )
-        self.alignment: AlignmentTask | None = next(
-            (t for t in self.tasks if isinstance(t, AlignmentTask)), None
-        )
-        self.has_alignment: bool = self.alignment is not None
+        initial = stack_of_tasks(built, [t.name for t in built])
         self._position_limit = JointPositionLimit(robot, gain=limit_gain, margin=limit_margin)
         limits: list[Limit] = [self._position_limit, VelocityLimit(robot)]
         if max_ee_linear_speed is not None or max_ee_angular_speed is not None:
@@ -193,14 +194,18 @@ class Controller:
             limits.insert(0, self.acceleration_limit)
         self.limits: tuple[Limit, ...] = tuple(limits)
         self.collision = collision
-        self.solver: Backend = make_solver(solver, qp=qp, damping=damping, **solver_options)
+
+        def new_solver() -> Backend:
+            return make_solver(solver, qp=qp, damping=damping, **solver_options)
+
+        self.ramp = StackRamp(initial, new_solver(), new_solver)
         self.configuration = Configuration(robot)
         self.approach_gain = approach_gain
         self.recovery: StallRecovery | None = (
             StallRecovery(
                 robot, stall_time=stall_time, settings=ik_settings, background=ik_in_background
             )
-            if global_ik and self.distance is not None
+            if global_ik and initial.distance is not None
             else None
         )
         self._eye = np.eye(robot.nq)
@@ -213,6 +218,40 @@ class Controller:
         margin = self._position_limit.margin
         self._near_lower = self._position_limit.lower + margin
         self._near_upper = self._position_limit.upper - margin
+
+    @property
+    def solver(self) -> Backend:
+        """The backend solving the stack in force."""
+        return self.ramp.solver
+
+    @property
+    def stack(self) -> BuiltStack:
+        """The task stack in force (the newest one while it ramps in)."""
+        return self.ramp.current
+
+    @property
+    def tasks(self) -> list[Task]:
+        """The tasks of the stack in force, level by level."""
+        return list(self.ramp.current.tasks)
+
+    @property
+    def distance(self) -> PositionTask | None:
+        """The distance task of the stack in force (None: none)."""
+        return self.ramp.current.distance
+
+    @property
+    def alignment(self) -> AlignmentTask | None:
+        """The alignment task of the stack in force (None: none)."""
+        return self.ramp.current.alignment
+
+    @property
+    def has_alignment(self) -> bool:
+        """Whether the stack in force aligns the end effector with the goal's orientation."""
+        return self.ramp.current.alignment is not None
+
+    def set_stack(self, stack: BuiltStack) -> BuiltStack:
+        """Bring in a new task stack (call between ticks; ramps over stack.spec.ramp_s)."""
+        return self.ramp.offer(stack)
 
     @classmethod
     def from_robot_file(
@@ -246,6 +285,9 @@ class Controller:
 
     def _set_goal(self, goal: Goal) -> bool:
         """Hand the goal to the tasks when it changed (by value); returns whether it moves."""
+        if self.ramp.changed:  # a new stack: its goal tasks need the goal in force
+            self.ramp.changed = False
+            self._goal_object = self._goal_key = None
         if goal is self._goal_object:  # Goal is frozen: the same object, the same goal
             return self._goal_moving
         self._goal_object = goal
@@ -261,10 +303,12 @@ class Controller:
         )
         if key == self._goal_key:
             return self._goal_moving
-        if self.distance is not None:
-            self.distance.set_target(pos, goal.linear_velocity)
-        if self.alignment is not None and quat is not None:
-            self.alignment.set_target(quat_xyzw_to_matrix(quat), goal.angular_velocity)
+        rotation = None if quat is None else quat_xyzw_to_matrix(quat)
+        for stack in self.ramp.stacks():
+            if stack.distance is not None:
+                stack.distance.set_target(pos, goal.linear_velocity)
+            if stack.alignment is not None and rotation is not None:
+                stack.alignment.set_target(rotation, goal.angular_velocity)
         self._goal_key = key
         self._slow_ticks = 0.0
         self._goal_position = pos.copy()
@@ -286,22 +330,17 @@ class Controller:
         if goal is None:
             return self._hold(q, "no goal; holding")
         moving = self._set_goal(goal)
-        orientation = self.has_alignment and goal.quat_xyzw is not None
-        levels: list[LevelProblem] = []
+        orientation = goal.quat_xyzw is not None
         errors: dict[str, FloatArray] = {}
-        position_error = math.nan
-        orientation_error: float | None = None
-        damping = self.singularity_damping
-        for task in self.tasks:
-            if task is self.alignment and not orientation:
-                continue
-            e = task.compute_error(cfg)
-            if task is self.alignment:
-                orientation_error = math.sqrt(e @ e)
-            elif task is self.distance:
-                position_error = math.sqrt(e @ e)
-            errors[task.name] = e
-            levels.append(assemble_level(task, cfg, e, moving=moving, damping=damping, dt=step))
+        measured: list[float | None] = [None, None]  # position, orientation error
+        ramp = self.ramp
+        levels = self._levels(ramp.current, orientation, moving, step, errors, measured)
+        old_levels = None
+        if ramp.outgoing is not None:
+            old_levels = self._levels(ramp.outgoing, orientation, moving, step, errors, measured)
+        position_error = math.nan if measured[0] is None else measured[0]
+        orientation_error = measured[1]
+        orientation = orientation_error is not None
         pose = cfg.end_effector_transform
         if self.distance is None:
             eta = self._goal_position - pose.translation
@@ -310,7 +349,7 @@ class Controller:
             orientation_error is None or orientation_error < self.orientation_tolerance
         )
         message = ""
-        if self.recovery is not None and not moving:
+        if self.recovery is not None and not moving and self.distance is not None:
             rotation = self.alignment.target if orientation and self.alignment else None
             target = self.recovery.target(
                 q,
@@ -324,6 +363,7 @@ class Controller:
                 message = "recovering: joint-space approach to a global IK solution"
                 v = self.approach_gain * (target - q)
                 levels = [LevelProblem(J=self._eye, v=v, identity=True)]
+                old_levels = None  # the approach replaces every stack
         lower, upper, C, c_lower, c_upper = limit_constraints(self.limits, cfg, step)
         if self.collision is not None:
             rows = join_rows(
@@ -341,6 +381,17 @@ class Controller:
         found = solution.found
         message = solution.message or message
         dq = solution.dq if found else np.zeros(self.robot.nq)
+        solve_time = solution.solve_time
+        if old_levels is not None and ramp.outgoing_solver is not None:
+            old = ramp.outgoing_solver.solve(problem._replace(levels=tuple(old_levels)))
+            solve_time += old.solve_time
+            if found and old.found:  # the ramp: q̇ = s·q̇_new + (1 − s)·q̇_old
+                s = ramp.activation(step)
+                dq = s * dq + (1.0 - s) * old.dq
+            elif found:
+                found, message = False, f"outgoing stack: {old.message}"
+                dq = np.zeros(self.robot.nq)
+        ramp.advance(step)
         if found and not math.isfinite(dq @ dq):  # never command a nan or inf step: hold
             found = False
             message = f"solver {self.solver_name} returned a non-finite q̇; holding"
@@ -381,11 +432,48 @@ class Controller:
             errors,
             active,
             pose.homogeneous,
-            solution.solve_time * 1e6,
+            solve_time * 1e6,
             found,
             message,
             unreachable,
         )
+
+    def _levels(
+        self,
+        stack: BuiltStack,
+        orientation: bool,
+        moving: bool,
+        step: float,
+        errors: dict[str, FloatArray],
+        measured: list[float | None],
+    ) -> list[LevelProblem]:
+        """The stack's levels at the configuration (its tasks stacked per level).
+
+        Alignment is skipped without a goal orientation. Fills `errors` by task name (a name
+        already there is kept: the stack in force first) and `measured` = [position error,
+        orientation error] from the first stack that has the task.
+        """
+        cfg = self.configuration
+        damping = self.singularity_damping
+        levels: list[LevelProblem] = []
+        for tasks in stack.levels:
+            parts: list[LevelProblem] = []
+            for task in tasks:
+                if task is stack.alignment and not orientation:
+                    continue
+                e = task.compute_error(cfg)
+                if task is stack.alignment and measured[1] is None:
+                    measured[1] = math.sqrt(e @ e)
+                elif task is stack.distance and measured[0] is None:
+                    measured[0] = math.sqrt(e @ e)
+                errors.setdefault(task.name, e)
+                parts.append(assemble_level(task, cfg, e, moving=moving, damping=damping, dt=step))
+            if len(parts) == 1:
+                levels.append(parts[0])
+            elif parts:
+                J = np.vstack([p.J for p in parts])
+                levels.append(LevelProblem(J, np.concatenate([p.v for p in parts])))
+        return levels
 
     def close(self) -> None:
         """Release the background IK worker, if any (the controller still ticks after)."""

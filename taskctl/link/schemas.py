@@ -177,6 +177,9 @@ class Status(
     link or obstacle], "distance" [m], "obstacle"}), the rows of the latest tick, the safety
     distance [m], the obstacle names in force and the accepted/rejected obstacle-set counts.
     qp: the QP backend of the hqp solver ("daqp", "osqp"); None for weighted and pinv.
+    task_stack: the task stack in force ({version, source, ramp_s, activation, tasks: [{kind,
+    level, name, gain, weight, ..., activation}], outgoing, queued}), the accepted/rejected
+    stack counts and the last rejection; see TasksMessage and docs/protocol.md.
     """
 
     robot: str
@@ -217,6 +220,7 @@ class Status(
     robot_health: dict[str, Any] | None = None
     collision: dict[str, Any] | None = None
     qp: str | None = None
+    task_stack: dict[str, Any] | None = None
 
 
 class RobotHealth(
@@ -378,6 +382,67 @@ class ObstaclesMessage(_Message, frozen=True, kw_only=True):
     obstacles: Annotated[list[ObstacleItem], Meta(max_length=64)]
 
 
+TASK_KINDS = (
+    "distance",
+    "alignment",
+    "posture",
+    "posture_target",
+    "joint_target",
+    "relative",
+    "centring",
+    "manipulability",
+)
+"""The task kinds of a stack (as taskctl.control.task_stack.KINDS)."""
+
+TaskKind = Literal[
+    "distance",
+    "alignment",
+    "posture",
+    "posture_target",
+    "joint_target",
+    "relative",
+    "centring",
+    "manipulability",
+]
+Name = Annotated[str, Meta(min_length=1, max_length=64)]
+Positive = Annotated[float, Meta(gt=0.0)]
+
+
+class TaskItem(Struct, frozen=True, kw_only=True, forbid_unknown_fields=True, omit_defaults=True):
+    """One task of a stack: kind, priority level (0 = highest), gain [1/s], weight, parameters.
+
+    name: unique in the stack (default: the kind); max_velocity: caps ‖ẋ*‖ (task units/s).
+    Parameters by kind: posture_target: target (one value per joint, rad or m); joint_target:
+    joints (names), target (one per joint); relative: frame, reference (frame names), target
+    (3 numbers, m, in reference's axes); manipulability: frame (optional, default the end
+    effector). distance, alignment, posture and centring take none. Checked after decoding.
+    """
+
+    kind: TaskKind
+    level: Annotated[int, Meta(ge=0, le=7)]
+    name: Name | None = None
+    gain: Positive = 1.0
+    weight: Positive = 1.0
+    max_velocity: Positive | None = None
+    frame: Name | None = None
+    reference: Name | None = None
+    target: JointVector | None = None
+    joints: Annotated[list[Name], Meta(min_length=1, max_length=MAX_JOINTS)] | None = None
+
+
+class TasksMessage(_Message, frozen=True, kw_only=True):
+    """`taskctl/<robot>/tasks`: the task stack that replaces the one in force.
+
+    tasks: 1 to 32, each at a level 0..7 (no level left empty above a used one); ramp_s: the
+    time [s, 0 to 10] over which the new stack's activation ramps from 0 to 1 (0: at once);
+    source: the sender's name.
+    """
+
+    tasks: Annotated[list[TaskItem], Meta(min_length=1, max_length=32)]
+    ramp_s: Annotated[float, Meta(ge=0.0, le=10.0)] = 0.5
+    source: Source | None = None
+
+
 MESSAGES: dict[str, type[Struct]] = {
     "goal": GoalMessage,
     "state": JointStateMessage,
@@ -388,6 +453,7 @@ MESSAGES: dict[str, type[Struct]] = {
     "resume": ResumeMessage,
     "info": Info,
     "obstacles": ObstaclesMessage,
+    "tasks": TasksMessage,
 }
 """Every message by the last chunk of its key (`taskctl/<robot>/<name>`)."""
 

@@ -130,7 +130,7 @@ class TickBuffer:
         self.ee[i] = result.end_effector
         for name, err in result.task_errors.items():
             arr = self.tasks.get(name)
-            if arr is None:
+            if arr is None or arr.shape[1] != len(err):  # new, or resized by a new task stack
                 arr = self.task_array(name, len(err))
             arr[i] = err
         if result.message:

@@ -49,6 +49,7 @@ from taskctl.link.messages import (
 from taskctl.link.obstacle_messages import obstacles_key
 from taskctl.link.schemas import BoxInfo, EnvelopeInfo, Info, SphereInfo, TaskInfo
 from taskctl.link.session import Link, Publisher, RobotKeys, estop_key, robot_keys
+from taskctl.link.task_messages import tasks_key
 from taskctl.model.robot_model import RobotModel
 from taskctl.runtime.problems import ProblemLog
 from taskctl.runtime.ticker import TickLateness
@@ -57,6 +58,7 @@ from taskctl.serve.config import ServeConfig
 from taskctl.serve.envelope import Envelope, GoalRateLimiter
 from taskctl.serve.goal_inbox import GoalInbox
 from taskctl.serve.goal_queue import RING_CAPACITY, GoalQueue
+from taskctl.serve.task_inbox import TaskInbox
 
 logger = logging.getLogger(__name__)
 
@@ -169,6 +171,7 @@ class RobotService:
             controller.collision,
             controller.configuration,
         )
+        self.task_inbox = TaskInbox(link, tasks_key(robot.name), self.problems, controller)
         link.watch_liveliness(self.keys.alive_robot, self._on_robot_liveliness)
         link.serve(self.keys.info, lambda: self._info)
         link.declare_token(self.keys.alive_controller)
@@ -220,6 +223,7 @@ class RobotService:
             return
         goal = self.goals.latest()
         self.collision.apply()  # a new obstacle set takes effect between ticks
+        self.task_inbox.apply()  # so does a new task stack (it then ramps in)
         try:
             result = self.controller.tick(state.q, goal, self.dt)
         except Exception as exc:  # a controller bug must not stop the daemon: hold, report
@@ -343,6 +347,10 @@ class RobotService:
         if error is None and obstacle_rejection is not None:
             if now - obstacle_rejected_at < RECENT_PROBLEM_S:
                 error = obstacle_rejection
+        stack_rejection, stack_rejected_at = self.task_inbox.last_rejection_and_time()
+        if error is None and stack_rejection is not None:
+            if now - stack_rejected_at < RECENT_PROBLEM_S:
+                error = stack_rejection
         _, received_at = self.states.latest()
         self.status_seq += 1
         status = Status(
@@ -391,6 +399,7 @@ class RobotService:
             lateness_max_us=self.lateness.max_s * 1e6 if self.lateness.n else None,
             collision=self.collision.status(),
             qp=self.qp,
+            task_stack=self.task_inbox.status(),
         )
         self.status_pub.put(encode_status(status))
 

@@ -32,6 +32,7 @@ from taskctl.link import messages, schema_doc
 from taskctl.link.obstacle_messages import OBSTACLES_FIELDS, obstacles_key
 from taskctl.link.schemas import MESSAGES, Info, field_names, json_schemas
 from taskctl.link.session import DEFAULT_ENDPOINT, RobotKeys, estop_key
+from taskctl.link.task_messages import TASKS_FIELDS, tasks_key
 from taskctl.robot.guard import DEFAULT_WATCHDOG_S
 from taskctl.robot.process import DEFAULT_RATE_HZ
 from taskctl.serve.config import ServeConfig
@@ -62,7 +63,10 @@ def section(title: str) -> str:
 
 def first_column(title: str) -> list[str]:
     """The backticked names in the first column of the section's first table."""
-    rows = [ln for ln in section(title).splitlines() if ln.startswith("|")][2:]
+    lines = section(title).splitlines()
+    start = next((i for i, ln in enumerate(lines) if ln.startswith("|")), len(lines))
+    end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")), len(lines))
+    rows = lines[start:end][2:]
     assert rows, f"{DOC}: no table in '## {title}'"
     names: list[str] = []
     for row in rows:
@@ -148,6 +152,7 @@ def test_message_tables_list_exactly_the_fields_of_the_code() -> None:
     assert first_column("Command") == [*messages.COMMAND_FIELDS[1:], "schema"]
     assert first_column("E-stop") == [*messages.ESTOP_FIELDS[1:], "schema"]
     assert first_column("Obstacles") == [*OBSTACLES_FIELDS[1:], "schema"]
+    assert first_column("Tasks") == [*TASKS_FIELDS[1:], "schema"]
     status = list(field_names(messages.Status))
     assert first_column("Status") == status
     state_row = next(ln for ln in section("Status").splitlines() if ln.startswith("| `state`"))
@@ -155,10 +160,10 @@ def test_message_tables_list_exactly_the_fields_of_the_code() -> None:
 
 
 def test_key_table_lists_every_key_of_a_robot() -> None:
-    """The key table is RobotKeys' keys plus the e-stop and obstacles keys, nothing else."""
+    """The key table is RobotKeys' keys plus the e-stop, obstacles and tasks keys, only."""
     keys = RobotKeys("<robot>")
     props = [n for n, v in vars(RobotKeys).items() if isinstance(v, property)]
-    extra = {k("x").replace("x", "<robot>", 1) for k in (estop_key, obstacles_key)}
+    extra = {k("x").replace("x", "<robot>", 1) for k in (estop_key, obstacles_key, tasks_key)}
     expected = {getattr(keys, n) for n in props} | extra
     assert set(first_column("Key expressions")) == expected
 

@@ -30,7 +30,6 @@ from scipy.linalg import lapack
 
 from taskctl.control.limits.limit import Limit, inequality_rows, intersect_bounds
 from taskctl.control.solvers.problem import REGULARIZATION, LevelProblem, StackProblem
-from taskctl.control.tasks.posture_task import PostureTask
 from taskctl.control.tasks.task import Task
 from taskctl.errors import TaskDefinitionError
 from taskctl.model.configuration import Configuration
@@ -73,8 +72,9 @@ def assemble_level(
     """One task's level at the configuration: rows scaled by sqrt(weight), target damped.
 
     error: the task's e(q) (computed by the caller, who reports it). moving=False skips the
-    feed-forward path (ẋ* = gain·e). dt: the tick [s] (the damping grows with it). Posture
-    tasks (J = I) are never damped: they have no singularity.
+    feed-forward path (ẋ* = gain·e). dt: the tick [s] (the damping grows with it). Tasks
+    with J = I (`identity_jacobian`: posture, manipulability) are never damped: they have no
+    singularity.
     """
     scale = math.sqrt(task.weight) if task.weight != 1.0 else 1.0
     J = task.compute_jacobian(configuration)
@@ -82,7 +82,7 @@ def assemble_level(
         v = task.target_velocity_from_error(error)
     else:
         v = task.gain * error
-    identity = isinstance(task, PostureTask)
+    identity = task.identity_jacobian
     if damping is not None and not identity:
         v = damped_target(J, v, damping.error * dt * float(error @ error) + damping.bias)
     if scale != 1.0:

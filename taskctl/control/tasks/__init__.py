@@ -3,6 +3,7 @@
 from taskctl.control.tasks.alignment_task import AlignmentTask
 from taskctl.control.tasks.frame_task import FrameTask
 from taskctl.control.tasks.joint_tasks import JointCentringTask, JointTargetTask
+from taskctl.control.tasks.manipulability_task import ManipulabilityTask
 from taskctl.control.tasks.position_task import PositionTask
 from taskctl.control.tasks.posture_task import PostureTask
 from taskctl.control.tasks.relative_task import RelativePositionTask
@@ -13,6 +14,7 @@ __all__ = [
     "FrameTask",
     "JointCentringTask",
     "JointTargetTask",
+    "ManipulabilityTask",
     "Objective",
     "PositionTask",
     "PostureTask",

@@ -21,6 +21,7 @@ class PostureTask(Task):
     """
 
     dim: ClassVar[int] = 0  # the rows are nv, known from the rest configuration
+    identity_jacobian: ClassVar[bool] = True
 
     def __init__(
         self,

@@ -39,6 +39,8 @@ class Task(abc.ABC):
     """
 
     dim: ClassVar[int]
+    identity_jacobian: ClassVar[bool] = False
+    """True when J is the identity (the solvers then take a cheaper path, and never damp)."""
 
     def __init__(
         self,
