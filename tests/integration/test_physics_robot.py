@@ -29,18 +29,24 @@ def _distance(arm: DhArm, state: Any, target: np.ndarray[Any, Any]) -> float:
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("interface", ["velocity", "position"])
 def test_serve_reaches_pose_goals_on_the_mujoco_robot(
-    procs: Procs, clients: list[PlainClient]
+    procs: Procs, clients: list[PlainClient], interface: str
 ) -> None:
     """Two UR5 pose goals in turn are reached on the physics robot; its state is measured.
 
-    The state carries measured q̇ and motor effort, the robot's health reports the MuJoCo
-    driver's saturation and tracking error, and the robot notes the estimated inertials.
+    Through the velocity servo and through the position servo (which follows the robot
+    process's integrated position target). The state carries measured q̇ and motor effort,
+    the robot's health reports the MuJoCo driver's saturation and tracking error, and the
+    robot notes the estimated inertials.
     """
     arm = DhArm(ROBOTS / "ur5.dh")
     endpoint = free_endpoint()
     serve = procs.start("serve", str(ROBOTS / "ur5.dh"), "--listen", endpoint)
-    robot = procs.start("robot", str(ROBOTS / "ur5.dh"), "--sim", "mujoco", "--connect", endpoint)
+    robot = procs.start(
+        "robot", str(ROBOTS / "ur5.dh"), "--sim", "mujoco", "--connect", endpoint,
+        "--driver-option", f"interface={interface}",
+    )  # fmt: skip
     client = PlainClient(endpoint)
     clients.append(client)
     status = client.watch("taskctl/ur5/status")
