@@ -39,7 +39,9 @@ their types are the Structs of taskctl.serve.config_file (ServeFile).
 
 Every envelope key is optional; a goal outside the workspace (in every shape given) or farther
 than max_goal_step_m from the goal in force is rejected with its reason in status, and the
-goal in force stays. See taskctl.serve.envelope and docs/security.md.
+goal in force stays. A robot with no envelope table (neither its own nor "*") gets the default
+of taskctl.serve.default_envelope (a sphere of its reach); an empty table turns the checks off.
+See taskctl.serve.envelope and docs/security.md.
 """
 
 from __future__ import annotations

@@ -7,6 +7,7 @@ import math
 import sys
 import threading
 import time
+from dataclasses import replace
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -20,7 +21,8 @@ from taskctl.model.robot_model import RobotModel, load_robot
 from taskctl.runtime.realtime import GIL_SWITCH_INTERVAL_S, set_realtime
 from taskctl.runtime.signals import last_words
 from taskctl.runtime.ticker import Ticker
-from taskctl.serve.config import ServeConfig
+from taskctl.serve.config import ALL_ROBOTS, ServeConfig
+from taskctl.serve.default_envelope import default_envelope, describe_default
 from taskctl.serve.service import RobotService
 
 logger = logging.getLogger(__name__)
@@ -99,6 +101,10 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
     loaded = []
     for path in config.robots:
         robot, rf = load_robot(path)
+        if robot.name not in config.envelopes and ALL_ROBOTS not in config.envelopes:
+            fallback = default_envelope(robot)  # no envelope configured: the arm's reach
+            config = replace(config, envelopes={**config.envelopes, robot.name: fallback})
+            print(describe_default(robot, fallback), file=sys.stderr, flush=True)
         envelope = config.envelope_for(robot.name)
         acceleration = envelope.max_joint_acceleration
         if isinstance(acceleration, tuple) and len(acceleration) != robot.nq:
@@ -132,8 +138,6 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
         tasks_info = [{"name": t.name, "gain": t.gain, "weight": t.weight} for t in rf.tasks]
         loaded.append((robot, controller, tasks_info))
     names = [robot.name for robot, _, _ in loaded]
-    from taskctl.serve.config import ALL_ROBOTS
-
     if len(set(names)) != len(names):
         raise ConfigError(f"{config.source}: two robot files name the same robot: {names}")
     for table, named in (("envelope", config.envelopes), ("collision", config.collisions)):

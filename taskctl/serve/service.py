@@ -59,6 +59,7 @@ from taskctl.serve.envelope import Envelope, GoalRateLimiter
 from taskctl.serve.goal_inbox import GoalInbox
 from taskctl.serve.goal_queue import RING_CAPACITY, GoalQueue
 from taskctl.serve.task_inbox import TaskInbox
+from taskctl.serve.workspace_bound import FeedForwardBound
 
 logger = logging.getLogger(__name__)
 
@@ -109,6 +110,7 @@ class RobotService:
                 time.perf_counter(),
             )
         self.goals = GoalInbox(self.keys.goal, self.problems, self.envelope, limiter, wake)
+        self.feed_forward = FeedForwardBound(robot, self.envelope, self.dt)
         self.lease_id = acquire_lease(link, robot.name, lease_kind)  # LeaseHeld: exit 3
         self.estop_key = estop_key(robot.name)
         self.estop = EStopLatch(self.estop_key, self.problems)
@@ -225,7 +227,8 @@ class RobotService:
         self.collision.apply()  # a new obstacle set takes effect between ticks
         self.task_inbox.apply()  # so does a new task stack (it then ramps in)
         try:
-            result = self.controller.tick(state.q, goal, self.dt)
+            bounded = self.feed_forward.apply(goal, state.q)  # never out of the workspace
+            result = self.controller.tick(state.q, bounded, self.dt)
         except Exception as exc:  # a controller bug must not stop the daemon: hold, report
             if not self._tick_failure_logged:
                 logger.exception("controller tick failed for %s; holding", self.name)

@@ -101,6 +101,9 @@ def test_goal_from_a_plain_client_is_reached(
     assert final is not None and final["position_error"] < 1e-3
     assert final["goal"]["position"] == pytest.approx(goal["position"])
     assert status.encodings == state.encodings == command.encodings == {"application/json"}
+    # no config: the default envelope (the arm's reach, taskctl.serve.default_envelope), said once
+    lines = [ln for ln in serve.output().splitlines() if "no envelope configured" in ln]
+    assert len(lines) == 1 and "goals within 1.193 m of the base" in lines[0], lines
     assert serve.stop() == 0
     assert robot.stop() == 0
 
