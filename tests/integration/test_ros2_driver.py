@@ -8,6 +8,7 @@ real ros2_control arm on rmw_zenoh would receive.
 from __future__ import annotations
 
 import json
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -257,3 +258,49 @@ def test_unknown_option_and_bad_topic_are_config_errors(
         _driver(zrobot, free_endpoint(), topic="/x")
     with pytest.raises(ConfigError, match=r"joint_states '/a b' is not a ROS 2 topic name"):
         _driver(zrobot, free_endpoint(), joint_states="/a b")
+
+
+def test_stop_event_ends_the_wait_for_the_first_joint_state(
+    peers: list[PeerProcess], zrobot: tuple[RobotModel, RobotFile]
+) -> None:
+    """The context's stop event, set while the driver waits for /joint_states: LinkError.
+
+    The start timeout is 600 s; the driver gives up as soon as the event is set, closes its
+    session and has sent the arm nothing.
+    """
+    endpoint = free_endpoint()
+    peer = _peer(peers, endpoint, "--silent")
+    model, robot_file = zrobot
+    stop = threading.Event()
+    context = DriverContext(
+        model,
+        robot_file,
+        rate_hz=100.0,
+        options={"router": endpoint, "start_timeout_s": "600"},
+        stop=stop,
+    )
+    outcome: list[BaseException | object] = []
+
+    def start() -> None:
+        try:
+            outcome.append(Ros2Driver(context))
+        except BaseException as exc:
+            outcome.append(exc)
+
+    thread = threading.Thread(target=start, daemon=True)
+    thread.start()
+    try:
+        subscribed = peer.wait_for(
+            lambda s: any(e["kind"] == "MS" and e["topic"] == "/joint_states" for e in s["graph"]),
+            30,
+        )
+        assert subscribed, peer.latest()
+        assert not outcome  # still waiting
+    finally:
+        stop.set()
+        thread.join(60)
+    assert not thread.is_alive()
+    assert len(outcome) == 1 and isinstance(outcome[0], LinkError), outcome
+    assert "stopped while waiting for the first JointState on /joint_states" in str(outcome[0])
+    stats = peer.stop()
+    assert stats["commands"] == 0 and stats["no_attachment"] == 0
