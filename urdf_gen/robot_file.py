@@ -13,7 +13,7 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from urdf_gen.errors import RobotFileError
 from urdf_gen.inertia import Inertial
@@ -24,7 +24,20 @@ Convention = Literal["standard", "modified"]
 Mode = Literal["run", "sim", "real", "all"]
 
 MODES: tuple[Mode, ...] = ("run", "sim", "real", "all")
-KNOWN_TASKS: tuple[str, ...] = ("distance", "alignment", "posture")
+KNOWN_TASKS: tuple[str, ...] = (
+    "distance",
+    "alignment",
+    "posture",
+    "posture_target",
+    "joint_target",
+    "relative",
+    "centring",
+    "manipulability",
+)
+"""Task kinds a robot file may name (as taskctl.control.stack_spec.KINDS)."""
+
+TASK_PARAMETERS: tuple[str, ...] = ("joints", "target", "frame", "reference", "max_velocity")
+"""Kind-specific task keys of a TOML robot file (which kind takes which: docs/robot-files.md)."""
 
 Matrix4 = tuple[tuple[float, float, float, float], ...]
 """A homogeneous transform as 4 rows of 4 floats."""
@@ -67,12 +80,18 @@ class JointSpec:
 
 @dataclass(frozen=True)
 class TaskSpec:
-    """A task line: its name, its gain [1/s], and where it was written (for error messages)."""
+    """A task line: its name (the task kind), its gain [1/s], and where it was written.
+
+    level: its priority level (0 = highest; None: the seed's order, one level per task, posture
+    last); params: kind-specific (key, value) pairs of TASK_PARAMETERS (TOML only).
+    """
 
     name: str
     gain: float
     line: int = 0
     weight: float = 1.0
+    level: int | None = None
+    params: tuple[tuple[str, Any], ...] = ()
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ can be found).
 
 from __future__ import annotations
 
+import math
 import re
 import tomllib
 from collections.abc import Mapping
@@ -21,6 +22,7 @@ from urdf_gen.robot_file import (
     KNOWN_TASKS,
     MAX_JOINTS,
     MAX_TASKS,
+    TASK_PARAMETERS,
     Convention,
     DhParameters,
     JointSpec,
@@ -69,7 +71,9 @@ _JOINT_KEYS = (
 )
 
 
-_TASK_KEYS = ("name", "gain", "weight")
+_TASK_KEYS = ("name", "gain", "weight", "level", *TASK_PARAMETERS)
+MAX_LEVEL = 7
+"""Highest priority level number a task may name (levels 0..7)."""
 
 
 _PLACEMENT_KEYS = ("xyz", "rpy")
@@ -393,5 +397,49 @@ def _parse_tasks(ctx: TomlContext, value: object) -> tuple[TaskSpec, ...]:
             check_task(ctx.path, ctx.lines.line("tasks", index, "gain"), name, gain, seen)
         else:
             check_task(ctx.path, line, name, gain, seen)
-        tasks.append(TaskSpec(name, gain, line, weight))
+        level = None
+        if "level" in table:
+            level = table["level"]
+            if type(level) is not int or not 0 <= level <= MAX_LEVEL:
+                raise ctx.fail(
+                    "tasks",
+                    index,
+                    "level",
+                    f"task {name!r}: level must be an integer 0 to {MAX_LEVEL}, got {level!r}",
+                )
+        params = _task_params(ctx, table, index, name)
+        tasks.append(TaskSpec(name, gain, line, weight, level, params))
     return tuple(tasks)
+
+
+def _task_params(
+    ctx: TomlContext, table: Mapping[str, Any], index: int, name: str
+) -> tuple[tuple[str, Any], ...]:
+    """The kind-specific keys of a task (types only; which kind takes which: taskctl)."""
+    out: list[tuple[str, Any]] = []
+    for key in TASK_PARAMETERS:
+        if key not in table:
+            continue
+        value = table[key]
+        what = f"task {name!r}: {key}"
+        if key in ("frame", "reference"):
+            out.append((key, ctx.string(table, "tasks", index, key, what)))
+        elif key == "max_velocity":
+            speed = ctx.number(table, "tasks", index, key, what, "task units/s")
+            if speed <= 0.0:
+                raise ctx.fail("tasks", index, key, f"{what} must be > 0, got {speed!r}")
+            out.append((key, speed))
+        elif key == "joints":
+            if not (isinstance(value, list) and value and all(isinstance(v, str) for v in value)):
+                raise ctx.fail("tasks", index, key, f"{what} must be a list of joint names")
+            out.append((key, tuple(value)))
+        else:
+            ok = isinstance(value, list) and bool(value)
+            ok = ok and all(
+                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                for v in value
+            )
+            if not ok:
+                raise ctx.fail("tasks", index, key, f"{what} must be a list of finite numbers")
+            out.append((key, tuple(float(v) for v in value)))
+    return tuple(out)

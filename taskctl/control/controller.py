@@ -36,9 +36,8 @@ from taskctl.control.solvers import (
     make_solver,
 )
 from taskctl.control.solvers.assemble import Damping, assemble_level, limit_constraints
-from taskctl.control.spec import build_tasks
 from taskctl.control.stack_ramp import StackRamp
-from taskctl.control.task_stack import BuiltStack, stack_of_tasks
+from taskctl.control.task_stack import BuiltStack, robot_file_stack
 from taskctl.control.tasks import AlignmentTask, PositionTask, Task
 from taskctl.errors import SolverError, TaskDefinitionError
 from taskctl.model.configuration import Configuration
@@ -173,13 +172,12 @@ class Controller:
         self.orientation_tolerance = orientation_tolerance
         self.max_linear_velocity = max_linear_velocity
         self.max_angular_velocity = max_angular_velocity
-        built = build_tasks(
+        initial = robot_file_stack(
             robot,
             tasks,
             max_linear_velocity=max_linear_velocity,
             max_angular_velocity=max_angular_velocity,
         )
-        initial = stack_of_tasks(built, [t.name for t in built])
         self._position_limit = JointPositionLimit(robot, gain=limit_gain, margin=limit_margin)
         limits: list[Limit] = [self._position_limit, VelocityLimit(robot)]
         if max_ee_linear_speed is not None or max_ee_angular_speed is not None:

@@ -22,12 +22,14 @@ always on: no stack can remove them.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from taskctl.control.spec import build_tasks
 from taskctl.control.stack_spec import (
     DEFAULT_RAMP_S,
     KINDS,
@@ -50,6 +52,7 @@ from taskctl.control.tasks import (
 )
 from taskctl.errors import MessageError, ModelError, TaskDefinitionError
 from taskctl.model.robot_model import RobotModel
+from urdf_gen.robot_file import TaskSpec
 
 
 @dataclass(frozen=True)
@@ -254,6 +257,67 @@ def build_stack(
     )
 
 
+SEED_KINDS = ("distance", "alignment", "posture")
+"""The seed's task kinds: a robot file naming only these (no levels, no parameters) keeps the
+seed's stack rules (one level per task in file order, posture last; taskctl.control.spec)."""
+
+
+def robot_file_stack(
+    robot: RobotModel,
+    specs: Sequence[TaskSpec],
+    *,
+    max_linear_velocity: float | None = None,
+    max_angular_velocity: float | None = None,
+) -> BuiltStack:
+    """The stack a robot file's tasks ask for (version 0).
+
+    Only seed kinds without `level` or parameters: the seed's rules (build_tasks). Otherwise
+    every task is one entry of build_stack, at its `level` (default: its place in the file);
+    a problem is reported as `line N: task 'kind': <field>: <reason>`.
+    """
+    if all(s.name in SEED_KINDS and s.level is None and not s.params for s in specs):
+        built = build_tasks(
+            robot,
+            specs,
+            max_linear_velocity=max_linear_velocity,
+            max_angular_velocity=max_angular_velocity,
+        )
+        return stack_of_tasks(built, [t.name for t in built])
+    entries = []
+    for index, s in enumerate(specs):
+        p = dict(s.params)
+        entries.append(
+            TaskEntry(
+                s.name,
+                index if s.level is None else s.level,
+                "",
+                s.gain,
+                s.weight,
+                p.get("max_velocity"),
+                p.get("frame"),
+                p.get("reference"),
+                p.get("target"),
+                p.get("joints"),
+            )
+        )
+    try:
+        return build_stack(
+            robot,
+            StackSpec(tuple(entries), 0.0),
+            max_linear_velocity=max_linear_velocity,
+            max_angular_velocity=max_angular_velocity,
+        )
+    except MessageError as exc:
+        found = re.fullmatch(r"tasks\[(\d+)\]\.(\w+)", exc.field)
+        if found is None:
+            raise TaskDefinitionError(f"tasks: {exc.detail}") from exc
+        spec = specs[int(found.group(1))]
+        where = f"line {spec.line}: " if spec.line > 0 else ""
+        raise TaskDefinitionError(
+            f"{where}task {spec.name!r}: {found.group(2)}: {exc.detail}"
+        ) from exc
+
+
 def stack_of_tasks(tasks: Sequence[Task], kinds: Sequence[str]) -> BuiltStack:
     """A BuiltStack of already built tasks, one level each in order (a robot file's stack)."""
     entries = tuple(
@@ -281,5 +345,6 @@ __all__ = [
     "StackSpec",
     "TaskEntry",
     "build_stack",
+    "robot_file_stack",
     "stack_of_tasks",
 ]

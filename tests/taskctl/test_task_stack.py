@@ -311,3 +311,89 @@ def test_tick_buffer_takes_a_task_whose_size_changed(iiwa: RobotModel) -> None:
     buffer.add(0.1, 0.1, iiwa.initial_q, r._replace(task_errors={"joints": np.ones(2)}))
     assert buffer.tasks["joints"].shape == (4, 2)
     np.testing.assert_array_equal(buffer.tasks["joints"][1], [1.0, 1.0])
+
+
+def _robot_file(tmp_path: Path, tasks: str) -> Path:
+    """iiwa14.toml with its [[tasks]] replaced by `tasks`."""
+    text = (ROBOTS / "iiwa14.toml").read_text()
+    path = tmp_path / "arm.toml"
+    path.write_text(text[: text.index("[[tasks]]")] + tasks)
+    return path
+
+
+NEW_KINDS_TOML = """[[tasks]]
+name = "distance"
+level = 0
+gain = 1.0
+
+[[tasks]]
+name = "joint_target"
+level = 0
+joints = ["a1"]
+target = [0.4]
+
+[[tasks]]
+name = "manipulability"
+level = 1
+gain = 0.5
+
+[[tasks]]
+name = "centring"
+level = 1
+weight = 0.1
+"""
+
+
+def test_a_toml_robot_file_names_new_kinds_levels_and_parameters(tmp_path: Path) -> None:
+    """TOML [[tasks]] with level, joints and target: the controller's stack has those levels."""
+    from urdf_gen.robot_file import KNOWN_TASKS
+
+    assert KNOWN_TASKS == KINDS
+    robot, rf = load_robot(_robot_file(tmp_path, NEW_KINDS_TOML))
+    assert rf.tasks[1].level == 0 and dict(rf.tasks[1].params) == {
+        "joints": ("a1",),
+        "target": (0.4,),
+    }
+    c = Controller.from_robot_file(rf, robot, dt=0.01, global_ik=False)
+    assert [[t.name for t in level] for level in c.stack.levels] == [
+        ["distance", "joint_target"],
+        ["manipulability", "centring"],
+    ]
+    r = c.tick(robot.initial_q, Goal(np.array([0.5, 0.1, 0.6])))
+    assert r.found and set(r.task_errors) == {
+        "distance",
+        "joint_target",
+        "manipulability",
+        "centring",
+    }
+
+
+@pytest.mark.parametrize(
+    ("tasks", "error"),
+    [
+        ('[[tasks]]\nname = "distance"\nlevel = 9\n', r"arm\.toml:\d+: task 'distance': level"),
+        ('[[tasks]]\nname = "joint_target"\njoints = "a1"\n', r"arm\.toml:\d+: .*joints must be"),
+        ('[[tasks]]\nname = "relative"\ntarget = [0, "x", 1]\n', r"arm\.toml:\d+: .*finite"),
+        ('[[tasks]]\nname = "dance"\n', r"arm\.toml:\d+: unknown task 'dance'"),
+    ],
+)
+def test_bad_task_keys_in_a_robot_file_name_file_and_line(
+    tmp_path: Path, tasks: str, error: str
+) -> None:
+    """Types and ranges of the new keys are checked by the parser, with file:line."""
+    from urdf_gen.errors import RobotFileError
+
+    with pytest.raises(RobotFileError, match=error):
+        load_robot(_robot_file(tmp_path, tasks))
+
+
+def test_a_robot_file_task_the_robot_cannot_have_names_its_line(tmp_path: Path) -> None:
+    """An unknown joint (checked against the robot) is reported at the task's line."""
+    from taskctl.errors import TaskDefinitionError
+
+    text = '[[tasks]]\nname = "distance"\n\n[[tasks]]\nname = "joint_target"\njoints = ["zz"]\n'
+    text += "target = [0.0]\n"
+    robot, rf = load_robot(_robot_file(tmp_path, text))
+    line = rf.tasks[1].line
+    with pytest.raises(TaskDefinitionError, match=rf"line {line}: task 'joint_target': joints:"):
+        Controller.from_robot_file(rf, robot)

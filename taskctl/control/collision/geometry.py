@@ -135,7 +135,11 @@ def _urdf_parts(robot: RobotModel, urdf_dir: Path | None, where: str) -> tuple[P
         return ()
     dirs = [] if urdf_dir is None else [str(urdf_dir)]
     try:
-        geometry = pin.buildGeomFromUrdfString(robot.model, robot.urdf, pin.COLLISION, dirs)
+        # package_dirs by keyword: given positionally, pin 4.1 warns that a list was passed as
+        # geometry_model (a UserWarning, an error where warnings are errors)
+        geometry = pin.buildGeomFromUrdfString(
+            robot.model, robot.urdf, pin.COLLISION, package_dirs=dirs
+        )
     except (RuntimeError, ValueError) as exc:
         raise ModelError(f"{where} cannot load the urdf's collision geometry: {exc}") from exc
     frames = robot.model.frames
