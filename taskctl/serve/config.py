@@ -53,12 +53,14 @@ from pathlib import Path
 from typing import Any
 
 from taskctl.control.solvers import QP_BACKENDS
+from taskctl.control.stack_spec import StackSpec
 from taskctl.errors import ConfigError
 from taskctl.link.session import MODES, LinkSettings, Mode, read_zenoh_file
 from taskctl.runtime.realtime import check_realtime_priority
 from taskctl.serve.collision_config import CollisionSettings, collisions_from_table
 from taskctl.serve.config_file import EnvelopeTable, ZenohTable, read_serve_file
 from taskctl.serve.envelope import Box, Envelope, Sphere
+from taskctl.serve.stack_config import stacks_from_table
 
 SOLVERS = ("hqp", "weighted", "pinv")
 ALL_ROBOTS = "*"
@@ -100,6 +102,7 @@ class ServeConfig:
     goal_total_rate_hz: float = 2000.0
     envelopes: dict[str, Envelope] = field(default_factory=dict)
     collisions: dict[str, CollisionSettings] = field(default_factory=dict)
+    stacks: dict[str, StackSpec] = field(default_factory=dict)
     viewer_spawn: bool = False
     viewer_connect: str | None = None
     realtime_priority: int = 0
@@ -273,6 +276,8 @@ def _from_table(table: dict[str, Any], path: Path, prefix: str) -> ServeConfig:
         }
     if f.collision is not None:
         out["collisions"] = collisions_from_table(f.collision, path, prefix)
+    if f.stack is not None:
+        out["stacks"] = stacks_from_table(f.stack, path, prefix)
     link = LinkSettings() if f.zenoh is None else _link(f.zenoh, path, base)
     return ServeConfig(link=link, **out)
 

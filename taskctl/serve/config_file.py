@@ -116,6 +116,14 @@ class ServeFile(_Table, frozen=True, kw_only=True):
         | None
     ) = None
     """Checked by taskctl.serve.collision_config (its keys, obstacles, distances)."""
+    stack: (
+        Annotated[
+            dict[str, dict[str, Any]],
+            _must_be("a table of robot names ([stack.<robot>])"),
+        ]
+        | None
+    ) = None
+    """Checked by taskctl.serve.stack_config (the tasks message's fields)."""
     zenoh: Annotated[ZenohTable, _must_be("a table")] | None = None
 
 

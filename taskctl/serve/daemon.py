@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import sys
@@ -14,7 +15,9 @@ from typing import Any
 
 from taskctl.control.collision import build_collision_limit
 from taskctl.control.controller import Controller
-from taskctl.errors import ConfigError
+from taskctl.control.stack_spec import StackSpec
+from taskctl.control.task_stack import BuiltStack, build_stack
+from taskctl.errors import ConfigError, MessageError
 from taskctl.exit_codes import EXIT_OK
 from taskctl.link.session import Link, robot_keys
 from taskctl.model.robot_model import RobotModel, load_robot
@@ -92,6 +95,23 @@ def _open_recorders(config: ServeConfig, robots: list[RobotModel]) -> dict[str, 
     return recorders
 
 
+def _initial_stack(
+    robot: RobotModel, spec: StackSpec, controller: Controller, source: str
+) -> BuiltStack:
+    """The serve TOML's stack for `robot`, built (no ramp: it is in force from the start)."""
+    try:
+        return build_stack(
+            robot,
+            dataclasses.replace(spec, ramp_s=0.0),
+            max_linear_velocity=controller.max_linear_velocity,
+            max_angular_velocity=controller.max_angular_velocity,
+        )
+    except MessageError as exc:
+        raise ConfigError(
+            f"{source}: stack.{robot.name}: field {exc.field!r}: {exc.detail}"
+        ) from exc
+
+
 def run_serve(config: ServeConfig, stop: threading.Event) -> int:
     """Build every robot's controller, open the session, tick until `stop` is set.
 
@@ -135,12 +155,20 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
             max_ee_angular_speed=envelope.max_ee_angular_speed,
             ik_in_background=True,  # a stalled goal's search never delays a tick
         )
+        spec = config.stacks.get(robot.name)
+        if spec is not None:  # serve TOML [stack.<robot>]: in force from the first tick
+            controller.set_stack(_initial_stack(robot, spec, controller, config.source))
         tasks_info = [{"name": t.name, "gain": t.gain, "weight": t.weight} for t in rf.tasks]
         loaded.append((robot, controller, tasks_info))
     names = [robot.name for robot, _, _ in loaded]
     if len(set(names)) != len(names):
         raise ConfigError(f"{config.source}: two robot files name the same robot: {names}")
-    for table, named in (("envelope", config.envelopes), ("collision", config.collisions)):
+    tables = (
+        ("envelope", config.envelopes),
+        ("collision", config.collisions),
+        ("stack", config.stacks),
+    )
+    for table, named in tables:
         unknown = [n for n in named if n != ALL_ROBOTS and n not in names]
         if unknown:
             raise ConfigError(
