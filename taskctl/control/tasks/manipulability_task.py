@@ -21,6 +21,20 @@ def _frame_jacobians(configuration: Configuration, frame_id: int) -> tuple[Float
     return np.asarray(world), configuration.jacobian(frame_id)
 
 
+_LATER: dict[int, FloatArray] = {}
+"""The (n, 1, n) masks of joint pairs k < i, by joint count (built once)."""
+
+
+def _skews(V: FloatArray) -> FloatArray:
+    """[V[:, k]]× for every column k of V (3, n): an (n, 3, 3) stack of cross-product matrices."""
+    x, y, z = V
+    S = np.zeros((V.shape[1], 3, 3))
+    S[:, 0, 1], S[:, 0, 2] = -z, y
+    S[:, 1, 0], S[:, 1, 2] = z, -x
+    S[:, 2, 0], S[:, 2, 1] = -y, x
+    return S
+
+
 def jacobian_derivatives(configuration: Configuration, frame_id: int) -> FloatArray:
     """∂J/∂q_k of the frame's LOCAL_WORLD_ALIGNED Jacobian J (6, nv), as an (nv, 6, nv) array.
 
@@ -28,30 +42,21 @@ def jacobian_derivatives(configuration: Configuration, frame_id: int) -> FloatAr
     only the joints k before it move: ∂ξ_i/∂q_k = ξ_k × ξ_i (the motion cross product
     [ω_k × v_i + v_k × ω_i; ω_k × ω_i]) for k < i, else 0. J = X J_w with X = [[I, −[p]×],
     [0, I]] (p: the frame origin [m], world), so ∂J/∂q_k = X ∂J_w/∂q_k − [[∂p/∂q_k]× J_w,ω; 0]
-    with ∂p/∂q_k = J[:3, k].
+    with ∂p/∂q_k = J[:3, k]. Batched 3×3 products, no Python loop over joints.
     """
     Jw, J = _frame_jacobians(configuration, frame_id)
-    p = configuration.data.oMf[frame_id].translation
     n = J.shape[1]
     v, w = Jw[:3], Jw[3:]
-    # cross(a[:, k], b[:, i]) for every (k, i): shape (n, n, 3)
-    wk = w.T[:, None, :]
-    lin = np.cross(wk, v.T[None, :, :]) + np.cross(v.T[:, None, :], w.T[None, :, :])
-    ang = np.cross(wk, w.T[None, :, :])
-    later = np.triu(np.ones((n, n), dtype=bool), k=1)[:, :, None]  # i > k
-    lin = np.where(later, lin, 0.0)
-    ang = np.where(later, ang, 0.0)
-    # dJ_w[k] = [lin[k].T; ang[k].T] (6, n); then X and the moving-origin term
-    dp = J[:3].T  # (n, 3): ∂p/∂q_k
+    Sw = _skews(w)
+    later = _LATER.get(n)
+    if later is None:  # [k, :, i] = 1 where i > k
+        later = _LATER.setdefault(n, np.triu(np.ones((n, n)), k=1)[:, None, :])
+    ang = (Sw @ w) * later  # [k, :, i] = ω_k × ω_i
+    lin = (Sw @ v + _skews(v) @ w) * later  # ω_k × v_i + v_k × ω_i
+    p = configuration.data.oMf[frame_id].translation
     out = np.empty((n, 6, n))
-    out[:, 3:, :] = np.transpose(ang, (0, 2, 1))
-    lin_t = np.transpose(lin, (0, 2, 1))  # (n, 3, n)
-    # −[p]× a = a × p ; −[dp]× ω = ω × dp
-    out[:, :3, :] = (
-        lin_t
-        + np.cross(ang, p[None, None, :]).transpose(0, 2, 1)
-        + np.cross(w.T[None, :, :], dp[:, None, :]).transpose(0, 2, 1)
-    )
+    out[:, 3:, :] = ang
+    out[:, :3, :] = lin - _skews(p.reshape(3, 1))[0] @ ang - _skews(J[:3]) @ w
     return out
 
 
@@ -71,9 +76,10 @@ def manipulability_gradient(J: FloatArray, dJ: FloatArray) -> tuple[float, Float
     """
     U, s, Vt = np.linalg.svd(J, full_matrices=False)
     w = float(np.prod(s))
-    others = np.array([np.prod(np.delete(s, i)) for i in range(s.size)])
-    wJpinv = (Vt.T * others) @ U.T  # (nv, m)
-    gradient = np.einsum("jm,kmj->k", wJpinv, dJ)
+    left = np.concatenate(([1.0], np.cumprod(s[:-1])))  # Π_{j<i} σ_j
+    right = np.concatenate((np.cumprod(s[:0:-1])[::-1], [1.0]))  # Π_{j>i} σ_j
+    wJpinv = (Vt.T * (left * right)) @ U.T  # (nv, m)
+    gradient: FloatArray = np.tensordot(dJ, wJpinv.T, axes=([1, 2], [0, 1]))
     return w, gradient
 
 
