@@ -82,14 +82,14 @@ class Stream:
 class Cell:
     """A router, robot and (optionally) serve, and an observer session."""
 
-    def __init__(self, tmp: Path, serve: bool = True) -> None:
+    def __init__(self, tmp: Path, serve: bool = True, serve_args: tuple[str, ...] = ()) -> None:
         self.tmp = tmp
         self.endpoint = _endpoint()
         self.env = dict(os.environ, TASKCTL_STATE_DIR=str(tmp / "state"), PYTHONUNBUFFERED="1")
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self.start("router", "router", "--listen", self.endpoint)
         if serve:
-            self.start("serve", "serve", ROBOT_FILE, "--connect", self.endpoint)
+            self.start("serve", "serve", ROBOT_FILE, "--connect", self.endpoint, *serve_args)
         self.start("robot", "robot", ROBOT_FILE, "--connect", self.endpoint)
         config = zenoh.Config()
         config.insert_json5("mode", '"client"')
@@ -409,60 +409,100 @@ s.close()
 """
 
 
+def _loadavg() -> str:
+    try:
+        return " ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:
+        return "?"
+
+
+def _first(
+    items: list[tuple[float, dict[str, Any]]], cond: Callable[[dict[str, Any]], bool]
+) -> float:
+    """Arrival time of the first item satisfying cond (nan if none)."""
+    return next((t for t, v in items if cond(v)), float("nan"))
+
+
+def _still(v: dict[str, Any]) -> bool:
+    return all(x == 0.0 for x in v.get("qdot") or [1.0])
+
+
 def goal_flood(
-    tmp: Path, senders: int = 4, rate_hz: float = 10_000.0, seconds: float = 4.0
+    tmp: Path,
+    senders: int = 4,
+    rate_hz: float = 10_000.0,
+    seconds: float = 8.0,
+    nice: int = 0,
+    serve_args: tuple[str, ...] = (),
 ) -> list[Row]:
-    """4 x 10 kHz goals from 4 processes: loop rate, tick lateness, e-stop effect (x5)."""
-    cell = Cell(tmp)
+    """4 x 10 kHz goals from 4 processes: e-stop effect x 10, ticks on time, loop rate.
+
+    The e-stop's effect: serve's first zero-velocity command and the robot's first still state.
+    `nice`: the flooders' niceness (they stand for other hosts).
+    """
+    cell = Cell(tmp, serve_args=serve_args)
     rows: list[Row] = []
+    period = 1.0 / 500.0
     try:
         before = dict(cell.status.latest())
+        load_before = _loadavg()
         flooders = [
             subprocess.Popen(
                 [sys.executable, "-c", FLOODER,
                  json.dumps([cell.endpoint, f"{KEY}/goal", k, rate_hz, seconds])],
                 stdout=subprocess.PIPE,
                 text=True,
+                preexec_fn=(lambda: os.nice(nice)) if nice else None,
             )
             for k in range(senders)
         ]  # fmt: skip
         time.sleep(1.0)
         t_start = time.monotonic()
-        latencies = []
-        for _ in range(5):
+        serve_lat, robot_lat = [], []
+        for _ in range(10):
+            wait_until(lambda: not _still(cell.state.latest()), 3)  # the arm moves again
+            moving = not _still(cell.state.latest())
             t_estop = time.monotonic()
             cell.put("estop", {"engage": True, "reason": "flood"})
-            hit = wait_until(
-                lambda t0=t_estop: (
-                    any(  # type: ignore[misc]
-                        all(v == 0.0 for v in c["qdot"]) and c["stamp"] > 0
-                        for t, c in cell.command.since(t0)[-3:]
-                    )
-                    and cell.status.latest().get("estop") is True
+            wait_until(
+                lambda t0=t_estop: (  # type: ignore[misc]
+                    any(_still(c) for _, c in cell.command.since(t0))
+                    and any(_still(s) for _, s in cell.state.since(t0))
                 ),
-                10,
+                5,
             )
-            latencies.append(time.monotonic() - t_estop if hit else float("nan"))
+            serve_lat.append(_first(cell.command.since(t_estop), _still) - t_estop)
+            hit = _first(cell.state.since(t_estop), _still) - t_estop
+            robot_lat.append(hit if moving else float("nan"))
             cell.put("estop", {"release": True})
             time.sleep(0.3)
         t_end = time.monotonic()
-        sent = sum(int(f.communicate(timeout=60)[0].strip() or 0) for f in flooders)
+        load_after = _loadavg()
+        sent = sum(int(f.communicate(timeout=120)[0].strip() or 0) for f in flooders)
         status = cell.status.latest()
         commands = cell.command.since(t_start)
         rate = len(commands) / (t_end - t_start)
-        lat = np.array(latencies) * 1e3
+        stamps = np.array([c["stamp"] for _, c in commands if c.get("seq")])
+        gaps = np.diff(np.sort(stamps))
+        on_time = float(np.mean(gaps <= 1.5 * period)) if gaps.size else float("nan")
+        serve_ms, robot_ms = np.array(serve_lat) * 1e3, np.array(robot_lat) * 1e3
+        niced = f", flooders at nice {nice}" if nice else ""
+        served = f", serve {' '.join(serve_args)}" if serve_args else ""
         rows.append(
             (
                 f"goal flood: {senders} processes x {rate_hz / 1e3:g} kHz for {seconds:g} s "
-                f"({sent / seconds / 1e3:.1f} kHz sent), 5 e-stops during it",
-                "goals reach serve through a Zenoh ring (no Python callback), one decode per "
-                "ms at most; e-stop and state keep their own callbacks",
-                f"e-stop put to the first zero-velocity command seen: median "
-                f"{np.nanmedian(lat):.0f} ms, max {np.nanmax(lat):.0f} ms; commands seen "
-                f"{rate:.0f}/s (500 Hz ticks plus one per accepted goal); loop "
-                f"{status.get('rate_hz') or 0:.0f} Hz, tick lateness p99 "
+                f"({sent / seconds / 1e3:.1f} kHz sent{niced}{served}), 10 e-stops during it",
+                "goals through a Zenoh ring, the latest per source read once a ms; e-stop and "
+                "state on their own callbacks; at most one goal-woken tick per 10 periods",
+                f"e-stop put to serve's first zero-velocity command: median "
+                f"{np.nanmedian(serve_ms):.0f} ms, p99 {np.nanpercentile(serve_ms, 99):.0f} ms; "
+                f"to the robot's first still state: median {np.nanmedian(robot_ms):.0f} ms, "
+                f"max {np.nanmax(robot_ms):.0f} ms ({int(np.sum(np.isfinite(robot_ms)))} moving); "
+                f"ticks on time (gap <= 1.5 periods) {100 * on_time:.1f}%; commands {rate:.0f}/s; "
+                f"loop {status.get('rate_hz') or 0:.0f} Hz, lateness p99 "
                 f"{status.get('lateness_p99_us') or 0:.0f} µs, overruns "
-                f"{(status.get('overruns') or 0) - (before.get('overruns') or 0)}",
+                f"{(status.get('overruns') or 0) - (before.get('overruns') or 0)}; load "
+                f"{load_before} → {load_after}",
             )
         )
     finally:
@@ -470,18 +510,26 @@ def goal_flood(
     return rows
 
 
-SCENARIOS = {
+SCENARIOS: dict[str, Callable[[Path], list[Row]]] = {
     "forged": forged_commands,
     "controllers": two_controllers,
     "restarts": restarts_and_pauses,
     "estop": estops,
     "flood": goal_flood,
+    # the flooders at the lowest CPU priority: on this 2-core machine they stand for other hosts
+    "flood-nice": lambda tmp: goal_flood(tmp, nice=19),
+    # and the control loop under SCHED_FIFO (needs CAP_SYS_NICE: root or a capability)
+    "flood-rt": lambda tmp: goal_flood(tmp, nice=19, serve_args=("--realtime-priority", "50")),
 }
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rows", default=",".join(SCENARIOS), help="scenarios, comma-separated")
+    parser.add_argument(
+        "--rows",
+        default="forged,controllers,restarts,estop,flood",
+        help="scenarios, comma-separated",
+    )
     args = parser.parse_args()
     print("| Attack or fault | What happens | Measured |")
     print("|---|---|---|")

@@ -42,13 +42,21 @@ class TickLateness:
         return min((index + 1) * self.BIN_S, self.max_s) * 1e6
 
 
+WAKE_HOLDOFF_PERIODS = 10
+"""After a tick started early by a wake, wakes wait this many periods: a stream of goals is
+handled at the regular rate (at most one early tick per WAKE_HOLDOFF_PERIODS), a goal after a
+quiet spell at once. Without it, a flood of valid goals from several sources (each accepted
+one sets the wake) would tick the loop at the goal worker's rate, twice its own or more."""
+
+
 class Ticker:
     """Absolute-deadline scheduling: tick k is due at start + k·period (on `clock`).
 
     When a tick overruns by more than a whole period, the schedule restarts from now rather
     than bursting to catch up. `lateness` records how late each tick starts (wake-up time
     minus deadline; 0 after a restart). With a wake event (taskctl serve's default), a new
-    goal starts a tick at once and the schedule from it (see `wait`). `clock` defaults to
+    goal starts a tick at once and the schedule from it, at most once per
+    WAKE_HOLDOFF_PERIODS periods (see `wait`). `clock` defaults to
     time.perf_counter and time.sleep (runtime.clock.MONOTONIC); tests pass a manual one.
     """
 
@@ -59,12 +67,15 @@ class Ticker:
         self.overruns = 0
         self.early = 0
         self.lateness = TickLateness()
+        self._holdoff_until = -math.inf
 
     def wait(self, wake: threading.Event | None = None) -> float:
         """Sleep until the next deadline or until `wake` is set; return the time then.
 
         A set `wake` (a goal was accepted) ends the sleep at once: that tick runs early, is
-        counted in `early`, and the next deadline is one period after it. Times are the
+        counted in `early`, and the next deadline is one period after it. Within
+        WAKE_HOLDOFF_PERIODS periods of an early tick the wake is not waited on (it stays set
+        for later; the tick at the deadline reads the newest goal anyway). Times are the
         clock's seconds.
         """
         clock = self.clock
@@ -72,13 +83,14 @@ class Ticker:
         now = clock.now()
         delay = self.next - now
         if delay > 0.0:
-            if wake is None:
+            if wake is None or now < self._holdoff_until:
                 clock.sleep(delay)
             elif clock.wait(wake, delay):  # a new goal: tick now, the schedule restarts here
                 wake.clear()
                 now = clock.now()
                 self.next = now
                 self.early += 1
+                self._holdoff_until = now + WAKE_HOLDOFF_PERIODS * self.period
                 return now
             now = clock.now()
         elif delay < -self.period:

@@ -59,6 +59,15 @@ def test_latest_per_source_keeps_each_sources_last_in_arrival_order() -> None:
         b2,
     ]
     assert latest_per_source([]) == []
+    cache: dict[bytes, str] = {}
+    for _ in range(2):  # the second time every slot comes from the cache: the same answer
+        assert latest_per_source([a1, b1, UNREADABLE_GOAL, a2, c1, b2], cache) == [
+            UNREADABLE_GOAL,
+            a2,
+            c1,
+            b2,
+        ]
+    assert cache[a1] == "a" and cache[c1] == ANONYMOUS and cache[UNREADABLE_GOAL] == UNREADABLE
 
 
 FLOODER = """

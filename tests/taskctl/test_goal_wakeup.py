@@ -5,6 +5,7 @@ End to end (serve over Zenoh) the goals still go through tests/integration; here
 
 from __future__ import annotations
 
+import itertools
 import threading
 from pathlib import Path
 
@@ -15,7 +16,7 @@ from _clock import ManualClock
 from taskctl.errors import ConfigError
 from taskctl.link.messages import Goal, encode_goal
 from taskctl.runtime.problems import ProblemLog
-from taskctl.runtime.ticker import Ticker
+from taskctl.runtime.ticker import WAKE_HOLDOFF_PERIODS, Ticker
 from taskctl.serve.config import load_serve_config
 from taskctl.serve.envelope import Envelope, Sphere
 from taskctl.serve.goal_inbox import GoalInbox
@@ -69,6 +70,29 @@ def test_without_a_wake_the_ticks_stay_on_the_grid() -> None:
     assert clock.sleeps == pytest.approx([0.004] * 5)
     assert ticker.early == 0 and ticker.overruns == 0
     assert ticker.lateness.n == 5 and ticker.lateness.max_s == pytest.approx(0.0, abs=1e-12)
+
+
+def test_a_stream_of_wakes_gets_one_early_tick_per_holdoff() -> None:
+    """A wake set before every wait: one early tick per hold-off (WAKE_HOLDOFF_PERIODS).
+
+    In between the ticks stay on the grid; then the next wake is honoured again.
+    """
+    clock = ManualClock()
+    ticker = Ticker(100.0, clock)  # 10 ms
+    wake = threading.Event()
+    early_at = []
+    for _ in range(3 * WAKE_HOLDOFF_PERIODS):
+        clock.advance(0.001)
+        wake.set()  # a goal accepted during every tick: a stream
+        before = ticker.early
+        now = ticker.wait(wake)
+        if ticker.early > before:
+            early_at.append(now)
+    assert len(early_at) == 3
+    gaps = [b - a for a, b in itertools.pairwise(early_at)]
+    # 1 ms of work, then WAKE_HOLDOFF_PERIODS full periods on the grid, then the early tick
+    assert gaps == pytest.approx([WAKE_HOLDOFF_PERIODS * 0.010 + 0.001] * 2)
+    assert ticker.overruns == 0
 
 
 def test_a_late_wake_up_is_counted_as_lateness() -> None:
