@@ -10,15 +10,10 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
-import os
-import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -26,153 +21,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import zenoh
 
-REPO = Path(__file__).resolve().parent.parent
-ROBOT_FILE = str(REPO / "robots" / "ur5.dh")
-KEY = "taskctl/ur5"
+from benchmarks.attack_cell import KEY, ROBOT_FILE, Cell, Row, taskctl_command, wait_until
+from benchmarks.attack_flood import goal_flood
+
 V_MAX = 2.0
 A_MAX = 20.0
 
 
-def _taskctl() -> list[str]:
-    exe = Path(sys.executable).with_name("taskctl")
-    return [str(exe)] if exe.exists() else [shutil.which("taskctl") or "taskctl"]
-
-
-def _endpoint() -> str:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
-
-
-def wait_until(cond: Callable[[], bool], timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not cond():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.005)
-    return True
-
-
-class Stream:
-    """The latest values of one key with their arrival times (monotonic)."""
-
-    def __init__(self) -> None:
-        self.lock = threading.Lock()
-        self.items: deque[tuple[float, dict[str, Any]]] = deque(maxlen=20000)
-
-    def on_sample(self, sample: zenoh.Sample) -> None:
-        """Keep one sample."""
-        value = json.loads(sample.payload.to_bytes())
-        with self.lock:
-            self.items.append((time.monotonic(), value))
-
-    def latest(self) -> dict[str, Any]:
-        """The latest value ({} before the first)."""
-        with self.lock:
-            return self.items[-1][1] if self.items else {}
-
-    def since(self, t: float) -> list[tuple[float, dict[str, Any]]]:
-        """(arrival, value) of the samples that arrived after t."""
-        with self.lock:
-            return [(ti, v) for ti, v in self.items if ti >= t]
-
-
-class Cell:
-    """A router, robot and (optionally) serve, and an observer session."""
-
-    def __init__(self, tmp: Path, serve: bool = True, serve_args: tuple[str, ...] = ()) -> None:
-        self.tmp = tmp
-        self.endpoint = _endpoint()
-        self.env = dict(os.environ, TASKCTL_STATE_DIR=str(tmp / "state"), PYTHONUNBUFFERED="1")
-        self.procs: dict[str, subprocess.Popen[bytes]] = {}
-        self.start("router", "router", "--listen", self.endpoint)
-        if serve:
-            self.start("serve", "serve", ROBOT_FILE, "--connect", self.endpoint, *serve_args)
-        self.start("robot", "robot", ROBOT_FILE, "--connect", self.endpoint)
-        config = zenoh.Config()
-        config.insert_json5("mode", '"client"')
-        config.insert_json5("connect/endpoints", json.dumps([self.endpoint]))
-        config.insert_json5("scouting/multicast/enabled", "false")
-        self.session = self._open(config)
-        self.state, self.health, self.status = Stream(), Stream(), Stream()
-        self.command = Stream()
-        self._subs = [
-            self.session.declare_subscriber(f"{KEY}/{k}", s.on_sample)
-            for k, s in (
-                ("state", self.state),
-                ("health", self.health),
-                ("status", self.status),
-                ("command", self.command),
-            )
-        ]
-        assert wait_until(lambda: bool(self.health.latest()), 60), "robot did not start"
-        if serve:
-            assert wait_until(lambda: self.health.latest().get("epoch") is not None, 60)
-
-    @staticmethod
-    def _open(config: zenoh.Config) -> zenoh.Session:
-        deadline = time.monotonic() + 30
-        while True:
-            try:
-                return zenoh.open(config)
-            except zenoh.ZError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.05)
-
-    def start(self, name: str, *args: str) -> subprocess.Popen[bytes]:
-        """Start `taskctl ARGS` logging into the scenario's folder."""
-        log = (self.tmp / f"{name}.log").open("ab")
-        proc = subprocess.Popen([*_taskctl(), *args], stdout=log, stderr=log, env=self.env)
-        self.procs[name] = proc
-        return proc
-
-    def stop(self, name: str) -> int:
-        """SIGINT one process, SIGKILL if it does not exit in 10 s."""
-        proc = self.procs[name]
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                return proc.wait(10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-        return proc.wait()
-
-    def put(self, leaf: str, obj: dict[str, Any] | bytes) -> None:
-        """Put JSON on taskctl/ur5/<leaf>."""
-        data = obj if isinstance(obj, bytes) else json.dumps(obj).encode()
-        self.session.put(f"{KEY}/{leaf}", data, encoding="application/json")
-
-    def q(self) -> np.ndarray[Any, Any]:
-        """The latest measured q [rad]."""
-        return np.array(self.state.latest().get("q", [np.nan] * 6), dtype=float)
-
-    def motion_during(self, seconds: float, q0: np.ndarray[Any, Any] | None = None) -> float:
-        """The largest |q − q0| over the next `seconds` [rad]."""
-        q0 = self.q() if q0 is None else q0
-        end = time.monotonic() + seconds
-        worst = 0.0
-        while time.monotonic() < end:
-            worst = max(worst, float(np.max(np.abs(self.q() - q0))))
-            time.sleep(0.005)
-        return worst
-
-    def close(self) -> None:
-        """Close the session, stop every process."""
-        for sub in self._subs:
-            sub.undeclare()  # type: ignore[no-untyped-call]  # untyped in zenoh's stub
-        self.session.close()  # type: ignore[no-untyped-call]
-        for name in reversed(list(self.procs)):
-            self.stop(name)
-
-
 def _command(q: list[float], qdot: list[float], seq: int, **extra: Any) -> dict[str, Any]:
     return {"q": q, "qdot": qdot, "stamp": time.time(), "seq": seq, **extra}
-
-
-Row = tuple[str, str, str]
 
 
 def forged_commands(tmp: Path) -> list[Row]:
@@ -251,7 +109,7 @@ def two_controllers(tmp: Path) -> list[Row]:
     try:
         t0 = time.monotonic()
         out = subprocess.run(
-            [*_taskctl(), "serve", ROBOT_FILE, "--connect", cell.endpoint],
+            [*taskctl_command(), "serve", ROBOT_FILE, "--connect", cell.endpoint],
             capture_output=True,
             text=True,
             env=cell.env,
@@ -298,7 +156,7 @@ def restarts_and_pauses(tmp: Path) -> list[Row]:
             )
         )
         out = subprocess.run(
-            [*_taskctl(), "resume", "ur5", "--connect", cell.endpoint],
+            [*taskctl_command(), "resume", "ur5", "--connect", cell.endpoint],
             capture_output=True,
             env=cell.env,
             timeout=60,
@@ -350,7 +208,7 @@ def estops(tmp: Path) -> list[Row]:
                 cell.endpoint,
                 *(["--release"] if release else []),
             ]
-            subprocess.run([*_taskctl(), *args], capture_output=True, env=cell.env, timeout=60)
+            subprocess.run([*taskctl_command(), *args], capture_output=True, env=cell.env, timeout=60)
             if wait_until(lambda n=i: len(got) > n, 5):  # type: ignore[misc]
                 latencies.append(got[i] - t0)
         sub.undeclare()  # type: ignore[no-untyped-call]
@@ -378,133 +236,6 @@ def estops(tmp: Path) -> list[Row]:
             )
         )
         cell.put("estop", {"release": True})
-    finally:
-        cell.close()
-    return rows
-
-
-FLOODER = """
-import json, sys, time, zenoh
-endpoint, key, k, rate, seconds = json.loads(sys.argv[1])
-c = zenoh.Config()
-c.insert_json5("mode", '"client"')
-c.insert_json5("connect/endpoints", json.dumps([endpoint]))
-c.insert_json5("scouting/multicast/enabled", "false")
-s = zenoh.open(c)
-pub = s.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP)
-payload = json.dumps({"position": [0.3, 0.2, 0.4 + 0.001 * k], "source": f"f{k}"}).encode()
-period, n, t0 = 1.0 / rate, 0, time.perf_counter()
-nxt = t0
-while time.perf_counter() - t0 < seconds:
-    pub.put(payload)
-    n += 1
-    nxt += period
-    d = nxt - time.perf_counter()
-    if d > 0:
-        time.sleep(d)
-    elif d < -0.01:
-        nxt = time.perf_counter()
-print(n)
-s.close()
-"""
-
-
-def _loadavg() -> str:
-    try:
-        return " ".join(Path("/proc/loadavg").read_text().split()[:3])
-    except OSError:
-        return "?"
-
-
-def _first(
-    items: list[tuple[float, dict[str, Any]]], cond: Callable[[dict[str, Any]], bool]
-) -> float:
-    """Arrival time of the first item satisfying cond (nan if none)."""
-    return next((t for t, v in items if cond(v)), float("nan"))
-
-
-def _still(v: dict[str, Any]) -> bool:
-    return all(x == 0.0 for x in v.get("qdot") or [1.0])
-
-
-def goal_flood(
-    tmp: Path,
-    senders: int = 4,
-    rate_hz: float = 10_000.0,
-    seconds: float = 8.0,
-    nice: int = 0,
-    serve_args: tuple[str, ...] = (),
-) -> list[Row]:
-    """4 x 10 kHz goals from 4 processes: e-stop effect x 10, ticks on time, loop rate.
-
-    The e-stop's effect: serve's first zero-velocity command and the robot's first still state.
-    `nice`: the flooders' niceness (they stand for other hosts).
-    """
-    cell = Cell(tmp, serve_args=serve_args)
-    rows: list[Row] = []
-    period = 1.0 / 500.0
-    try:
-        before = dict(cell.status.latest())
-        load_before = _loadavg()
-        flooders = [
-            subprocess.Popen(
-                [sys.executable, "-c", FLOODER,
-                 json.dumps([cell.endpoint, f"{KEY}/goal", k, rate_hz, seconds])],
-                stdout=subprocess.PIPE,
-                text=True,
-                preexec_fn=(lambda: os.nice(nice)) if nice else None,
-            )
-            for k in range(senders)
-        ]  # fmt: skip
-        time.sleep(1.0)
-        t_start = time.monotonic()
-        serve_lat, robot_lat = [], []
-        for _ in range(10):
-            wait_until(lambda: not _still(cell.state.latest()), 3)  # the arm moves again
-            moving = not _still(cell.state.latest())
-            t_estop = time.monotonic()
-            cell.put("estop", {"engage": True, "reason": "flood"})
-            wait_until(
-                lambda t0=t_estop: (  # type: ignore[misc]
-                    any(_still(c) for _, c in cell.command.since(t0))
-                    and any(_still(s) for _, s in cell.state.since(t0))
-                ),
-                5,
-            )
-            serve_lat.append(_first(cell.command.since(t_estop), _still) - t_estop)
-            hit = _first(cell.state.since(t_estop), _still) - t_estop
-            robot_lat.append(hit if moving else float("nan"))
-            cell.put("estop", {"release": True})
-            time.sleep(0.3)
-        t_end = time.monotonic()
-        load_after = _loadavg()
-        sent = sum(int(f.communicate(timeout=120)[0].strip() or 0) for f in flooders)
-        status = cell.status.latest()
-        commands = cell.command.since(t_start)
-        rate = len(commands) / (t_end - t_start)
-        stamps = np.array([c["stamp"] for _, c in commands if c.get("seq")])
-        gaps = np.diff(np.sort(stamps))
-        on_time = float(np.mean(gaps <= 1.5 * period)) if gaps.size else float("nan")
-        serve_ms, robot_ms = np.array(serve_lat) * 1e3, np.array(robot_lat) * 1e3
-        niced = f", flooders at nice {nice}" if nice else ""
-        served = f", serve {' '.join(serve_args)}" if serve_args else ""
-        rows.append(
-            (
-                f"goal flood: {senders} processes x {rate_hz / 1e3:g} kHz for {seconds:g} s "
-                f"({sent / seconds / 1e3:.1f} kHz sent{niced}{served}), 10 e-stops during it",
-                "goals through a Zenoh ring, the latest per source read once a ms; e-stop and "
-                "state on their own callbacks; at most one goal-woken tick per 10 periods",
-                f"e-stop put to serve's first zero-velocity command: median "
-                f"{np.nanmedian(serve_ms):.0f} ms, p99 {np.nanpercentile(serve_ms, 99):.0f} ms; "
-                f"to the robot's first still state: median {np.nanmedian(robot_ms):.0f} ms, "
-                f"max {np.nanmax(robot_ms):.0f} ms ({int(np.sum(np.isfinite(robot_ms)))} moving); "
-                f"ticks on time (gap <= 1.5 periods) {100 * on_time:.1f}%; commands {rate:.0f}/s; "
-                f"loop {status.get('rate_hz') or 0:.0f} Hz, lateness p99 "
-                f"{status.get('lateness_p99_us') or 0:.0f} µs, overruns "
-                f"{(status.get('overruns') or 0) - (before.get('overruns') or 0)}; load "
-                f"{load_before} → {load_after}",
-            )
-        )
     finally:
         cell.close()
     return rows
