@@ -208,7 +208,9 @@ def estops(tmp: Path) -> list[Row]:
                 cell.endpoint,
                 *(["--release"] if release else []),
             ]
-            subprocess.run([*taskctl_command(), *args], capture_output=True, env=cell.env, timeout=60)
+            subprocess.run(
+                [*taskctl_command(), *args], capture_output=True, env=cell.env, timeout=60
+            )
             if wait_until(lambda n=i: len(got) > n, 5):  # type: ignore[misc]
                 latencies.append(got[i] - t0)
         sub.undeclare()  # type: ignore[no-untyped-call]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import math
@@ -179,11 +180,22 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
         robot_keys(name)
     recorders = _open_recorders(config, [robot for robot, _, _ in loaded])
     try:
-        with Link.open(config.link, "listen", wait_s=math.inf, stop=stop) as link:
+        with contextlib.ExitStack() as links:
+            link = links.enter_context(
+                Link.open(config.link, "listen", wait_s=math.inf, stop=stop)
+            )
+            control = links.enter_context(control_link(config, link, stop))
             wake = None if config.fixed_rate else threading.Event()
             services = [
                 RobotService(
-                    link, robot, controller, config, info, recorders.get(robot.name), wake
+                    link,
+                    robot,
+                    controller,
+                    config,
+                    info,
+                    recorders.get(robot.name),
+                    wake,
+                    control_link=control,
                 )
                 for robot, controller, info in loaded
             ]
@@ -222,6 +234,20 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
                     flush=True,
                 )
     return EXIT_OK
+
+
+def control_link(
+    config: ServeConfig, link: Link, stop: threading.Event
+) -> contextlib.AbstractContextManager[Link]:
+    """A second client session for e-stop, state and health when serve connects to a router.
+
+    Its own TCP connection: the router queues each session's samples apart, so an e-stop is
+    never behind a goal flood in the same stream (QoS priorities are off on the low-latency
+    transport). A serve that listens (the hub) has no router to connect to twice: `link`.
+    """
+    if link.mode != "client":
+        return contextlib.nullcontext(link)
+    return Link.open(config.link, "listen", wait_s=math.inf, stop=stop)
 
 
 def _loop(

@@ -91,6 +91,7 @@ class RobotService:
         recorder: Any = None,
         wake: threading.Event | None = None,
         lease_kind: str = "serve",
+        control_link: Link | None = None,
     ) -> None:
         self.robot = robot
         self.name = robot.name
@@ -161,11 +162,12 @@ class RobotService:
                 estop_key=self.estop_key,
             )
         )
-        link.subscribe(self.estop_key, self.estop.on_payload)
-        link.subscribe(self.keys.health, self.health.on_payload)
+        control = control_link or link  # e-stop, health, state: their own session if given
+        control.subscribe(self.estop_key, self.estop.on_payload)
+        control.subscribe(self.keys.health, self.health.on_payload)
         ring = link.subscribe_latest(self.keys.goal, RING_CAPACITY)  # no callback: see GoalQueue
         self.goal_queue = GoalQueue(self.goals, ring, robot.name)
-        link.subscribe(self.keys.state, self.states.on_payload)
+        control.subscribe(self.keys.state, self.states.on_payload)
         self.collision = CollisionIntake(
             link,
             obstacles_key(robot.name),
