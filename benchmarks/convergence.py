@@ -190,16 +190,17 @@ def convergence(
     dt: float = CONV_DT,
     duration: float = CONV_DURATION,
     chunk: int = 10,
+    methods: tuple[str, ...] = METHODS,
 ) -> list[ConvergenceResult]:
     """Every method on every arm's n_goals goals, spread over `workers` processes (untimed)."""
     jobs = [
         (arm, method, list(range(s, min(n_goals, s + chunk))))
         for arm in arms
-        for method in METHODS
+        for method in methods
         for s in range(0, n_goals, chunk)
     ]
     outcomes: dict[tuple[str, str], list[GoalOutcome]] = {
-        (a, m): [] for a in arms for m in METHODS
+        (a, m): [] for a in arms for m in methods
     }
     wall: dict[tuple[str, str], float] = {k: 0.0 for k in outcomes}
     if workers <= 1:
@@ -223,5 +224,30 @@ def convergence(
             wall_s=wall[a, m],
         )
         for a in arms
-        for m in METHODS
+        for m in methods
     ]
+
+
+def main() -> None:
+    """`python -m benchmarks.convergence`: the section alone, one line per arm and method."""
+    import argparse
+
+    from benchmarks.goals import CONVERGENCE_ARMS
+
+    p = argparse.ArgumentParser(prog="python -m benchmarks.convergence", description=__doc__)
+    p.add_argument("--arms", nargs="+", choices=list(CONVERGENCE_ARMS), default=None)
+    p.add_argument("--goals", type=int, default=200, help="goals per arm (default 200)")
+    p.add_argument("--workers", type=int, default=2, choices=(1, 2))
+    p.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
+    args = p.parse_args()
+    arms = args.arms or list(CONVERGENCE_ARMS)
+    for r in convergence(arms, args.goals, workers=args.workers, methods=tuple(args.methods)):
+        print(
+            f"{r.arm:9s} {r.method:12s} converged {r.rate:6.1%} of {len(r.outcomes)}"
+            f"  steps median {r.steps_median:.0f} p90 {r.steps_p90:.0f}  failed {r.failed}",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()

@@ -35,7 +35,13 @@ from taskctl.control.solvers import (
     StackProblem,
     make_solver,
 )
-from taskctl.control.solvers.assemble import Damping, assemble_level, limit_constraints
+from taskctl.control.solvers.assemble import (
+    Damping,
+    assemble_level,
+    damp_levels,
+    level_damping,
+    limit_constraints,
+)
 from taskctl.control.stack_ramp import StackRamp
 from taskctl.control.task_stack import BuiltStack, robot_file_stack
 from taskctl.control.tasks import AlignmentTask, PositionTask, Task
@@ -90,9 +96,10 @@ class Controller:
     "kernel", see taskctl.control.solvers) | "weighted" (soft; `qp_solver` names any
     qpsolvers backend; damping: its ‖q̇‖² weight) | "pinv" (SVO pseudo-inverse, clips at
     limits). regularization: the problem's relative ‖q̇‖² weight ρ (hqp).
-    singularity_damping: λ = error·dt·‖e‖² + bias of each task level's Levenberg-Marquardt
-    target (taskctl.control.solvers.assemble; None: off): near and beyond the workspace
-    boundary the arm comes to rest at the reachable point closest to the goal. A goal is
+    singularity_damping: λ = error·gain·dt·‖e‖ + bias of each task level's constrained
+    Levenberg-Marquardt step (taskctl.control.solvers.assemble; None: off): near and beyond
+    the workspace boundary the arm comes to rest at the reachable point closest to the goal
+    (a local minimum of the distance within the joint limits), without sign alternation. A goal is
     `unreachable` (TickResult.unreachable) while not converged and the distance task's
     approach speed −d‖η‖/dt = ηᵀJq̇/‖η‖ predicts more than `unreachable_time` seconds to go
     (scaled by the task gain: a tracked goal predicts 1/gain), for `stall_time`/4 of ticks.
@@ -332,10 +339,13 @@ class Controller:
         errors: dict[str, FloatArray] = {}
         measured: list[float | None] = [None, None]  # position, orientation error
         ramp = self.ramp
-        levels = self._levels(ramp.current, orientation, moving, step, errors, measured)
-        old_levels = None
+        levels, lambdas = self._levels(ramp.current, orientation, moving, step, errors, measured)
+        old_levels: list[LevelProblem] | None = None
+        old_lambdas: list[float] = []
         if ramp.outgoing is not None:
-            old_levels = self._levels(ramp.outgoing, orientation, moving, step, errors, measured)
+            old_levels, old_lambdas = self._levels(
+                ramp.outgoing, orientation, moving, step, errors, measured
+            )
         position_error = math.nan if measured[0] is None else measured[0]
         orientation_error = measured[1]
         orientation = orientation_error is not None
@@ -362,6 +372,7 @@ class Controller:
                 v = self.approach_gain * (target - q)
                 levels = [LevelProblem(J=self._eye, v=v, identity=True)]
                 old_levels = None  # the approach replaces every stack
+                lambdas = [0.0]
         lower, upper, C, c_lower, c_upper = limit_constraints(self.limits, cfg, step)
         if self.collision is not None:
             rows = join_rows(
@@ -375,13 +386,18 @@ class Controller:
         problem = StackProblem(
             tuple(levels), lower, upper, C, c_lower, c_upper, self.regularization
         )
+        if any(lambdas):
+            problem = damp_levels(problem, lambdas)[0]
         solution = self.solver.solve(problem)
         found = solution.found
         message = solution.message or message
         dq = solution.dq if found else np.zeros(self.robot.nq)
         solve_time = solution.solve_time
         if old_levels is not None and ramp.outgoing_solver is not None:
-            old = ramp.outgoing_solver.solve(problem._replace(levels=tuple(old_levels)))
+            outgoing = problem._replace(levels=tuple(old_levels))
+            if any(old_lambdas):
+                outgoing = damp_levels(outgoing, old_lambdas)[0]
+            old = ramp.outgoing_solver.solve(outgoing)
             solve_time += old.solve_time
             if found and old.found:  # the ramp: q̇ = s·q̇_new + (1 − s)·q̇_old
                 s = ramp.activation(step)
@@ -444,18 +460,21 @@ class Controller:
         step: float,
         errors: dict[str, FloatArray],
         measured: list[float | None],
-    ) -> list[LevelProblem]:
-        """The stack's levels at the configuration (its tasks stacked per level).
+    ) -> tuple[list[LevelProblem], list[float]]:
+        """The stack's levels at the configuration (its tasks stacked per level), and λ of each.
 
         Alignment is skipped without a goal orientation. Fills `errors` by task name (a name
         already there is kept: the stack in force first) and `measured` = [position error,
-        orientation error] from the first stack that has the task.
+        orientation error] from the first stack that has the task. λ: the sum of the level's
+        tasks' `level_damping` (applied by `damp_levels` once the box is known).
         """
         cfg = self.configuration
         damping = self.singularity_damping
         levels: list[LevelProblem] = []
+        lambdas: list[float] = []
         for tasks in stack.levels:
             parts: list[LevelProblem] = []
+            lam = 0.0
             for task in tasks:
                 if task is stack.alignment and not orientation:
                     continue
@@ -465,13 +484,16 @@ class Controller:
                 elif task is stack.distance and measured[0] is None:
                     measured[0] = math.sqrt(e @ e)
                 errors.setdefault(task.name, e)
-                parts.append(assemble_level(task, cfg, e, moving=moving, damping=damping, dt=step))
+                parts.append(assemble_level(task, cfg, e, moving=moving))
+                lam += level_damping(task, e, damping, step)
             if len(parts) == 1:
                 levels.append(parts[0])
             elif parts:
                 J = np.vstack([p.J for p in parts])
                 levels.append(LevelProblem(J, np.concatenate([p.v for p in parts])))
-        return levels
+            if parts:
+                lambdas.append(lam)
+        return levels, lambdas
 
     def close(self) -> None:
         """Release the background IK worker, if any (the controller still ticks after)."""

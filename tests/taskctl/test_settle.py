@@ -1,11 +1,22 @@
 """At and beyond the workspace boundary every arm comes to rest: no chatter, inside its limits.
 
-Goals are drawn per arm in robots/: out of reach (1.5 times the farthest sampled reach from
-the first joint, in a random direction) and on the boundary (the farthest sampled point in a
-random direction). The commanded q̇ must settle: over the last second no joint changes sign
-between consecutive ticks (ignoring |q̇| < 1e-6 rad/s), and the largest |q̇| of the last second
-is at most a tenth of the largest of the first. An out-of-reach goal is reported unreachable
-with its remaining distance, at or below every sampled reachable point's distance + 1 mm.
+Goals are drawn per arm in robots/, in three random directions from the first joint: out of
+reach (1.5 times the farthest sampled reach), on the boundary (the farthest sampled point in
+that direction) and just beyond it (2 cm past the point p* where the out-of-reach run came to
+rest, away from the base). The commanded q̇ must settle: over the last second no joint
+changes sign more than once (a smooth zero crossing is motion, chatter flips every tick;
+|q̇| < 1e-6 rad/s counts as no sign), and the largest |q̇| of the last second is at most a
+tenth of the largest of the first.
+
+Where the EE ends, for a goal out of reach: p*, the reachable point closest to the goal,
+locally (the method is local: `global_ik` is off). Checked three ways: the distance's
+joint-space gradient Jᵀ(goal − p*) vanishes (to 0.5% of ‖J‖·‖e‖) on every joint not at a
+limit, the first-order condition of min ‖goal − x(q)‖ over the joint limits (at a limit it may
+only push outward); the goal 2 cm beyond p* ends at p* (its distance 2 cm ± 1 mm); and, in
+the first direction, p* is as near the goal as the nearest of 2000 sampled reachable points,
+to 1 mm. In other directions a local minimum can be farther than some sampled point
+(cobra600, direction 1: 0.81 m where a sample is 0.48 m away, behind a joint limit). The goal
+is reported unreachable with that remaining distance.
 """
 
 from __future__ import annotations
@@ -29,18 +40,12 @@ SECONDS = 10.0
 STILL = 1e-6
 """[rad/s or m/s]: below this a sign change is round-off, not motion."""
 
-
-CHATTER = {"puma560.dh", "stanford.dh", "ur5_urdf.toml"}
-"""Arms whose far goal does not settle at dt = 0.01 yet: puma560 and stanford alternate
-sign on four joints, ur5_urdf decays too slowly (issue 13, open)."""
+BEYOND = 0.02
+"""[m]: how far past p* the just-beyond goal is."""
 
 
-def _arm_files() -> list[object]:
-    files = sorted([*ROBOTS.glob("*.dh"), *ROBOTS.glob("*.toml")])
-    chatter = pytest.mark.xfail(
-        reason="does not settle at dt = 0.01 (issue 13, open)", strict=True
-    )
-    return [pytest.param(f, marks=chatter) if f.name in CHATTER else f for f in files]
+def _arm_files() -> list[Path]:
+    return sorted([*ROBOTS.glob("*.dh"), *ROBOTS.glob("*.toml")])
 
 
 def _reach(robot: RobotModel, rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
@@ -74,32 +79,61 @@ def _assert_settled(qdots: FloatArray, name: str) -> None:
     window = int(1.0 / DT)
     last = qdots[-window:]
     moving = np.abs(last) > STILL
-    flips = (np.sign(last[1:]) != np.sign(last[:-1])) & moving[1:] & moving[:-1]
-    assert not flips.any(), f"{name}: joints {np.nonzero(flips.any(axis=0))[0]} alternate sign"
+    flips = ((np.sign(last[1:]) != np.sign(last[:-1])) & moving[1:] & moving[:-1]).sum(axis=0)
+    assert np.all(flips <= 1), f"{name}: joints {np.nonzero(flips > 1)[0]} alternate sign"
     first = float(np.max(np.abs(qdots[:window])))
     assert float(np.max(np.abs(last))) <= 0.1 * first + STILL, name
 
 
+def _assert_stationary(
+    controller: Controller, robot: RobotModel, q: FloatArray, goal: FloatArray, name: str
+) -> None:
+    """Jᵀ(goal − p(q)) is 0 on the joints off their limits, and points outward on the others."""
+    cfg = controller.configuration
+    cfg.update(q)
+    assert controller.distance is not None
+    J = controller.distance.compute_jacobian(cfg)
+    e = goal - cfg.end_effector_transform.translation
+    g = J.T @ e  # d‖e‖²/dq = −2g: moving joint i by +δ brings the EE nearer when g_i > 0
+    scale = float(np.linalg.norm(J, 2) * np.linalg.norm(e))
+    at_upper = q >= robot.upper - 1e-3
+    at_lower = q <= robot.lower + 1e-3
+    free = ~(at_upper | at_lower)
+    assert np.all(np.abs(g[free]) <= 5e-3 * scale), f"{name}: Jᵀe = {g.tolist()}"
+    assert np.all(g[at_upper] >= -5e-3 * scale) and np.all(g[at_lower] <= 5e-3 * scale), name
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(900)
-@pytest.mark.parametrize("path", _arm_files(), ids=lambda p: getattr(p, "name", str(p)))
-def test_out_of_reach_and_boundary_goals_settle(path: Path) -> None:
-    """Out of reach: at rest, reported unreachable, as near as the samples; boundary: at rest."""
+@pytest.mark.parametrize("trial", range(3))
+@pytest.mark.parametrize("path", _arm_files(), ids=lambda p: p.name)
+def test_out_of_reach_and_boundary_goals_settle(path: Path, trial: int) -> None:
+    """Out of reach and just beyond: at rest at p*, reported unreachable; boundary: at rest."""
     robot, rf = load_robot(path)
     rng = np.random.default_rng(13)
     points, base = _reach(robot, rng)
     radius = float(np.max(np.linalg.norm(points - base, axis=1)))
-    for trial in range(1):
+    for _ in range(trial + 1):
         direction = rng.normal(size=3)
-        direction /= np.linalg.norm(direction)
-        far = base + 1.5 * radius * direction
-        controller = Controller.from_robot_file(rf, robot, dt=DT, global_ik=False)
-        qdots, r = _settle(controller, robot, Goal(position=far))
-        _assert_settled(qdots, f"{path.name} far goal {trial}")
-        best = float(np.min(np.linalg.norm(points - far, axis=1)))
-        assert r.unreachable, f"{path.name}: still tracking at {r.position_error:.3f} m"
+    direction /= np.linalg.norm(direction)
+    far = base + 1.5 * radius * direction
+    controller = Controller.from_robot_file(rf, robot, dt=DT, global_ik=False)
+    qdots, r = _settle(controller, robot, Goal(position=far))
+    _assert_settled(qdots, f"{path.name} far goal")
+    best = float(np.min(np.linalg.norm(points - far, axis=1)))
+    assert r.unreachable, f"{path.name}: still tracking at {r.position_error:.3f} m"
+    if trial == 0:
         assert r.position_error <= best + 1e-3
-        boundary = points[int(np.argmax((points - base) @ direction))]
-        controller = Controller.from_robot_file(rf, robot, dt=DT, global_ik=False)
-        qdots, r = _settle(controller, robot, Goal(position=boundary))
-        _assert_settled(qdots, f"{path.name} boundary goal {trial}")
+    _assert_stationary(controller, robot, r.q_next, far, f"{path.name} far goal")
+    p_star = r.end_effector[:3, 3].copy()
+    beyond = p_star + BEYOND * (far - p_star) / np.linalg.norm(far - p_star)
+    controller = Controller.from_robot_file(rf, robot, dt=DT, global_ik=False)
+    qdots, r = _settle(controller, robot, Goal(position=beyond))
+    _assert_settled(qdots, f"{path.name} goal {BEYOND} m beyond p*")
+    assert r.unreachable, f"{path.name}: still tracking at {r.position_error:.3f} m"
+    assert abs(r.position_error - BEYOND) <= 1e-3, r.position_error
+    np.testing.assert_allclose(r.end_effector[:3, 3], p_star, atol=2e-3)
+    boundary = points[int(np.argmax((points - base) @ direction))]
+    controller = Controller.from_robot_file(rf, robot, dt=DT, global_ik=False)
+    qdots, r = _settle(controller, robot, Goal(position=boundary))
+    _assert_settled(qdots, f"{path.name} boundary goal")

@@ -1,21 +1,36 @@
 """Tasks and Limit objects at a configuration → a StackProblem (apart from solving it).
 
-Singularity robustness lives here, in the problem, so that every backend gets it: a task
-level's target v = gain·e (+ feed-forward) is replaced by the task velocity of its
-Levenberg-Marquardt step,
+Singularity robustness lives here, in the problem, so that every backend gets it: each task
+level's target v = gain·e (+ feed-forward) is replaced by the task velocity J q̇_LM of its
+constrained Levenberg-Marquardt step (`damp_levels`, `lm_step`)
 
-    v' = J Jᵀ (J Jᵀ + λ I)⁻¹ v = v − λ (J Jᵀ + λ I)⁻¹ v,   λ = w_e·dt·‖e‖² + w_n,
+    q̇_LM = argmin ‖J q̇ − v‖² + λ‖q̇ − q̇_p‖²  over the box, the hard rows and the levels above,
+    λ = weight·(c·gain·dt·‖e‖ + λ₀),
 
-the damping growing with the task error (Sugihara, "Solvability-unconcerned inverse
-kinematics by the Levenberg-Marquardt method", IEEE T-RO 2011) and with the tick dt: a step
-along a near-singular direction overshoots (and the next one flips sign) once
-dt·gain·σ·‖e‖ exceeds σ² + λ, so λ must grow with dt·‖e‖ (measured: w_e = 50/s settles every
-arm at dt = 2 ms and 10 ms). Along singular directions
-of J (σ² ≪ λ) the target fades to σ²/λ of itself, elsewhere it is unchanged: near and beyond
-the workspace boundary the arm moves toward the reachable point closest to the goal (where
-Jᵀe = 0) with velocities that decay instead of saturating and flipping sign, and as e → 0 the
-damping falls to w_n, so reachable goals are met exactly (v' ∈ range J, a solver then
-reproduces the damped least-squares step J#λ v for that level).
+(Sugihara, "Solvability-unconcerned inverse kinematics by the Levenberg-Marquardt method",
+IEEE T-RO 2011: damping that grows with the error), q̇_p the posture level's joint velocity.
+Three causes of sign alternation at and beyond the workspace boundary, one term each:
+
+- the step size. Near the closest reachable point the tick is the map q ← q + dt·q̇_LM(q),
+  whose slope along a direction J cannot see is 1 − dt·gain·h/λ, h the curvature of ½‖e‖²
+  there, at most ‖e‖ times a lever arm of the arm. It stays in (0, 1], so the joints creep
+  to rest without flipping, once λ >= dt·gain·h: hence λ linear in dt·gain·‖e‖ with c = 1 m
+  (measured curvatures h/‖e‖ of 0.1-0.2 m on iiwa14 and panda at the stretched pose). A
+  λ ∝ ‖e‖² is too weak for goals just beyond reach (2 cm out: iiwa14 and panda alternate)
+  and too strong far away (the arm crawls). As e → 0, λ → λ₀ and reachable goals are met.
+- the box. The damping must act on the joints the box leaves free: with the closed form
+  J Jᵀ(J Jᵀ + λ)⁻¹ v, a joint held at its limit left a target that the free joints could only
+  meet through a near-singular direction, at their velocity limits, flipping every tick
+  (puma560 with joint 1 at its limit). The step is therefore solved over the box.
+- the levels below. A posture level acts in the null space of the level above, and at a
+  singular pose that null space turns by O(1) for a step of O(σ): the posture's velocity
+  swung with it (iiwa14, panda). Damping toward q̇_p instead of toward 0 gives
+  q̇_LM = J#λ v + (I − J#λ J) q̇_p, Chiaverini's damped null-space projection (IEEE T-RA
+  1997), smooth through the singularity; the exact hierarchy the backends then solve adds
+  the posture only in the exact null space, which together is that same smooth step.
+
+Every level's new target is met exactly by q̇_LM, inside the limits, so the backends solve a
+consistent hierarchy.
 """
 
 from __future__ import annotations
@@ -24,6 +39,7 @@ import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
+import daqp
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import lapack
@@ -37,12 +53,16 @@ from taskctl.model.configuration import Configuration
 FloatArray = NDArray[np.float64]
 
 _dposv = lapack.dposv
+_INF = 1e30
+"""daqp's infinity."""
+_EQUALITY = 5
+"""daqp's sense of an equality row."""
 
 
 class Damping(NamedTuple):
-    """λ = error·dt·‖e‖² + bias [task units², m² for a distance task]; error in 1/s."""
+    """λ = error·gain·dt·‖e‖ + bias [task units², m² for a distance task]; error [m]."""
 
-    error: float = 50.0
+    error: float = 1.0
     bias: float = 1e-4
 
 
@@ -60,21 +80,107 @@ def damped_target(J: FloatArray, v: FloatArray, lam: float) -> FloatArray:
     return out
 
 
+def lm_step(
+    J: FloatArray,
+    v: FloatArray,
+    lam: float,
+    problem: StackProblem,
+    held: Sequence[tuple[FloatArray, FloatArray]] = (),
+    prior: FloatArray | None = None,
+) -> FloatArray | None:
+    """The constrained Levenberg-Marquardt step argmin ‖J q̇ − v‖² + λ‖q̇ − prior‖² [rad/s or m/s].
+
+    Subject to the problem's box and hard rows (its levels are ignored) and J_j q̇ = v_j for
+    each (J_j, v_j) in `held`; prior None: 0. None when daqp finds no such step (infeasible
+    or failed). One dense daqp solve, H = JᵀJ + λI (positive definite for λ > 0).
+    """
+    n = problem.nv
+    H = J.T @ J
+    H.flat[:: n + 1] += lam
+    f = -(J.T @ v) if prior is None else -(J.T @ v + lam * prior)
+    blocks = [] if problem.C is None else [problem.C]
+    upper = [np.clip(problem.upper, -_INF, _INF)]
+    lower = [np.clip(problem.lower, -_INF, _INF)]
+    sense = [np.zeros(n + problem.rows, dtype=np.intc)]
+    if problem.C is not None and problem.c_lower is not None and problem.c_upper is not None:
+        upper.append(np.clip(problem.c_upper, -_INF, _INF))
+        lower.append(np.clip(problem.c_lower, -_INF, _INF))
+    for Jh, vh in held:
+        blocks.append(Jh)
+        upper.append(vh)
+        lower.append(vh)
+        sense.append(np.full(vh.size, _EQUALITY, dtype=np.intc))
+    A = np.concatenate(blocks) if blocks else np.zeros((0, n))
+    x, _f, flag, _info = daqp.solve(
+        H, f, A, np.concatenate(upper), np.concatenate(lower), np.concatenate(sense)
+    )
+    dq = np.asarray(x, dtype=float)
+    if flag < 1 or not bool(np.isfinite(dq).all()):
+        return None
+    return dq
+
+
+def damp_levels(
+    problem: StackProblem, damping: Sequence[float]
+) -> tuple[StackProblem, tuple[bool, ...]]:
+    """Each damped level's target → the task velocity J q̇_LM of its constrained LM step.
+
+    damping: λ per level (0: undamped, the level is left as it is). Level k's step
+    (`lm_step`) keeps the box, the hard rows and every damped level above at its new target,
+    so the new targets are met together, inside the limits: a level whose free joints are
+    fewer than its Jacobian's (a joint at a limit, a velocity saturated) is damped for the
+    joints it has, not for the ones the box took away. It is damped toward the joint velocity
+    of the first posture-like level below (identity: J = s·I, q̇_p = v/s), else toward 0
+    (see the module doc). Where daqp finds no step the closed form `damped_target` (no box)
+    is used, and the steps of the levels below do not hold that level.
+    Returns the problem with the new targets and, per level, whether its target is the
+    constrained step's.
+    """
+    levels: list[LevelProblem] = []
+    held: list[tuple[FloatArray, FloatArray]] = []
+    exact: list[bool] = []
+    for k, (lv, lam) in enumerate(zip(problem.levels, damping, strict=True)):
+        if lam <= 0.0:
+            levels.append(lv)
+            exact.append(False)
+            continue
+        below = next((b for b in problem.levels[k + 1 :] if b.identity), None)
+        prior = None if below is None else below.v / below.J[0, 0]
+        dq = lm_step(lv.J, lv.v, lam, problem, held, prior)
+        if dq is None:
+            levels.append(lv._replace(v=damped_target(lv.J, lv.v, lam)))
+            exact.append(False)
+            continue
+        v = lv.J @ dq
+        held.append((lv.J, v))
+        levels.append(lv._replace(v=v))
+        exact.append(True)
+    return problem._replace(levels=tuple(levels)), tuple(exact)
+
+
+def level_damping(task: Task, error: FloatArray, damping: Damping | None, dt: float) -> float:
+    """λ = weight·(error·gain·dt·‖e‖ + bias) of the task's level (0: undamped, as J = I).
+
+    Tasks with J = I (`identity_jacobian`: posture, manipulability) have no singularity.
+    """
+    if damping is None or task.identity_jacobian:
+        return 0.0
+    size = math.sqrt(float(error @ error))
+    return task.weight * (damping.error * task.gain * dt * size + damping.bias)
+
+
 def assemble_level(
     task: Task,
     configuration: Configuration,
     error: FloatArray,
     *,
     moving: bool = True,
-    damping: Damping | None = None,
-    dt: float = 0.002,
 ) -> LevelProblem:
-    """One task's level at the configuration: rows scaled by sqrt(weight), target damped.
+    """One task's level at the configuration, rows scaled by sqrt(weight), target undamped.
 
     error: the task's e(q) (computed by the caller, who reports it). moving=False skips the
-    feed-forward path (ẋ* = gain·e). dt: the tick [s] (the damping grows with it). Tasks
-    with J = I (`identity_jacobian`: posture, manipulability) are never damped: they have no
-    singularity.
+    feed-forward path (ẋ* = gain·e). The damping (`level_damping`, `damp_levels`) is applied
+    once the box is known.
     """
     scale = math.sqrt(task.weight) if task.weight != 1.0 else 1.0
     J = task.compute_jacobian(configuration)
@@ -82,12 +188,9 @@ def assemble_level(
         v = task.target_velocity_from_error(error)
     else:
         v = task.gain * error
-    identity = task.identity_jacobian
-    if damping is not None and not identity:
-        v = damped_target(J, v, damping.error * dt * float(error @ error) + damping.bias)
     if scale != 1.0:
         J, v = scale * J, scale * v
-    return LevelProblem(J, v, identity)
+    return LevelProblem(J, v, task.identity_jacobian)
 
 
 def limit_constraints(
@@ -112,22 +215,26 @@ def build_problem(
     damping: Damping | None = None,
     regularization: float = REGULARIZATION,
 ) -> StackProblem:
-    """Every level (tasks stacked, rows scaled by sqrt(weight)) over the limits' box and rows."""
+    """Every level (tasks stacked, rows scaled by sqrt(weight)) over the limits' box and rows.
+
+    A level's damping is the sum of its tasks' (`level_damping`), applied by `damp_levels`.
+    """
     lower, upper, C, c_lower, c_upper = limit_constraints(limits, configuration, dt)
     built: list[LevelProblem] = []
+    lambdas: list[float] = []
     for tasks in levels:
-        parts = [
-            assemble_level(
-                t, configuration, t.compute_error(configuration), damping=damping, dt=dt
-            )
-            for t in tasks
-        ]
+        errors = [t.compute_error(configuration) for t in tasks]
+        parts = [assemble_level(t, configuration, e) for t, e in zip(tasks, errors, strict=True)]
         if not parts:
             continue
+        lambdas.append(
+            sum(level_damping(t, e, damping, dt) for t, e in zip(tasks, errors, strict=True))
+        )
         if len(parts) == 1:
             built.append(parts[0])
         else:
             built.append(
                 LevelProblem(np.vstack([p.J for p in parts]), np.concatenate([p.v for p in parts]))
             )
-    return StackProblem(tuple(built), lower, upper, C, c_lower, c_upper, regularization)
+    problem = StackProblem(tuple(built), lower, upper, C, c_lower, c_upper, regularization)
+    return damp_levels(problem, lambdas)[0] if damping is not None else problem

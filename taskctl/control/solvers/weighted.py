@@ -28,6 +28,7 @@ FloatArray = NDArray[np.float64]
 
 _DEFAULT_QP_OPTIONS: dict[str, dict[str, Any]] = {
     "osqp": {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iter": 10000},
+    "daqp": {"primal_tol": 1e-9},  # the default 1e-6 misses the hard rows by more than 1e-7
 }
 
 
