@@ -119,7 +119,9 @@ class Controller:
     sqrt(3)·cap); pinv meets them by scaling q̇.
     collision: self-collision and obstacle rows (taskctl.control.collision), constraints at
     every priority level like the joint limits (None: off); holds stay holds (q̇ = 0).
-    Extra keyword options go to the solver (e.g. svo_threshold).
+    Extra keyword options go to the solver (e.g. svo_threshold; certify=True makes the hqp
+    backend certify every answer, taskctl.control.solvers.certificate, off by default in the
+    tick: it costs more than the rest of the tick; a rejected answer holds).
     """
 
     def __init__(
@@ -199,6 +201,8 @@ class Controller:
             limits.insert(0, self.acceleration_limit)
         self.limits: tuple[Limit, ...] = tuple(limits)
         self.collision = collision
+        if solver == "hqp":  # the certificate costs more than the tick: opt in (certify=True)
+            solver_options.setdefault("certify", False)
 
         def new_solver() -> Backend:
             return make_solver(solver, qp=qp, damping=damping, **solver_options)

@@ -1,8 +1,11 @@
 """The solver seam: StackProblem → Backend.solve → StackSolution (see problem.py).
 
-Strict-priority backends (`--qp`): daqp (the reference: the whole hierarchy in one call),
-osqp (one workspace per level), kernel (the C hot path, certified, else daqp). The soft
-`weighted` and the seed's `pinv` solvers sit on the same seam.
+Strict-priority backends (`--qp`, QP_BACKENDS): daqp (the reference: the whole hierarchy in
+one call) and osqp (one workspace per level). Each certifies its own OPTIMAL answers
+(certificate.py: a KKT certificate per level with scaled tolerances) and reports FAILED
+when it cannot, so that two answers to one problem agree on every level's residual or one
+of them says it failed. The soft `weighted` and the seed's `pinv` solvers sit on the same
+seam (not certified: they do not solve the strict hierarchy).
 """
 
 from __future__ import annotations

@@ -24,7 +24,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from taskctl.control.solvers._fast import equalize_rows as equalize_rows_c
-from taskctl.control.solvers.problem import Backend, StackProblem, StackSolution, Status
+from taskctl.control.solvers.certificate import CertifiedBackend
+from taskctl.control.solvers.problem import StackProblem, StackSolution, Status
 
 FloatArray = NDArray[np.float64]
 
@@ -144,12 +145,13 @@ class _Model:
         return np.asarray(x, dtype=float), int(exitflag), info.get("lam")
 
 
-class DaqpBackend(Backend):
-    """Strict hierarchy in one daqp call per tick (see the module doc)."""
+class DaqpBackend(CertifiedBackend):
+    """Strict hierarchy in one daqp call per tick (see the module doc); certify: see base."""
 
     name = "daqp"
 
-    def __init__(self) -> None:
+    def __init__(self, *, certify: bool = True) -> None:
+        super().__init__(certify=certify)
         self._models: dict[tuple[Any, ...], _Model] = {}
 
     def _model(self, problem: StackProblem) -> _Model:

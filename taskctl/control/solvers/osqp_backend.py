@@ -27,8 +27,8 @@ import osqp
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from taskctl.control.solvers.certificate import CertifiedBackend
 from taskctl.control.solvers.problem import (
-    Backend,
     LevelProblem,
     StackProblem,
     StackSolution,
@@ -134,12 +134,13 @@ class _LevelQP:
         return None, None, status
 
 
-class OsqpBackend(Backend):
-    """Strict hierarchy, one OSQP solve per level (see the module doc)."""
+class OsqpBackend(CertifiedBackend):
+    """Strict hierarchy, one OSQP solve per level (see the module doc); certify: see base."""
 
     name = "osqp"
 
-    def __init__(self) -> None:
+    def __init__(self, *, certify: bool = True) -> None:
+        super().__init__(certify=certify)
         self._qps: dict[tuple[int, ...], _LevelQP] = {}
 
     def _qp(self, key: tuple[int, ...], n: int, r: int, rows: int) -> _LevelQP:

@@ -20,8 +20,9 @@ failed.
 
 Failure contract: `Backend.solve` never raises on numbers. Bad shapes raise SolverError (a
 programming error). Non-finite entries give NON_FINITE, an infeasible level 0 INFEASIBLE, a
-backend that cannot answer (iteration cap, numerical breakdown) FAILED; in each of these
-q̇ = 0 (hold) and `message` says why. OPTIMAL always carries a finite q̇ inside the box.
+backend that cannot answer (iteration cap, numerical breakdown) or cannot certify its
+answer (daqp, osqp: certificate.py) FAILED; in each of these q̇ = 0 (hold) and `message`
+says why. OPTIMAL always carries a finite q̇ inside the box.
 """
 
 from __future__ import annotations
@@ -107,8 +108,7 @@ class StackSolution:
     dq: joint velocities (zeros unless OPTIMAL); residuals: ‖J_k q̇ − v_k‖ per level;
     duals: the backend's multipliers (daqp: one per constraint row; osqp: per level; None
     when a backend has none); solve_time [s]; backend: the name of the backend that produced
-    this answer (the kernel reports "daqp" when it handed the problem over); message: why it
-    failed or degraded ("" when fine).
+    this answer; message: why it failed or degraded ("" when fine).
     """
 
     __slots__ = (
