@@ -92,14 +92,13 @@ class Controller:
     ramp time (taskctl.control.stack_ramp). Limits are always on: joint position limits
     (velocity damper `limit_gain`, activation `limit_margin` [rad or m]) and the robot's
     velocity limits.
-    solver: "hqp" (strict priorities, default, on the QP backend `qp`: "daqp" | "osqp" |
-    "kernel", see taskctl.control.solvers) | "weighted" (soft; `qp_solver` names any
-    qpsolvers backend; damping: its ‖q̇‖² weight) | "pinv" (SVO pseudo-inverse, clips at
-    limits). regularization: the problem's relative ‖q̇‖² weight ρ (hqp).
-    singularity_damping: λ = error·gain·dt·‖e‖ + bias of each task level's constrained
-    Levenberg-Marquardt step (taskctl.control.solvers.assemble; None: off): near and beyond
-    the workspace boundary the arm comes to rest at the reachable point closest to the goal
-    (a local minimum of the distance within the joint limits), without sign alternation. A goal is
+    solver: "hqp" (strict priorities, default, on the QP backend `qp`: "daqp" | "osqp", see
+    taskctl.control.solvers) | "weighted" (soft; `qp_solver` names any qpsolvers backend;
+    damping: its ‖q̇‖² weight) | "pinv" (SVO pseudo-inverse, clips at limits).
+    regularization: the problem's relative ‖q̇‖² weight ρ (hqp). singularity_damping:
+    λ = error·gain·dt·‖e‖ + bias of each task level's constrained LM step (None: off; see
+    solvers/assemble.py): at and beyond the workspace boundary the arm comes to rest without
+    sign alternation at the (locally) closest reachable point. A goal is
     `unreachable` (TickResult.unreachable) while not converged and the distance task's
     approach speed −d‖η‖/dt = ηᵀJq̇/‖η‖ predicts more than `unreachable_time` seconds to go
     (scaled by the task gain: a tracked goal predicts 1/gain), for `stall_time`/4 of ticks.
@@ -119,9 +118,7 @@ class Controller:
     sqrt(3)·cap); pinv meets them by scaling q̇.
     collision: self-collision and obstacle rows (taskctl.control.collision), constraints at
     every priority level like the joint limits (None: off); holds stay holds (q̇ = 0).
-    Extra keyword options go to the solver (e.g. svo_threshold; certify=True makes the hqp
-    backend certify every answer, taskctl.control.solvers.certificate, off by default in the
-    tick: it costs more than the rest of the tick; a rejected answer holds).
+    Extra keyword options go to the solver (e.g. svo_threshold, certify=True: off by default).
     """
 
     def __init__(
@@ -201,8 +198,7 @@ class Controller:
             limits.insert(0, self.acceleration_limit)
         self.limits: tuple[Limit, ...] = tuple(limits)
         self.collision = collision
-        if solver == "hqp":  # the certificate costs more than the tick: opt in (certify=True)
-            solver_options.setdefault("certify", False)
+        solver_options = {"certify": False, **solver_options}  # it costs more than a tick
 
         def new_solver() -> Backend:
             return make_solver(solver, qp=qp, damping=damping, **solver_options)
@@ -374,9 +370,8 @@ class Controller:
             if target is not None:
                 message = "recovering: joint-space approach to a global IK solution"
                 v = self.approach_gain * (target - q)
-                levels = [LevelProblem(J=self._eye, v=v, identity=True)]
+                levels, lambdas = [LevelProblem(J=self._eye, v=v, identity=True)], [0.0]
                 old_levels = None  # the approach replaces every stack
-                lambdas = [0.0]
         lower, upper, C, c_lower, c_upper = limit_constraints(self.limits, cfg, step)
         if self.collision is not None:
             rows = join_rows(
@@ -387,20 +382,15 @@ class Controller:
             )
             if rows is not None:
                 C, c_lower, c_upper = rows.C, rows.lower, rows.upper
-        problem = StackProblem(
-            tuple(levels), lower, upper, C, c_lower, c_upper, self.regularization
-        )
-        if any(lambdas):
-            problem = damp_levels(problem, lambdas)[0]
+        base = StackProblem((), lower, upper, C, c_lower, c_upper, self.regularization)
+        problem = damp_levels(base._replace(levels=tuple(levels)), lambdas)[0]
         solution = self.solver.solve(problem)
         found = solution.found
         message = solution.message or message
         dq = solution.dq if found else np.zeros(self.robot.nq)
         solve_time = solution.solve_time
         if old_levels is not None and ramp.outgoing_solver is not None:
-            outgoing = problem._replace(levels=tuple(old_levels))
-            if any(old_lambdas):
-                outgoing = damp_levels(outgoing, old_lambdas)[0]
+            outgoing = damp_levels(base._replace(levels=tuple(old_levels)), old_lambdas)[0]
             old = ramp.outgoing_solver.solve(outgoing)
             solve_time += old.solve_time
             if found and old.found:  # the ramp: q̇ = s·q̇_new + (1 − s)·q̇_old
@@ -465,12 +455,11 @@ class Controller:
         errors: dict[str, FloatArray],
         measured: list[float | None],
     ) -> tuple[list[LevelProblem], list[float]]:
-        """The stack's levels at the configuration (its tasks stacked per level), and λ of each.
+        """The stack's levels at the configuration (its tasks stacked per level), λ of each.
 
         Alignment is skipped without a goal orientation. Fills `errors` by task name (a name
         already there is kept: the stack in force first) and `measured` = [position error,
-        orientation error] from the first stack that has the task. λ: the sum of the level's
-        tasks' `level_damping` (applied by `damp_levels` once the box is known).
+        orientation error] from the first stack that has the task. λ: Σ `level_damping`.
         """
         cfg = self.configuration
         damping = self.singularity_damping

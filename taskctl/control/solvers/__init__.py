@@ -62,15 +62,21 @@ def make_backend(name: str = DEFAULT_QP, **options: Any) -> Backend:
 
 
 def make_solver(
-    name: str = "hqp", *, qp: str = DEFAULT_QP, damping: float = 1e-6, **options: Any
+    name: str = "hqp",
+    *,
+    qp: str = DEFAULT_QP,
+    damping: float = 1e-6,
+    certify: bool = True,
+    **options: Any,
 ) -> Backend:
     """A solver by name: "hqp" (on the QP backend `qp`) | "weighted" | "pinv".
 
-    damping: the ‖q̇‖² weight of weighted; options go to the solver's constructor.
+    damping: the ‖q̇‖² weight of weighted; certify: whether hqp's backend certifies its
+    answers (the others are not certified); options go to the solver's constructor.
     """
     limit_blas_once()
     if name == "hqp":
-        return make_backend(qp, **options)
+        return make_backend(qp, certify=certify, **options)
     if name == "weighted":
         from taskctl.control.solvers.weighted import WeightedSolver
 
