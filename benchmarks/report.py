@@ -6,6 +6,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from benchmarks.collision_report import collision_section
+from benchmarks.fuzz_report import fuzz_section
 from benchmarks.machine import header
 from benchmarks.multi_robot_report import FIGURE as ROBOTS_FIGURE
 from benchmarks.multi_robot_report import multi_robot_section, plot_multi_robot
@@ -66,6 +67,7 @@ def write_report(res: Results, out: Path) -> list[Path]:
         breakdown_section(res, FIGURES["breakdown"]),
         convergence_section(res, FIGURES["convergence"]),
         settle_section(res.settle),
+        fuzz_section(res.fuzz),
         scaling_section(res, FIGURES["joints"], FIGURES["levels"]),
         serve_section(res, FIGURES["serve"]),
         multi_robot_section(res.robots, FIGURES["robots"]),

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from benchmarks.breakdown import Breakdown
 from benchmarks.collision import CollisionTiming, ScenarioResult
 from benchmarks.convergence import ConvergenceResult
+from benchmarks.fuzz_report import FuzzRun
 from benchmarks.hotspots import Profile
 from benchmarks.multi_robot import CountResult
 from benchmarks.physics import PhysicsResult
@@ -80,6 +81,7 @@ class Results:
     serve: ServeResult | None = None
     robots: list[CountResult] = field(default_factory=list)
     settle: list[SettleFigures] = field(default_factory=list)
+    fuzz: list[FuzzRun] = field(default_factory=list)
     physics: list[PhysicsResult] = field(default_factory=list)
     physics_rtf: dict[str, float] = field(default_factory=dict)
     physics_goals: int = 0

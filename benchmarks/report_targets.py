@@ -79,6 +79,25 @@ def backend_target_rows(res: Results) -> list[list[str]]:
                     verdict(meets_target(r, TARGET_OSQP_VS_PINK, below=False)),
                 ]
             )
+    for run in res.fuzz:
+        t = run.tally
+        rows.append(
+            [
+                f"fuzz, {run.kind} problems: disagreements between backends",
+                "0 (failures allowed, reported)",
+                f"{t.disagree} of {t.problems} ({t.with_failure} with a failure)",
+                verdict(t.disagree == 0),
+            ]
+        )
+    for s in res.settle:
+        rows.append(
+            [
+                f"settle at the boundary, {s.arm}: sign flips in the last second",
+                "0",
+                f"{s.flips} (last |q̇| {s.last_speed:.1e}, {s.unreachable}/{s.trials} unreachable)",
+                verdict(s.flips == 0),
+            ]
+        )
     return rows
 
 

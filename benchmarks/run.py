@@ -43,6 +43,7 @@ SECTIONS = (
     "breakdown",
     "convergence",
     "settle",
+    "fuzz",
     "scaling",
     "serve",
     "robots",
@@ -64,6 +65,7 @@ class Sizes:
     obstacle_goals: int
     settle_trials: int
     robots_s: float
+    fuzz_problems: int
 
 
 FULL = Sizes(
@@ -76,6 +78,7 @@ FULL = Sizes(
     obstacle_goals=200,
     settle_trials=3,
     robots_s=20,
+    fuzz_problems=400,
 )
 QUICK = Sizes(
     steps=300,
@@ -87,6 +90,7 @@ QUICK = Sizes(
     obstacle_goals=10,
     settle_trials=1,
     robots_s=3,
+    fuzz_problems=40,
 )
 
 
@@ -113,6 +117,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--only", nargs="+", choices=SECTIONS, help="run only these sections (report says so)"
     )
     p.add_argument("--goals", type=int, help="convergence goals per arm (default 200, quick 20)")
+    p.add_argument(
+        "--physics-goals",
+        type=int,
+        help="goals per arm on the MuJoCo robot (default: --goals; 200 x 6 arms takes hours)",
+    )
+    p.add_argument("--obstacle-goals", type=int, help="goals per arm of the obstacle scenario")
+    p.add_argument("--fuzz-problems", type=int, help="problems per fuzz run (default 400)")
     p.add_argument("--workers", type=int, default=2, help="processes for convergence")
     return p.parse_args(argv)
 
@@ -168,6 +179,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         from benchmarks.settle import settle
 
         res.settle = _timed(res, "settle", lambda: settle(sizes.settle_trials))
+    if "fuzz" in only:
+        from benchmarks.fuzz_report import fuzz_runs
+
+        res.fuzz = _timed(
+            res, "fuzz", lambda: fuzz_runs(args.fuzz_problems or sizes.fuzz_problems)
+        )
     if "scaling" in only:
 
         def scale() -> None:
@@ -186,7 +203,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if "physics" in only:
         from benchmarks.physics import physics
 
-        res.physics_goals = args.goals or sizes.goals
+        res.physics_goals = args.physics_goals or args.goals or sizes.goals
         res.physics, res.physics_rtf = _timed(
             res,
             "physics",
@@ -202,7 +219,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             for arm in seven:
                 res.collision_steps.append(bench_collision_step(arm, steps=sizes.steps))
             for arm in seven:
-                res.collision_scenarios.append(collision_scenario(arm, sizes.obstacle_goals))
+                res.collision_scenarios.append(
+                    collision_scenario(arm, args.obstacle_goals or sizes.obstacle_goals)
+                )
 
         _timed(res, "collision", collide)
     res.load_after = os.getloadavg()
@@ -285,6 +304,16 @@ def _as_json(res: Results) -> dict[str, Any]:
         for s in res.collision_scenarios
     ]
     out["settle"] = [vars(f) for f in res.settle]
+    out["fuzz"] = [
+        {
+            "kind": r.kind,
+            "problems": r.tally.problems,
+            "disagreements": r.tally.disagree,
+            "with_failure": r.tally.with_failure,
+            "wall_s": r.wall_s,
+        }
+        for r in res.fuzz
+    ]
     out["robots"] = [vars(r) for r in res.robots]
     out["section_wall_s"] = res.section_wall_s
     return out
