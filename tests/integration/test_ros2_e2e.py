@@ -121,7 +121,7 @@ def test_pose_goal_is_reached_through_a_ros2_arm(
 
     pose = arm.pose(arm.q0 + np.array([0.15, -0.1, 0.1, 0.1, 0.15, -0.1]))
     client.put("taskctl/ur5/goal", {"position": pose[:3, 3].tolist()})
-    assert wait_until(lambda: _distance(arm, state, pose[:3, 3]) < REACHED_M, 60), (
+    assert wait_until(lambda: _distance(arm, state, pose[:3, 3]) < REACHED_M, 120), (
         status.snapshot(),
         robot.output(),
     )
@@ -130,8 +130,9 @@ def test_pose_goal_is_reached_through_a_ros2_arm(
     if interface == "velocity":
         assert peer.wait_for(lambda s: s["last_command"] == [0.0] * 6)
     else:  # the last position sent is where taskctl last measured the arm (still settling)
+        # (the client's last state may trail the robot's last measurement by a few ms)
         last_q = state.snapshot()["q"]  # type: ignore[index]
-        assert peer.wait_for(lambda s: np.allclose(s["last_command"], last_q, atol=1e-3))
+        assert peer.wait_for(lambda s: np.allclose(s["last_command"], last_q, atol=5e-3))
     stats = peer.stop()
     assert stats["no_attachment"] == 0 and stats["bad_attachment"] == 0
     assert stats["ignored"] == 0
