@@ -382,16 +382,6 @@ class ObstaclesMessage(_Message, frozen=True, kw_only=True):
     obstacles: Annotated[list[ObstacleItem], Meta(max_length=64)]
 
 
-TASK_KINDS = (
-    "distance",
-    "alignment",
-    "posture",
-    "posture_target",
-    "joint_target",
-    "relative",
-    "centring",
-    "manipulability",
-)
 """The task kinds of a stack (as taskctl.control.task_stack.KINDS)."""
 
 TaskKind = Literal[

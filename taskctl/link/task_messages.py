@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import msgspec
 
+from taskctl.control.stack_spec import KINDS as TASK_KINDS
 from taskctl.control.stack_spec import MAX_RAMP_S, StackSpec, TaskEntry
 from taskctl.errors import MessageError
 from taskctl.link.messages import ENCODER, decode_message
-from taskctl.link.schemas import TASK_KINDS, TaskItem, TasksMessage, field_names
+from taskctl.link.schemas import TaskItem, TasksMessage, field_names
 from taskctl.link.session import KEY_PREFIX, robot_keys
 from taskctl.link.wire_errors import explain_object
 

@@ -11,6 +11,7 @@ import pytest
 from taskctl.control.controller import Controller
 from taskctl.control.goal import Goal
 from taskctl.control.stack_spec import KINDS, StackSpec, TaskEntry
+from taskctl.control.stack_spec import KINDS as TASK_KINDS
 from taskctl.control.task_stack import BuiltStack, build_stack
 from taskctl.control.tasks.manipulability_task import (
     ManipulabilityTask,
@@ -18,7 +19,6 @@ from taskctl.control.tasks.manipulability_task import (
     manipulability_gradient,
 )
 from taskctl.errors import MessageError
-from taskctl.link.schemas import TASK_KINDS
 from taskctl.link.task_messages import decode_tasks, encode_tasks
 from taskctl.model.configuration import Configuration
 from taskctl.model.robot_model import RobotModel, load_robot
@@ -146,6 +146,9 @@ def test_stack_level_rules(iiwa: RobotModel) -> None:
 def test_every_kind_builds_and_levels_group_tasks(iiwa: RobotModel) -> None:
     """One stack with every kind: grouped by level, in order; the wire kinds are the same."""
     assert TASK_KINDS == KINDS
+    from urdf_gen.robot_file import KNOWN_TASKS
+
+    assert KINDS == KNOWN_TASKS  # urdf_gen may not import taskctl: its copy is checked here
     stack = build_stack(
         iiwa,
         _spec(
