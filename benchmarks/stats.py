@@ -57,7 +57,8 @@ def summarize(samples_us: Sequence[float] | FloatArray) -> Summary:
 
 def ns_to_us(samples_ns: Sequence[int] | NDArray[np.int64]) -> FloatArray:
     """perf_counter_ns differences to µs."""
-    return np.asarray(samples_ns, dtype=float) / 1e3
+    out: FloatArray = np.asarray(samples_ns, dtype=float) / 1e3
+    return out
 
 
 def ratio(peer: float, ours: float) -> float:

@@ -208,7 +208,11 @@ class Controller:
         self.approach_gain = approach_gain
         self.recovery: StallRecovery | None = (
             StallRecovery(
-                robot, stall_time=stall_time, settings=ik_settings, background=ik_in_background
+                robot,
+                stall_time=stall_time,
+                settings=ik_settings,
+                background=ik_in_background,
+                gain=initial.distance.gain,
             )
             if global_ik and initial.distance is not None
             else None
@@ -221,8 +225,8 @@ class Controller:
         self._goal_position = np.zeros(3)
         self._goal_moving = False
         margin = self._position_limit.margin
-        self._near_lower = self._position_limit.lower + margin
-        self._near_upper = self._position_limit.upper - margin
+        near = (self._position_limit.lower + margin, self._position_limit.upper - margin)
+        self._joint_window = (robot.lower, robot.upper, *near)
 
     @property
     def solver(self) -> Backend:
@@ -418,19 +422,7 @@ class Controller:
             self._slow_ticks = 0.0
         q_next = np.empty(self._shape)
         active = np.empty(self._shape, dtype=bool)
-        _kernel.integrate(
-            q,
-            dq,
-            step,
-            self.robot.lower,
-            self.robot.upper,
-            self._near_lower,
-            self._near_upper,
-            lower,
-            upper,
-            q_next,
-            active,
-        )
+        _kernel.integrate(q, dq, step, *self._joint_window, lower, upper, q_next, active)
         return TickResult(
             dq,
             q_next,

@@ -9,6 +9,7 @@ Poses are in the world (base) frame, errors as the tasks define them: η = p_goa
 
 from __future__ import annotations
 
+import math
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -150,13 +151,18 @@ def _same_goal(
 class StallRecovery:
     """The Controller's way out of local minima, per goal.
 
-    It watches the goal's error ε = ‖η‖ + 0.1 m/rad·‖ρ‖. When ε has not fallen by 1% for
-    `stall_time` seconds of ticks, it runs `solve_ik` once for that goal (seeded at the current
-    q); if a solution exists, `target` returns it until the arm is within `arrival` [rad or m]
-    of it (or converged), and the Controller tracks it in joint space — a straight line in the
-    joint box, so every joint limit holds on the way — instead of the task stack. Then the
+    It watches the goal's error ε = ‖η‖ + 0.1 m/rad·‖ρ‖. When ε has not fallen by the fraction
+    `progress` for `stall_time` seconds of ticks, it runs `solve_ik` once for that goal (seeded
+    at the current q); if a solution exists, `target` returns it until the arm is within
+    `arrival` [rad or m] of it (or converged), and the Controller tracks it in joint space — a
+    straight line in the joint box, so every joint limit holds on the way — instead of the
+    task stack. Then the
     task stack takes over again, at the goal pose. A new goal (a different position or
     orientation) starts afresh; re-sending the same goal does not.
+
+    progress: by default a tenth of what the task's first-order law e(t) = e₀·exp(−gain·t)
+    predicts over `stall_time` (gain [1/s] of the distance task; at least 1%): an arm
+    crawling at 1%/s along a joint limit with gain 1 is stalled (panda: 26 s to trip at 1%).
 
     background: run the search on a worker thread (for a fixed-rate loop: the search takes
     milliseconds); the stack keeps ticking until the solution is there.
@@ -170,8 +176,10 @@ class StallRecovery:
         arrival: float = 1e-3,
         settings: IkSettings | None = None,
         background: bool = False,
+        gain: float = 0.0,
     ) -> None:
         self.robot = robot
+        self.progress = max(0.01, 0.1 * (1.0 - math.exp(-gain * stall_time)))
         self._executor = ThreadPoolExecutor(1, "global-ik") if background else None
         self._pending: Future[IkSolution | None] | None = None
         self.stall_time = stall_time
@@ -243,7 +251,7 @@ class StallRecovery:
                 self._best, self._since_best = error, 0.0
                 return None
             return self._target
-        if error < 0.99 * self._best:
+        if error < (1.0 - self.progress) * self._best:
             self._best, self._since_best = error, 0.0
             return None
         self._since_best += dt

@@ -17,9 +17,9 @@ def wrapped_joints(
     lower: FloatArray, upper: FloatArray, revolute: NDArray[np.bool_]
 ) -> NDArray[np.bool_]:
     """Revolute joints spanning more than one turn (the kinematic robot wraps them)."""
-    return np.asarray(revolute, dtype=bool) & (
-        np.asarray(upper) - np.asarray(lower) > 2.0 * math.pi + 1e-9
-    )
+    span: NDArray[np.bool_] = np.asarray(upper) - np.asarray(lower) > 2.0 * math.pi + 1e-9
+    wrapped: NDArray[np.bool_] = np.asarray(revolute, dtype=bool) & span
+    return wrapped
 
 
 class Tracking:

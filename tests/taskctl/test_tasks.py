@@ -64,7 +64,8 @@ def _axis_angle_from_quaternion(R: FloatArray) -> FloatArray:
     s = float(np.linalg.norm(v))
     if s < 1e-15:
         return np.zeros(3)
-    return v / s * 2.0 * math.atan2(s, w)
+    out: FloatArray = v / s * 2.0 * math.atan2(s, w)
+    return out
 
 
 def test_urdf_forward_kinematics_matches_dh_product(

@@ -120,6 +120,25 @@ def lm_step(
     return dq
 
 
+def _bounded_prior(level: LevelProblem, prior: FloatArray) -> FloatArray:
+    """The posture velocity q̇_p scaled so that its task velocity ‖J q̇_p‖ is at most ‖v‖.
+
+    Damping toward q̇_p moves the level's target by λ (J Jᵀ + λI)⁻¹ J q̇_p (the posture leaks
+    into the task). Unscaled, that leak held reachable goals 1e-4 m or 2 mrad away from
+    converging while the posture drifted on (panda, iiwa14: 8 and 15 of 200 goals). Scaled,
+    the leak is below the fraction λ/(σ² + λ) of the task's own demand and vanishes with it
+    as e → 0 (faster than ‖e‖), while far from the goal (‖v‖ large, the workspace boundary)
+    the full damped null-space projection is kept.
+    """
+    leak = level.J @ prior
+    size = math.sqrt(float(leak @ leak))
+    demand = math.sqrt(float(level.v @ level.v))
+    if size <= demand:
+        return prior
+    scaled: FloatArray = prior * (demand / size)
+    return scaled
+
+
 def damp_levels(
     problem: StackProblem, damping: Sequence[float]
 ) -> tuple[StackProblem, tuple[bool, ...]]:
@@ -130,9 +149,10 @@ def damp_levels(
     so the new targets are met together, inside the limits: a level whose free joints are
     fewer than its Jacobian's (a joint at a limit, a velocity saturated) is damped for the
     joints it has, not for the ones the box took away. It is damped toward the joint velocity
-    of the first posture-like level below (identity: J = s·I, q̇_p = v/s), else toward 0
-    (see the module doc). Where daqp finds no step the closed form `damped_target` (no box)
-    is used, and the steps of the levels below do not hold that level.
+    of the first posture-like level below (identity: J = s·I, q̇_p = v/s, scaled by
+    `_bounded_prior`), else toward 0 (see the module doc). Where daqp finds no step the
+    closed form `damped_target` (no box) is used, and the steps of the levels below do not
+    hold that level.
     Returns the problem with the new targets and, per level, whether its target is the
     constrained step's.
     """
@@ -145,7 +165,7 @@ def damp_levels(
             exact.append(False)
             continue
         below = next((b for b in problem.levels[k + 1 :] if b.identity), None)
-        prior = None if below is None else below.v / below.J[0, 0]
+        prior = None if below is None else _bounded_prior(lv, below.v / below.J[0, 0])
         dq = lm_step(lv.J, lv.v, lam, problem, held, prior)
         if dq is None:
             levels.append(lv._replace(v=damped_target(lv.J, lv.v, lam)))

@@ -42,7 +42,8 @@ class PostureTask(Task):
 
     def compute_error(self, configuration: Configuration) -> FloatArray:
         """q_rest − q."""
-        return self.rest_q - configuration.q
+        error: FloatArray = self.rest_q - configuration.q
+        return error
 
     def compute_jacobian(self, configuration: Configuration) -> FloatArray:
         """The identity, (nv, nv)."""
