@@ -1,4 +1,4 @@
-"""Build of the C parts: taskctl.control._kernel and taskctl.control.solvers._fast.
+"""Build of the C parts: taskctl.control._kernel, taskctl.control.solvers._fast and _lm.
 
 Everything else is declared in pyproject.toml.
 """
@@ -17,6 +17,11 @@ setup(
         Extension(
             "taskctl.control.solvers._fast",
             sources=["taskctl/control/solvers/_fast.c"],
+            extra_compile_args=COMPILE_ARGS,
+        ),
+        Extension(
+            "taskctl.control.solvers._lm",
+            sources=["taskctl/control/solvers/_lm.c"],
             extra_compile_args=COMPILE_ARGS,
         ),
     ]

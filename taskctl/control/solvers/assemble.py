@@ -45,6 +45,7 @@ from numpy.typing import NDArray
 from scipy.linalg import lapack
 
 from taskctl.control.limits.limit import Limit, inequality_rows, intersect_bounds
+from taskctl.control.solvers._lm import lm_closed
 from taskctl.control.solvers.problem import REGULARIZATION, LevelProblem, StackProblem
 from taskctl.control.tasks.task import Task
 from taskctl.errors import TaskDefinitionError
@@ -154,25 +155,34 @@ def damp_levels(
     closed form `damped_target` (no box) is used, and the steps of the levels below do not
     hold that level.
     Returns the problem with the new targets and, per level, whether its target is the
-    constrained step's.
+    constrained step's. The step is taken in closed form (`_lm.lm_closed`, C) where that meets
+    the box and rows, i.e. where no bound is active (then it is the QP's optimum too), else
+    solved by `lm_step`.
     """
     levels: list[LevelProblem] = []
     held: list[tuple[FloatArray, FloatArray]] = []
     exact: list[bool] = []
+    n = problem.nv
+    A, b = np.zeros((0, n)), np.zeros(0)  # the held rows, stacked, for the closed form
     for k, (lv, lam) in enumerate(zip(problem.levels, damping, strict=True)):
         if lam <= 0.0:
             levels.append(lv)
             exact.append(False)
             continue
-        below = next((b for b in problem.levels[k + 1 :] if b.identity), None)
-        prior = None if below is None else _bounded_prior(lv, below.v / below.J[0, 0])
-        dq = lm_step(lv.J, lv.v, lam, problem, held, prior)
+        below = next((low for low in problem.levels[k + 1 :] if low.identity), None)
+        prior = None if below is None else below.v / below.J[0, 0]
+        dq: FloatArray | None = np.empty(n)
+        box = (problem.lower, problem.upper, problem.C, problem.c_lower, problem.c_upper)
+        if not lm_closed(lv.J, lv.v, lam, prior, A, b, *box, dq):  # the box or a row is active
+            bounded = None if prior is None else _bounded_prior(lv, prior)
+            dq = lm_step(lv.J, lv.v, lam, problem, held, bounded)
         if dq is None:
             levels.append(lv._replace(v=damped_target(lv.J, lv.v, lam)))
             exact.append(False)
             continue
         v = lv.J @ dq
         held.append((lv.J, v))
+        A, b = np.concatenate((A, lv.J)), np.concatenate((b, v))
         levels.append(lv._replace(v=v))
         exact.append(True)
     return problem._replace(levels=tuple(levels)), tuple(exact)
