@@ -21,7 +21,7 @@ FloatArray = NDArray[np.float64]
 def _kkt(
     J: FloatArray, v: FloatArray, lam: float, p: FloatArray, A: FloatArray, b: FloatArray
 ) -> FloatArray:
-    """argmin ‖J x − v‖² + λ‖x − p‖² s.t. A x = b from the block system [[H, Aᵀ], [A, 0]]."""
+    """The minimiser of ‖J x − v‖² + λ‖x − p‖² s.t. A x = b (block KKT system)."""
     n, k = J.shape[1], A.shape[0]
     K = np.zeros((n + k, n + k))
     K[:n, :n] = J.T @ J + lam * np.eye(n)
@@ -141,9 +141,7 @@ def test_closed_form_agrees_with_daqp_on_random_damped_stacks() -> None:
         v1, v2 = rng.normal(size=3), rng.normal(size=3)
         posture = LevelProblem(0.3 * np.eye(n), 0.3 * 0.1 * rng.normal(size=n), True)
         box = np.full(n, float(rng.choice([0.5, 100.0])))
-        problem = StackProblem(
-            (LevelProblem(J1, v1), LevelProblem(J2, v2), posture), -box, box
-        )
+        problem = StackProblem((LevelProblem(J1, v1), LevelProblem(J2, v2), posture), -box, box)
         lams = (float(10 ** rng.uniform(-4, -1)), float(10 ** rng.uniform(-4, -1)), 0.0)
         damped, exact = damp_levels(problem, lams)
         prior = posture.v / posture.J[0, 0]
