@@ -171,9 +171,11 @@ def damp_levels(
             continue
         below = next((low for low in problem.levels[k + 1 :] if low.identity), None)
         prior = None if below is None else below.v / below.J[0, 0]
-        dq: FloatArray | None = np.empty(n)
-        box = (problem.lower, problem.upper, problem.C, problem.c_lower, problem.c_upper)
-        if not lm_closed(lv.J, lv.v, lam, prior, A, b, *box, dq):  # the box or a row is active
+        P, step = problem, np.empty(n)
+        dq: FloatArray | None = step
+        if not lm_closed(
+            lv.J, lv.v, lam, prior, A, b, P.lower, P.upper, P.C, P.c_lower, P.c_upper, step
+        ):
             bounded = None if prior is None else _bounded_prior(lv, prior)
             dq = lm_step(lv.J, lv.v, lam, problem, held, bounded)
         if dq is None:
