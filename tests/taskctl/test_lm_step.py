@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from taskctl.control.solvers._lm import lm_closed
+from taskctl.control.solvers._lm import damp_closed, lm_closed
 from taskctl.control.solvers.assemble import _bounded_prior, damp_levels, lm_step
 from taskctl.control.solvers.problem import LevelProblem, StackProblem
 
@@ -172,3 +172,55 @@ def test_bad_arguments_raise() -> None:
         lm_closed(J, v, 1.0, None, A, b, -w, w, None, None, None, np.empty(4))
     with pytest.raises(ValueError, match="C"):
         lm_closed(J, v, 1.0, None, A, b, -w, w, np.eye(3), None, None, np.empty(3))
+
+
+def test_an_active_hard_row_hands_the_rest_to_daqp() -> None:
+    """damp_closed stops at the first level a hard row cuts; damp_levels finishes on daqp."""
+    rng = np.random.default_rng(21)
+    n = 7
+    J1, J2 = rng.normal(size=(3, n)), rng.normal(size=(3, n))
+    v1, v2 = rng.normal(size=3), 20.0 * rng.normal(size=3)
+    posture = LevelProblem(np.eye(n), np.zeros(n), True)
+    wide = np.full(n, 1e6)
+    levels = (LevelProblem(J1, v1), LevelProblem(J2, v2), posture)
+    lams = (1e-3, 1e-3, 0.0)
+    free = StackProblem(levels, -wide, wide)
+    step1 = _kkt(J1, v1, 1e-3, np.zeros(n), np.zeros((0, n)), np.zeros(0))
+    step2 = _kkt(J2, v2, 1e-3, np.zeros(n), J1, J1 @ step1)
+    # a row that level 1's step meets and level 2's violates
+    d = step2 - step1
+    C = d.reshape(1, n)
+    bound = float(d @ step1) + 0.1 * float(d @ d)
+    cut = free._replace(C=C, c_lower=np.array([-1e9]), c_upper=np.array([bound]))
+    vout = np.empty(3 + 3 + n)
+    assert damp_closed(levels, lams, -wide, wide, None, None, None, vout) == 3
+    assert damp_closed(levels, lams, -wide, wide, C, cut.c_lower, cut.c_upper, vout) == 1
+    damped, exact = damp_levels(cut, lams)
+    assert exact == (True, True, False)
+    s2 = lm_step(J2, v2, 1e-3, cut, ((J1, damped.levels[0].v),))
+    assert s2 is not None and float(d @ s2) <= bound + 1e-9
+    assert np.allclose(damped.levels[1].v, J2 @ s2, rtol=1e-6, atol=1e-8)
+    assert np.allclose(damped.levels[0].v, J1 @ step1, rtol=1e-9)
+
+
+def test_damp_closed_rejects_bad_arguments() -> None:
+    """Wrong level tuples, λ counts and buffers raise, never crash."""
+    wide = np.full(3, 1e6)
+    lv = LevelProblem(np.eye(3), np.ones(3))
+    with pytest.raises(ValueError, match="one λ per level"):
+        damp_closed((lv,), (), -wide, wide, None, None, None, np.empty(3))
+    with pytest.raises(TypeError, match="LevelProblem"):
+        damp_closed(([np.eye(3)],), (1.0,), -wide, wide, None, None, None, np.empty(3))  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="vout too short"):
+        damp_closed((lv,), (1.0,), -wide, wide, None, None, None, np.empty(2))
+    with pytest.raises(ValueError, match=r"J \(m, n\)"):
+        damp_closed(
+            (LevelProblem(np.eye(4), np.ones(4)),),
+            (1.0,),
+            -wide,
+            wide,
+            None,
+            None,
+            None,
+            np.empty(4),
+        )

@@ -138,17 +138,15 @@ static int solve_free(const double *H, const double *g, const double *A, const d
  * joint furthest outside its bound is fixed at it; when none is outside, the fixed joint
  * whose multiplier is most negative is freed; when neither, the KKT conditions hold (the
  * answer is certified: 1). 0 where that does not happen in 4n + 4 rounds. */
-static int solve(const Py_buffer *J, const Py_buffer *v, double lam, const Py_buffer *p,
-                 const Py_buffer *A_, const Py_buffer *b_, const Py_buffer *lo,
-                 const Py_buffer *hi, double *x) {
-    int m = (int)J->shape[0], n = (int)J->shape[1], k = (int)A_->shape[0];
-    static double H[N_MAX * N_MAX], A[N_MAX * N_MAX];
-    double g[N_MAX], b[N_MAX], mu[N_MAX], prior[N_MAX], l[N_MAX], u[N_MAX];
+static int solve(const Py_buffer *J, const Py_buffer *v, double lam, const double *p,
+                 const double *A, const double *b, int k, const double *l, const double *u,
+                 double *x) {
+    int m = (int)J->shape[0], n = (int)J->shape[1];
+    static double H[N_MAX * N_MAX];
+    double g[N_MAX], mu[N_MAX], prior[N_MAX];
     int state[N_MAX]; /* 0 free, -1 at the lower bound, +1 at the upper */
     for (int i = 0; i < n; i++) {
-        prior[i] = p ? AT1(*p, i) : 0.0;
-        l[i] = AT1(*lo, i);
-        u[i] = AT1(*hi, i);
+        prior[i] = p ? p[i] : 0.0;
         if (!(l[i] <= u[i])) return 0; /* empty or nan: daqp reports it */
         state[i] = 0;
     }
@@ -179,10 +177,6 @@ static int solve(const Py_buffer *J, const Py_buffer *v, double lam, const Py_bu
         if (fabs(s) > scale) scale = fabs(s);
         x[i] = 0.0;
     }
-    for (int c = 0; c < k; c++) {
-        b[c] = AT1(*b_, c);
-        for (int i = 0; i < n; i++) A[c * n + i] = AT2(*A_, c, i);
-    }
     double tol = 1e-12 * (scale + 1e-300);
     for (int round = 0; round < 4 * n + 4; round++) {
         if (!solve_free(H, g, A, b, n, k, state, x, mu)) return 0;
@@ -211,6 +205,17 @@ static int solve(const Py_buffer *J, const Py_buffer *v, double lam, const Py_bu
         if (!changed) return 1;
     }
     return 0;
+}
+
+/* c_lower <= C x <= c_upper for every row (C None: rows = 0). */
+static int rows_hold(const Py_buffer *C, const Py_buffer *cl, const Py_buffer *cu,
+                     Py_ssize_t rows, Py_ssize_t n, const double *x) {
+    for (Py_ssize_t i = 0; i < rows; i++) {
+        double s = 0.0;
+        for (Py_ssize_t j = 0; j < n; j++) s += AT2(*C, i, j) * x[j];
+        if (!(AT1(*cl, i) <= s && s <= AT1(*cu, i))) return 0;
+    }
+    return 1;
 }
 
 static PyObject *lm_closed(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
@@ -262,14 +267,20 @@ static PyObject *lm_closed(PyObject *self, PyObject *const *args, Py_ssize_t nar
         rows = bufs[8].shape[0];
     }
     int solved = 0;
-    double x[N_MAX];
+    double x[N_MAX], prior[N_MAX], l[N_MAX], u[N_MAX], bb[N_MAX];
+    static double AA[N_MAX * N_MAX];
     if (lam > 0.0 && n > 0 && n <= N_MAX && k <= N_MAX) {
-        solved = solve(J, v, lam, have[3] ? &bufs[3] : NULL, A, b, lo, hi, x);
-        for (Py_ssize_t i = 0; solved && i < rows; i++) {
-            double s = 0.0;
-            for (Py_ssize_t j = 0; j < n; j++) s += AT2(bufs[8], i, j) * x[j];
-            solved = AT1(bufs[9], i) <= s && s <= AT1(bufs[10], i);
+        for (Py_ssize_t i = 0; i < n; i++) {
+            l[i] = AT1(*lo, i);
+            u[i] = AT1(*hi, i);
+            prior[i] = have[3] ? AT1(bufs[3], i) : 0.0;
         }
+        for (Py_ssize_t c = 0; c < k; c++) {
+            bb[c] = AT1(*b, c);
+            for (Py_ssize_t i = 0; i < n; i++) AA[c * n + i] = AT2(*A, c, i);
+        }
+        solved = solve(J, v, lam, have[3] ? prior : NULL, AA, bb, (int)k, l, u, x) &&
+                 rows_hold(&bufs[8], &bufs[9], &bufs[10], rows, n, x);
     }
     if (solved)
         for (Py_ssize_t i = 0; i < n; i++)
@@ -281,7 +292,159 @@ done:
     return ret;
 }
 
+/* The (J, v, identity) of one LevelProblem tuple as float64 views; 0 or -1 with an error. */
+static int level_views(PyObject *level, Py_buffer *J, Py_buffer *v, int *identity,
+                       Py_ssize_t n) {
+    if (!PyTuple_Check(level) || PyTuple_GET_SIZE(level) < 3) {
+        PyErr_SetString(PyExc_TypeError, "damp_closed: levels must be LevelProblem tuples");
+        return -1;
+    }
+    if (view_of(PyTuple_GET_ITEM(level, 0), J, 0, "level J") != 0) return -1;
+    if (view_of(PyTuple_GET_ITEM(level, 1), v, 0, "level v") != 0) {
+        PyBuffer_Release(J);
+        return -1;
+    }
+    *identity = PyObject_IsTrue(PyTuple_GET_ITEM(level, 2));
+    if (J->ndim != 2 || v->ndim != 1 || J->shape[1] != n || v->shape[0] != J->shape[0] ||
+        *identity < 0) {
+        PyBuffer_Release(J);
+        PyBuffer_Release(v);
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_ValueError, "damp_closed: a level's J (m, n), v (m,)");
+        return -1;
+    }
+    return 0;
+}
+
+/* damp_closed(levels, lambdas, lower, upper, C, c_lower, c_upper, vout) -> int: assemble.py
+ * `damp_levels` for the leading levels that the closed form settles. Level by level (λ <= 0:
+ * v copied), the step of lm_closed toward the joint velocity of the first identity level below
+ * (v/J[0, 0]), holding the new targets of the damped levels above; the new target J q̇ goes to
+ * vout (all levels' rows, in order). Returns how many leading levels it settled (all: the
+ * number of levels); the caller takes over from the first it did not. */
+static PyObject *damp_closed(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 8) {
+        PyErr_SetString(PyExc_TypeError,
+                        "damp_closed(levels, lambdas, lower, upper, C, c_lower, c_upper, vout)");
+        return NULL;
+    }
+    PyObject *levels = PySequence_Fast(args[0], "damp_closed: levels must be a sequence");
+    if (levels == NULL) return NULL;
+    PyObject *lams = PySequence_Fast(args[1], "damp_closed: lambdas must be a sequence");
+    if (lams == NULL) {
+        Py_DECREF(levels);
+        return NULL;
+    }
+    Py_ssize_t K = PySequence_Fast_GET_SIZE(levels);
+    Py_buffer b[6];
+    int have[6] = {0};
+    static const char *names[6] = {"lower", "upper", "C", "c_lower", "c_upper", "vout"};
+    PyObject *ret = NULL;
+    Py_ssize_t settled = 0, rows = 0, n = 0;
+    if (PySequence_Fast_GET_SIZE(lams) != K) {
+        PyErr_SetString(PyExc_ValueError, "damp_closed: one λ per level");
+        goto done;
+    }
+    for (int i = 0; i < 6; i++) {
+        if (args[i + 2] == Py_None && i >= 2 && i <= 4) continue;
+        if (view_of(args[i + 2], &b[i], i == 5, names[i]) != 0) goto done;
+        have[i] = 1;
+    }
+    n = b[0].shape[0];
+    if (b[0].ndim != 1 || b[1].ndim != 1 || b[1].shape[0] != n || b[5].ndim != 1) {
+        PyErr_SetString(PyExc_ValueError, "damp_closed: lower, upper (n,), vout 1-D");
+        goto done;
+    }
+    if (have[2] || have[3] || have[4]) {
+        if (!(have[2] && have[3] && have[4]) || b[2].ndim != 2 || b[2].shape[1] != n ||
+            b[3].ndim != 1 || b[4].ndim != 1 || b[3].shape[0] != b[2].shape[0] ||
+            b[4].shape[0] != b[2].shape[0]) {
+            PyErr_SetString(PyExc_ValueError, "damp_closed: C (r, n), c_lower (r,), c_upper (r,)");
+            goto done;
+        }
+        rows = b[2].shape[0];
+    }
+    static double A[N_MAX * N_MAX];
+    double hb[N_MAX], l[N_MAX], u[N_MAX], x[N_MAX], prior[N_MAX];
+    int held = 0;
+    Py_ssize_t offset = 0;
+    if (n <= 0 || n > N_MAX) goto answer;
+    for (Py_ssize_t i = 0; i < n; i++) l[i] = AT1(b[0], i), u[i] = AT1(b[1], i);
+    for (Py_ssize_t k = 0; k < K; k++) {
+        Py_buffer J, v;
+        int identity;
+        if (level_views(PySequence_Fast_GET_ITEM(levels, k), &J, &v, &identity, n) != 0)
+            goto done;
+        Py_ssize_t m = J.shape[0];
+        double lam = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(lams, k));
+        int ok = !(lam == -1.0 && PyErr_Occurred()) && offset + m <= b[5].shape[0];
+        if (!ok) {
+            PyBuffer_Release(&J);
+            PyBuffer_Release(&v);
+            if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "damp_closed: vout too short");
+            goto done;
+        }
+        double *out = (double *)b[5].buf; /* contiguous: checked below */
+        if (b[5].strides[0] != sizeof(double)) {
+            PyBuffer_Release(&J);
+            PyBuffer_Release(&v);
+            PyErr_SetString(PyExc_ValueError, "damp_closed: vout must be contiguous");
+            goto done;
+        }
+        if (!(lam > 0.0)) {
+            for (Py_ssize_t i = 0; i < m; i++) out[offset + i] = AT1(v, i);
+        } else {
+            const double *p = NULL; /* the first identity level below: q̇_p = v / J[0, 0] */
+            for (Py_ssize_t j = k + 1; j < K && p == NULL; j++) {
+                Py_buffer Jb, vb;
+                int id;
+                if (level_views(PySequence_Fast_GET_ITEM(levels, j), &Jb, &vb, &id, n) != 0) {
+                    PyBuffer_Release(&J);
+                    PyBuffer_Release(&v);
+                    goto done;
+                }
+                if (id && vb.shape[0] == n) {
+                    double s = AT2(Jb, 0, 0);
+                    for (Py_ssize_t i = 0; i < n; i++) prior[i] = AT1(vb, i) / s;
+                    p = prior;
+                }
+                PyBuffer_Release(&Jb);
+                PyBuffer_Release(&vb);
+            }
+            ok = held + m <= N_MAX && solve(&J, &v, lam, p, A, hb, held, l, u, x) &&
+                 rows_hold(&b[2], &b[3], &b[4], rows, n, x);
+            if (ok) { /* the new target J q̇, held by the levels below */
+                for (Py_ssize_t i = 0; i < m; i++) {
+                    double s = 0.0;
+                    for (Py_ssize_t j = 0; j < n; j++) s += AT2(J, i, j) * x[j];
+                    out[offset + i] = s;
+                    hb[held] = s;
+                    for (Py_ssize_t j = 0; j < n; j++) A[held * n + j] = AT2(J, i, j);
+                    held++;
+                }
+            }
+        }
+        PyBuffer_Release(&J);
+        PyBuffer_Release(&v);
+        if (!ok) break;
+        offset += m;
+        settled = k + 1;
+    }
+answer:
+    ret = PyLong_FromSsize_t(settled);
+done:
+    for (int i = 0; i < 6; i++)
+        if (have[i]) PyBuffer_Release(&b[i]);
+    Py_DECREF(levels);
+    Py_DECREF(lams);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
+    {"damp_closed", (PyCFunction)(void (*)(void))damp_closed, METH_FASTCALL,
+     "damp_closed(levels, lambdas, lower, upper, C, c_lower, c_upper, vout) -> int: the "
+     "leading levels' LM targets in C (see _lm.c)"},
     {"lm_closed", (PyCFunction)(void (*)(void))lm_closed, METH_FASTCALL,
      "lm_closed(J, v, lam, prior, A, b, lower, upper, C, c_lower, c_upper, out) -> bool: the "
      "constrained LM step in closed form where it meets the box and rows (see _lm.c)"},

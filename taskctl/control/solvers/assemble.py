@@ -45,7 +45,7 @@ from numpy.typing import NDArray
 from scipy.linalg import lapack
 
 from taskctl.control.limits.limit import Limit, inequality_rows, intersect_bounds
-from taskctl.control.solvers._lm import lm_closed
+from taskctl.control.solvers._lm import damp_closed, lm_closed
 from taskctl.control.solvers.problem import REGULARIZATION, LevelProblem, StackProblem
 from taskctl.control.tasks.task import Task
 from taskctl.errors import TaskDefinitionError
@@ -155,23 +155,40 @@ def damp_levels(
     closed form `damped_target` (no box) is used, and the steps of the levels below do not
     hold that level.
     Returns the problem with the new targets and, per level, whether its target is the
-    constrained step's. The step is taken in closed form (`_lm.lm_closed`, C) where that meets
-    the box and rows, i.e. where no bound is active (then it is the QP's optimum too), else
-    solved by `lm_step`.
+    constrained step's. The leading levels whose steps the C active set settles (certified by
+    their KKT conditions, `_lm.damp_closed`) are done in one call; from the first it does not
+    settle (a hard row active, dependent held rows), each step is `lm_closed` else daqp's
+    `lm_step`.
     """
+    P, n = problem, problem.nv
+    vout = np.empty(sum(lv.J.shape[0] for lv in P.levels))
+    settled = damp_closed(P.levels, damping, P.lower, P.upper, P.C, P.c_lower, P.c_upper, vout)
     levels: list[LevelProblem] = []
     held: list[tuple[FloatArray, FloatArray]] = []
     exact: list[bool] = []
-    n = problem.nv
-    A, b = np.zeros((0, n)), np.zeros(0)  # the held rows, stacked, for the closed form
-    for k, (lv, lam) in enumerate(zip(problem.levels, damping, strict=True)):
+    row = 0
+    for lv, lam in zip(P.levels[:settled], damping, strict=False):  # done in C
+        m = lv.J.shape[0]
+        if lam > 0.0:
+            v = vout[row : row + m]
+            held.append((lv.J, v))
+            lv = LevelProblem(lv.J, v, lv.identity, lv.G, lv.g_lower, lv.g_upper)
+        levels.append(lv)
+        exact.append(lam > 0.0)
+        row += m
+    if settled == len(P.levels):
+        return problem._replace(levels=tuple(levels)), tuple(exact)
+    A = np.concatenate([J for J, _ in held]) if held else np.zeros((0, n))
+    b = np.concatenate([v for _, v in held]) if held else np.zeros(0)
+    for k in range(settled, len(P.levels)):
+        lv, lam = P.levels[k], damping[k]
         if lam <= 0.0:
             levels.append(lv)
             exact.append(False)
             continue
-        below = next((low for low in problem.levels[k + 1 :] if low.identity), None)
+        below = next((low for low in P.levels[k + 1 :] if low.identity), None)
         prior = None if below is None else below.v / below.J[0, 0]
-        P, step = problem, np.empty(n)
+        step = np.empty(n)
         dq: FloatArray | None = step
         if not lm_closed(
             lv.J, lv.v, lam, prior, A, b, P.lower, P.upper, P.C, P.c_lower, P.c_upper, step
