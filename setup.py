@@ -1,4 +1,4 @@
-"""Build of the C parts: taskctl.control._kernel, taskctl.control.solvers._fast and _lm.
+"""Build of the C parts: taskctl.control._kernel and taskctl.control.solvers._fast, _hqp, _lm.
 
 Everything else is declared in pyproject.toml.
 """
@@ -12,6 +12,11 @@ setup(
         Extension(
             "taskctl.control._kernel",
             sources=["taskctl/control/_kernel.c"],
+            extra_compile_args=COMPILE_ARGS,
+        ),
+        Extension(
+            "taskctl.control.solvers._hqp",
+            sources=["taskctl/control/solvers/_hqp.c"],
             extra_compile_args=COMPILE_ARGS,
         ),
         Extension(

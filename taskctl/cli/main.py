@@ -119,7 +119,9 @@ def _register_serve(sub: argparse._SubParsersAction[_Parser]) -> None:
     p.add_argument("--rate", type=float, metavar="HZ", help="control rate (default 500)")
     p.add_argument("--status-rate", type=float, metavar="HZ", help="status rate (default 20)")
     p.add_argument("--solver", help="hqp (default), weighted or pinv")
-    p.add_argument("--qp", choices=("daqp", "osqp"), help="hqp's QP backend (default daqp)")
+    p.add_argument(
+        "--qp", choices=("daqp", "osqp", "kernel"), help="hqp's QP backend (default daqp)"
+    )
     p.add_argument("--record", metavar="FILE.rrd", help="record to this Rerun file")
     p.add_argument(
         "--spawn", action="store_true", help="also stream to a newly spawned Rerun viewer"
@@ -359,7 +361,9 @@ def _register_run(sub: argparse._SubParsersAction[_Parser]) -> None:
     p.add_argument(
         "--solver", choices=("hqp", "weighted", "pinv"), default="hqp", help="default hqp"
     )
-    p.add_argument("--qp", choices=("daqp", "osqp"), default="daqp", help="hqp's QP backend")
+    p.add_argument(
+        "--qp", choices=("daqp", "osqp", "kernel"), default="daqp", help="hqp's QP backend"
+    )
     p.add_argument("--qp-solver", metavar="NAME", help="qpsolvers backend (weighted solver)")
     p.add_argument(
         "--local",

@@ -1,28 +1,9 @@
-"""Type stub of the C extension taskctl.control._kernel (source: taskctl/_kernel.c)."""
-
-from collections.abc import Sequence
-from typing import Any
+"""Type stub of the C extension taskctl.control._kernel (source: taskctl/control/_kernel.c)."""
 
 import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
-
-def solve_stack(
-    levels: Sequence[tuple[Any, ...]],
-    lower: FloatArray,
-    upper: FloatArray,
-    damping: float,
-    out: FloatArray,
-    C: FloatArray | None = None,
-    c_lower: FloatArray | None = None,
-    c_upper: FloatArray | None = None,
-    level_ns: FloatArray | None = None,
-) -> int:
-    """Strict-priority stack solved into out (n,); leading levels with nothing active, or -1.
-
-    level_ns (one float64 per level): each level's time [ns], for profiling.
-    """
 
 def velocity_box(
     q: FloatArray,

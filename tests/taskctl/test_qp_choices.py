@@ -38,4 +38,4 @@ def test_serve_config_accepts_every_backend_and_names_them_on_error() -> None:
     for name in QP_BACKENDS:
         assert replace(base, qp=name).validate().qp == name
     with pytest.raises(ConfigError, match=r"backends: " + ", ".join(QP_BACKENDS) + "$"):
-        replace(base, qp="kernel").validate()
+        replace(base, qp="quadprog").validate()

@@ -31,10 +31,17 @@ from taskctl.control.solvers.fuzz import compare, random_stack
 from taskctl.control.solvers.problem import FEASIBILITY_TOL, rows_violation
 
 BACKENDS = [make_backend(name) for name in QP_BACKENDS]
+KERNEL_C = make_backend("kernel", certify=False)
+"""The kernel on its C certificate alone (as the controller runs it): its own answers join."""
 
 
 def _check(problem: StackProblem) -> list[Status]:
     solutions = [b.solve(problem) for b in BACKENDS]
+    own = KERNEL_C.solve(problem)
+    if own.backend == "kernel":  # else daqp's (uncertified) answer: not the kernel's to check
+        verdict = compare(problem, [*solutions, own])
+        assert not verdict.disagree, verdict.why
+        assert not own.found or rows_violation(problem, own.dq) <= FEASIBILITY_TOL
     verdict = compare(problem, solutions)
     assert not verdict.disagree, verdict.why
     for s in solutions:

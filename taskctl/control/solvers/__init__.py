@@ -1,7 +1,8 @@
 """The solver seam: StackProblem → Backend.solve → StackSolution (see problem.py).
 
 Strict-priority backends (`--qp`, QP_BACKENDS): daqp (the reference: the whole hierarchy in
-one call) and osqp (one workspace per level). Each certifies its own OPTIMAL answers
+one call), osqp (one workspace per level) and kernel (a certified C fast path for a box and
+equality levels, daqp for the rest). Each certifies its own OPTIMAL answers
 (certificate.py: a KKT certificate per level with scaled tolerances) and reports FAILED
 when it cannot, so that two answers to one problem agree on every level's residual or one
 of them says it failed. The soft `weighted` and the seed's `pinv` solvers sit on the same
@@ -14,6 +15,7 @@ from typing import Any
 
 from taskctl.control.solvers.blas import limit_blas_once
 from taskctl.control.solvers.daqp_backend import DaqpBackend
+from taskctl.control.solvers.kernel_backend import KernelBackend
 from taskctl.control.solvers.osqp_backend import OsqpBackend
 from taskctl.control.solvers.problem import (
     REGULARIZATION,
@@ -29,7 +31,7 @@ from taskctl.errors import SolverError
 
 SOLVERS: tuple[str, ...] = ("hqp", "weighted", "pinv")
 """Solver names: hqp (strict priorities, on a QP backend), weighted (soft), pinv (seed's J#)."""
-QP_BACKENDS: tuple[str, ...] = ("daqp", "osqp")
+QP_BACKENDS: tuple[str, ...] = ("daqp", "osqp", "kernel")
 """The strict-priority backends, selected by `--qp` (default first)."""
 DEFAULT_QP = "daqp"
 
@@ -41,6 +43,7 @@ __all__ = [
     "SOLVERS",
     "Backend",
     "DaqpBackend",
+    "KernelBackend",
     "LevelProblem",
     "OsqpBackend",
     "StackProblem",
@@ -53,9 +56,11 @@ __all__ = [
 
 
 def make_backend(name: str = DEFAULT_QP, **options: Any) -> Backend:
-    """A strict-priority backend by name: "daqp" | "osqp"."""
+    """A strict-priority backend by name: "daqp" | "osqp" | "kernel"."""
     if name == "daqp":
         return DaqpBackend(**options)
+    if name == "kernel":
+        return KernelBackend(**options)
     if name == "osqp":
         return OsqpBackend(**options)
     raise SolverError(f"unknown QP backend {name!r}; backends: {', '.join(QP_BACKENDS)}")

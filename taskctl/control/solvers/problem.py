@@ -108,7 +108,8 @@ class StackSolution:
     dq: joint velocities (zeros unless OPTIMAL); residuals: ‖J_k q̇ − v_k‖ per level;
     duals: the backend's multipliers (daqp: one per constraint row; osqp: per level; None
     when a backend has none); solve_time [s]; backend: the name of the backend that produced
-    this answer; message: why it failed or degraded ("" when fine).
+    this answer; message: why it failed or degraded ("" when fine). residuals: given by a
+    backend that computed them with dq (else computed here).
     """
 
     __slots__ = (
@@ -132,6 +133,7 @@ class StackSolution:
         solve_time: float = 0.0,
         duals: Any = None,
         message: str = "",
+        residuals: FloatArray | None = None,
     ) -> None:
         self.status = status
         self.dq = dq
@@ -140,7 +142,7 @@ class StackSolution:
         self.solve_time = solve_time
         self.duals = duals
         self.message = message
-        self.residuals = residuals_of(problem, dq)
+        self.residuals = residuals_of(problem, dq) if residuals is None else residuals
 
     @property
     def found(self) -> bool:

@@ -1,0 +1,775 @@
+/* taskctl.control.solvers._hqp: the kernel backend's fast path, one C call per solve.
+ *
+ * solve(levels, lower, upper, dq, info, residuals, rho, rtol, kkt_rtol, active_rtol) -> int
+ * certify(levels, lower, upper, x, info, rtol, kkt_rtol, active_rtol) -> int
+ *
+ * levels: a tuple of LevelProblem (J (m, n), v (m,), identity, G, ...), highest priority first;
+ * lower, upper (n,): the box; rho: the problem's relative regularization ρ. solve writes q̇
+ * into dq (n,) and ‖J_k q̇ − v_k‖ into residuals (K,); both write into info (2 + 2K floats)
+ * the iterations, the first level not certified (−1: none) and per level the certificate's
+ * (bound, allowed). certify checks a given x with the same certificate. The hierarchy is
+ * problem.py's, without hard rows C and inequality rows G: level k minimises
+ *
+ *     ‖J_k x − v_k‖²/r_k² (+ ρ‖x‖²),   r_k² = ‖J_k‖_F²/m_k,
+ *     over lower <= x <= upper and J_j x = J_j x_j (the achieved task velocity, j < k).
+ *
+ * Solve: a primal active set on the box per level, started from the level above's answer
+ * (feasible for this level), in the null space of the held rows: B, an orthonormal basis of
+ * the held rows (normalised rows of every level above, Gram-Schmidt twice, a row within
+ * DEPENDENT of the span already held adds nothing), and W, the joints fixed at a bound. The
+ * step x + Z y (Z: orthonormal basis of {z : z_W = 0, Bᵀz = 0}, from a pivoted Householder QR
+ * of B's free rows) minimises the level by a Cholesky factorisation of Zᵀ(JᵀJ/r² + ρ'I)Z;
+ * the longest feasible part of the step is taken and a blocking bound enters W; at the step's
+ * end a bound whose multiplier has the wrong sign leaves W. ρ' = RHO_SCALE·ρ: ρ only breaks
+ * ties (it selects the optimum's component that no level sees), and a smaller ρ' leaves the
+ * answer closer to the unregularised optimum that the certificate (and daqp) measure.
+ *
+ * Certificate (at the final q̇, level by level, as certificate.py): f_k = ‖J_k x − v_k‖²/r²
+ * (ρ left out), multipliers of the box rows active at q̇ (within active_rtol of the bound,
+ * relative to max(1, |bound|)) by NNLS after the held rows' (free) multipliers are projected
+ * out, the stationarity residual s = ∇f_k + Aᵀλ split into J_kᵀw (pivoted QR of the
+ * normalised rows) and s_N, and, for every feasible y (convexity),
+ *
+ *     f_k(q̇) − f_k(y) <= ¼ r²‖w‖² + Σ|λ_i|·slack_i + max over the box of (−s_Nᵀ(y − q̇)) = δ_k
+ *
+ * (the last term, linear, is what certificate.py leaves to its KKT tolerance; it matters where
+ * ρ moved q̇ along directions a level hardly sees). The level's task velocity is then within
+ * r·sqrt(δ_k) of the optimum's (plus ‖J's dropped rows‖ times the box's diagonal), to which
+ * the held levels' own errors add through their multipliers (first order, as certificate.py).
+ * Certified when every level's bound is at most ½·rtol·(‖v‖ + r‖q̇‖ + r) and the scaled KKT
+ * conditions of certificate.py hold (‖s_N‖ and each |λ_i|·slack_i within kkt_rtol of the size
+ * of the gradient's terms).
+ *
+ * Returns 0 (certified), 1 (not certified; solve still writes dq), 2 (declined: inequality
+ * rows, sizes beyond the static workspace, no joints or levels), 3 (iteration cap or a
+ * breakdown), 4 (a nan or inf in J or v, or a nan box side), 5 (an empty box); raises on
+ * arrays that are not float64 or do not fit. The GIL is held throughout (a call takes
+ * microseconds), which also guards the static workspace.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+#define MAX_N 64
+#define MAX_LEVELS 16
+#define MAX_ROWS 256
+
+enum { CERTIFIED = 0, UNCERTIFIED = 1, DECLINED = 2, BROKE = 3, NON_FINITE = 4, EMPTY_BOX = 5 };
+
+static const double DEPENDENT = 1e-10; /* a held row this close to the held span adds nothing */
+static const double RANK_TOL = 1e-10;  /* pivoted QR: a column this small (normalised) is dropped */
+static const double RHO_SCALE = 1e-5;  /* the solve's ρ, relative to the problem's (module doc) */
+
+static double Jall[MAX_ROWS * MAX_N]; /* every level's rows, row-major */
+static double vall[MAX_ROWS], rnorm[MAX_ROWS];
+static int off[MAX_LEVELS + 1], ident[MAX_LEVELS];
+static double s2[MAX_LEVELS], vnorm[MAX_LEVELS], err_of[MAX_LEVELS];
+static double lo[MAX_N], hi[MAX_N], x[MAX_N];
+static int fixed_[MAX_N]; /* 0 free, +1 at upper, -1 at lower, 2 lower == upper */
+static double B[MAX_N * MAX_N]; /* held basis: vector j at B[j * MAX_N] */
+static double M[MAX_ROWS * MAX_N], Zb[MAX_N * MAX_N], JZ[MAX_ROWS * MAX_N], Hr[MAX_N * MAX_N];
+static double tau[MAX_ROWS], t1[MAX_ROWS], t2[MAX_ROWS], t3[MAX_N], g[MAX_N], lam[MAX_ROWS];
+static double wv[MAX_ROWS];
+static int perm[MAX_ROWS], F[MAX_N], act[MAX_N];
+
+/* ---- small dense linear algebra (column-major, leading dimension ld) ---- */
+
+/* Pivoted Householder QR of A (rows × cols): R above the diagonal, reflectors below, tau and
+ * perm (column j of R is column perm[j] of A). Returns the rank: it stops when the largest
+ * remaining column norm is at most tol·(the largest column norm of A). */
+static int qr_pivot(double *A, int rows, int cols, int ld, double tol, double *tau, int *perm) {
+    int kmax = rows < cols ? rows : cols;
+    double first = 0.0;
+    for (int j = 0; j < cols; j++) perm[j] = j;
+    for (int k = 0; k < kmax; k++) {
+        int best = k;
+        double bn = -1.0;
+        for (int j = k; j < cols; j++) {
+            double s = 0.0;
+            for (int i = k; i < rows; i++) s += A[i + j * ld] * A[i + j * ld];
+            if (s > bn) bn = s, best = j;
+        }
+        bn = sqrt(bn);
+        if (k == 0) first = bn;
+        if (bn <= tol * first || bn == 0.0) return k;
+        if (best != k) {
+            for (int i = 0; i < rows; i++) {
+                double t = A[i + k * ld];
+                A[i + k * ld] = A[i + best * ld];
+                A[i + best * ld] = t;
+            }
+            int t = perm[k];
+            perm[k] = perm[best];
+            perm[best] = t;
+        }
+        double *a = A + k * ld;
+        double alpha = a[k], xn = 0.0;
+        for (int i = k + 1; i < rows; i++) xn += a[i] * a[i];
+        if (xn == 0.0) {
+            tau[k] = 0.0;
+        } else {
+            double beta = -copysign(sqrt(alpha * alpha + xn), alpha);
+            tau[k] = (beta - alpha) / beta;
+            double sc = 1.0 / (alpha - beta);
+            for (int i = k + 1; i < rows; i++) a[i] *= sc;
+            a[k] = beta;
+        }
+        for (int j = k + 1; j < cols; j++) { /* apply H_k to the remaining columns */
+            double *c = A + j * ld, d = c[k];
+            for (int i = k + 1; i < rows; i++) d += a[i] * c[i];
+            d *= tau[k];
+            c[k] -= d;
+            for (int i = k + 1; i < rows; i++) c[i] -= d * a[i];
+        }
+    }
+    return kmax;
+}
+
+/* b ← H_k b for one reflector of qr_pivot's A. */
+static void reflect(const double *A, int rows, int ld, int k, const double *tau, double *b) {
+    const double *a = A + k * ld;
+    double d = b[k];
+    for (int i = k + 1; i < rows; i++) d += a[i] * b[i];
+    d *= tau[k];
+    b[k] -= d;
+    for (int i = k + 1; i < rows; i++) b[i] -= d * a[i];
+}
+
+/* b ← Qᵀ b (first `rank` reflectors). */
+static void apply_qt(const double *A, int rows, int ld, int rank, const double *tau, double *b) {
+    for (int k = 0; k < rank; k++) reflect(A, rows, ld, k, tau, b);
+}
+
+/* b ← Q b. */
+static void apply_q(const double *A, int rows, int ld, int rank, const double *tau, double *b) {
+    for (int k = rank - 1; k >= 0; k--) reflect(A, rows, ld, k, tau, b);
+}
+
+/* Least squares A y = b: b ← Qᵀb; y[perm[j]] = (R⁻¹ b)_j for j < rank, 0 beyond (y: cols). */
+static void qr_solve(const double *A, int rows, int cols, int ld, int rank, const double *tau,
+                     const int *perm, double *b, double *y) {
+    apply_qt(A, rows, ld, rank, tau, b);
+    for (int j = 0; j < cols; j++) y[j] = 0.0;
+    for (int j = rank - 1; j >= 0; j--) {
+        double s = b[j];
+        for (int l = j + 1; l < rank; l++) s -= A[j + l * ld] * y[perm[l]];
+        y[perm[j]] = s / A[j + j * ld];
+    }
+}
+
+/* Cholesky of the d×d symmetric H (lower, in place); 0 when not positive definite. */
+static int cholesky(double *H, int d) {
+    for (int j = 0; j < d; j++) {
+        double s = H[j + j * d];
+        for (int l = 0; l < j; l++) s -= H[j + l * d] * H[j + l * d];
+        if (!(s > 0.0)) return 0;
+        s = sqrt(s);
+        H[j + j * d] = s;
+        for (int i = j + 1; i < d; i++) {
+            double t = H[i + j * d];
+            for (int l = 0; l < j; l++) t -= H[i + l * d] * H[j + l * d];
+            H[i + j * d] = t / s;
+        }
+    }
+    return 1;
+}
+
+static void chol_solve(const double *L, int d, double *b) {
+    for (int i = 0; i < d; i++) {
+        double s = b[i];
+        for (int l = 0; l < i; l++) s -= L[i + l * d] * b[l];
+        b[i] = s / L[i + i * d];
+    }
+    for (int i = d - 1; i >= 0; i--) {
+        double s = b[i];
+        for (int l = i + 1; l < d; l++) s -= L[l + i * d] * b[l];
+        b[i] = s / L[i + i * d];
+    }
+}
+
+static double norm(const double *a, int n) {
+    double s = 0.0;
+    for (int i = 0; i < n; i++) s += a[i] * a[i];
+    return sqrt(s);
+}
+
+/* ---- the problem ---- */
+
+static int n_, K_, rB;
+
+/* out = J_k x − v_k (m entries). */
+static void task_error(int k, const double *xx, double *out) {
+    int n = n_;
+    for (int r = off[k]; r < off[k + 1]; r++) {
+        const double *row = Jall + (size_t)r * MAX_N;
+        double s = -vall[r];
+        for (int i = 0; i < n; i++) s += row[i] * xx[i];
+        out[r - off[k]] = s;
+    }
+}
+
+/* The half gradient ½∇f_k = Jᵀ(Jx − v)/r² + ρx into g (all n entries). */
+static void half_gradient(int k, double rho) {
+    int n = n_;
+    task_error(k, x, t1);
+    for (int i = 0; i < n; i++) g[i] = rho * x[i];
+    for (int r = off[k]; r < off[k + 1]; r++) {
+        const double *row = Jall + (size_t)r * MAX_N;
+        double e = t1[r - off[k]] / s2[k];
+        for (int i = 0; i < n; i++) g[i] += row[i] * e;
+    }
+}
+
+/* The free joints into F; returns their number. */
+static int free_set(void) {
+    int nf = 0;
+    for (int i = 0; i < n_; i++)
+        if (!fixed_[i]) F[nf++] = i;
+    return nf;
+}
+
+/* Held basis on the free joints: M (nf × rB) factorised; returns its rank. */
+static int factor_held(int nf) {
+    for (int j = 0; j < rB; j++)
+        for (int a = 0; a < nf; a++) M[a + j * MAX_N] = B[j * MAX_N + F[a]];
+    return qr_pivot(M, nf, rB, MAX_N, RANK_TOL, tau, perm);
+}
+
+/* One level's active set (see the module doc); 0 on the iteration cap or a breakdown. */
+static int solve_level(int k, double rho, int *iterations) {
+    int n = n_, m = off[k + 1] - off[k], last_released = -1;
+    for (int it = 0; it < 4 * n + 10; it++) {
+        ++*iterations;
+        int nf = free_set();
+        int rk = factor_held(nf), d = nf - rk;
+        half_gradient(k, rho);
+        if (d > 0) {
+            for (int c = 0; c < d; c++) { /* Z = Q[:, rk:] */
+                double *z = Zb + c * MAX_N;
+                for (int a = 0; a < nf; a++) z[a] = a == rk + c ? 1.0 : 0.0;
+                apply_q(M, nf, MAX_N, rk, tau, z);
+            }
+            for (int c = 0; c < d; c++) { /* rhs = −Zᵀ g_F */
+                double s = 0.0;
+                for (int a = 0; a < nf; a++) s += Zb[a + c * MAX_N] * g[F[a]];
+                t3[c] = -s;
+            }
+            if (ident[k]) {
+                for (int c = 0; c < d; c++) t3[c] /= 1.0 + rho;
+            } else {
+                for (int r = 0; r < m; r++) {
+                    const double *row = Jall + (size_t)(off[k] + r) * MAX_N;
+                    for (int c = 0; c < d; c++) {
+                        double s = 0.0;
+                        for (int a = 0; a < nf; a++) s += row[F[a]] * Zb[a + c * MAX_N];
+                        JZ[r + c * MAX_ROWS] = s;
+                    }
+                }
+                for (int c = 0; c < d; c++)
+                    for (int e = c; e < d; e++) {
+                        double s = 0.0;
+                        for (int r = 0; r < m; r++) s += JZ[r + c * MAX_ROWS] * JZ[r + e * MAX_ROWS];
+                        Hr[e + c * d] = Hr[c + e * d] = s / s2[k] + (c == e ? rho : 0.0);
+                    }
+                if (!cholesky(Hr, d)) return 0;
+                chol_solve(Hr, d, t3);
+            }
+            /* p_F = Z y into t2 (by free position); the ratio test */
+            double alpha = 1.0;
+            int block = -1;
+            for (int a = 0; a < nf; a++) {
+                double s = 0.0;
+                for (int c = 0; c < d; c++) s += Zb[a + c * MAX_N] * t3[c];
+                t2[a] = s;
+                int i = F[a];
+                if (s > 0.0 && isfinite(hi[i])) {
+                    double room = (hi[i] - x[i]) / s;
+                    if (room < alpha) alpha = room, block = a;
+                } else if (s < 0.0 && isfinite(lo[i])) {
+                    double room = (lo[i] - x[i]) / s;
+                    if (room < alpha) alpha = room, block = a;
+                }
+            }
+            if (alpha < 0.0) alpha = 0.0;
+            for (int a = 0; a < nf; a++) x[F[a]] += alpha * t2[a];
+            if (block >= 0) {
+                int i = F[block];
+                int up = t2[block] > 0.0;
+                x[i] = up ? hi[i] : lo[i];
+                fixed_[i] = up ? 1 : -1;
+                if (i == last_released && alpha == 0.0) return 1; /* degenerate: accept */
+                continue;
+            }
+            half_gradient(k, rho);
+        }
+        /* at the working set's optimum: the bound multipliers μ_i = −fixed_i·(g + Bλ)_i */
+        if (nf == n) return 1;
+        for (int a = 0; a < nf; a++) t1[a] = -g[F[a]];
+        qr_solve(M, nf, rB, MAX_N, rk, tau, perm, t1, lam);
+        double gs = norm(g, n) + 1e-300, worst = 0.0;
+        int leave = -1;
+        for (int i = 0; i < n; i++) {
+            if (fixed_[i] != 1 && fixed_[i] != -1) continue;
+            double t = g[i];
+            for (int j = 0; j < rB; j++) t += B[j * MAX_N + i] * lam[j];
+            double mu = -fixed_[i] * t;
+            if (mu < worst) worst = mu, leave = i;
+        }
+        if (leave < 0 || worst >= -1e-9 * gs) return 1;
+        fixed_[leave] = 0;
+        last_released = leave;
+    }
+    return 0;
+}
+
+/* Append level k's rows to the held basis (normalised, Gram-Schmidt twice). */
+static void hold_level(int k) {
+    int n = n_;
+    for (int r = off[k]; r < off[k + 1] && rB < n; r++) {
+        double *b = B + (size_t)rB * MAX_N;
+        const double *row = Jall + (size_t)r * MAX_N;
+        for (int i = 0; i < n; i++) b[i] = row[i] / rnorm[r];
+        for (int pass = 0; pass < 2; pass++)
+            for (int j = 0; j < rB; j++) {
+                const double *q = B + (size_t)j * MAX_N;
+                double d = 0.0;
+                for (int i = 0; i < n; i++) d += q[i] * b[i];
+                for (int i = 0; i < n; i++) b[i] -= d * q[i];
+            }
+        double nb = norm(b, n);
+        if (nb <= DEPENDENT) continue;
+        for (int i = 0; i < n; i++) b[i] /= nb;
+        rB++;
+    }
+}
+
+/* Lawson-Hanson NNLS: min ‖A μ − b‖ over μ >= 0, A (p × q, ld MAX_N) kept; 0 on the cap. */
+static int nnls(const double *A, int p, int q, const double *b, double *mu) {
+    static double Ap[MAX_N * MAX_N], ta[MAX_N], z[MAX_N], rsd[MAX_N], bb[MAX_N];
+    static int pa[MAX_N], inP[MAX_N], cols[MAX_N];
+    for (int j = 0; j < q; j++) mu[j] = 0.0, inP[j] = 0;
+    double scale = norm(b, p) + 1e-300;
+    for (int outer = 0; outer < 3 * q + 3; outer++) {
+        for (int i = 0; i < p; i++) { /* rsd = b − A μ, then the dual w = Aᵀ rsd */
+            double t = b[i];
+            for (int j = 0; j < q; j++) t -= A[i + j * MAX_N] * mu[j];
+            rsd[i] = t;
+        }
+        int enter = -1;
+        double best = 1e-14 * scale;
+        for (int j = 0; j < q; j++) {
+            if (inP[j]) continue;
+            double w = 0.0;
+            for (int i = 0; i < p; i++) w += A[i + j * MAX_N] * rsd[i];
+            if (w > best) best = w, enter = j;
+        }
+        if (enter < 0) return 1;
+        inP[enter] = 1;
+        for (int inner = 0; inner < 3 * q + 3; inner++) {
+            int np = 0;
+            for (int j = 0; j < q; j++)
+                if (inP[j]) cols[np++] = j;
+            for (int c = 0; c < np; c++)
+                for (int i = 0; i < p; i++) Ap[i + c * MAX_N] = A[i + cols[c] * MAX_N];
+            int rk = qr_pivot(Ap, p, np, MAX_N, 1e-13, ta, pa);
+            for (int i = 0; i < p; i++) bb[i] = b[i];
+            qr_solve(Ap, p, np, MAX_N, rk, ta, pa, bb, z);
+            double alpha = 2.0;
+            int hit = -1;
+            for (int c = 0; c < np; c++) {
+                if (z[c] > 0.0) continue;
+                double m0 = mu[cols[c]], a = m0 / (m0 - z[c] + 1e-300);
+                if (a < alpha) alpha = a, hit = cols[c];
+            }
+            if (alpha > 1.0) {
+                for (int c = 0; c < np; c++) mu[cols[c]] = z[c];
+                break;
+            }
+            for (int c = 0; c < np; c++) {
+                int j = cols[c];
+                mu[j] += alpha * (z[c] - mu[j]);
+                if (mu[j] <= 1e-300 || j == hit) mu[j] = 0.0, inP[j] = 0;
+            }
+            if (inner == 3 * q + 2) return 0;
+        }
+    }
+    return 0;
+}
+
+/* Level k's certificate at x (see the module doc): its bound into *bound (inf: no KKT). */
+static void certify_level(int k, double kkt_rtol, double active_rtol, double xn, double D,
+                          double *bound) {
+    static double H[MAX_N * (MAX_ROWS + MAX_N)], tH[MAX_N], Ann[MAX_N * MAX_N], bn[MAX_N];
+    static double mu[MAX_N], u[MAX_N], zl[MAX_ROWS + MAX_N];
+    static int pH[MAX_ROWS + MAX_N], one[MAX_N];
+    int n = n_, m = off[k + 1] - off[k];
+    double r2 = s2[k], r = sqrt(r2);
+    if (r2 == 0.0) {
+        *bound = err_of[k] = 0.0;
+        return;
+    }
+    task_error(k, x, t1); /* g = 2Jᵀ(Jx − v)/r² (ρ breaks ties only: not in f_k) */
+    double res = norm(t1, m);
+    for (int i = 0; i < n; i++) g[i] = 0.0;
+    for (int row = off[k]; row < off[k + 1]; row++) {
+        const double *a = Jall + (size_t)row * MAX_N;
+        double e = 2.0 * t1[row - off[k]] / r2;
+        for (int i = 0; i < n; i++) g[i] += a[i] * e;
+    }
+    /* H = [held rows (normalised) | e_i of two-sided active bounds], free multipliers */
+    int cols = 0, q = 0;
+    for (int j = 0; j < k; j++) {
+        if (s2[j] == 0.0) continue;
+        for (int row = off[j]; row < off[j + 1]; row++, cols++)
+            for (int i = 0; i < n; i++) H[i + cols * MAX_N] = Jall[(size_t)row * MAX_N + i] / rnorm[row];
+    }
+    int held = cols;
+    for (int i = 0; i < n; i++) {
+        double su = hi[i] - x[i], sl = x[i] - lo[i];
+        int up = isfinite(hi[i]) && su <= active_rtol * fmax(1.0, fabs(hi[i]));
+        int dn = isfinite(lo[i]) && sl <= active_rtol * fmax(1.0, fabs(lo[i]));
+        act[i] = up && dn ? 2 : up ? 1 : dn ? -1 : 0;
+        if (act[i] == 2) {
+            for (int l = 0; l < n; l++) H[l + cols * MAX_N] = l == i ? 1.0 : 0.0;
+            F[cols - held] = i;
+            cols++;
+        } else if (act[i]) {
+            one[q++] = i;
+        }
+    }
+    int two = cols - held;
+    int rH = qr_pivot(H, n, cols, MAX_N, RANK_TOL, tH, pH), p = n - rH;
+    /* one-sided bounds: μ >= 0 minimising ‖Q₂ᵀ(g + Σ sign_i μ_i e_i)‖ (NNLS) */
+    for (int c = 0; c < q; c++) {
+        for (int l = 0; l < n; l++) u[l] = l == one[c] ? (double)act[one[c]] : 0.0;
+        apply_qt(H, n, MAX_N, rH, tH, u);
+        for (int l = 0; l < p; l++) Ann[l + c * MAX_N] = u[rH + l];
+    }
+    for (int l = 0; l < n; l++) u[l] = g[l];
+    apply_qt(H, n, MAX_N, rH, tH, u);
+    for (int l = 0; l < p; l++) bn[l] = -u[rH + l];
+    int kkt = q == 0 || p == 0 || nnls(Ann, p, q, bn, mu);
+    if (p == 0)
+        for (int c = 0; c < q; c++) mu[c] = 0.0;
+    for (int l = 0; l < n; l++) u[l] = g[l];
+    double size = norm(g, n), comp = 0.0, slack_sum = 0.0;
+    for (int c = 0; c < q; c++) {
+        int i = one[c];
+        u[i] += act[i] * mu[c];
+        double slack = fabs(act[i] == 1 ? hi[i] - x[i] : x[i] - lo[i]);
+        size += mu[c];
+        comp = fmax(comp, mu[c] * slack);
+        slack_sum += mu[c] * slack;
+    }
+    /* the free multipliers z (H z = −u, least squares) and s = u + H z = Q₂Q₂ᵀu (into t3) */
+    for (int l = 0; l < n; l++) t3[l] = -u[l];
+    qr_solve(H, n, cols, MAX_N, rH, tH, pH, t3, zl);
+    for (int l = 0; l < n; l++) t3[l] = u[l];
+    apply_qt(H, n, MAX_N, rH, tH, t3);
+    for (int l = 0; l < rH; l++) t3[l] = 0.0;
+    apply_q(H, n, MAX_N, rH, tH, t3);
+    for (int c = 0; c < held; c++) size += fabs(zl[c]);
+    for (int c = 0; c < two; c++) {
+        int i = F[c];
+        double l = fabs(zl[held + c]);
+        size += l;
+        comp = fmax(comp, l * fabs(hi[i] - x[i]));
+        slack_sum += l * fabs(hi[i] - x[i]);
+    }
+    double nJ = sqrt(r2 * m);
+    size += 2.0 * nJ * (nJ * xn + vnorm[k]) / r2 + 1e-300;
+    /* s = Jᵀw + s_N: w by least squares on the normalised rows; rows dropped as dependent
+     * leave J's part off the kept span (tail), which moves J x by up to tail·D */
+    double w2 = 0.0, sN = 0.0, tail = 0.0, lin = 0.0;
+    if (ident[k]) {
+        w2 = norm(t3, n) / fabs(Jall[(size_t)off[k] * MAX_N]);
+        w2 *= w2;
+    } else {
+        for (int row = 0; row < m; row++)
+            for (int i = 0; i < n; i++)
+                JZ[i + row * MAX_N] = Jall[(size_t)(off[k] + row) * MAX_N + i] / rnorm[off[k] + row];
+        int rj = qr_pivot(JZ, n, m, MAX_N, RANK_TOL, tau, perm);
+        for (int c = rj; c < m; c++) {
+            double t = 0.0;
+            for (int i = rj; i < n; i++) t += JZ[i + c * MAX_N] * JZ[i + c * MAX_N];
+            tail += t * rnorm[off[k] + perm[c]] * rnorm[off[k] + perm[c]];
+        }
+        tail = sqrt(tail);
+        for (int i = 0; i < n; i++) t2[i] = t3[i];
+        qr_solve(JZ, n, m, MAX_N, rj, tau, perm, t2, wv);
+        for (int row = 0; row < m; row++) {
+            double w = wv[row] / rnorm[off[k] + row];
+            w2 += w * w;
+        }
+        for (int i = 0; i < rj; i++) t2[i] = 0.0; /* t2 = Qᵀs: its tail is s_N's */
+        sN = norm(t2, n);
+        apply_q(JZ, n, MAX_N, rj, tau, t2); /* s_N: its worst over the box, linear */
+        for (int i = 0; i < n; i++) {
+            double room = t2[i] > 0.0 ? x[i] - lo[i] : hi[i] - x[i];
+            lin += fabs(t2[i]) * (isfinite(room) ? fmin(room, 1e6) : 1e6);
+        }
+    }
+    kkt = kkt && sN <= kkt_rtol * size && comp <= kkt_rtol * size * (1.0 + xn);
+    double err = r * sqrt(0.25 * r2 * w2 + slack_sum + lin) + tail * D;
+    for (int j = 0, h = 0; j < k; j++) { /* the held levels' errors, through their λ */
+        if (s2[j] == 0.0) continue;
+        double l2 = 0.0;
+        for (int row = off[j]; row < off[j + 1]; row++, h++) {
+            double l = zl[h] / rnorm[row];
+            l2 += l * l;
+        }
+        double push = sqrt(l2) * err_of[j];
+        if (!isfinite(err_of[j])) {
+            err = INFINITY;
+        } else if (push > 0.0) {
+            double a = res > 0.0 ? r2 * push / (2.0 * res) : INFINITY;
+            err += fmin(a, r * sqrt(push));
+        }
+    }
+    *bound = err;
+    err_of[k] = kkt ? err : INFINITY;
+}
+
+/* ---- Python interface ---- */
+
+static int view(PyObject *obj, Py_buffer *b, int ndim, int writable, const char *what) {
+    int flags = PyBUF_STRIDES | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, b, flags) != 0) return -1;
+    if (b->ndim != ndim || b->itemsize != 8 || !b->format || strcmp(b->format, "d") != 0) {
+        PyBuffer_Release(b);
+        PyErr_Format(PyExc_ValueError, "%s: expected a %d-D float64 array", what, ndim);
+        return -1;
+    }
+    return 0;
+}
+
+#define AT1(b, i) (*(double *)((char *)(b).buf + (i) * (b).strides[0]))
+#define AT2(b, i, j) (*(const double *)((const char *)(b).buf + (i) * (b).strides[0] + (j) * (b).strides[1]))
+
+/* Copy level k (J, v as views) into the workspace; row norms, r², ‖v‖, the identity check. */
+static int load_level(int k, const Py_buffer *J, const Py_buffer *v, int identity) {
+    int n = n_, m = (int)J->shape[0];
+    off[k + 1] = off[k] + m;
+    double fro = 0.0, vv = 0.0;
+    for (int r = 0; r < m; r++) {
+        double *row = Jall + (size_t)(off[k] + r) * MAX_N, rn = 0.0;
+        for (int i = 0; i < n; i++) {
+            double a = AT2(*J, r, i);
+            if (!isfinite(a)) return NON_FINITE;
+            row[i] = a;
+            rn += a * a;
+        }
+        double b = AT1(*v, r);
+        if (!isfinite(b)) return NON_FINITE;
+        vall[off[k] + r] = b;
+        vv += b * b;
+        fro += rn;
+        rnorm[off[k] + r] = rn > 0.0 ? sqrt(rn) : 1.0;
+    }
+    s2[k] = m ? fro / m : 0.0;
+    vnorm[k] = sqrt(vv);
+    ident[k] = 0;
+    if (identity && m == n && s2[k] > 0.0) { /* J = s·I exactly, else the general path */
+        double s = Jall[(size_t)off[k] * MAX_N];
+        int ok = 1;
+        for (int r = 0; r < m && ok; r++)
+            for (int i = 0; i < n && ok; i++)
+                ok = Jall[(size_t)(off[k] + r) * MAX_N + i] == (r == i ? s : 0.0);
+        ident[k] = ok;
+    }
+    return CERTIFIED;
+}
+
+/* Load the box and the levels into the workspace: CERTIFIED (0) when the fast path can go on,
+ * another code when it cannot, −1 with an exception on a programming error. */
+static int load_problem(PyObject *levels, const Py_buffer *bl, const Py_buffer *bu) {
+    if (!PyTuple_Check(levels)) {
+        PyErr_SetString(PyExc_TypeError, "levels must be a tuple");
+        return -1;
+    }
+    Py_ssize_t K = PyTuple_GET_SIZE(levels), n = bl->shape[0];
+    if (bu->shape[0] != n) {
+        PyErr_SetString(PyExc_ValueError, "lower and upper differ in size");
+        return -1;
+    }
+    if (n == 0 || n > MAX_N || K == 0 || K > MAX_LEVELS) return DECLINED;
+    n_ = (int)n;
+    K_ = (int)K;
+    int code = CERTIFIED;
+    for (int i = 0; i < n_; i++) {
+        lo[i] = AT1(*bl, i);
+        hi[i] = AT1(*bu, i);
+        if (isnan(lo[i]) || isnan(hi[i])) code = NON_FINITE;
+        else if (lo[i] > hi[i] && code == CERTIFIED) code = EMPTY_BOX;
+    }
+    off[0] = 0;
+    for (int k = 0; k < K_ && code == CERTIFIED; k++) {
+        PyObject *lv = PyTuple_GET_ITEM(levels, k);
+        if (!PyTuple_Check(lv) || PyTuple_GET_SIZE(lv) < 4) {
+            PyErr_SetString(PyExc_TypeError, "a level is not a LevelProblem");
+            return -1;
+        }
+        if (PyTuple_GET_ITEM(lv, 3) != Py_None) return DECLINED; /* inequality rows: daqp's */
+        int identity = PyObject_IsTrue(PyTuple_GET_ITEM(lv, 2));
+        if (identity < 0) return -1;
+        Py_buffer bJ, bv;
+        if (view(PyTuple_GET_ITEM(lv, 0), &bJ, 2, 0, "J")) return -1;
+        if (view(PyTuple_GET_ITEM(lv, 1), &bv, 1, 0, "v")) {
+            PyBuffer_Release(&bJ);
+            return -1;
+        }
+        int bad = bJ.shape[1] != n || bv.shape[0] != bJ.shape[0];
+        if (!bad && off[k] + bJ.shape[0] > MAX_ROWS) code = DECLINED;
+        else if (!bad) code = load_level(k, &bJ, &bv, identity);
+        PyBuffer_Release(&bJ);
+        PyBuffer_Release(&bv);
+        if (bad) {
+            PyErr_Format(PyExc_ValueError, "level %d: J must be (m, %zd), v (m,)", k + 1, n);
+            return -1;
+        }
+    }
+    return code;
+}
+
+/* Certify x level by level into info[1..] (first level not certified, (bound, allowed)s). */
+static int certify_all(double rtol, double kkt_rtol, double active_rtol, const Py_buffer *bi) {
+    double xn = 0.0, D = 0.0; /* D: the box's diagonal, a side at infinity counted 1e6 away */
+    for (int i = 0; i < n_; i++) {
+        xn += x[i] * x[i];
+        double w = fmin(hi[i] - lo[i], 1e6);
+        D += isfinite(w) ? w * w : 1e12;
+    }
+    xn = sqrt(xn);
+    D = sqrt(D);
+    int code = CERTIFIED;
+    AT1(*bi, 1) = -1.0;
+    for (int k = 0; k < K_; k++) {
+        double bound, r = sqrt(s2[k]);
+        certify_level(k, kkt_rtol, active_rtol, xn, D, &bound);
+        double allowed = 0.5 * rtol * (vnorm[k] + r * xn + r);
+        AT1(*bi, 2 + 2 * k) = bound;
+        AT1(*bi, 3 + 2 * k) = allowed;
+        if (!(err_of[k] <= allowed) && code == CERTIFIED) {
+            code = UNCERTIFIED;
+            AT1(*bi, 1) = k;
+        }
+    }
+    return code;
+}
+
+/* The common arguments: levels, lower, upper, a vector (dq or x), info; then doubles. */
+static int get_views(PyObject *const *args, Py_buffer *v, int vec_writable) {
+    if (view(args[1], &v[0], 1, 0, "lower")) return -1;
+    if (view(args[2], &v[1], 1, 0, "upper")) goto f0;
+    if (view(args[3], &v[2], 1, vec_writable, "dq")) goto f1;
+    if (view(args[4], &v[3], 1, 1, "info")) goto f2;
+    if (v[2].shape[0] != v[0].shape[0] || v[3].shape[0] != 2 + 2 * PyTuple_Size(args[0])) {
+        PyErr_SetString(PyExc_ValueError, "dq or info does not fit the problem");
+        PyBuffer_Release(&v[3]);
+        goto f2;
+    }
+    return 0;
+f2:
+    PyBuffer_Release(&v[2]);
+f1:
+    PyBuffer_Release(&v[1]);
+f0:
+    PyBuffer_Release(&v[0]);
+    return -1;
+}
+
+static void release(Py_buffer *v, int count) {
+    for (int i = 0; i < count; i++) PyBuffer_Release(&v[i]);
+}
+
+/* solve(levels, lower, upper, dq, info, residuals, rho, rtol, kkt_rtol, active_rtol) -> code */
+static PyObject *hqp_solve(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 10) {
+        PyErr_SetString(PyExc_TypeError, "solve: expected 10 arguments");
+        return NULL;
+    }
+    double rho = PyFloat_AsDouble(args[6]), rtol = PyFloat_AsDouble(args[7]);
+    double kkt_rtol = PyFloat_AsDouble(args[8]), active_rtol = PyFloat_AsDouble(args[9]);
+    if (PyErr_Occurred()) return NULL;
+    Py_buffer v[5];
+    if (get_views(args, v, 1)) return NULL;
+    if (view(args[5], &v[4], 1, 1, "residuals")) {
+        release(v, 4);
+        return NULL;
+    }
+    int code = v[4].shape[0] == PyTuple_Size(args[0]) ? load_problem(args[0], &v[0], &v[1]) : -2;
+    if (code == -2) PyErr_SetString(PyExc_ValueError, "residuals does not fit the levels");
+    if (code == CERTIFIED && !(rho > 0.0)) code = DECLINED;
+    if (code == CERTIFIED) {
+        for (int i = 0; i < n_; i++) { /* start: 0 clipped into the box */
+            x[i] = fmin(fmax(0.0, lo[i]), hi[i]);
+            fixed_[i] = lo[i] == hi[i] ? 2 : x[i] > 0.0 ? -1 : x[i] < 0.0 ? 1 : 0;
+        }
+        rB = 0;
+        int iterations = 0;
+        for (int k = 0; k < K_ && code == CERTIFIED; k++) {
+            if (s2[k] == 0.0) continue;
+            if (rB < n_ && !solve_level(k, rho * RHO_SCALE, &iterations)) code = BROKE;
+            else if (k + 1 < K_) hold_level(k); /* the last level holds nothing */
+        }
+        AT1(v[3], 0) = iterations;
+        for (int i = 0; i < n_ && code == CERTIFIED; i++) {
+            x[i] = fmin(fmax(x[i], lo[i]), hi[i]);
+            if (!isfinite(x[i])) code = BROKE;
+        }
+    }
+    if (code == CERTIFIED) {
+        code = certify_all(rtol, kkt_rtol, active_rtol, &v[3]);
+        for (int i = 0; i < n_; i++) AT1(v[2], i) = x[i];
+        for (int k = 0; k < K_; k++) {
+            task_error(k, x, t1);
+            AT1(v[4], k) = norm(t1, off[k + 1] - off[k]);
+        }
+    }
+    release(v, 5);
+    return code < 0 ? NULL : PyLong_FromLong(code);
+}
+
+/* certify(levels, lower, upper, x, info, rtol, kkt_rtol, active_rtol) -> code */
+static PyObject *hqp_certify(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 8) {
+        PyErr_SetString(PyExc_TypeError, "certify: expected 8 arguments");
+        return NULL;
+    }
+    double rtol = PyFloat_AsDouble(args[5]), kkt_rtol = PyFloat_AsDouble(args[6]);
+    double active_rtol = PyFloat_AsDouble(args[7]);
+    if (PyErr_Occurred()) return NULL;
+    Py_buffer v[4];
+    if (get_views(args, v, 0)) return NULL;
+    int code = load_problem(args[0], &v[0], &v[1]);
+    if (code == CERTIFIED) {
+        for (int i = 0; i < n_; i++) {
+            x[i] = AT1(v[2], i);
+            if (!isfinite(x[i]) || x[i] < lo[i] || x[i] > hi[i]) code = UNCERTIFIED;
+        }
+        if (code == CERTIFIED) code = certify_all(rtol, kkt_rtol, active_rtol, &v[3]);
+    }
+    release(v, 4);
+    return code < 0 ? NULL : PyLong_FromLong(code);
+}
+
+static PyMethodDef methods[] = {
+    {"solve", (PyCFunction)(void (*)(void))hqp_solve, METH_FASTCALL,
+     "solve(levels, lower, upper, dq, info, residuals, rho, rtol, kkt_rtol, active_rtol) -> "
+     "int: the strict hierarchy over the box, certified (see the module source)."},
+    {"certify", (PyCFunction)(void (*)(void))hqp_certify, METH_FASTCALL,
+     "certify(levels, lower, upper, x, info, rtol, kkt_rtol, active_rtol) -> int: solve's "
+     "certificate of a given x (0: certified, 1: not; other codes as solve)."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_hqp",
+    "The kernel backend's fast path: a box-constrained strict hierarchy with its certificate.",
+    -1, methods, NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__hqp(void) { return PyModule_Create(&module); }
