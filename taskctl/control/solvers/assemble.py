@@ -27,7 +27,10 @@ Three causes of sign alternation at and beyond the workspace boundary, one term 
   swung with it (iiwa14, panda). Damping toward q̇_p instead of toward 0 gives
   q̇_LM = J#λ v + (I − J#λ J) q̇_p, Chiaverini's damped null-space projection (IEEE T-RA
   1997), smooth through the singularity; the exact hierarchy the backends then solve adds
-  the posture only in the exact null space, which together is that same smooth step.
+  the posture only in the exact null space, which together is that same smooth step. Joint
+  targets and centring are joint-space levels too: they give the prior, and one that drives
+  only some joints is granted its share of the step above (joint_levels.py: a far wrist
+  target under an out-of-reach goal alternated at ±v_max otherwise).
 
 Every level's new target is met exactly by q̇_LM, inside the limits, so the backends solve a
 consistent hierarchy.
@@ -46,6 +49,7 @@ from scipy.linalg import lapack
 
 from taskctl.control.limits.limit import Limit, inequality_rows, intersect_bounds
 from taskctl.control.solvers._lm import damp_closed, lm_closed
+from taskctl.control.solvers.joint_levels import JointLevels
 from taskctl.control.solvers.problem import REGULARIZATION, LevelProblem, StackProblem
 from taskctl.control.tasks.task import Task
 from taskctl.errors import TaskDefinitionError
@@ -150,19 +154,26 @@ def damp_levels(
     so the new targets are met together, inside the limits: a level whose free joints are
     fewer than its Jacobian's (a joint at a limit, a velocity saturated) is damped for the
     joints it has, not for the ones the box took away. It is damped toward the joint velocity
-    of the first posture-like level below (identity: J = s·I, q̇_p = v/s, scaled by
-    `_bounded_prior`), else toward 0 (see the module doc). Where daqp finds no step the
+    q̇_p of the joint-space levels below (`joint_prior`: a posture J = s·I gives q̇_p = v/s;
+    scaled by `_bounded_prior`), else toward 0 (see the module doc); a joint-space level
+    driving some joints only, below a damped level, is granted its share of that step
+    (`JointLevels`, taskctl/control/solvers/joint_levels.py). Where daqp finds no step the
     closed form `damped_target` (no box) is used, and the steps of the levels below do not
     hold that level.
     Returns the problem with the new targets and, per level, whether its target is the
     constrained step's. The leading levels whose steps the C active set settles (certified by
     their KKT conditions, `_lm.damp_closed`) are done in one call; from the first it does not
     settle (a hard row active, dependent held rows), each step is `lm_closed` else daqp's
-    `lm_step`.
+    `lm_step`. The C call knows posture levels only: a problem with other joint-space levels
+    (joint targets, centring) takes the Python path.
     """
     P, n = problem, problem.nv
+    joint = JointLevels(problem)  # joint-space levels: priors and grants (joint_levels.py)
     vout = np.empty(sum(lv.J.shape[0] for lv in P.levels))
-    settled = damp_closed(P.levels, damping, P.lower, P.upper, P.C, P.c_lower, P.c_upper, vout)
+    settled = 0
+    if joint.postures_only:
+        box = (P.lower, P.upper, P.C, P.c_lower, P.c_upper)
+        settled = damp_closed(P.levels, damping, *box, vout)
     levels: list[LevelProblem] = []
     held: list[tuple[FloatArray, FloatArray]] = []
     exact: list[bool] = []
@@ -182,12 +193,20 @@ def damp_levels(
     b = np.concatenate([v for _, v in held]) if held else np.zeros(0)
     for k in range(settled, len(P.levels)):
         lv, lam = P.levels[k], damping[k]
+        granted = joint.target(k, lv.v)
+        if granted is not None:  # a joint subset below a damped level: its share of the step
+            lv = lv._replace(v=granted)
+            if joint.whole:
+                held.append((lv.J, lv.v))
+                A, b = np.concatenate((A, lv.J)), np.concatenate((b, lv.v))
+                levels.append(lv)
+                exact.append(True)
+                continue
         if lam <= 0.0:
             levels.append(lv)
             exact.append(False)
             continue
-        below = next((low for low in P.levels[k + 1 :] if low.identity), None)
-        prior = None if below is None else below.v / below.J[0, 0]
+        prior = joint.prior(k)
         step = np.empty(n)
         dq: FloatArray | None = step
         if not lm_closed(
@@ -199,6 +218,7 @@ def damp_levels(
             levels.append(lv._replace(v=damped_target(lv.J, lv.v, lam)))
             exact.append(False)
             continue
+        joint.record(k, dq, prior)
         v = lv.J @ dq
         held.append((lv.J, v))
         A, b = np.concatenate((A, lv.J)), np.concatenate((b, v))
