@@ -1,7 +1,9 @@
 """`python -m benchmarks.fuzz [--count N] [--harsh]`: differential fuzz of the QP backends.
 
 Every problem from taskctl.control.solvers.fuzz.random_stack is solved by every backend of
-QP_BACKENDS, each certifying its own answers (taskctl.control.solvers.certificate); prints
+QP_BACKENDS, each certifying its own answers (taskctl.control.solvers.certificate), and by
+"kernel-c": the kernel on its C certificate alone, as the controller runs it (its fallbacks,
+daqp's uncertified answers, are counted as such and not compared); prints
 how many each solved, failed (could not certify, or could not solve) or called infeasible,
 and the disagreement count: two OPTIMAL answers whose residuals differ by more than
 RESIDUAL_RTOL of a level's scale, or an INFEASIBLE next to an OPTIMAL. The contract is zero
@@ -26,8 +28,10 @@ import numpy as np
 from taskctl.control.solvers import QP_BACKENDS, Backend, Status, make_backend
 from taskctl.control.solvers.fuzz import compare, random_stack
 
-_BACKENDS: list[Backend] = []
-"""One set of backends per worker process (their workspaces are reused across problems)."""
+_BACKENDS: list[tuple[str, Backend]] = []
+"""One set of (label, backend) per worker process (workspaces are reused across problems)."""
+KERNEL_C = "kernel-c"
+"""The label of the kernel without the Python certificate."""
 
 
 @dataclass
@@ -52,14 +56,19 @@ class Tally:
 def run_chunk(seed: int, index: int, count: int, max_joints: int, harsh: bool) -> Tally:
     """Fuzz `count` problems of chunk `index` (seed sequence [seed, index])."""
     if not _BACKENDS:
-        _BACKENDS.extend(make_backend(name) for name in QP_BACKENDS)
+        _BACKENDS.extend((name, make_backend(name)) for name in QP_BACKENDS)
+        _BACKENDS.append((KERNEL_C, make_backend("kernel", certify=False)))
     rng = np.random.default_rng([seed, index])
     tally = Tally()
     for i in range(count):
         problem = random_stack(rng, max_joints, harsh=harsh)
-        solutions = [b.solve(problem) for b in _BACKENDS]
+        answers = [(label, b.solve(problem)) for label, b in _BACKENDS]
+        solutions = [s for label, s in answers if label != KERNEL_C or s.backend == "kernel"]
         tally.problems += 1
-        tally.statuses.update((s.backend, s.status.value) for s in solutions)
+        tally.statuses.update(
+            (label, s.status.value if s.backend != "daqp" or label == "daqp" else "to daqp")
+            for label, s in answers
+        )
         tally.with_failure += any(s.status is Status.FAILED for s in solutions)
         verdict = compare(problem, solutions)
         if verdict.disagree:
@@ -129,7 +138,7 @@ def main() -> None:
     kind = "harsh" if args.harsh else "conditioned"
     print(f"{tally.problems} {kind} problems (<= {args.max_joints} joints) in {wall:.0f} s")
     for (backend, status), n in sorted(tally.statuses.items()):
-        print(f"  {backend:5s} {status:11s} {n}")
+        print(f"  {backend:8s} {status:11s} {n}")
     print(f"problems with a failure (a backend could not certify or solve): {tally.with_failure}")
     print(f"disagreements: {tally.disagree} of {tally.problems}")
     for line in tally.examples:

@@ -206,6 +206,9 @@ METHODS: dict[str, MethodFactory] = {
     "taskctl hqp (osqp)": lambda robot, rf: OursLoop(
         robot, rf, solver="hqp", qp="osqp", name="taskctl hqp (osqp)"
     ),
+    "taskctl hqp (kernel)": lambda robot, rf: OursLoop(
+        robot, rf, solver="hqp", qp="kernel", name="taskctl hqp (kernel)"
+    ),
     "taskctl weighted (daqp)": lambda robot, rf: OursLoop(
         robot, rf, solver="weighted", qp_solver="daqp", name="taskctl weighted (daqp)"
     ),

@@ -14,11 +14,12 @@
  *     over lower <= x <= upper and J_j x = J_j x_j (the achieved task velocity, j < k).
  *
  * Solve: a primal active set on the box per level, started from the level above's answer
- * (feasible for this level), in the null space of the held rows: B, an orthonormal basis of
- * the held rows (normalised rows of every level above, Gram-Schmidt twice, a row within
- * DEPENDENT of the span already held adds nothing), and W, the joints fixed at a bound. The
- * step x + Z y (Z: orthonormal basis of {z : z_W = 0, Bᵀz = 0}, from a pivoted Householder QR
- * of B's free rows) minimises the level by a Cholesky factorisation of Zᵀ(JᵀJ/r² + ρ'I)Z;
+ * (feasible for this level), in the null space of the held rows: Zk, an orthonormal basis
+ * of what the levels above leave free (after each level, Zk ← Zk·null((J_k Zk)ᵀ) by a pivoted
+ * Householder QR of the normalised rows; a row within DEPENDENT of the held span adds nothing),
+ * and W, the joints fixed at a bound. The step x + Z y (Z = Zk·null((Zk's rows of W)ᵀ): the
+ * directions that keep W and the held rows)
+ * minimises the level by a Cholesky factorisation of Zᵀ(JᵀJ/r² + ρ'I)Z;
  * the longest feasible part of the step is taken and a blocking bound enters W; at the step's
  * end a bound whose multiplier has the wrong sign leaves W. ρ' = RHO_SCALE·ρ: ρ only breaks
  * ties (it selects the optimum's component that no level sees), and a smaller ρ' leaves the
@@ -67,9 +68,10 @@ static int off[MAX_LEVELS + 1], ident[MAX_LEVELS];
 static double s2[MAX_LEVELS], vnorm[MAX_LEVELS], err_of[MAX_LEVELS];
 static double lo[MAX_N], hi[MAX_N], x[MAX_N];
 static int fixed_[MAX_N]; /* 0 free, +1 at upper, -1 at lower, 2 lower == upper */
-static double B[MAX_N * MAX_N]; /* held basis: vector j at B[j * MAX_N] */
-static double M[MAX_ROWS * MAX_N], Zb[MAX_N * MAX_N], JZ[MAX_ROWS * MAX_N], Hr[MAX_N * MAX_N];
-static double tau[MAX_ROWS], t1[MAX_ROWS], t2[MAX_ROWS], t3[MAX_N], g[MAX_N], lam[MAX_ROWS];
+static double Zk[MAX_N * MAX_N]; /* the held rows' null space: n × dk, orthonormal columns */
+static double JZk[MAX_ROWS * MAX_N]; /* J_k Zk (m × dk) */
+static double JZ[MAX_ROWS * MAX_N], Hr[MAX_N * MAX_N];
+static double tau[MAX_ROWS], t1[MAX_ROWS], t2[MAX_ROWS], t3[MAX_N], g[MAX_N];
 static double wv[MAX_ROWS];
 static int perm[MAX_ROWS], F[MAX_N], act[MAX_N];
 
@@ -77,8 +79,9 @@ static int perm[MAX_ROWS], F[MAX_N], act[MAX_N];
 
 /* Pivoted Householder QR of A (rows × cols): R above the diagonal, reflectors below, tau and
  * perm (column j of R is column perm[j] of A). Returns the rank: it stops when the largest
- * remaining column norm is at most tol·(the largest column norm of A). */
-static int qr_pivot(double *A, int rows, int cols, int ld, double tol, double *tau, int *perm) {
+ * remaining column norm is at most tol·max(the largest column norm of A, floor). */
+static int qr_pivot(double *A, int rows, int cols, int ld, double tol, double floor, double *tau,
+                    int *perm) {
     int kmax = rows < cols ? rows : cols;
     double first = 0.0;
     for (int j = 0; j < cols; j++) perm[j] = j;
@@ -92,7 +95,7 @@ static int qr_pivot(double *A, int rows, int cols, int ld, double tol, double *t
         }
         bn = sqrt(bn);
         if (k == 0) first = bn;
-        if (bn <= tol * first || bn == 0.0) return k;
+        if (bn <= tol * fmax(first, floor) || bn == 0.0) return k;
         if (best != k) {
             for (int i = 0; i < rows; i++) {
                 double t = A[i + k * ld];
@@ -196,7 +199,7 @@ static double norm(const double *a, int n) {
 
 /* ---- the problem ---- */
 
-static int n_, K_, rB;
+static int n_, K_, dk;
 
 /* out = J_k x − v_k (m entries). */
 static void task_error(int k, const double *xx, double *out) {
@@ -221,99 +224,135 @@ static void half_gradient(int k, double rho) {
     }
 }
 
-/* The free joints into F; returns their number. */
-static int free_set(void) {
-    int nf = 0;
-    for (int i = 0; i < n_; i++)
-        if (!fixed_[i]) F[nf++] = i;
-    return nf;
-}
-
-/* Held basis on the free joints: M (nf × rB) factorised; returns its rank. */
-static int factor_held(int nf) {
-    for (int j = 0; j < rB; j++)
-        for (int a = 0; a < nf; a++) M[a + j * MAX_N] = B[j * MAX_N + F[a]];
-    return qr_pivot(M, nf, rB, MAX_N, RANK_TOL, tau, perm);
+/* Z ← Zk·(columns first.. of the Q of qr_pivot's A, dk rows): an orthonormal basis of what the
+ * factorised columns leave free, within Zk. Returns its number of columns. */
+static int null_within(const double *A, int dk, int rank, const double *ta, double *Z) {
+    static double q[MAX_N];
+    int d = dk - rank, n = n_;
+    for (int c = 0; c < d; c++) {
+        for (int a = 0; a < dk; a++) q[a] = a == rank + c ? 1.0 : 0.0;
+        apply_q(A, dk, MAX_N, rank, ta, q);
+        double *z = Z + c * MAX_N;
+        for (int i = 0; i < n; i++) {
+            double t = 0.0;
+            for (int a = 0; a < dk; a++) t += Zk[i + a * MAX_N] * q[a];
+            z[i] = t;
+        }
+    }
+    return d;
 }
 
 /* One level's active set (see the module doc); 0 on the iteration cap or a breakdown. */
 static int solve_level(int k, double rho, int *iterations) {
-    int n = n_, m = off[k + 1] - off[k], last_released = -1;
+    static double A[MAX_N * MAX_N], ta[MAX_N], Z[MAX_N * MAX_N], zg[MAX_N], tw[MAX_N];
+    static int pa[MAX_N], W[MAX_N];
+    int n = n_, m = off[k + 1] - off[k], last_released = -1, id = ident[k];
+    double inv = 1.0 / s2[k];
+    if (!id) /* JZk = J_k Zk (m × dk) */
+        for (int c = 0; c < dk; c++) {
+            const double *z = Zk + c * MAX_N;
+            for (int r = 0; r < m; r++) {
+                const double *row = Jall + (size_t)(off[k] + r) * MAX_N;
+                double t = 0.0;
+                for (int i = 0; i < n; i++) t += row[i] * z[i];
+                JZk[r + c * MAX_ROWS] = t;
+            }
+        }
     for (int it = 0; it < 4 * n + 10; it++) {
         ++*iterations;
-        int nf = free_set();
-        int rk = factor_held(nf), d = nf - rk;
-        half_gradient(k, rho);
-        if (d > 0) {
-            for (int c = 0; c < d; c++) { /* Z = Q[:, rk:] */
-                double *z = Zb + c * MAX_N;
-                for (int a = 0; a < nf; a++) z[a] = a == rk + c ? 1.0 : 0.0;
-                apply_q(M, nf, MAX_N, rk, tau, z);
-            }
-            for (int c = 0; c < d; c++) { /* rhs = −Zᵀ g_F */
-                double s = 0.0;
-                for (int a = 0; a < nf; a++) s += Zb[a + c * MAX_N] * g[F[a]];
-                t3[c] = -s;
-            }
-            if (ident[k]) {
-                for (int c = 0; c < d; c++) t3[c] /= 1.0 + rho;
-            } else {
+        /* the working set within Zk: A = (Zk's rows of W)ᵀ (dk × nw), its null space N */
+        int nw = 0;
+        for (int i = 0; i < n; i++)
+            if (fixed_[i]) W[nw++] = i;
+        for (int c = 0; c < nw; c++)
+            for (int a = 0; a < dk; a++) A[a + c * MAX_N] = Zk[W[c] + a * MAX_N];
+        int rw = qr_pivot(A, dk, nw, MAX_N, RANK_TOL, 1.0, ta, pa);
+        const double *Zu = Zk, *JZu = JZk;
+        int d = dk;
+        if (rw > 0) { /* Z = Zk N, JZ = JZk N */
+            d = null_within(A, dk, rw, ta, Z);
+            for (int c = 0; c < d; c++) {
+                double *z = Z + c * MAX_N;
+                for (int b = 0; b < nw; b++) z[W[b]] = 0.0;
+                if (id) continue;
                 for (int r = 0; r < m; r++) {
                     const double *row = Jall + (size_t)(off[k] + r) * MAX_N;
-                    for (int c = 0; c < d; c++) {
-                        double s = 0.0;
-                        for (int a = 0; a < nf; a++) s += row[F[a]] * Zb[a + c * MAX_N];
-                        JZ[r + c * MAX_ROWS] = s;
-                    }
+                    double t = 0.0;
+                    for (int i = 0; i < n; i++) t += row[i] * z[i];
+                    JZ[r + c * MAX_ROWS] = t;
                 }
+            }
+            Zu = Z;
+            JZu = JZ;
+        }
+        half_gradient(k, rho);
+        if (d > 0) {
+            for (int c = 0; c < d; c++) { /* rhs = −Zᵀ g */
+                const double *z = Zu + c * MAX_N;
+                double t = 0.0;
+                for (int i = 0; i < n; i++) t += z[i] * g[i];
+                t3[c] = -t;
+            }
+            if (id) {
+                for (int c = 0; c < d; c++) t3[c] /= 1.0 + rho;
+            } else {
                 for (int c = 0; c < d; c++)
                     for (int e = c; e < d; e++) {
-                        double s = 0.0;
-                        for (int r = 0; r < m; r++) s += JZ[r + c * MAX_ROWS] * JZ[r + e * MAX_ROWS];
-                        Hr[e + c * d] = Hr[c + e * d] = s / s2[k] + (c == e ? rho : 0.0);
+                        const double *a = JZu + c * MAX_ROWS, *b = JZu + e * MAX_ROWS;
+                        double t = 0.0;
+                        for (int r = 0; r < m; r++) t += a[r] * b[r];
+                        Hr[e + c * d] = Hr[c + e * d] = t * inv + (c == e ? rho : 0.0);
                     }
                 if (!cholesky(Hr, d)) return 0;
                 chol_solve(Hr, d, t3);
             }
-            /* p_F = Z y into t2 (by free position); the ratio test */
+            /* p = Z y into t2; the ratio test over the free joints */
             double alpha = 1.0;
             int block = -1;
-            for (int a = 0; a < nf; a++) {
-                double s = 0.0;
-                for (int c = 0; c < d; c++) s += Zb[a + c * MAX_N] * t3[c];
-                t2[a] = s;
-                int i = F[a];
-                if (s > 0.0 && isfinite(hi[i])) {
+            for (int i = 0; i < n; i++) t2[i] = 0.0;
+            for (int c = 0; c < d; c++) {
+                const double *z = Zu + c * MAX_N;
+                for (int i = 0; i < n; i++) t2[i] += z[i] * t3[c];
+            }
+            for (int i = 0; i < n; i++) {
+                double s = t2[i];
+                if (fixed_[i]) {
+                    t2[i] = 0.0;
+                } else if (s > 0.0 && isfinite(hi[i])) {
                     double room = (hi[i] - x[i]) / s;
-                    if (room < alpha) alpha = room, block = a;
+                    if (room < alpha) alpha = room, block = i;
                 } else if (s < 0.0 && isfinite(lo[i])) {
                     double room = (lo[i] - x[i]) / s;
-                    if (room < alpha) alpha = room, block = a;
+                    if (room < alpha) alpha = room, block = i;
                 }
             }
             if (alpha < 0.0) alpha = 0.0;
-            for (int a = 0; a < nf; a++) x[F[a]] += alpha * t2[a];
+            for (int i = 0; i < n; i++) x[i] += alpha * t2[i];
             if (block >= 0) {
-                int i = F[block];
                 int up = t2[block] > 0.0;
-                x[i] = up ? hi[i] : lo[i];
-                fixed_[i] = up ? 1 : -1;
-                if (i == last_released && alpha == 0.0) return 1; /* degenerate: accept */
+                x[block] = up ? hi[block] : lo[block];
+                fixed_[block] = up ? 1 : -1;
+                if (block == last_released && alpha == 0.0) return 1; /* degenerate: accept */
                 continue;
             }
             half_gradient(k, rho);
         }
-        /* at the working set's optimum: the bound multipliers μ_i = −fixed_i·(g + Bλ)_i */
-        if (nf == n) return 1;
-        for (int a = 0; a < nf; a++) t1[a] = -g[F[a]];
-        qr_solve(M, nf, rB, MAX_N, rk, tau, perm, t1, lam);
+        /* at the working set's optimum: A t = Zkᵀg gives the bound multipliers μ_i = −fixed_i t_i
+         * of g + Bλ − Σ t_i e_i = 0 (B: the held rows, Zkᵀ B = 0) */
+        if (nw == 0) return 1;
+        for (int a = 0; a < dk; a++) {
+            const double *z = Zk + a * MAX_N;
+            double t = 0.0;
+            for (int i = 0; i < n; i++) t += z[i] * g[i];
+            zg[a] = t;
+        }
+        qr_solve(A, dk, nw, MAX_N, rw, ta, pa, zg, tw);
         double gs = norm(g, n) + 1e-300, worst = 0.0;
         int leave = -1;
-        for (int i = 0; i < n; i++) {
-            if (fixed_[i] != 1 && fixed_[i] != -1) continue;
-            double t = g[i];
-            for (int j = 0; j < rB; j++) t += B[j * MAX_N + i] * lam[j];
-            double mu = -fixed_[i] * t;
+        for (int c = 0; c < nw; c++) {
+            int i = W[c];
+            if (fixed_[i] == 2) continue;
+            double mu = -fixed_[i] * tw[c];
             if (mu < worst) worst = mu, leave = i;
         }
         if (leave < 0 || worst >= -1e-9 * gs) return 1;
@@ -323,25 +362,23 @@ static int solve_level(int k, double rho, int *iterations) {
     return 0;
 }
 
-/* Append level k's rows to the held basis (normalised, Gram-Schmidt twice). */
+/* Zk ← the part of Zk that level k's rows (normalised) leave free: the levels below hold them. */
 static void hold_level(int k) {
-    int n = n_;
-    for (int r = off[k]; r < off[k + 1] && rB < n; r++) {
-        double *b = B + (size_t)rB * MAX_N;
-        const double *row = Jall + (size_t)r * MAX_N;
-        for (int i = 0; i < n; i++) b[i] = row[i] / rnorm[r];
-        for (int pass = 0; pass < 2; pass++)
-            for (int j = 0; j < rB; j++) {
-                const double *q = B + (size_t)j * MAX_N;
-                double d = 0.0;
-                for (int i = 0; i < n; i++) d += q[i] * b[i];
-                for (int i = 0; i < n; i++) b[i] -= d * q[i];
-            }
-        double nb = norm(b, n);
-        if (nb <= DEPENDENT) continue;
-        for (int i = 0; i < n; i++) b[i] /= nb;
-        rB++;
+    static double A[MAX_N * MAX_ROWS], ta[MAX_N], Z[MAX_N * MAX_N];
+    static int pa[MAX_ROWS];
+    int m = off[k + 1] - off[k];
+    if (ident[k]) { /* J = s·I holds every direction */
+        dk = 0;
+        return;
     }
+    for (int r = 0; r < m; r++) { /* A = (J_k Zk)ᵀ, rows normalised: dk × m */
+        double sc = 1.0 / rnorm[off[k] + r];
+        for (int a = 0; a < dk; a++) A[a + r * MAX_N] = JZk[r + a * MAX_ROWS] * sc;
+    }
+    int rank = qr_pivot(A, dk, m, MAX_N, DEPENDENT, 1.0, ta, pa);
+    int d = null_within(A, dk, rank, ta, Z);
+    memcpy(Zk, Z, sizeof(double) * MAX_N * (size_t)d);
+    dk = d;
 }
 
 /* Lawson-Hanson NNLS: min ‖A μ − b‖ over μ >= 0, A (p × q, ld MAX_N) kept; 0 on the cap. */
@@ -372,7 +409,7 @@ static int nnls(const double *A, int p, int q, const double *b, double *mu) {
                 if (inP[j]) cols[np++] = j;
             for (int c = 0; c < np; c++)
                 for (int i = 0; i < p; i++) Ap[i + c * MAX_N] = A[i + cols[c] * MAX_N];
-            int rk = qr_pivot(Ap, p, np, MAX_N, 1e-13, ta, pa);
+            int rk = qr_pivot(Ap, p, np, MAX_N, 1e-13, 0.0, ta, pa);
             for (int i = 0; i < p; i++) bb[i] = b[i];
             qr_solve(Ap, p, np, MAX_N, rk, ta, pa, bb, z);
             double alpha = 2.0;
@@ -439,7 +476,7 @@ static void certify_level(int k, double kkt_rtol, double active_rtol, double xn,
         }
     }
     int two = cols - held;
-    int rH = qr_pivot(H, n, cols, MAX_N, RANK_TOL, tH, pH), p = n - rH;
+    int rH = qr_pivot(H, n, cols, MAX_N, RANK_TOL, 0.0, tH, pH), p = n - rH;
     /* one-sided bounds: μ >= 0 minimising ‖Q₂ᵀ(g + Σ sign_i μ_i e_i)‖ (NNLS) */
     for (int c = 0; c < q; c++) {
         for (int l = 0; l < n; l++) u[l] = l == one[c] ? (double)act[one[c]] : 0.0;
@@ -489,7 +526,7 @@ static void certify_level(int k, double kkt_rtol, double active_rtol, double xn,
         for (int row = 0; row < m; row++)
             for (int i = 0; i < n; i++)
                 JZ[i + row * MAX_N] = Jall[(size_t)(off[k] + row) * MAX_N + i] / rnorm[off[k] + row];
-        int rj = qr_pivot(JZ, n, m, MAX_N, RANK_TOL, tau, perm);
+        int rj = qr_pivot(JZ, n, m, MAX_N, RANK_TOL, 0.0, tau, perm);
         for (int c = rj; c < m; c++) {
             double t = 0.0;
             for (int i = rj; i < n; i++) t += JZ[i + c * MAX_N] * JZ[i + c * MAX_N];
@@ -707,11 +744,13 @@ static PyObject *hqp_solve(PyObject *self, PyObject *const *args, Py_ssize_t nar
             x[i] = fmin(fmax(0.0, lo[i]), hi[i]);
             fixed_[i] = lo[i] == hi[i] ? 2 : x[i] > 0.0 ? -1 : x[i] < 0.0 ? 1 : 0;
         }
-        rB = 0;
+        dk = n_; /* Zk = I */
+        for (int j = 0; j < n_; j++)
+            for (int i = 0; i < n_; i++) Zk[i + j * MAX_N] = i == j ? 1.0 : 0.0;
         int iterations = 0;
-        for (int k = 0; k < K_ && code == CERTIFIED; k++) {
+        for (int k = 0; k < K_ && code == CERTIFIED && dk > 0; k++) {
             if (s2[k] == 0.0) continue;
-            if (rB < n_ && !solve_level(k, rho * RHO_SCALE, &iterations)) code = BROKE;
+            if (!solve_level(k, rho * RHO_SCALE, &iterations)) code = BROKE;
             else if (k + 1 < K_) hold_level(k); /* the last level holds nothing */
         }
         AT1(v[3], 0) = iterations;
