@@ -270,9 +270,13 @@ class Controller:
         return cls(robot or RobotModel.from_robot_file(rf), rf.tasks, **kw)
 
     def reset_motion(self) -> None:
-        """The robot was stopped by other means (a hold): the next tick accelerates from rest."""
+        """The robot is held (q̇ = 0): the next tick starts from rest, any stack change done.
+
+        At rest there is no q̇ to blend: a ramp in progress ends (StackRamp.finish).
+        """
         if self.acceleration_limit is not None:
             self.acceleration_limit.reset()
+        self.ramp.finish()
 
     def _hold(self, q: FloatArray, message: str, found: bool = True) -> TickResult:
         self.reset_motion()

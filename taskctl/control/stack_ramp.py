@@ -15,6 +15,12 @@ combination of feasible points is feasible). The tick-to-tick change that the sw
 q̇ is (Δt/ramp_s)·‖q̇_new − q̇_old‖ at most; ramp_s = 0 switches in one tick. A stack that arrives
 while another ramps in waits (the newest one only) and starts when that ramp ends, so ramps
 never overlap and the bound holds across any number of changes.
+
+Holds (no goal, e-stop, a stale state: q̇ = 0, `Controller.reset_motion`) complete the change
+(`finish`): the ramp in progress ends and a queued stack becomes current at full activation.
+The arm is at rest, so there is no q̇ to blend: motion resumes on the new stack from rest
+(under the acceleration limit, when set), exactly as a resume on an unchanged stack does.
+Pausing the ramp instead would resume into a blend with a stack the hold had already left.
 """
 
 from __future__ import annotations
@@ -35,7 +41,8 @@ class StackRamp:
 
     solver / outgoing_solver: the backends solving current / outgoing (separate workspaces, so
     each keeps its warm start). `offer(stack)` starts a ramp, or queues the stack behind the
-    ramp in progress; `advance(dt)` moves the ramp on by one tick. `changed` is set whenever a
+    ramp in progress; `advance(dt)` moves the ramp on by one tick, `finish()` ends it (a hold).
+    `changed` is set whenever a
     new stack becomes current (the controller then hands it the goal in force).
     """
 
@@ -94,6 +101,12 @@ class StackRamp:
         queued, self.queued = self.queued, None
         if queued is not None:
             self._start(queued)
+
+    def finish(self) -> None:
+        """The arm is held at rest: end the ramp in progress, then any queued stack's too."""
+        while self.outgoing is not None:
+            self.elapsed = self.ramp_s
+            self.advance(0.0)
 
     def stacks(self) -> tuple[BuiltStack, ...]:
         """The stacks being solved: current, then outgoing while ramping."""

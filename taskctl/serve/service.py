@@ -198,6 +198,7 @@ class RobotService:
         self._last_state = state
 
     def _tick(self, now: float) -> None:
+        self.task_inbox.apply()  # a new task stack, between ticks: ramps in, or done if held
         state, received_at = self.states.latest()
         own_latch, _, releases = self.estop.latest()
         if releases != self._releases_seen:  # released since the last tick: no goal in force
@@ -227,7 +228,6 @@ class RobotService:
             return
         goal = self.goals.latest()
         self.collision.apply()  # a new obstacle set takes effect between ticks
-        self.task_inbox.apply()  # so does a new task stack (it then ramps in)
         try:
             bounded = self.feed_forward.apply(goal, state.q)  # never out of the workspace
             result = self.controller.tick(state.q, bounded, self.dt)
