@@ -17,9 +17,11 @@ parse time (some it makes only when a session opens, some never):
 
 A serve config (``.toml``, or a Zenoh file with ``metadata.taskctl``) is loaded with
 `taskctl.serve.config.load_serve_config`, exactly as ``taskctl serve --config`` loads it (so its
-``[envelope.<robot>]`` tables and goal rate limits are validated, and each envelope must name a
-robot of its robot files); the Zenoh file it names (``[zenoh] config``) is then checked as
-above.
+``[envelope.<robot>]`` tables and goal rate limits are validated); then, as ``taskctl serve``
+does at start, each ``[envelope.<robot>]``, ``[collision.<robot>]`` and ``[stack.<robot>]``
+must name a robot of its robot files and each ``[stack.<robot>]`` is built against its robot
+(its joints, frames, limits and levels); the Zenoh file it names (``[zenoh] config``) is then
+checked as above.
 
 Every finding is one line, ``FILE: error: ...`` or ``FILE: warning: ...``, on stderr. Exit
 status: 0 when there is no error (warnings allowed; ``--strict`` makes them errors), 2 otherwise.
@@ -175,7 +177,7 @@ def check_serve_config(path: Path, *, allow_multicast: bool = False) -> list[Fin
         config = load_serve_config(path)
     except TaskctlError as exc:
         return [_error(_strip_prefix(str(exc), path))]
-    findings = _check_envelope_names(config)
+    findings = _check_robot_tables(config)
     zenoh_file = config.link.config_file
     if zenoh_file is None or zenoh_file == path:
         return findings
@@ -185,9 +187,16 @@ def check_serve_config(path: Path, *, allow_multicast: bool = False) -> list[Fin
     ]
 
 
-def _check_envelope_names(config: Any) -> list[Finding]:
-    """An [envelope.<robot>] table must name a robot served (as `taskctl serve` requires)."""
+def _check_robot_tables(config: Any) -> list[Finding]:
+    """The per-robot tables as `taskctl serve` checks them at start (the first problem).
+
+    [envelope.<robot>], [collision.<robot>] and [stack.<robot>] must name a robot served, and
+    each [stack.<robot>] is built against its robot (`stack_config.initial_stack`, as serve
+    builds it): an unknown joint or frame, a target outside the limits, a level left empty.
+    """
+    from taskctl.model.robot_model import load_robot
     from taskctl.serve.config import ALL_ROBOTS
+    from taskctl.serve.stack_config import initial_stack
     from urdf_gen.errors import UrdfGenError
     from urdf_gen.loader import load_robot_file
 
@@ -197,11 +206,22 @@ def _check_envelope_names(config: Any) -> list[Finding]:
             names.append(load_robot_file(robot_file).name)
         except UrdfGenError as exc:
             return [_error(f"robot file: {exc}")]
-    return [
-        _error(f"envelope.{name} names no robot served; robots: {', '.join(names)}")
-        for name in config.envelopes
-        if name != ALL_ROBOTS and name not in names
-    ]
+    for robot_file, name in zip(config.robots, names, strict=True):
+        spec = config.stacks.get(name)
+        if spec is None:
+            continue
+        try:
+            initial_stack(load_robot(robot_file)[0], spec, config.source)
+        except (TaskctlError, UrdfGenError) as exc:
+            return [_error(_strip_prefix(str(exc), Path(config.source)))]
+    tables = (("envelope", config.envelopes), ("collision", config.collisions))
+    for table, named in (*tables, ("stack", config.stacks)):
+        unknown = [n for n in named if n != ALL_ROBOTS and n not in names]
+        if unknown:
+            return [
+                _error(f"{table}.{unknown[0]} names no robot served; robots: {', '.join(names)}")
+            ]
+    return []
 
 
 # --- the checks -----------------------------------------------------------------------------

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import logging
 import math
 import sys
@@ -16,9 +15,7 @@ from typing import Any
 
 from taskctl.control.collision import build_collision_limit
 from taskctl.control.controller import Controller
-from taskctl.control.stack_spec import StackSpec
-from taskctl.control.task_stack import BuiltStack, build_stack
-from taskctl.errors import ConfigError, MessageError
+from taskctl.errors import ConfigError
 from taskctl.exit_codes import EXIT_OK
 from taskctl.link.session import Link, robot_keys
 from taskctl.model.robot_model import RobotModel, load_robot
@@ -28,6 +25,7 @@ from taskctl.runtime.ticker import Ticker
 from taskctl.serve.config import ALL_ROBOTS, ServeConfig
 from taskctl.serve.default_envelope import default_envelope, describe_default
 from taskctl.serve.service import RobotService
+from taskctl.serve.stack_config import initial_stack
 
 logger = logging.getLogger(__name__)
 
@@ -96,23 +94,6 @@ def _open_recorders(config: ServeConfig, robots: list[RobotModel]) -> dict[str, 
     return recorders
 
 
-def _initial_stack(
-    robot: RobotModel, spec: StackSpec, controller: Controller, source: str
-) -> BuiltStack:
-    """The serve TOML's stack for `robot`, built (no ramp: it is in force from the start)."""
-    try:
-        return build_stack(
-            robot,
-            dataclasses.replace(spec, ramp_s=0.0),
-            max_linear_velocity=controller.max_linear_velocity,
-            max_angular_velocity=controller.max_angular_velocity,
-        )
-    except MessageError as exc:
-        raise ConfigError(
-            f"{source}: stack.{robot.name}: field {exc.field!r}: {exc.detail}"
-        ) from exc
-
-
 def run_serve(config: ServeConfig, stop: threading.Event) -> int:
     """Build every robot's controller, open the session, tick until `stop` is set.
 
@@ -158,7 +139,14 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
         )
         spec = config.stacks.get(robot.name)
         if spec is not None:  # serve TOML [stack.<robot>]: in force from the first tick
-            controller.set_stack(_initial_stack(robot, spec, controller, config.source))
+            stack = initial_stack(
+                robot,
+                spec,
+                config.source,
+                max_linear_velocity=controller.max_linear_velocity,
+                max_angular_velocity=controller.max_angular_velocity,
+            )
+            controller.set_stack(stack)
         tasks_info = [{"name": t.name, "gain": t.gain, "weight": t.weight} for t in rf.tasks]
         loaded.append((robot, controller, tasks_info))
     names = [robot.name for robot, _, _ in loaded]

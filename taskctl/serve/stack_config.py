@@ -14,11 +14,14 @@ A table has the fields of a `taskctl/<robot>/tasks` message (docs/protocol.md, T
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 from taskctl.control.stack_spec import StackSpec
+from taskctl.control.task_stack import BuiltStack, build_stack
 from taskctl.errors import ConfigError, MessageError
 from taskctl.link.task_messages import tasks_from_object
+from taskctl.model.robot_model import RobotModel
 
 
 def stacks_from_table(table: object, path: Path, prefix: str) -> dict[str, StackSpec]:
@@ -44,4 +47,31 @@ def stacks_from_table(table: object, path: Path, prefix: str) -> dict[str, Stack
     return out
 
 
-__all__ = ["stacks_from_table"]
+def initial_stack(
+    robot: RobotModel,
+    spec: StackSpec,
+    source: str,
+    *,
+    max_linear_velocity: float | None = None,
+    max_angular_velocity: float | None = None,
+) -> BuiltStack:
+    """`spec` built for `robot` as serve starts it (no ramp: in force from the first tick).
+
+    ConfigError `SOURCE: stack.<robot>: field 'tasks[i].<key>': <reason>` (one line) where
+    the robot cannot have it; `taskctl serve` and `taskctl check-config` both build it here.
+    max_*_velocity: the controller's ‖ẋ*‖ caps [m/s, rad/s] (build_stack).
+    """
+    try:
+        return build_stack(
+            robot,
+            dataclasses.replace(spec, ramp_s=0.0),
+            max_linear_velocity=max_linear_velocity,
+            max_angular_velocity=max_angular_velocity,
+        )
+    except MessageError as exc:
+        raise ConfigError(
+            f"{source}: stack.{robot.name}: field {exc.field!r}: {exc.detail}"
+        ) from exc
+
+
+__all__ = ["initial_stack", "stacks_from_table"]

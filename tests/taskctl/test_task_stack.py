@@ -415,21 +415,21 @@ def test_serve_toml_gives_a_stack_checked_at_start(tmp_path: Path, iiwa: RobotMo
     """[stack.<robot>] is parsed at load and built against the robot at start (file, field)."""
     from taskctl.errors import ConfigError
     from taskctl.serve.config import load_serve_config
-    from taskctl.serve.daemon import _initial_stack
+    from taskctl.serve.stack_config import initial_stack
 
     path = tmp_path / "serve.toml"
     path.write_text(SERVE_STACK.format(robot=ROBOTS / "iiwa14.toml", a1=0.4))
     config = load_serve_config(path)
     spec = config.stacks["iiwa14"]
     c = _controller(iiwa)
-    stack = c.set_stack(_initial_stack(iiwa, spec, c, str(path)))
+    stack = c.set_stack(initial_stack(iiwa, spec, str(path)))
     assert stack.version == 1 and c.ramp.outgoing is None  # in force at once
     assert [t.name for t in c.tasks] == ["distance", "joint_target"]
     path.write_text(SERVE_STACK.format(robot=ROBOTS / "iiwa14.toml", a1=9.0))
     with pytest.raises(
         ConfigError, match=r"serve\.toml: stack\.iiwa14: field 'tasks\[1\]\.target'"
     ):
-        _initial_stack(iiwa, load_serve_config(path).stacks["iiwa14"], c, str(path))
+        initial_stack(iiwa, load_serve_config(path).stacks["iiwa14"], str(path))
     path.write_text(SERVE_STACK.format(robot=ROBOTS / "iiwa14.toml", a1='"x"'))
     with pytest.raises(ConfigError, match=r"serve\.toml: stack\.iiwa14: field 'tasks'"):
         load_serve_config(path)
