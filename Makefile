@@ -7,12 +7,12 @@ STAMP := $(VENV)/.installed
 .PHONY: demo demo-physics test test-slow lint bench clean attack
 
 # pip prints a line per package: a cold install takes about 4 minutes on 2 busy cores.
-$(STAMP): pyproject.toml setup.py taskctl/control/_kernel.c
+$(STAMP): pyproject.toml setup.py $(wildcard taskctl/control/*.c taskctl/control/solvers/*.c)
 	@echo "== creating $(VENV) (python: $(PYTHON))"
 	$(PYTHON) -m venv $(VENV)
 	@echo "== upgrading pip"
 	$(BIN)/pip install --progress-bar off --upgrade pip
-	@echo "== installing taskctl with its dev, physics and ros2 extras (compiles the C kernel)"
+	@echo "== installing taskctl with its dev, physics and ros2 extras (compiles the C extensions)"
 	$(BIN)/pip install --progress-bar off -e ".[dev,physics,ros2]"
 	touch $(STAMP)
 	@echo "== $(VENV) ready"
