@@ -94,7 +94,7 @@ ASSEMBLY = "task assembly (errors, Jacobians, target velocities, damped LM steps
 RECOVERY = "global-IK stall check (StallRecovery.target)"
 
 
-BOX = "limits box and rows (limit_constraints)"
+BOX = "limits box and rows (LimitConstraints)"
 
 
 INTEGRATION = "integration + active flags (C integrate)"
@@ -117,12 +117,12 @@ def _instrumented(controller: Controller, timers: _Timers) -> Iterator[None]:
     cfg = controller.configuration
     solver = controller.solver
     assemble = getattr(controller_module, "assemble_level")  # noqa: B009 - not re-exported
-    bounds = getattr(controller_module, "limit_constraints")  # noqa: B009 - not re-exported
+    bounds = getattr(controller, "_limit_constraints")  # noqa: B009 - private, timed here
     damp = getattr(controller_module, "damp_levels")  # noqa: B009 - not re-exported
     patches: list[tuple[object, str, AnyFn]] = [
         (cfg, "update", timers.wrap(cfg.update, "FK + Jacobians (Configuration.update)")),
         (solver, "solve", timers.wrap(solver.solve, "solver total")),
-        (controller_module, "limit_constraints", timers.wrap(bounds, BOX)),
+        (controller, "_limit_constraints", timers.wrap(bounds, BOX)),
         (controller_module, "assemble_level", timers.wrap(assemble, ASSEMBLY)),
         (controller_module, "damp_levels", timers.wrap(damp, ASSEMBLY)),
         (_kernel, "integrate", timers.wrap(_kernel.integrate, INTEGRATION)),

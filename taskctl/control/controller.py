@@ -37,10 +37,10 @@ from taskctl.control.solvers import (
 )
 from taskctl.control.solvers.assemble import (
     Damping,
+    LimitConstraints,
     assemble_level,
     damp_levels,
     level_damping,
-    limit_constraints,
 )
 from taskctl.control.stack_ramp import StackRamp
 from taskctl.control.task_stack import BuiltStack, robot_file_stack
@@ -197,6 +197,7 @@ class Controller:
             self.acceleration_limit = AccelerationLimit(robot, max_joint_acceleration)
             limits.insert(0, self.acceleration_limit)
         self.limits: tuple[Limit, ...] = tuple(limits)
+        self._limit_constraints = LimitConstraints(self.limits)
         self.collision = collision
         solver_options = {"certify": False, **solver_options}  # it costs more than a tick
 
@@ -380,7 +381,7 @@ class Controller:
                 v = self.approach_gain * (target - q)
                 levels, lambdas = [LevelProblem(J=self._eye, v=v, identity=True)], [0.0]
                 old_levels = None  # the approach replaces every stack
-        lower, upper, C, c_lower, c_upper = limit_constraints(self.limits, cfg, step)
+        lower, upper, C, c_lower, c_upper = self._limit_constraints(cfg, step)
         if self.collision is not None:
             rows = join_rows(
                 None

@@ -47,7 +47,10 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import lapack
 
+from taskctl.control._kernel import velocity_box
+from taskctl.control.limits.joint_limit import JointPositionLimit
 from taskctl.control.limits.limit import Limit, inequality_rows, intersect_bounds
+from taskctl.control.limits.velocity_limit import VelocityLimit
 from taskctl.control.solvers._lm import damp_closed, lm_closed
 from taskctl.control.solvers.joint_levels import JointLevels
 from taskctl.control.solvers.problem import REGULARIZATION, LevelProblem, StackProblem
@@ -273,6 +276,49 @@ def limit_constraints(
     if rows is None:
         return lower, upper, None, None, None
     return lower, upper, rows.C, rows.lower, rows.upper
+
+
+Constraints = tuple[
+    FloatArray, FloatArray, FloatArray | None, FloatArray | None, FloatArray | None
+]
+"""(lower, upper, C, c_lower, c_upper): the box and the hard rows of a StackProblem."""
+
+
+class LimitConstraints:
+    """`limit_constraints` of fixed limits, in C (`_kernel.velocity_box`) where it can be.
+
+    For exactly a JointPositionLimit then a VelocityLimit (the Controller's default) the box
+    max(gain·(lower − q)/dt, −v_max) <= q̇ <= min(gain·(upper − q)/dt, v_max) is computed in one
+    call; where it is empty (a joint beyond its range) or q has a nan, and for any other
+    limits, `limit_constraints` decides (it keeps the velocity box on empty joints).
+    """
+
+    def __init__(self, limits: Sequence[Limit]) -> None:
+        self.limits = tuple(limits)
+        pair = self.limits
+        self._pair: tuple[JointPositionLimit, VelocityLimit] | None = None
+        if len(pair) == 2 and type(pair[0]) is JointPositionLimit:
+            if type(pair[1]) is VelocityLimit:
+                self._pair = (pair[0], pair[1])
+        self._scaled: dict[float, tuple[float, FloatArray, FloatArray]] = {}
+
+    def __call__(self, configuration: Configuration, dt: float) -> Constraints:
+        """The box and rows at the configuration for a step of dt [s]."""
+        if self._pair is None or not (math.isfinite(dt) and dt > 0.0):
+            return limit_constraints(self.limits, configuration, dt)
+        position, velocity = self._pair
+        scaled = self._scaled.get(dt)
+        if scaled is None:
+            if len(self._scaled) > 8:  # a loop keeps one dt; `run` and tests may change it
+                self._scaled.clear()
+            k = position.gain / dt
+            scaled = self._scaled[dt] = (k, k * position.lower, k * position.upper)
+        lower, upper = np.empty_like(position.lower), np.empty_like(position.lower)
+        vmax = velocity.velocity_limit
+        k, k_lower, k_upper = scaled
+        if not velocity_box(configuration.q, k, k_lower, k_upper, -vmax, vmax, lower, upper):
+            return limit_constraints(self.limits, configuration, dt)
+        return lower, upper, None, None, None
 
 
 def build_problem(
