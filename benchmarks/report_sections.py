@@ -38,7 +38,10 @@ def step_section(res: Results, figure: str) -> str:
         "with Levenberg-Marquardt targets, the limits' box and rows) and hands it to the QP "
         "backend of the solver seam (`taskctl/control/solvers`): daqp solves the whole "
         "hierarchy in one call on a `daqp.Model` set up once; osqp solves one workspace per "
-        "level, set up once, updated and warm-started. BLAS/LAPACK run single-threaded in this "
+        "level, set up once, updated and warm-started; kernel solves a box-constrained "
+        "hierarchy in one C call (`solvers/_hqp.c`, an active set per level in the null space "
+        "of the levels above) with a KKT certificate of its own on every answer, and hands "
+        "daqp whatever it declines or cannot certify. BLAS/LAPACK run single-threaded in this "
         "process (`taskctl.control.solvers.blas.limit_blas_threads`, for Pink too): OpenBLAS's "
         "thread pool cost "
         "milliseconds per tiny LAPACK call on this shared 2-core machine.",

@@ -8,6 +8,8 @@ cannot certify goes to daqp, so that it never returns a wrong answer of its own.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from numpy.typing import NDArray
@@ -23,6 +25,7 @@ from taskctl.control.solvers.problem import RESIDUAL_RTOL, agree, rows_violation
 from taskctl.errors import SolverError
 
 FloatArray = NDArray[np.float64]
+ROBOTS = Path(__file__).resolve().parents[2] / "robots"
 
 
 def _arm_problem(rng: np.random.Generator, box: float = 10.0) -> StackProblem:
@@ -208,3 +211,39 @@ def test_the_failure_contract_holds() -> None:
     with pytest.raises(SolverError):
         backend.solve(short)
     assert backend.fallbacks == 0
+
+
+def test_a_controller_on_the_kernel_steps_as_on_daqp() -> None:
+    """iiwa14 toward a pose goal: `qp="kernel"` answers the ticks itself, with daqp's q̇."""
+    from taskctl.control.controller import Controller
+    from taskctl.link.messages import Goal
+    from taskctl.model.robot_model import load_robot
+
+    robot, rf = load_robot(ROBOTS / "iiwa14.toml")
+    ours = Controller.from_robot_file(rf, robot, qp="kernel")
+    ref = Controller.from_robot_file(rf, robot, qp="daqp")
+    assert isinstance(ours.solver, KernelBackend) and ours.qp_name == "kernel"
+    q = np.array(robot.initial_q, dtype=float)
+    goal = Goal(position=np.array([0.45, 0.25, 0.6]), quat_xyzw=np.array([0.0, 1.0, 0.0, 0.0]))
+    for _ in range(150):
+        a, b = ours.tick(q, goal), ref.tick(q, goal)
+        assert a.found and b.found
+        assert np.allclose(a.qdot, b.qdot, atol=1e-5 * (1.0 + np.abs(b.qdot).max()))
+        q = a.q_next
+    assert ours.solver.solves == 150 and ours.solver.fallbacks <= 5
+
+
+def test_a_level_that_hinges_on_the_regularization_is_not_a_silent_disagreement() -> None:
+    """A fuzz find: the kernel agrees with daqp or hands it the problem.
+
+    17 of 20 joints at a bound, a level-1 row 300x the other: the regularised and unregularised
+    level 1 differ within its tolerance, which moves level 3 by 8x its own.
+    """
+    rng = np.random.default_rng(1)
+    for i in range(2494):
+        problem = random_stack(rng, max_joints=20, harsh=i % 2 == 1)
+    assert problem.nv == 20 and [lv.J.shape[0] for lv in problem.levels] == [2, 1, 6]
+    s = KernelBackend(certify=False).solve(problem)
+    d = make_backend("daqp").solve(problem)
+    assert d.found and s.found
+    assert s.backend == "daqp" or agree(problem, s.dq, d.dq)

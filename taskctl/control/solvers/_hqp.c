@@ -18,12 +18,15 @@
  * of what the levels above leave free (after each level, Zk ← Zk·null((J_k Zk)ᵀ) by a pivoted
  * Householder QR of the normalised rows; a row within DEPENDENT of the held span adds nothing),
  * and W, the joints fixed at a bound. The step x + Z y (Z = Zk·null((Zk's rows of W)ᵀ): the
- * directions that keep W and the held rows)
- * minimises the level by a Cholesky factorisation of Zᵀ(JᵀJ/r² + ρ'I)Z;
- * the longest feasible part of the step is taken and a blocking bound enters W; at the step's
- * end a bound whose multiplier has the wrong sign leaves W. ρ' = RHO_SCALE·ρ: ρ only breaks
- * ties (it selects the optimum's component that no level sees), and a smaller ρ' leaves the
- * answer closer to the unregularised optimum that the certificate (and daqp) measure.
+ * directions that keep W and the held rows) minimises the level in the limit ρ → 0 where J Z
+ * is well conditioned (EXACT_TOL): the least squares of J Z y = v − J x (pivoted QR of J Z) or,
+ * with fewer rows than free directions, its exact solution of least ‖x + Z y‖ (pivoted QR of
+ * (J Z)ᵀ); elsewhere by a Cholesky factorisation of Zᵀ(JᵀJ/r² + ρ'I)Z, ρ' = RHO_SCALE·ρ. The
+ * longest feasible part of the step is taken and a blocking bound enters W; at the step's end
+ * a bound whose multiplier has the wrong sign leaves W. ρ only breaks ties (it selects the
+ * optimum's component that no level sees): its limit is the unregularised optimum that the
+ * certificate (and daqp) measure, where ρ = 1e-9 itself would move q̇ by up to sqrt(ρ) of the
+ * box along what a level hardly sees, more than the residual tolerance absorbs.
  *
  * Certificate (at the final q̇, level by level, as certificate.py): f_k = ‖J_k x − v_k‖²/r²
  * (ρ left out), multipliers of the box rows active at q̇ (within active_rtol of the bound,
@@ -61,6 +64,7 @@ enum { CERTIFIED = 0, UNCERTIFIED = 1, DECLINED = 2, BROKE = 3, NON_FINITE = 4, 
 static const double DEPENDENT = 1e-10; /* a held row this close to the held span adds nothing */
 static const double RANK_TOL = 1e-10;  /* pivoted QR: a column this small (normalised) is dropped */
 static const double RHO_SCALE = 1e-5;  /* the solve's ρ, relative to the problem's (module doc) */
+static const double EXACT_TOL = 1e-8;  /* J Z better conditioned than this: the exact step */
 
 static double Jall[MAX_ROWS * MAX_N]; /* every level's rows, row-major */
 static double vall[MAX_ROWS], rnorm[MAX_ROWS];
@@ -82,18 +86,29 @@ static int perm[MAX_ROWS], F[MAX_N], act[MAX_N];
  * remaining column norm is at most tol·max(the largest column norm of A, floor). */
 static int qr_pivot(double *A, int rows, int cols, int ld, double tol, double floor, double *tau,
                     int *perm) {
+    static double cn[MAX_ROWS + MAX_N], c0[MAX_ROWS + MAX_N]; /* remaining column norms² */
     int kmax = rows < cols ? rows : cols;
     double first = 0.0;
-    for (int j = 0; j < cols; j++) perm[j] = j;
+    for (int j = 0; j < cols; j++) {
+        double s = 0.0;
+        for (int i = 0; i < rows; i++) s += A[i + j * ld] * A[i + j * ld];
+        perm[j] = j;
+        cn[j] = c0[j] = s;
+    }
     for (int k = 0; k < kmax; k++) {
         int best = k;
-        double bn = -1.0;
-        for (int j = k; j < cols; j++) {
-            double s = 0.0;
-            for (int i = k; i < rows; i++) s += A[i + j * ld] * A[i + j * ld];
-            if (s > bn) bn = s, best = j;
+        for (int j = k + 1; j < cols; j++)
+            if (cn[j] > cn[best]) best = j;
+        if (cn[best] < 1e-6 * c0[best]) { /* downdated too far: recompute them all */
+            for (int j = k; j < cols; j++) {
+                double s = 0.0;
+                for (int i = k; i < rows; i++) s += A[i + j * ld] * A[i + j * ld];
+                cn[j] = c0[j] = s;
+            }
+            for (int j = k + 1; j < cols; j++)
+                if (cn[j] > cn[best]) best = j;
         }
-        bn = sqrt(bn);
+        double bn = sqrt(fmax(cn[best], 0.0));
         if (k == 0) first = bn;
         if (bn <= tol * fmax(first, floor) || bn == 0.0) return k;
         if (best != k) {
@@ -105,6 +120,12 @@ static int qr_pivot(double *A, int rows, int cols, int ld, double tol, double fl
             int t = perm[k];
             perm[k] = perm[best];
             perm[best] = t;
+            double u = cn[k];
+            cn[k] = cn[best];
+            cn[best] = u;
+            u = c0[k];
+            c0[k] = c0[best];
+            c0[best] = u;
         }
         double *a = A + k * ld;
         double alpha = a[k], xn = 0.0;
@@ -124,6 +145,7 @@ static int qr_pivot(double *A, int rows, int cols, int ld, double tol, double fl
             d *= tau[k];
             c[k] -= d;
             for (int i = k + 1; i < rows; i++) c[i] -= d * a[i];
+            cn[j] -= c[k] * c[k];
         }
     }
     return kmax;
@@ -242,6 +264,47 @@ static int null_within(const double *A, int dk, int rank, const double *ta, doub
     return d;
 }
 
+/* The level's step y in Z's coordinates at ρ → 0 (the limit the certificate measures), when
+ * J Z is well conditioned: m <= d, the rows met exactly, x + Z y of least norm (the pivoted QR
+ * of (J Z)ᵀ, rows normalised); m > d, the least squares (the pivoted QR of J Z). 0: use ρ'. */
+static int exact_step(int k, int m, int d, const double *Zu, const double *JZu, double *y) {
+    static double A[MAX_ROWS * MAX_N], ta[MAX_ROWS], c[MAX_ROWS], y0[MAX_N];
+    static int pa[MAX_ROWS];
+    int n = n_;
+    task_error(k, x, t1); /* c = v − J x */
+    for (int r = 0; r < m; r++) c[r] = -t1[r];
+    if (m > d) {
+        for (int a = 0; a < d; a++)
+            for (int r = 0; r < m; r++) A[r + a * MAX_ROWS] = JZu[r + a * MAX_ROWS];
+        if (qr_pivot(A, m, d, MAX_ROWS, EXACT_TOL, 0.0, ta, pa) < d) return 0;
+        qr_solve(A, m, d, MAX_ROWS, d, ta, pa, c, y);
+        return 1;
+    }
+    for (int r = 0; r < m; r++) {
+        double sc = 1.0 / rnorm[off[k] + r];
+        for (int a = 0; a < d; a++) A[a + r * MAX_N] = JZu[r + a * MAX_ROWS] * sc;
+    }
+    if (qr_pivot(A, d, m, MAX_N, EXACT_TOL, 0.0, ta, pa) < m) return 0;
+    for (int a = 0; a < d; a++) { /* y0 = −Zᵀx: the step to the least-norm x */
+        const double *z = Zu + a * MAX_N;
+        double t = 0.0;
+        for (int i = 0; i < n; i++) t -= z[i] * x[i];
+        y0[a] = t;
+    }
+    for (int j = 0; j < m; j++) { /* Rᵀ t = P ᵀ D (c − J Z y0), forward */
+        int r = pa[j];
+        double e = c[r];
+        for (int a = 0; a < d; a++) e -= JZu[r + a * MAX_ROWS] * y0[a];
+        e /= rnorm[off[k] + r];
+        for (int l = 0; l < j; l++) e -= A[l + j * MAX_N] * y[l];
+        y[j] = e / A[j + j * MAX_N];
+    }
+    for (int a = m; a < d; a++) y[a] = 0.0;
+    apply_q(A, d, MAX_N, m, ta, y);
+    for (int a = 0; a < d; a++) y[a] += y0[a];
+    return 1;
+}
+
 /* One level's active set (see the module doc); 0 on the iteration cap or a breakdown. */
 static int solve_level(int k, double rho, int *iterations) {
     static double A[MAX_N * MAX_N], ta[MAX_N], Z[MAX_N * MAX_N], zg[MAX_N], tw[MAX_N];
@@ -293,9 +356,15 @@ static int solve_level(int k, double rho, int *iterations) {
                 for (int i = 0; i < n; i++) t += z[i] * g[i];
                 t3[c] = -t;
             }
-            if (id) {
-                for (int c = 0; c < d; c++) t3[c] /= 1.0 + rho;
-            } else {
+            if (id) { /* y = Zᵀ(v/s − x): the least squares of s·Z y = v − s x */
+                double sj = Jall[(size_t)off[k] * MAX_N];
+                for (int c = 0; c < d; c++) {
+                    const double *z = Zu + c * MAX_N;
+                    double t = 0.0;
+                    for (int i = 0; i < n; i++) t += z[i] * (vall[off[k] + i] / sj - x[i]);
+                    t3[c] = t;
+                }
+            } else if (!exact_step(k, m, d, Zu, JZu, t3)) {
                 for (int c = 0; c < d; c++)
                     for (int e = c; e < d; e++) {
                         const double *a = JZu + c * MAX_ROWS, *b = JZu + e * MAX_ROWS;
@@ -477,15 +546,29 @@ static void certify_level(int k, double kkt_rtol, double active_rtol, double xn,
     }
     int two = cols - held;
     int rH = qr_pivot(H, n, cols, MAX_N, RANK_TOL, 0.0, tH, pH), p = n - rH;
-    /* one-sided bounds: μ >= 0 minimising ‖Q₂ᵀ(g + Σ sign_i μ_i e_i)‖ (NNLS) */
-    for (int c = 0; c < q; c++) {
-        for (int l = 0; l < n; l++) u[l] = l == one[c] ? (double)act[one[c]] : 0.0;
-        apply_qt(H, n, MAX_N, rH, tH, u);
-        for (int l = 0; l < p; l++) Ann[l + c * MAX_N] = u[rH + l];
+    /* J_kᵀ's QR (normalised rows): range and null space of the level's quadratic; rows dropped
+     * as dependent leave J's part off the kept span (tail), which moves J x by up to tail·D */
+    int rj = 0;
+    double tail = 0.0;
+    if (!ident[k]) {
+        for (int row = 0; row < m; row++)
+            for (int i = 0; i < n; i++)
+                JZ[i + row * MAX_N] = Jall[(size_t)(off[k] + row) * MAX_N + i] / rnorm[off[k] + row];
+        rj = qr_pivot(JZ, n, m, MAX_N, RANK_TOL, 0.0, tau, perm);
+        for (int c = rj; c < m; c++) {
+            double t = 0.0;
+            for (int i = rj; i < n; i++) t += JZ[i + c * MAX_N] * JZ[i + c * MAX_N];
+            tail += t * rnorm[off[k] + perm[c]] * rnorm[off[k] + perm[c]];
+        }
+        tail = sqrt(tail);
     }
-    for (int l = 0; l < n; l++) u[l] = g[l];
-    apply_qt(H, n, MAX_N, rH, tH, u);
-    for (int l = 0; l < p; l++) bn[l] = -u[rH + l];
+    /* one-sided bounds: μ >= 0 minimising ‖Q₂ᵀ(g + Σ sign_i μ_i e_i)‖ (NNLS) */
+    for (int c = 0; c <= q; c++) {
+        double *col = c < q ? Ann + c * MAX_N : bn;
+        for (int l = 0; l < n; l++) u[l] = c < q ? (l == one[c] ? (double)act[one[c]] : 0.0) : -g[l];
+        apply_qt(H, n, MAX_N, rH, tH, u);
+        for (int l = 0; l < p; l++) col[l] = u[rH + l];
+    }
     int kkt = q == 0 || p == 0 || nnls(Ann, p, q, bn, mu);
     if (p == 0)
         for (int c = 0; c < q; c++) mu[c] = 0.0;
@@ -516,23 +599,12 @@ static void certify_level(int k, double kkt_rtol, double active_rtol, double xn,
     }
     double nJ = sqrt(r2 * m);
     size += 2.0 * nJ * (nJ * xn + vnorm[k]) / r2 + 1e-300;
-    /* s = Jᵀw + s_N: w by least squares on the normalised rows; rows dropped as dependent
-     * leave J's part off the kept span (tail), which moves J x by up to tail·D */
-    double w2 = 0.0, sN = 0.0, tail = 0.0, lin = 0.0;
+    /* s = Jᵀw + s_N: w by least squares on the normalised rows */
+    double w2 = 0.0, sN = 0.0, lin = 0.0;
     if (ident[k]) {
         w2 = norm(t3, n) / fabs(Jall[(size_t)off[k] * MAX_N]);
         w2 *= w2;
     } else {
-        for (int row = 0; row < m; row++)
-            for (int i = 0; i < n; i++)
-                JZ[i + row * MAX_N] = Jall[(size_t)(off[k] + row) * MAX_N + i] / rnorm[off[k] + row];
-        int rj = qr_pivot(JZ, n, m, MAX_N, RANK_TOL, 0.0, tau, perm);
-        for (int c = rj; c < m; c++) {
-            double t = 0.0;
-            for (int i = rj; i < n; i++) t += JZ[i + c * MAX_N] * JZ[i + c * MAX_N];
-            tail += t * rnorm[off[k] + perm[c]] * rnorm[off[k] + perm[c]];
-        }
-        tail = sqrt(tail);
         for (int i = 0; i < n; i++) t2[i] = t3[i];
         qr_solve(JZ, n, m, MAX_N, rj, tau, perm, t2, wv);
         for (int row = 0; row < m; row++) {

@@ -1,8 +1,9 @@
 """The kernel backend: the strict hierarchy over a box in one C call, certified, else daqp.
 
 The fast path (`_hqp.solve`, taskctl/control/solvers/_hqp.c) solves the hierarchy of
-problem.py exactly (ρ included) for problems without hard rows C and without inequality rows
-G: a primal active set on the box per level, in the null space of the levels above. Every
+problem.py for problems without hard rows C and without inequality rows G: a primal active
+set on the box per level, in the null space of the levels above, each level exact in the
+limit ρ → 0 (ρ only breaks ties; where a level is ill-conditioned, 1e-5·ρ). Every
 answer it returns carries its own KKT certificate, computed in C at the final q̇ with scaled
 tolerances (RESIDUAL_RTOL, and certificate.py's KKT_RTOL and ACTIVE_RTOL): each level's
 residual within ½·RESIDUAL_RTOL·residual_scale of the level's optimum given the levels above,
