@@ -25,12 +25,19 @@ each, both Chiaverini's damped null-space projection (IEEE T-RA 1997):
   boundary) the whole joint velocity is the damped step's, smooth through the singularity,
   and q̇_LM ∈ row(J_above) + row(S), so the exact hierarchy returns q̇_LM itself; as the
   level above converges (β → 0) the level gets its own demand back and the exact null space
-  (well conditioned away from singular poses). The rest points are the exact hierarchy's:
-  q̇ = 0 needs q̇_p ∈ row(J_above), i.e. the joint error has no component the null space of
-  the levels above could reduce (Nᵀ Sᵀ e = 0).
+  (well conditioned away from singular poses). The joint level's rest points are the exact
+  hierarchy's: q̇ = 0 needs q̇_p ∈ row(J_above), i.e. the joint error has no component the
+  null space of the levels above could reduce (Nᵀ Sᵀ e = 0); the level above gives way to
+  the prior by O(λ) there, as it does to a posture.
 
 A level covering every joint (J = diag(s), e.g. a posture target) is well conditioned in any
 null space (S·N = diag(s)·N) and keeps its own demand.
+
+Measured (closed loop through SimulatedRobot, 10 s at dt 0.01 s, 11 out-of-reach goals x 4
+stacks with a far joint target below the distance task: a wrist, one wrist joint, all joints,
+a wrist over a posture; a sign flip counts where |q̇| > 1e-6): iiwa14 44/44 runs alternated
+(up to 1.7 rad/s), 4/44 after, panda 42/44 (up to 2.6 rad/s), 2/44 after; what is left is a
+period-2 residue of at most 2e-3 rad/s at rests with the elbow stretched (iiwa14 q4 ≈ 0).
 """
 
 from __future__ import annotations
