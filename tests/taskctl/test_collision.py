@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
@@ -159,12 +159,15 @@ def _all_distances(robot: RobotModel, limit: CollisionLimit, q: FloatArray) -> F
     centre=st.tuples(*[st.floats(-0.6, 0.6)] * 2, st.floats(0.0, 0.9)),
     radius=st.floats(0.03, 0.2),
 )
+@example(seed=665, centre=(0.125, 0.0, 0.75), radius=0.1875)  # 2.55 µm of curvature
 def test_a_constrained_step_never_takes_a_pair_below_the_margin(
     seed: int, centre: tuple[float, float, float], radius: float
 ) -> None:
-    """After one step toward a random sphere no pair falls below min(before, d_s) − 1e-6 m.
+    """After one step toward a random sphere no pair falls below min(before, d_s) − tol.
 
-    Random q, sphere and goal; 1e-6 m covers the second-order term of one 2 ms step.
+    Random q, sphere and goal. The rows bound each distance's first-order change, so the
+    step may lose its second-order term: tol = 1e-6 m + (‖q̇‖·dt)²·1 m (a lever of 1 m; a
+    penetrating pair lost 2.55 µm in one 2 ms step at ‖q̇‖ ≈ 1 rad/s, over the old flat 1 µm).
     """
     robot, rf = _arm("iiwa14.toml")
     obstacle = {"name": "s", "shape": "sphere", "position": list(centre), "radius": radius}
@@ -177,8 +180,9 @@ def test_a_constrained_step_never_takes_a_pair_below_the_margin(
     result = controller.tick(q, goal)
     after = _all_distances(robot, limit, result.q_next)
     d_s = limit.safety_distance
-    floor = np.where(before >= d_s, d_s, before) - 1e-6
-    assert (after >= floor).all(), (before, after)
+    second_order = float(np.linalg.norm(result.qdot) * controller.dt) ** 2 * 1.0
+    floor = np.where(before >= d_s, d_s, before) - 1e-6 - second_order
+    assert (after >= floor).all(), (before, after, second_order)
 
 
 @pytest.mark.parametrize("arm", ["iiwa14.toml", "panda.toml"])

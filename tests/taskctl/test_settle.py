@@ -137,3 +137,27 @@ def test_out_of_reach_and_boundary_goals_settle(path: Path, trial: int) -> None:
     controller = Controller.from_robot_file(rf, robot, dt=DT, global_ik=False)
     qdots, r = _settle(controller, robot, Goal(position=boundary))
     _assert_settled(qdots, f"{path.name} boundary goal")
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="#13 open: out-of-reach goals WITH an orientation alternate at up to v_max on "
+    "iiwa14's default stack (the alignment level's damped step flips sign every tick near the "
+    "stretched elbow; damping constants 10-100x larger do not cure it)",
+)
+@pytest.mark.parametrize("trial", range(2))
+def test_out_of_reach_pose_goals_settle(trial: int) -> None:
+    """Tracked defect: a pose goal 1.5 reaches away, random orientation, settles (iiwa14)."""
+    robot, rf = load_robot(ROBOTS / "iiwa14.toml")
+    rng = np.random.default_rng(5 + trial)
+    points, base = _reach(robot, rng)
+    direction = rng.normal(size=3)
+    direction /= np.linalg.norm(direction)
+    quat = rng.normal(size=4)
+    far = base + 1.5 * float(np.max(np.linalg.norm(points - base, axis=1))) * direction
+    controller = Controller.from_robot_file(rf, robot, dt=DT, global_ik=False)
+    qdots, _ = _settle(
+        controller, robot, Goal(position=far, quat_xyzw=quat / np.linalg.norm(quat))
+    )
+    _assert_settled(qdots, f"iiwa14 pose goal, trial {trial}")
