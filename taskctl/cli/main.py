@@ -120,7 +120,7 @@ def _register_serve(sub: argparse._SubParsersAction[_Parser]) -> None:
     p.add_argument("--status-rate", type=float, metavar="HZ", help="status rate (default 20)")
     p.add_argument("--solver", help="hqp (default), weighted or pinv")
     p.add_argument(
-        "--qp", choices=("daqp", "osqp", "kernel"), help="hqp's QP backend (default daqp)"
+        "--qp", choices=("kernel", "daqp", "osqp"), help="hqp's QP backend (default kernel)"
     )
     p.add_argument("--record", metavar="FILE.rrd", help="record to this Rerun file")
     p.add_argument(
@@ -362,7 +362,7 @@ def _register_run(sub: argparse._SubParsersAction[_Parser]) -> None:
         "--solver", choices=("hqp", "weighted", "pinv"), default="hqp", help="default hqp"
     )
     p.add_argument(
-        "--qp", choices=("daqp", "osqp", "kernel"), default="daqp", help="hqp's QP backend"
+        "--qp", choices=("kernel", "daqp", "osqp"), default="kernel", help="hqp's QP backend"
     )
     p.add_argument("--qp-solver", metavar="NAME", help="qpsolvers backend (weighted solver)")
     p.add_argument(

@@ -6,7 +6,7 @@ A TOML file (see deploy/serve.toml)::
     rate_hz = 500              # controller ticks per second, per robot
     status_rate_hz = 20        # status messages per second, per robot
     solver = "hqp"             # hqp | weighted | pinv
-    qp = "daqp"                # hqp's QP backend: daqp | osqp
+    qp = "kernel"              # hqp's QP backend: kernel | daqp | osqp
     state_timeout_s = 0.2      # hold when the latest state is older than this
     recording_dir = "recordings"   # a serve-<time>.rrd per run (`record` names one file)
     goal_rate_hz = 500         # goals per second per source (0: no rate limit)
@@ -91,7 +91,7 @@ class ServeConfig:
     rate_hz: float = 500.0
     status_rate_hz: float = 20.0
     solver: str = "hqp"
-    qp: str = "daqp"
+    qp: str = "kernel"
     state_timeout_s: float = 0.2
     record: Path | None = None
     recording_dir: Path | None = None

@@ -200,7 +200,8 @@ def test_unknown_names_list_the_options() -> None:
     """Unknown solver, QP backend or qpsolvers names raise SolverError listing what exists."""
     with pytest.raises(SolverError, match=r"unknown solver 'nope'; solvers: \['hqp'"):
         make_solver("nope")
-    with pytest.raises(SolverError, match=r"unknown QP backend 'nope'; backends: daqp, osqp"):
+    listed = r"unknown QP backend 'nope'; backends: kernel, daqp, osqp$"
+    with pytest.raises(SolverError, match=listed):
         make_backend("nope")
     with pytest.raises(SolverError, match=r"unknown QP solver 'nope'; installed: \[.*'osqp'"):
         WeightedSolver(qp_solver="nope")

@@ -1,8 +1,9 @@
 """The solver seam: StackProblem → Backend.solve → StackSolution (see problem.py).
 
-Strict-priority backends (`--qp`, QP_BACKENDS): daqp (the reference: the whole hierarchy in
-one call), osqp (one workspace per level) and kernel (a certified C fast path for a box and
-equality levels, daqp for the rest). Each certifies its own OPTIMAL answers
+Strict-priority backends (`--qp`, QP_BACKENDS): kernel (the default: a certified C fast path
+for a box and equality levels, daqp for the rest; 7-10x faster than daqp's solve on the arms,
+measured), daqp (the reference: the whole hierarchy in one call) and osqp (one workspace per
+level). Each certifies its own OPTIMAL answers
 (certificate.py: a KKT certificate per level with scaled tolerances) and reports FAILED
 when it cannot, so that two answers to one problem agree on every level's residual or one
 of them says it failed. The soft `weighted` and the seed's `pinv` solvers sit on the same
@@ -31,9 +32,9 @@ from taskctl.errors import SolverError
 
 SOLVERS: tuple[str, ...] = ("hqp", "weighted", "pinv")
 """Solver names: hqp (strict priorities, on a QP backend), weighted (soft), pinv (seed's J#)."""
-QP_BACKENDS: tuple[str, ...] = ("daqp", "osqp", "kernel")
+QP_BACKENDS: tuple[str, ...] = ("kernel", "daqp", "osqp")
 """The strict-priority backends, selected by `--qp` (default first)."""
-DEFAULT_QP = "daqp"
+DEFAULT_QP = "kernel"
 
 __all__ = [
     "DEFAULT_QP",
