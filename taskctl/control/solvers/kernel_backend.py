@@ -40,6 +40,9 @@ FloatArray = NDArray[np.float64]
 CERTIFIED, UNCERTIFIED, DECLINED, BROKE, NON_FINITE, EMPTY_BOX = range(6)
 """Return codes of `_hqp.solve`."""
 
+_OPTIMAL = Status.OPTIMAL
+_clock = time.perf_counter
+
 REASONS = {
     UNCERTIFIED: "not certified",
     DECLINED: "declined (rows or sizes)",
@@ -68,7 +71,7 @@ class KernelBackend(Backend):
 
     def solve(self, problem: StackProblem) -> StackSolution:
         """The fast path when it certifies its answer, else daqp (the failure contract holds)."""
-        start = time.perf_counter()
+        start = _clock()
         self.solves += 1
         levels = problem.levels
         if problem.C is not None or not levels:
@@ -79,8 +82,8 @@ class KernelBackend(Backend):
             info = self._infos[K] = np.zeros(2 + 2 * K)
         self.info = info
         n = problem.lower.shape[0] if problem.lower.ndim == 1 else 0
-        dq = np.empty(n)
-        residuals = np.empty(K)
+        out = np.empty(n + K)  # one allocation: q̇ and the residuals are views of it
+        dq, residuals = out[:n], out[n:]
         try:
             code = hqp_solve(
                 levels,
@@ -101,11 +104,11 @@ class KernelBackend(Backend):
                 self.reasons["python certificate"] += 1
                 return self._daqp(problem)
             return StackSolution(
-                Status.OPTIMAL,
+                _OPTIMAL,
                 dq,
                 problem,
-                backend=self.name,
-                solve_time=time.perf_counter() - start,
+                backend="kernel",
+                solve_time=_clock() - start,
                 residuals=residuals,
             )
         if code in (NON_FINITE, EMPTY_BOX):  # the common checks say what is wrong
