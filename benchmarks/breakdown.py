@@ -2,11 +2,9 @@
 
 The parts are timed from outside: the real Controller.tick runs with its collaborators wrapped
 by timers (Configuration.update, the limits' box, the tasks' errors, Jacobians and target
-velocities, the global-IK stall check, the solver and inside it the C kernel that solves every
-level's QP in one call (each level timed inside the kernel: `level_ns`), the Python fallbacks
-(closed form, each level on daqp, KKT, OSQP) when the kernel declines, the residuals, and the
-integration). What is left of the tick is its bookkeeping, the inequality rows and the
-TickResult.
+velocities, the global-IK stall check, the QP backend's `solve` (the controller's default
+backend: the kernel's one C call, or daqp where it hands over), and the integration). What is
+left of the tick is its bookkeeping, the inequality rows and the TickResult.
 Each wrapper adds a fraction of a µs; the instrumented tick's total is shown beside the plain one.
 """
 
