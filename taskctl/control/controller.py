@@ -92,7 +92,7 @@ class Controller:
     ramp time (taskctl.control.stack_ramp). Limits are always on: joint position limits
     (velocity damper `limit_gain`, activation `limit_margin` [rad or m]) and the robot's
     velocity limits.
-    solver: "hqp" (strict priorities, default, on the QP backend `qp`: "daqp" | "osqp", see
+    solver: "hqp" (strict priorities, default, on the QP backend `qp`: QP_BACKENDS, see
     taskctl.control.solvers) | "weighted" (soft; `qp_solver` names any qpsolvers backend;
     damping: its ‖q̇‖² weight) | "pinv" (SVO pseudo-inverse, clips at limits).
     regularization: the problem's relative ‖q̇‖² weight ρ (hqp). singularity_damping:
