@@ -12,22 +12,39 @@ Tracking error per run: the largest |q_target − q_measured| over its ticks, q_
 previous tick's commanded position (q_measured + q̇·dt), and the largest |q̇_cmd − q̇_measured|.
 Physics real-time factor: simulated seconds per wall second of MujocoDriver.step (servo law
 and mj_step) alone, unthrottled, one process, while tracking a sinusoidal velocity command;
-the best of RTF_REPEATS runs of RTF_SECONDS.
+the best of RTF_REPEATS runs of RTF_SECONDS. Goals are dealt to the workers in chunks, driver
+by driver and, within a driver, arm by arm in turn (chunk 1 of every arm, then chunk 2, …), so a
+run stopped early has run about as many goals on every arm; every finished chunk is appended to
+a JSON-lines results file (benchmarks.physics_results) that a later run resumes or reports from.
 """
 
 from __future__ import annotations
 
+import argparse
+import datetime as _dt
 import math
+import os
+import sys
 import time
-from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from benchmarks.goals import load_arm, random_goals
+from benchmarks.goals import CONVERGENCE_ARMS, load_arm, random_goals
+from benchmarks.physics_report import physics_markdown
+from benchmarks.physics_results import (
+    PhysicsResult,
+    Run,
+    Stored,
+    append_meta,
+    append_rtf,
+    append_runs,
+    load,
+)
 from taskctl.control.controller import Controller
 from taskctl.control.goal import Goal
 from taskctl.robot.drivers.driver import DriverContext, RobotDriver, load_driver
@@ -48,44 +65,11 @@ GOAL_SALT = 0
 RTF_SECONDS = 2.0
 """Simulated seconds stepped for the real-time factor, per repeat."""
 RTF_REPEATS = 5
+HEALTH_TICKS = 50
+"""Ticks between reads of the driver's health (saturation share over that window)."""
 
-
-@dataclass(frozen=True)
-class Run:
-    """One goal on one driver: converged, when [s], at rest when [s], tracking errors."""
-
-    index: int
-    converged: bool
-    converge_s: float
-    rest_s: float
-    """Start of the first SETTLE_S-long converged stretch [s] (nan: none)."""
-    tracking_q: float
-    tracking_qdot: float
-    saturated: bool
-
-
-@dataclass
-class PhysicsResult:
-    """All runs of one driver on one arm."""
-
-    arm: str
-    driver: str
-    runs: list[Run]
-    rate: float = field(init=False)
-
-    def __post_init__(self) -> None:
-        self.rate = sum(r.converged for r in self.runs) / len(self.runs) if self.runs else math.nan
-
-    def median(self, attr: str, converged_only: bool = True) -> float:
-        """Median of a Run attribute over the (converged) runs."""
-        values = [getattr(r, attr) for r in self.runs if r.converged or not converged_only]
-        values = [v for v in values if math.isfinite(v)]
-        return float(np.median(values)) if values else math.nan
-
-    def p99(self, attr: str) -> float:
-        """99th percentile of a Run attribute over every run."""
-        values = [getattr(r, attr) for r in self.runs if math.isfinite(getattr(r, attr))]
-        return float(np.percentile(values, 99)) if values else math.nan
+Job = tuple[str, str, list[int]]
+"""(arm, driver, goal indices): one chunk."""
 
 
 def _wrapped(diff: FloatArray, revolute: NDArray[np.bool_]) -> FloatArray:
@@ -102,21 +86,43 @@ def _run_goal(
     index: int,
     revolute: NDArray[np.bool_],
 ) -> Run:
+    t0 = time.perf_counter()
     first = settled = math.nan
-    worst_q = worst_qdot = 0.0
+    worst_q = worst_qdot = saturation = 0.0
     target: FloatArray | None = None
-    saturated = False
+    pe = oe = math.nan
+    unreachable = False
+
+    def run(converged: bool, rest: float) -> Run:
+        return Run(
+            index,
+            converged,
+            first,
+            rest,
+            worst_q,
+            worst_qdot,
+            saturation > 0.0,
+            position_error=pe,
+            orientation_error=oe,
+            unreachable=unreachable,
+            saturation=saturation,
+            wall_s=time.perf_counter() - t0,
+        )
+
     for k in range(math.ceil(DURATION / DT)):
         sim_t = k * DT
         state = driver.read()
         if target is not None:
             worst_q = max(worst_q, float(np.max(np.abs(_wrapped(target - state.q, revolute)))))
         result = controller.tick(state.q, goal, DT)
+        pe = result.position_error
+        oe = math.nan if result.orientation_error is None else result.orientation_error
+        unreachable = result.unreachable
         if result.converged:
             first = sim_t if math.isnan(first) else first
             settled = sim_t if math.isnan(settled) else settled
             if sim_t - settled >= SETTLE_S:
-                return Run(index, True, first, settled, worst_q, worst_qdot, saturated)
+                return run(True, settled)
         else:
             settled = math.nan
         driver.command_velocity(result.qdot)
@@ -124,22 +130,29 @@ def _run_goal(
         measured = driver.read().qdot
         worst_qdot = max(worst_qdot, float(np.max(np.abs(result.qdot - measured))))
         target = state.q + result.qdot * DT
-        if k % 50 == 49:
-            saturated = saturated or max(driver.health().get("saturation", [0.0])) > 0.0
-    return Run(index, not math.isnan(first), first, math.nan, worst_q, worst_qdot, saturated)
+        if k % HEALTH_TICKS == HEALTH_TICKS - 1:
+            saturation = max(saturation, *driver.health().get("saturation", [0.0]))
+    return run(not math.isnan(first), math.nan)
 
 
 def _clock(sim: list[float]) -> Callable[[], float]:
     return lambda: sim[0]
 
 
-def run_chunk(arm: str, driver_name: str, indices: list[int], n_goals: int) -> list[Run]:
-    """Goals `indices` of arm's n_goals set on one driver (a worker's share)."""
+def run_chunk(
+    arm: str, driver_name: str, indices: list[int], n_goals: int, deadline: float = math.inf
+) -> list[Run]:
+    """Goals `indices` of arm's n_goals set on one driver (a worker's share).
+
+    No goal is started after `deadline` (time.time() [s]); the goals before it are returned.
+    """
     robot, rf = load_arm(arm)
     goals = random_goals(robot, n_goals, salt=GOAL_SALT)
     cls = load_driver(driver_name)
     out: list[Run] = []
     for i in indices:
+        if time.time() >= deadline:
+            break
         context = DriverContext(robot, rf, rate_hz=1.0 / DT, clock=_clock([0.0]))
         with cls(context) as driver:
             controller = Controller.from_robot_file(
@@ -169,92 +182,213 @@ def real_time_factor(arm: str, seconds: float = RTF_SECONDS, repeats: int = RTF_
     return best
 
 
+def plan_jobs(
+    arms: Sequence[str],
+    drivers: Sequence[str],
+    n_goals: int,
+    chunk: int,
+    done: Stored | None = None,
+) -> list[Job]:
+    """Chunks driver by driver, arms in turn within a driver, skipping goals in `done`."""
+    jobs: list[Job] = []
+    for d in drivers:
+        todo = {
+            a: sorted(set(range(n_goals)) - (done.done(a, d) if done else set())) for a in arms
+        }
+        for s in range(0, n_goals, chunk):
+            for a in arms:
+                idx = todo[a][s : s + chunk]
+                if idx:
+                    jobs.append((a, d, idx))
+    return jobs
+
+
+def _revision() -> str:
+    """The repository's git revision (short hash, '+dirty' with local changes), or '?'."""
+    import subprocess
+
+    root = Path(__file__).resolve().parent.parent
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+        ).stdout.strip()
+    except OSError:
+        return "?"
+    return (rev or "?") + ("+dirty" if dirty else "")
+
+
+def _log(text: str) -> None:
+    print(f"[physics {time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
+
+
 def physics(
-    arms: list[str], n_goals: int, *, workers: int = 2, chunk: int = 10
+    arms: list[str],
+    n_goals: int,
+    *,
+    workers: int = 2,
+    chunk: int = 5,
+    drivers: Sequence[str] = DRIVERS,
+    out: Path | None = None,
+    resume: bool = False,
+    deadline: float = math.inf,
+    rtf: bool = True,
 ) -> tuple[list[PhysicsResult], dict[str, float]]:
-    """Every driver on every arm's goals (untimed, in workers), then each arm's RTF (timed)."""
-    jobs = [
-        (arm, d, list(range(s, min(n_goals, s + chunk))))
-        for arm in arms
-        for d in DRIVERS
-        for s in range(0, n_goals, chunk)
-    ]
-    runs: dict[tuple[str, str], list[Run]] = {(a, d): [] for a in arms for d in DRIVERS}
+    """Every driver on every arm's goals (untimed, in workers), then each arm's RTF (timed).
+
+    With `out`, each finished chunk is appended to that results file and a progress line goes
+    to stderr; `resume` skips the goals `out` already holds and reports them with the new
+    ones. No goal starts after `deadline` (time.time() [s]); the report then says how many
+    goals ran. The RTF is measured (one process, after the workers are done) for the arms
+    run on the MuJoCo robot.
+    """
+    stored = load(out) if resume and out is not None and out.exists() else Stored()
+    jobs = plan_jobs(arms, drivers, n_goals, chunk, stored)
+    if out is not None:
+        append_meta(
+            out,
+            n_goals=n_goals,
+            arms=list(arms),
+            drivers=list(drivers),
+            chunk=chunk,
+            workers=workers,
+            resume=resume,
+            date=str(_dt.datetime.now().astimezone()),
+            revision=_revision(),
+            argv=sys.argv,
+            loadavg=list(os.getloadavg()),
+        )
+    start = time.perf_counter()
+
+    def finished(arm: str, d: str, runs: list[Run]) -> None:
+        if out is not None:
+            append_runs(out, arm, d, runs)
+        by_index = stored.runs.setdefault((arm, d), {})
+        by_index.update({r.index: r for r in runs})
+        converged = sum(r.converged for r in by_index.values())
+        work, elapsed = sum(r.wall_s for r in runs), time.perf_counter() - start
+        _log(
+            f"{arm} {d}: {len(by_index)}/{n_goals} goals, {converged} converged; chunk of "
+            f"{len(runs)} in {work:.0f} s of work; elapsed {elapsed:.0f} s"
+        )
+
+    _log(
+        f"{len(jobs)} chunks of up to {chunk} goals, {workers} workers"
+        + (f", results to {out}" if out is not None else "")
+    )
     if workers <= 1:
         for arm, d, idx in jobs:
-            runs[arm, d] += run_chunk(arm, d, idx, n_goals)
-    else:
+            finished(arm, d, run_chunk(arm, d, idx, n_goals, deadline))
+    elif jobs:
         with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            futures = [(a, d, pool.submit(run_chunk, a, d, idx, n_goals)) for a, d, idx in jobs]
-            for arm, d, fut in futures:
-                runs[arm, d] += fut.result()
-    results = [
-        PhysicsResult(a, d, sorted(runs[a, d], key=lambda r: r.index))
-        for a in arms
-        for d in DRIVERS
-    ]
-    rtf = {arm: real_time_factor(arm) for arm in arms}
-    return results, rtf
-
-
-def _f(value: float, digits: int = 2) -> str:
-    return "—" if not math.isfinite(value) else f"{value:.{digits}f}"
+            futures: dict[Future[list[Run]], Job] = {
+                pool.submit(run_chunk, a, d, idx, n_goals, deadline): (a, d, idx)
+                for a, d, idx in jobs
+            }
+            for fut in as_completed(futures):
+                arm, d, _ = futures[fut]
+                finished(arm, d, fut.result())
+    factors: dict[str, float] = {}
+    if rtf:
+        for arm in arms:
+            if stored.runs.get((arm, "mujoco")):
+                factors[arm] = real_time_factor(arm)
+                _log(f"{arm}: physics {factors[arm]:.1f}x real time")
+                if out is not None:
+                    append_rtf(out, arm, factors[arm])
+    return stored.results(arms, drivers), {**stored.rtf, **factors}
 
 
 def physics_section(results: list[PhysicsResult], rtf: dict[str, float], n_goals: int) -> str:
-    """Markdown of section 6."""
-    lines = [
-        "## 6. The controller against dynamics (MuJoCo robot)",
-        "",
-        "Protocol:",
-        "",
-        *(f"> {line}".rstrip() for line in (__doc__ or "").strip().splitlines()),
-        "",
-        f"{n_goals} goals per arm. Targets: ≥ 98% converge within 30 s on the MuJoCo robot; "
-        "the 7-DOF arms' physics ≥ 5x real time.",
-        "",
-        "| arm | driver | converged | to goal, median [s] | to rest, median [s] | "
-        "tracking q, median / p99 [mrad] | tracking q̇, median / p99 [rad/s] | runs saturated |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for r in results:
-        saturated = sum(run.saturated for run in r.runs)
-        lines.append(
-            f"| {r.arm} | {r.driver} | {100 * r.rate:.1f}% | {_f(r.median('converge_s'))} | "
-            f"{_f(r.median('rest_s'))} | {_f(1e3 * r.median('tracking_q', False))} / "
-            f"{_f(1e3 * r.p99('tracking_q'))} | {_f(r.median('tracking_qdot', False), 3)} / "
-            f"{_f(r.p99('tracking_qdot'), 3)} | {saturated} |"
-        )
-    lines += ["", "| arm | physics real-time factor (unthrottled) |", "|---|---|"]
-    lines += [f"| {arm} | {factor:.1f}x |" for arm, factor in rtf.items()]
-    lines += ["", "| target | measured | verdict |", "|---|---|---|"]
-    for r in results:
-        if r.driver == "mujoco":
-            verdict = "PASS" if r.rate >= 0.98 else "FAIL"
-            lines.append(
-                f"| {r.arm}: ≥ 98% converge on MuJoCo | {100 * r.rate:.1f}% | {verdict} |"
-            )
-    for arm, factor in rtf.items():
-        dof = load_arm(arm)[0].nq
-        if dof >= 7:
-            verdict = "PASS" if factor >= 5.0 else "FAIL"
-            lines.append(
-                f"| {arm} ({dof} DOF): physics ≥ 5x real time | {factor:.1f}x | {verdict} |"
-            )
-    lines.append("")
-    return "\n".join(lines)
+    """Markdown of section 6 (this module's docstring is its protocol)."""
+    return physics_markdown(__doc__ or "", results, rtf, n_goals)
 
 
-def main() -> int:
-    """`python -m benchmarks.physics [GOALS [ARM ...]]`: print section 6 (markdown)."""
-    import sys
+def _names(text: str, valid: Sequence[str], what: str) -> list[str]:
+    names = [n for n in text.split(",") if n]
+    bad = [n for n in names if n not in valid]
+    if bad:
+        raise argparse.ArgumentTypeError(f"unknown {what} {bad}; {what}s: {list(valid)}")
+    return names
 
-    from benchmarks.goals import CONVERGENCE_ARMS
 
-    n = int(sys.argv[1]) if len(sys.argv) > 1 else 200
-    arms = sys.argv[2:] or list(CONVERGENCE_ARMS)
-    results, rtf = physics(arms, n)
-    print(physics_section(results, rtf, n))
+def _deadline(text: str) -> float:
+    """HH:MM (local time, today or, if past, tomorrow) as time.time() [s]."""
+    now = _dt.datetime.now().astimezone()
+    hh, mm = (int(x) for x in text.split(":"))
+    at = now.replace(hour=hh, minute=mm, second=0, microsecond=0)
+    if at <= now:
+        at += _dt.timedelta(days=1)
+    return at.timestamp()
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    """Command-line options."""
+    arms, drivers = list(CONVERGENCE_ARMS), list(DRIVERS)
+    p = argparse.ArgumentParser(
+        prog="python -m benchmarks.physics",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("goals", nargs="?", type=int, default=200, help="goals per arm (200)")
+    p.add_argument("arm", nargs="*", help=f"arms (as --arms): {', '.join(arms)}")
+    p.add_argument("--arms", type=lambda t: _names(t, arms, "arm"), help="comma-separated")
+    p.add_argument(
+        "--drivers",
+        type=lambda t: _names(t, drivers, "driver"),
+        default=drivers,
+        help="comma-separated, in the order run (default mujoco,kinematic)",
+    )
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--chunk", type=int, default=5, help="goals per chunk (5)")
+    p.add_argument("--out", type=Path, help="results file (default out/physics-DATE.jsonl)")
+    p.add_argument("--resume", action="store_true", help="skip the goals --out already holds")
+    p.add_argument("--from", dest="source", type=Path, help="report from this file, run none")
+    p.add_argument(
+        "--until",
+        type=_deadline,
+        default=math.inf,
+        help="HH:MM local: start no goal after it, then report",
+    )
+    p.add_argument("--no-rtf", action="store_true", help="skip the real-time factor")
+    args = p.parse_args(argv)
+    bad = [a for a in args.arm if a not in arms]
+    if bad:
+        p.error(f"unknown arm {bad}; arms: {arms}")
+    return args
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """`python -m benchmarks.physics [GOALS] [options]`: print section 6 (markdown)."""
+    args = parse_args(argv)
+    if args.source is not None:
+        stored = load(args.source)
+        arms = args.arms or args.arm or stored.arms()
+        drivers = [d for d in args.drivers if d in stored.drivers()]
+        n = stored.n_goals or args.goals
+        if stored.skipped_lines:
+            _log(f"{args.source}: skipped {stored.skipped_lines} incomplete lines")
+        print(physics_section(stored.results(arms, drivers), stored.rtf, n))
+        return 0
+    arms = args.arms or args.arm or list(CONVERGENCE_ARMS)
+    out = args.out or Path("out") / f"physics-{time.strftime('%Y%m%d-%H%M%S')}.jsonl"
+    results, rtf = physics(
+        arms,
+        args.goals,
+        workers=args.workers,
+        chunk=args.chunk,
+        drivers=args.drivers,
+        out=out,
+        resume=args.resume,
+        deadline=args.until,
+        rtf=not args.no_rtf,
+    )
+    print(physics_section(results, rtf, args.goals))
     return 0
 
 

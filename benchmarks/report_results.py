@@ -13,7 +13,7 @@ from benchmarks.convergence import ConvergenceResult
 from benchmarks.fuzz_report import FuzzRun
 from benchmarks.hotspots import Profile
 from benchmarks.multi_robot import CountResult
-from benchmarks.physics import PhysicsResult
+from benchmarks.physics_results import PhysicsResult
 from benchmarks.recording_cost import RecordingCost
 from benchmarks.scaling import ScalingPoint
 from benchmarks.serve import ServeResult
