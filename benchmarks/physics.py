@@ -24,6 +24,7 @@ import argparse
 import datetime as _dt
 import math
 import os
+import shlex
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -304,9 +305,41 @@ def physics(
     return stored.results(arms, drivers), {**stored.rtf, **factors}
 
 
-def physics_section(results: list[PhysicsResult], rtf: dict[str, float], n_goals: int) -> str:
+def physics_section(
+    results: list[PhysicsResult], rtf: dict[str, float], n_goals: int, provenance: str = ""
+) -> str:
     """Markdown of section 6 (this module's docstring is its protocol)."""
-    return physics_markdown(__doc__ or "", results, rtf, n_goals)
+    return physics_markdown(__doc__ or "", results, rtf, n_goals, provenance)
+
+
+def provenance(stored: Stored, source: Path) -> str:
+    """Where a results file's numbers come from: each run's command, date, revision, load."""
+    runs = [
+        f"`python -m benchmarks.physics {shlex.join(m.get('argv', [])[1:])}` from "
+        f"{str(m.get('date', '?'))[:16]} at revision {m.get('revision', '?')} "
+        f"(load {'/'.join(f'{x:.1f}' for x in m.get('loadavg', []))})"
+        for m in stored.meta
+    ]
+    return (
+        f"Measured apart from the other sections, by {'; then '.join(runs) or 'unknown runs'}; "
+        f"reported from {source} (`python -m benchmarks.physics --from {source}`)."
+    )
+
+
+def splice(document: Path, section: str) -> None:
+    """Put `section` in place of the document's section 6, or before section 7, or last."""
+    lines = document.read_text(encoding="utf-8").splitlines()
+    new = section.rstrip("\n").splitlines()
+    start = next((i for i, t in enumerate(lines) if t.startswith("## 6. ")), None)
+    if start is None:
+        at = next((i for i, t in enumerate(lines) if t.startswith("## 7. ")), len(lines))
+        lines[at:at] = [*new, ""]
+    else:
+        end = next(
+            (i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines)
+        )
+        lines[start:end] = [*new, ""]
+    document.write_text("\n".join(lines).rstrip("\n") + "\n", encoding="utf-8")
 
 
 def _names(text: str, valid: Sequence[str], what: str) -> list[str]:
@@ -350,6 +383,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--resume", action="store_true", help="skip the goals --out already holds")
     p.add_argument("--from", dest="source", type=Path, help="report from this file, run none")
     p.add_argument(
+        "--into", type=Path, help="with --from: replace section 6 of this markdown file"
+    )
+    p.add_argument(
         "--until",
         type=_deadline,
         default=math.inf,
@@ -373,7 +409,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         n = stored.n_goals or args.goals
         if stored.skipped_lines:
             _log(f"{args.source}: skipped {stored.skipped_lines} incomplete lines")
-        print(physics_section(stored.results(arms, drivers), stored.rtf, n))
+        section = physics_section(
+            stored.results(arms, drivers), stored.rtf, n, provenance(stored, args.source)
+        )
+        if args.into is not None:
+            splice(args.into, section)
+            _log(f"section 6 written into {args.into}")
+        else:
+            print(section)
         return 0
     arms = args.arms or args.arm or list(CONVERGENCE_ARMS)
     out = args.out or Path("out") / f"physics-{time.strftime('%Y%m%d-%H%M%S')}.jsonl"

@@ -71,13 +71,21 @@ def _failure(run: Run, other: dict[int, Run], other_name: str) -> str:
 
 
 def physics_markdown(
-    protocol: str, results: Sequence[PhysicsResult], rtf: dict[str, float], n_goals: int
+    protocol: str,
+    results: Sequence[PhysicsResult],
+    rtf: dict[str, float],
+    n_goals: int,
+    provenance: str = "",
 ) -> str:
-    """Markdown of section 6; results may be partial (the report says how many goals ran)."""
+    """Markdown of section 6; results may be partial (the report says how many goals ran).
+
+    provenance: a paragraph put first, saying which run measured the numbers.
+    """
     partial = [r for r in results if len(r.runs) < n_goals]
     lines = [
         "## 6. The controller against dynamics (MuJoCo robot)",
         "",
+        *([provenance, ""] if provenance else []),
         "Protocol:",
         "",
         *(f"> {line}".rstrip() for line in protocol.strip().splitlines()),
@@ -93,9 +101,11 @@ def physics_markdown(
             + " goals (the goals run are the first of the same fixed, seeded goal set; a rate "
             "over n goals has a 95% interval of about ±2·sqrt(p(1−p)/n)).",
         ]
-    missing = sorted({r.arm for r in results} - {r.arm for r in results if r.driver == "mujoco"})
-    if missing:
-        lines += ["", f"Not run on the MuJoCo robot: {', '.join(missing)}."]
+    ran = {(r.arm, r.driver) for r in results}
+    for driver in ("mujoco", "kinematic"):
+        missing = [a for a in dict.fromkeys(r.arm for r in results) if (a, driver) not in ran]
+        if missing:
+            lines += ["", f"Not run on the {driver} robot: {', '.join(missing)}."]
     lines += [
         "",
         "| arm | driver | goals run | converged | to goal, median [s] | to rest, median [s] | "
@@ -150,6 +160,8 @@ def physics_markdown(
             lines.append(f"- {r.arm} {r.driver} ({len(bad)}): {shown}{more}")
     lines += ["", "| arm | physics real-time factor (unthrottled) |", "|---|---|"]
     lines += [f"| {arm} | {_f(factor, 1)}x |" for arm, factor in rtf.items()]
+    if not rtf:
+        lines.append("| — | not measured in this run |")
     lines += ["", "| target | measured | verdict |", "|---|---|---|"]
     for r in results:
         if r.driver == "mujoco":
