@@ -205,7 +205,7 @@ def plot_serve(sv: ServeResult | None, path: Path) -> None:
         a2.axvline(TARGET_GOAL_MEDIAN_US, color="black", ls=":", label="target median 1000")
         a2.axvline(TARGET_GOAL_P99_US, color="tab:red", ls=":", label="target p99 2500")
         a2.legend(fontsize=7)
-    a2.set_xlabel("goal put → reflecting command [µs]")
+    a2.set_xlabel("goal put → first command computed with it [µs]")
     a2.set_title("goal latency (no peer)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -379,7 +379,8 @@ def serve_section(res: Results, figure: str) -> str:
             ]
         )
     add("command inter-arrival at the client", sv.inter_arrival)
-    add("goal put → first reflecting command received", sv.goal_latency)
+    add("goal put → first command computed with it (goal epoch) received", sv.goal_latency)
+    add("goal put → serve accepted it (the command's epoch_stamp, wall clocks)", sv.goal_to_accept)
     add("goal put → that command's publish stamp (wall clocks)", sv.goal_to_publish)
     rate = np.median(sv.status_rate_hz) if sv.status_rate_hz else math.nan
     out += [
@@ -390,8 +391,10 @@ def serve_section(res: Results, figure: str) -> str:
         f"gaps: {sv.seq_gaps}); achieved rate from the stamps {sv.achieved_rate_hz:.0f} Hz, "
         f"status rate_hz median {rate:.0f} Hz (target 1000 Hz). Overruns (serve's count): "
         f"{sv.serve_overruns} of {sv.serve_ticks} ticks. SCHED_FIFO priority "
-        f"{sv.realtime_priority or 'off'}. Goals sent {sv.goals_sent}, matched to a "
-        f"reflecting command {sv.goals_matched}. Exit codes: {sv.exit_codes}. No peer: Pink has "
+        f"{sv.realtime_priority or 'off'}. Goals sent {sv.goals_sent} (refused by serve: "
+        f"{sv.goals_refused}), in a command (goal epoch) {sv.goals_matched}; the local replay "
+        f"agrees that command reflects its goal in {sv.replay_agrees}. Exit codes: "
+        f"{sv.exit_codes}. No peer: Pink has "
         "no service to compare with.",
         "",
         f"![serve]({figure})",

@@ -191,7 +191,7 @@ def targets_section(res: Results) -> str:
             g = sv.goal_latency
             rows.append(
                 [
-                    "serve: goal → first reflecting command, median",
+                    "serve: goal → first command computed with it, median",
                     "<= 1.0 ms",
                     fmt_us(g.median) + " µs",
                     verdict(meets_target(g.median, TARGET_GOAL_MEDIAN_US)),
@@ -199,7 +199,7 @@ def targets_section(res: Results) -> str:
             )
             rows.append(
                 [
-                    "serve: goal → first reflecting command, p99",
+                    "serve: goal → first command computed with it, p99",
                     "<= 2.5 ms",
                     fmt_us(g.p99) + " µs",
                     verdict(meets_target(g.p99, TARGET_GOAL_P99_US)),

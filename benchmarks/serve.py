@@ -21,8 +21,15 @@ it records.
   restarts from it, see docs/protocol.md.)
 - Inter-arrival: gaps between commands at the client (includes the transport).
 - Goal latency: from the client's put of a goal to the arrival of the first command computed
-  with it. A command "reflects" the new goal when its q̇ is closer to what a local Controller
-  computes for the new goal than for the old one, at the q the service saw (q = q_next − q̇·dt).
+  with it: the first whose goal epoch (the number of goals serve has accepted, which every
+  command carries, read with the goal the tick computed with; docs/protocol.md) counts this
+  goal. Every goal the client sends is accepted (one source, in its envelope, under its rate), so
+  the k-th goal of the window is epoch e0 + k, e0 that of the commands before the first put; a
+  goal is unmatched only if serve never computed with it (superseded first). serve's own
+  accept time (the command's `epoch_stamp`) splits that latency into put → accepted (Zenoh,
+  serve's goal worker) and accepted → command published (the tick). As a cross-check, the
+  first command of each goal is replayed with a local Controller (q = q_next − q̇·dt): it
+  "reflects" the goal when its q̇ is nearer the local q̇ for the new goal than for the old one.
 """
 
 from __future__ import annotations
@@ -74,8 +81,11 @@ class ServeResult:
     inter_arrival: Summary | None = None
     goal_latency: Summary | None = None
     goal_to_publish: Summary | None = None
+    goal_to_accept: Summary | None = None
     goals_sent: int = 0
     goals_matched: int = 0
+    goals_refused: int = 0
+    replay_agrees: int = 0
     status_rate_hz: list[float] = field(default_factory=list)
     exit_codes: dict[str, int | None] = field(default_factory=dict)
     inter_arrival_samples_us: FloatArray | None = None
@@ -312,36 +322,57 @@ def _analyse(
         result.serve_lateness = {k: last[f"lateness_{k}_us"] for k in ("p50", "p99", "max")}
         result.serve_overruns = int(last["overruns"]) - int(first["overruns"])
         result.serve_ticks = int(last["tick"]) - int(first["tick"])
+        result.goals_refused = sum(  # each would shift the epochs of the goals after it
+            int(last.get(k) or 0) - int(first.get(k) or 0)
+            for k in ("rejected_goals", "rate_limited_goals")
+        )
 
-    # goal latency: first command (after the put) computed with the new goal
+    _goal_latency(result, rf, robot, goals, decoded, sent, period)
+
+
+def _goal_latency(
+    result: ServeResult,
+    rf: Any,
+    robot: Any,
+    goals: list[Any],
+    decoded: list[tuple[float, Any]],
+    sent: list[tuple[float, float, int]],
+    period: float,
+) -> None:
+    """Goal put → the first command computed with it, by goal epoch (see the module)."""
     local = Controller.from_robot_file(rf, robot, solver="hqp", dt=period)
     latencies: list[float] = []
     to_publish: list[float] = []
+    to_accept: list[float] = []
+    agrees = 0
+    first_epoch = int(decoded[0][1].epoch)
     j = 0
     for s_i, (t_put, wall_put, gi) in enumerate(sent):
-        old = goals[sent[s_i - 1][2]].goal if s_i > 0 else None
-        new = goals[gi].goal
-        next_put = sent[s_i + 1][0] if s_i + 1 < len(sent) else math.inf
-        while j < len(decoded) and decoded[j][0] < t_put:
+        target = first_epoch + s_i + 1
+        while j < len(decoded) and decoded[j][1].epoch < target:
             j += 1
-        for t_arr, cmd in decoded[j : j + 50]:
-            if t_arr >= next_put:
-                break
-            q = np.asarray(cmd.q) - np.asarray(cmd.qdot) * period
-            d_new = float(np.linalg.norm(local.tick(q, new, period).qdot - cmd.qdot))
-            d_old = (
-                math.inf
-                if old is None
-                else float(np.linalg.norm(local.tick(q, old, period).qdot - cmd.qdot))
-            )
-            if d_new < d_old and d_new < 1e-3 * (1.0 + float(np.linalg.norm(cmd.qdot))):
-                latencies.append((t_arr - t_put) * 1e6)
-                to_publish.append((cmd.stamp - wall_put) * 1e6)
-                break
+        if j == len(decoded):
+            break
+        t_arr, cmd = decoded[j]
+        if cmd.epoch != target:  # superseded before any tick computed with it
+            continue
+        latencies.append((t_arr - t_put) * 1e6)
+        to_publish.append((cmd.stamp - wall_put) * 1e6)
+        to_accept.append((cmd.epoch_stamp - wall_put) * 1e6)
+        q = np.asarray(cmd.q) - np.asarray(cmd.qdot) * period
+        d_new = float(np.linalg.norm(local.tick(q, goals[gi].goal, period).qdot - cmd.qdot))
+        if s_i == 0:
+            agrees += d_new < 1e-3 * (1.0 + float(np.linalg.norm(cmd.qdot)))
+            continue
+        old = goals[sent[s_i - 1][2]].goal
+        d_old = float(np.linalg.norm(local.tick(q, old, period).qdot - cmd.qdot))
+        agrees += d_new < d_old
     result.goals_matched = len(latencies)
+    result.replay_agrees = agrees
     result.goal_latency = summarize(latencies)
     result.latency_samples_us = np.array(latencies)
     result.goal_to_publish = summarize(to_publish)
+    result.goal_to_accept = summarize(to_accept)
 
 
 def result_json(result: ServeResult) -> dict[str, Any]:
@@ -351,7 +382,7 @@ def result_json(result: ServeResult) -> dict[str, Any]:
         for k, v in vars(result).items()
         if not isinstance(v, np.ndarray | Summary) and v is not None
     }
-    for k in ("inter_arrival", "goal_latency", "goal_to_publish"):
+    for k in ("inter_arrival", "goal_latency", "goal_to_publish", "goal_to_accept"):
         s = getattr(result, k)
         if s is not None:
             out[k] = s.as_dict()

@@ -1,17 +1,20 @@
-"""What Zenoh callbacks write and a loop reads: the e-stop latch, the latest joint state."""
+"""What Zenoh delivers and a loop reads: the e-stop latch, the latest joint state."""
 
 from __future__ import annotations
 
 import logging
 import math
 import threading
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from taskctl.errors import MessageError
 from taskctl.link.messages import JointState, decode_estop, decode_joint_state
 from taskctl.link.robot_health import decode_health
 from taskctl.runtime.clock import MONOTONIC, Clock
 from taskctl.runtime.problems import ProblemLog
+
+if TYPE_CHECKING:  # the ring's module imports zenoh; this one need not
+    from taskctl.link.ring import LatestSamples
 
 logger = logging.getLogger(__name__)
 
@@ -65,8 +68,21 @@ class EStopLatch:
             return self.engaged, self.reason, self.releases
 
 
+STATE_RING_CAPACITY = 16
+"""Joint-state samples Zenoh keeps for a ring-fed StateInbox between two reads (the newest)."""
+
+
 class StateInbox:
-    """The latest valid joint state and when it arrived (on `clock`, default perf_counter)."""
+    """The latest valid joint state and when it arrived (on `clock`, default perf_counter).
+
+    Fed by `on_payload` (a callback), or by a ring (`attach`: Link.subscribe_latest, no Python
+    on Zenoh's receive thread) that `latest()` reads on the caller's thread: the newest valid
+    sample of those in the ring, decoded newest first, its arrival time the time of that read
+    (at most a tick late in serve, which reads at the start of every tick). So a state stream
+    faster than the loop, or a loop that holds the interpreter lock, never queues samples (and
+    the goals and e-stops behind them) in Zenoh's receive thread; older samples in the ring are
+    dropped unread (`rejected` counts the invalid ones read).
+    """
 
     def __init__(self, key: str, nq: int, problems: ProblemLog, clock: Clock = MONOTONIC) -> None:
         self.key = key
@@ -74,26 +90,47 @@ class StateInbox:
         self.nq = nq
         self._problems = problems
         self._lock = threading.Lock()
+        self._ring: LatestSamples | None = None
+        self._read_lock = threading.Lock()
         self.state: JointState | None = None
         self.received_at = -math.inf
         self.rejected = 0
 
+    def attach(self, ring: LatestSamples) -> None:
+        """Read states from `ring` (of at most STATE_RING_CAPACITY samples) in `latest()`."""
+        self._ring = ring
+
     def on_payload(self, payload: bytes) -> None:
         """Decode one joint state; keep it if valid (q of length nq)."""
+        self._take(payload)
+
+    def _take(self, payload: bytes) -> bool:
+        """Keep one payload if it is a valid state (True), else count and report it."""
         try:
             state = decode_joint_state(payload, self.key, self.nq)
         except MessageError as exc:
             with self._lock:
                 self.rejected += 1
             self._problems.report(self.key, exc.field, f"state rejected: {exc}")
-            return
+            return False
         now = self._clock.now()
         with self._lock:
             self.state = state
             self.received_at = now
+        return True
+
+    def _read_ring(self, ring: LatestSamples) -> None:
+        """The newest valid state of those in the ring, if any (the older ones dropped)."""
+        with self._read_lock:
+            for payload in reversed(ring.drain(STATE_RING_CAPACITY)):
+                if self._take(payload):
+                    return
 
     def latest(self) -> tuple[JointState | None, float]:
-        """(state, arrival time) of the latest valid state."""
+        """(state, arrival time) of the latest valid state (read from the ring first, if any)."""
+        ring = self._ring
+        if ring is not None:
+            self._read_ring(ring)
         with self._lock:
             return self.state, self.received_at
 

@@ -111,6 +111,15 @@ class GoalInbox:
         with self._lock:
             return self.goal
 
+    def latest_with_epoch(self) -> tuple[Goal | None, tuple[int, float]]:
+        """The goal in force and its epoch (see `epoch`), read together.
+
+        A tick computes with the goal and labels its command with that goal's epoch, never with
+        the epoch of a goal accepted while it computed.
+        """
+        with self._lock:
+            return self.goal, (self.accepted, self.epoch_stamp)
+
     def clear(self) -> None:
         """Drop the goal in force (after an e-stop release): idle until a new goal."""
         with self._lock:

@@ -2,8 +2,10 @@
 
 Each robot ticks at `rate_hz` on the latest joint state (absolute-deadline scheduling on
 time.perf_counter, so the rate does not drift), publishes a command every tick and a status at
-`status_rate_hz`. Subscriber callbacks decode and keep only the latest value: a flood of
-messages costs CPU time on Zenoh's threads, never memory. A bad goal is logged once per key and
+`status_rate_hz`. Goals and joint states arrive in Zenoh rings (no Python on Zenoh's receive
+thread for them: goals go through serve.goal_queue's worker, the tick reads the newest state);
+the other subscriber callbacks decode and keep only the latest value: a flood of messages costs
+CPU time, never memory. A bad goal is logged once per key and
 field, counted and reported in status; the last valid goal stays in force. So is a goal outside
 the robot's safety envelope (serve.envelope: workspace, maximum goal step), and goals over the
 per-source rate (a token bucket per goal `source`, plus one for all sources) are dropped and
@@ -33,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from taskctl.control.controller import Controller, TickResult
-from taskctl.link.inboxes import EStopLatch, HealthInbox, StateInbox
+from taskctl.link.inboxes import STATE_RING_CAPACITY, EStopLatch, HealthInbox, StateInbox
 from taskctl.link.lease import acquire_lease
 from taskctl.link.messages import (
     ENCODER,
@@ -167,7 +169,8 @@ class RobotService:
         control.subscribe(self.keys.health, self.health.on_payload)
         ring = link.subscribe_latest(self.keys.goal, RING_CAPACITY)  # no callback: see GoalQueue
         self.goal_queue = GoalQueue(self.goals, ring, robot.name)
-        control.subscribe(self.keys.state, self.states.on_payload)
+        # states in a ring too, read at each tick: no Python on Zenoh's receive thread per state
+        self.states.attach(control.subscribe_latest(self.keys.state, STATE_RING_CAPACITY))
         self.collision = CollisionIntake(
             link,
             obstacles_key(robot.name),
@@ -226,7 +229,7 @@ class RobotService:
             self.report = _Report("holding", reason)
             self._publish_hold(state.q)
             return
-        goal = self.goals.latest()
+        goal, epoch = self.goals.latest_with_epoch()
         self.collision.apply()  # a new obstacle set takes effect between ticks
         try:
             bounded = self.feed_forward.apply(goal, state.q)  # never out of the workspace
@@ -245,7 +248,7 @@ class RobotService:
         else:
             moving: StatusState = "unreachable" if result.unreachable else "tracking"
             self.report = _Report("converged" if result.converged else moving, None, result)
-        command = self._command(result.q_next, result.qdot)
+        command = self._command(result.q_next, result.qdot, epoch)
         self.command_pub.put(encode_command(command))
         self.commands_sent += 1
         if self.recorder is not None:
@@ -259,9 +262,14 @@ class RobotService:
             return True, f"latched on the robot ({health.get('estop_reason')})", releases
         return engaged, reason, releases
 
-    def _command(self, q: FloatArray, qdot: FloatArray) -> Command:
-        """A command of this tick, with our lease id and goal epoch (docs/protocol.md)."""
-        epoch, epoch_stamp = self.goals.epoch
+    def _command(
+        self, q: FloatArray, qdot: FloatArray, goal_epoch: tuple[int, float] | None = None
+    ) -> Command:
+        """A command of this tick, with our lease id and goal epoch (docs/protocol.md).
+
+        `goal_epoch`: that of the goal the tick computed with (default: the latest accepted).
+        """
+        epoch, epoch_stamp = self.goals.epoch if goal_epoch is None else goal_epoch
         return Command(
             q=q,
             qdot=qdot,
