@@ -2,10 +2,12 @@
 
 Per arm, `trials` random directions from the first joint; in each, two position goals: *far*
 (1.5 times the farthest of 2000 sampled end-effector points from the first joint) and
-*boundary* (the sampled point farthest along that direction). The hqp controller (daqp,
-dt = 10 ms, no global IK) drives the exact kinematic robot for 10 s from the robot file's
-initial configuration. Figures per arm, over every trial:
-- flips: sign changes of q̇ between consecutive ticks in the last second (|q̇| > 1e-6);
+*boundary* (the sampled point farthest along that direction), and a *far pose* goal (the far
+position with a random orientation). The hqp controller (its default QP, dt = 10 ms, no
+global IK) drives the exact kinematic robot for 10 s from the robot file's initial
+configuration. Figures per arm, over every trial:
+- flips: sign changes of q̇ between consecutive ticks in the last second (|q̇| > 1e-6), of
+  the position goals; pose flips and pose last |q̇|: the same of the far pose goals;
 - last |q̇|: the largest joint speed of the last second [rad/s or m/s], and the ratio to the
   largest of the first second;
 - rest time: first time after which every |q̇| stays below 1e-3 [s] (nan: never);
@@ -50,6 +52,8 @@ class SettleFigures:
     rest_s: float
     unreachable: int
     excess_mm: float
+    pose_flips: int
+    pose_last_speed: float
 
 
 def _samples(robot: RobotModel, n: int, seed: int) -> tuple[FloatArray, FloatArray]:
@@ -103,12 +107,18 @@ def settle_arm(path: Path, trials: int = 3, seed: int = 13) -> SettleFigures:
     points, base = _samples(robot, 2000, seed)
     radius = float(np.max(np.linalg.norm(points - base, axis=1)))
     rng = np.random.default_rng(seed + 1)
-    flips, unreachable = 0, 0
-    last_speed, decay, rest, excess = 0.0, 0.0, 0.0, -math.inf
+    flips, unreachable, pose_flips = 0, 0, 0
+    last_speed, decay, rest, excess, pose_speed = 0.0, 0.0, 0.0, -math.inf, 0.0
     for _ in range(trials):
         direction = rng.normal(size=3)
         direction /= np.linalg.norm(direction)
+        quat = rng.normal(size=4)
         far = base + 1.5 * radius * direction
+        controller = Controller.from_robot_file(rf, robot, dt=DT, global_ik=False)
+        pose = Goal(position=far, quat_xyzw=quat / np.linalg.norm(quat))
+        f, s, _, _ = _motion(_drive(robot, controller, pose)[0])
+        pose_flips, pose_speed = pose_flips + f, max(pose_speed, s)
+        controller.close()
         boundary = points[int(np.argmax((points - base) @ direction))]
         for goal, is_far in ((far, True), (boundary, False)):
             controller = Controller.from_robot_file(rf, robot, dt=DT, global_ik=False)
@@ -122,7 +132,18 @@ def settle_arm(path: Path, trials: int = 3, seed: int = 13) -> SettleFigures:
                 best = float(np.min(np.linalg.norm(points - goal, axis=1)))
                 excess = max(excess, 1e3 * (error - best))
             controller.close()
-    return SettleFigures(path.name, trials, flips, last_speed, decay, rest, unreachable, excess)
+    return SettleFigures(
+        path.name,
+        trials,
+        flips,
+        last_speed,
+        decay,
+        rest,
+        unreachable,
+        excess,
+        pose_flips,
+        pose_speed,
+    )
 
 
 def settle(trials: int = 3) -> list[SettleFigures]:
@@ -146,6 +167,8 @@ def settle_section(rows: list[SettleFigures]) -> str:
             "never" if math.isnan(r.rest_s) else f"{r.rest_s:.2f}",
             f"{r.unreachable}/{r.trials}",
             f"{r.excess_mm:+.2f}",
+            f"{r.pose_flips} / {r.trials}",
+            f"{r.pose_last_speed:.2e}",
         ]
         for r in rows
     ]
@@ -158,6 +181,8 @@ def settle_section(rows: list[SettleFigures]) -> str:
         "rest time s (worst)",
         "far goals unreachable",
         "distance − nearest sample mm (worst)",
+        "pose flips / goals",
+        "pose last |q̇| max",
     ]
     return "\n".join(
         [

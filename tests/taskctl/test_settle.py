@@ -60,23 +60,23 @@ def _reach(robot: RobotModel, rng: np.random.Generator) -> tuple[FloatArray, Flo
 
 
 def _settle(
-    controller: Controller, robot: RobotModel, goal: Goal
+    controller: Controller, robot: RobotModel, goal: Goal, dt: float = DT
 ) -> tuple[FloatArray, TickResult]:
     sim = SimulatedRobot(robot, robot.initial_q)
     qdots = []
-    r = controller.tick(sim.q, goal, DT)
-    for _ in range(int(SECONDS / DT)):
+    r = controller.tick(sim.q, goal, dt)
+    for _ in range(int(SECONDS / dt)):
         q = sim.q
         assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
-        r = controller.tick(q, goal, DT)
+        r = controller.tick(q, goal, dt)
         assert r.found, r.message
         qdots.append(r.qdot)
-        sim.step(r.qdot, DT)
+        sim.step(r.qdot, dt)
     return np.array(qdots), r
 
 
-def _assert_settled(qdots: FloatArray, name: str) -> None:
-    window = int(1.0 / DT)
+def _assert_settled(qdots: FloatArray, name: str, dt: float = DT) -> None:
+    window = int(1.0 / dt)
     last = qdots[-window:]
     moving = np.abs(last) > STILL
     flips = ((np.sign(last[1:]) != np.sign(last[:-1])) & moving[1:] & moving[:-1]).sum(axis=0)
@@ -140,24 +140,56 @@ def test_out_of_reach_and_boundary_goals_settle(path: Path, trial: int) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="#13 open: out-of-reach goals WITH an orientation alternate at up to v_max on "
-    "iiwa14's default stack (the alignment level's damped step flips sign every tick near the "
-    "stretched elbow; damping constants 10-100x larger do not cure it)",
-)
-@pytest.mark.parametrize("trial", range(2))
-def test_out_of_reach_pose_goals_settle(trial: int) -> None:
-    """Tracked defect: a pose goal 1.5 reaches away, random orientation, settles (iiwa14)."""
-    robot, rf = load_robot(ROBOTS / "iiwa14.toml")
-    rng = np.random.default_rng(5 + trial)
+def _far_pose_goal(robot: RobotModel, seed: int, trial: int) -> Goal:
+    """A goal 1.5 reaches away from the first joint in a random direction, random orientation."""
+    rng = np.random.default_rng(seed)
     points, base = _reach(robot, rng)
-    direction = rng.normal(size=3)
+    radius = float(np.max(np.linalg.norm(points - base, axis=1)))
+    for _ in range(trial + 1):
+        direction = rng.normal(size=3)
+        quat = rng.normal(size=4)
     direction /= np.linalg.norm(direction)
-    quat = rng.normal(size=4)
-    far = base + 1.5 * float(np.max(np.linalg.norm(points - base, axis=1))) * direction
+    return Goal(position=base + 1.5 * radius * direction, quat_xyzw=quat / np.linalg.norm(quat))
+
+
+@pytest.mark.parametrize("path", _arm_files(), ids=lambda p: p.name)
+def test_out_of_reach_pose_goals_settle(path: Path) -> None:
+    """A far goal WITH an orientation: the arm comes to rest, no joint alternating.
+
+    Before the soft hold of damp_levels every 6- and 7-DOF arm here alternated at up to v_max
+    on such goals (assemble.py, `damp_levels`).
+    """
+    robot, rf = load_robot(path)
     controller = Controller.from_robot_file(rf, robot, dt=DT, global_ik=False)
-    qdots, _ = _settle(
-        controller, robot, Goal(position=far, quat_xyzw=quat / np.linalg.norm(quat))
+    qdots, _ = _settle(controller, robot, _far_pose_goal(robot, 5, 0))
+    _assert_settled(qdots, f"{path.name} far pose goal")
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+@pytest.mark.parametrize("trial", range(1, 5))
+@pytest.mark.parametrize("path", _arm_files(), ids=lambda p: p.name)
+def test_more_out_of_reach_pose_goals_settle(path: Path, trial: int) -> None:
+    """Four more far pose goals per arm (the probe that found the defect used six)."""
+    robot, rf = load_robot(path)
+    controller = Controller.from_robot_file(rf, robot, dt=DT, global_ik=False)
+    qdots, _ = _settle(controller, robot, _far_pose_goal(robot, 5, trial))
+    _assert_settled(qdots, f"{path.name} far pose goal, trial {trial}")
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+@pytest.mark.parametrize("path", _arm_files(), ids=lambda p: p.name)
+def test_out_of_reach_pose_goals_settle_at_serve_settings(path: Path) -> None:
+    """With serve's tick (2 ms) and acceleration cap (20 rad/s²): at rest, no alternation.
+
+    With the cap an alternating law shows as a ~28 Hz triangle wave instead of a period-2
+    flip (iiwa14 3 of 4 goals before the soft hold); the flip count catches both.
+    """
+    robot, rf = load_robot(path)
+    dt = 0.002
+    controller = Controller.from_robot_file(
+        rf, robot, dt=dt, global_ik=False, max_joint_acceleration=20.0
     )
-    _assert_settled(qdots, f"iiwa14 pose goal, trial {trial}")
+    qdots, _ = _settle(controller, robot, _far_pose_goal(robot, 7, 0), dt)
+    _assert_settled(qdots, f"{path.name} far pose goal at 2 ms", dt)

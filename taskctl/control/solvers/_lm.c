@@ -1,11 +1,14 @@
 /* taskctl.control.solvers._lm: the constrained Levenberg-Marquardt step in C.
  *
- *   lm_closed(J, v, lam, prior, A, b, lower, upper, C, c_lower, c_upper, out) -> bool
+ *   lm_closed(J, v, lam, prior, A, b, hold, hold_at, lower, upper, C, c_lower, c_upper, out)
+ *       -> bool
  *
  * The step of solvers/assemble.py `lm_step`,
- *     q̇ = argmin ‖J q̇ − v‖² + λ‖q̇ − p‖²  subject to  A q̇ = b  (the levels above, held),
- * solved in closed form: over the free joints, H = JᵀJ + λI = L Lᵀ (Cholesky), Y = L⁻¹Aᵀ,
- * z = L⁻¹(Jᵀv + λp), S = YᵀY = M Mᵀ, μ = S⁻¹(Yᵀz − b), q̇ = L⁻ᵀ(z − Yμ); the box
+ *     q̇ = argmin ‖J q̇ − v‖² + λ‖q̇ − p‖² + (q̇ − x₀)ᵀQ(q̇ − x₀)  subject to  A q̇ = b,
+ * Q = hold and x₀ = hold_at the soft hold of the damped levels above (assemble.py
+ * `damp_levels`; None: no hold), A q̇ = b the levels held exactly; solved in closed form: over
+ * the free joints, H = JᵀJ + λI + Q = L Lᵀ (Cholesky), Y = L⁻¹Aᵀ, z = L⁻¹(Jᵀv + λp + Qx₀),
+ * S = YᵀY = M Mᵀ, μ = S⁻¹(Yᵀz − b), q̇ = L⁻ᵀ(z − Yμ); the box
  * lower <= q̇ <= upper by an active set on the bounds (a joint outside its bound is fixed at
  * it, a fixed joint whose multiplier has the wrong sign is freed, one per round). A step is
  * returned (True, written to `out`) only where the KKT conditions of the box-constrained
@@ -15,7 +18,12 @@
  * dependent (S not positive definite to 1e-12 relative), an empty or nan box, no settled
  * active set in 4n + 4 rounds, λ <= 0, n > 64 or more than 64 held rows. The caller then
  * solves the QP (daqp). prior (n,) or None (p = 0) is first scaled so that ‖J p‖ <= ‖v‖;
- * A (k, n) with k >= 0; C and its bounds None or (r, n), (r,), (r,).
+ * A (k, n) with k >= 0; hold (n, n) and hold_at (n,) both or neither; C and its bounds None
+ * or (r, n), (r,), (r,).
+ *
+ *   damp_closed(levels, lambdas, release, cap, lower, upper, C, c_lower, c_upper, vout) -> bool
+ *
+ * The whole of `damp_levels` for a stack whose joint-space levels are postures (see there).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -139,8 +147,8 @@ static int solve_free(const double *H, const double *g, const double *A, const d
  * whose multiplier is most negative is freed; when neither, the KKT conditions hold (the
  * answer is certified: 1). 0 where that does not happen in 4n + 4 rounds. */
 static int solve(const Py_buffer *J, const Py_buffer *v, double lam, const double *p,
-                 const double *A, const double *b, int k, const double *l, const double *u,
-                 double *x) {
+                 const double *Q, const double *x0, const double *A, const double *b, int k,
+                 const double *l, const double *u, double *x) {
     int m = (int)J->shape[0], n = (int)J->shape[1];
     static double H[N_MAX * N_MAX];
     double g[N_MAX], mu[N_MAX], prior[N_MAX];
@@ -168,11 +176,14 @@ static int solve(const Py_buffer *J, const Py_buffer *v, double lam, const doubl
         for (int j = 0; j <= i; j++) {
             double s = 0.0;
             for (int t = 0; t < m; t++) s += AT2(*J, t, i) * AT2(*J, t, j);
+            if (Q) s += Q[i * n + j];
             H[i * n + j] = H[j * n + i] = s;
         }
         H[i * n + i] += lam;
         double s = lam * prior[i];
         for (int t = 0; t < m; t++) s += AT2(*J, t, i) * AT1(*v, t);
+        if (Q)
+            for (int j = 0; j < n; j++) s += Q[i * n + j] * x0[j];
         g[i] = s;
         if (fabs(s) > scale) scale = fabs(s);
         x[i] = 0.0;
@@ -220,30 +231,33 @@ static int rows_hold(const Py_buffer *C, const Py_buffer *cl, const Py_buffer *c
 
 static PyObject *lm_closed(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 12) {
+    enum { NARGS = 14 };
+    if (nargs != NARGS) {
         PyErr_SetString(PyExc_TypeError,
-                        "lm_closed(J, v, lam, prior, A, b, lower, upper, C, c_lower, c_upper, "
-                        "out)");
+                        "lm_closed(J, v, lam, prior, A, b, hold, hold_at, lower, upper, C, "
+                        "c_lower, c_upper, out)");
         return NULL;
     }
-    static const char *names[12] = {"J",     "v",     "lam", "prior",   "A",       "b",
-                                    "lower", "upper", "C",   "c_lower", "c_upper", "out"};
-    Py_buffer bufs[12];
-    int have[12] = {0};
+    static const char *names[NARGS] = {"J",       "v",     "lam",   "prior", "A",
+                                       "b",       "hold",  "hold_at", "lower", "upper",
+                                       "C",       "c_lower", "c_upper", "out"};
+    Py_buffer bufs[NARGS];
+    int have[NARGS] = {0};
     PyObject *ret = NULL;
     double lam = PyFloat_AsDouble(args[2]);
     if (lam == -1.0 && PyErr_Occurred()) return NULL;
-    for (int i = 0; i < 12; i++) {
+    for (int i = 0; i < NARGS; i++) {
         if (i == 2 || args[i] == Py_None) continue;
-        if (view_of(args[i], &bufs[i], i == 11, names[i]) != 0) goto done;
+        if (view_of(args[i], &bufs[i], i == NARGS - 1, names[i]) != 0) goto done;
         have[i] = 1;
     }
-    if (!have[0] || !have[1] || !have[4] || !have[5] || !have[6] || !have[7] || !have[11]) {
-        PyErr_SetString(PyExc_TypeError, "lm_closed: only prior and C, c_lower, c_upper may be None");
+    if (!have[0] || !have[1] || !have[4] || !have[5] || !have[8] || !have[9] || !have[13]) {
+        PyErr_SetString(PyExc_TypeError,
+                        "lm_closed: only prior, hold, hold_at and C, c_lower, c_upper may be None");
         goto done;
     }
     const Py_buffer *J = &bufs[0], *v = &bufs[1], *A = &bufs[4], *b = &bufs[5];
-    const Py_buffer *lo = &bufs[6], *hi = &bufs[7], *out = &bufs[11];
+    const Py_buffer *lo = &bufs[8], *hi = &bufs[9], *out = &bufs[13];
     if (J->ndim != 2 || v->ndim != 1 || A->ndim != 2 || b->ndim != 1 || lo->ndim != 1 ||
         hi->ndim != 1 || out->ndim != 1) {
         PyErr_SetString(PyExc_ValueError, "lm_closed: J, A 2-D; v, b, lower, upper, out 1-D");
@@ -256,38 +270,49 @@ static PyObject *lm_closed(PyObject *self, PyObject *const *args, Py_ssize_t nar
         PyErr_SetString(PyExc_ValueError, "lm_closed: shapes do not match J (m, n)");
         goto done;
     }
+    if (have[6] != have[7] ||
+        (have[6] && (bufs[6].ndim != 2 || bufs[6].shape[0] != n || bufs[6].shape[1] != n ||
+                     bufs[7].ndim != 1 || bufs[7].shape[0] != n))) {
+        PyErr_SetString(PyExc_ValueError, "lm_closed: hold (n, n) and hold_at (n,), or neither");
+        goto done;
+    }
     Py_ssize_t rows = 0;
-    if (have[8] || have[9] || have[10]) {
-        if (!(have[8] && have[9] && have[10]) || bufs[8].ndim != 2 || bufs[8].shape[1] != n ||
-            bufs[9].ndim != 1 || bufs[10].ndim != 1 || bufs[9].shape[0] != bufs[8].shape[0] ||
-            bufs[10].shape[0] != bufs[8].shape[0]) {
+    if (have[10] || have[11] || have[12]) {
+        if (!(have[10] && have[11] && have[12]) || bufs[10].ndim != 2 ||
+            bufs[10].shape[1] != n || bufs[11].ndim != 1 || bufs[12].ndim != 1 ||
+            bufs[11].shape[0] != bufs[10].shape[0] || bufs[12].shape[0] != bufs[10].shape[0]) {
             PyErr_SetString(PyExc_ValueError, "lm_closed: C (r, n), c_lower (r,), c_upper (r,)");
             goto done;
         }
-        rows = bufs[8].shape[0];
+        rows = bufs[10].shape[0];
     }
     int solved = 0;
-    double x[N_MAX], prior[N_MAX], l[N_MAX], u[N_MAX], bb[N_MAX];
-    static double AA[N_MAX * N_MAX];
+    double x[N_MAX], prior[N_MAX], l[N_MAX], u[N_MAX], bb[N_MAX], x0[N_MAX];
+    static double AA[N_MAX * N_MAX], Q[N_MAX * N_MAX];
     if (lam > 0.0 && n > 0 && n <= N_MAX && k <= N_MAX) {
         for (Py_ssize_t i = 0; i < n; i++) {
             l[i] = AT1(*lo, i);
             u[i] = AT1(*hi, i);
             prior[i] = have[3] ? AT1(bufs[3], i) : 0.0;
+            if (have[6]) {
+                x0[i] = AT1(bufs[7], i);
+                for (Py_ssize_t j = 0; j < n; j++) Q[i * n + j] = AT2(bufs[6], i, j);
+            }
         }
         for (Py_ssize_t c = 0; c < k; c++) {
             bb[c] = AT1(*b, c);
             for (Py_ssize_t i = 0; i < n; i++) AA[c * n + i] = AT2(*A, c, i);
         }
-        solved = solve(J, v, lam, have[3] ? prior : NULL, AA, bb, (int)k, l, u, x) &&
-                 rows_hold(&bufs[8], &bufs[9], &bufs[10], rows, n, x);
+        solved = solve(J, v, lam, have[3] ? prior : NULL, have[6] ? Q : NULL, x0, AA, bb,
+                       (int)k, l, u, x) &&
+                 rows_hold(&bufs[10], &bufs[11], &bufs[12], rows, n, x);
     }
     if (solved)
         for (Py_ssize_t i = 0; i < n; i++)
             *(double *)((char *)out->buf + i * out->strides[0]) = x[i];
     ret = PyBool_FromLong(solved);
 done:
-    for (int i = 0; i < 12; i++)
+    for (int i = 0; i < NARGS; i++)
         if (have[i]) PyBuffer_Release(&bufs[i]);
     return ret;
 }
@@ -316,19 +341,67 @@ static int level_views(PyObject *level, Py_buffer *J, Py_buffer *v, int *identit
     return 0;
 }
 
-/* damp_closed(levels, lambdas, lower, upper, C, c_lower, c_upper, vout) -> int: assemble.py
- * `damp_levels` for the leading levels that the closed form settles. Level by level (λ <= 0:
- * v copied), the step of lm_closed toward the joint velocity of the first identity level below
- * (v/J[0, 0]), holding the new targets of the damped levels above; the new target J q̇ goes to
- * vout (all levels' rows, in order). Returns how many leading levels it settled (all: the
- * number of levels); the caller takes over from the first it did not. */
+/* q̇_p of level k's step: v / J[0, 0] of the first identity level below it (1), else 0. */
+static int posture_below(PyObject *levels, Py_ssize_t k, Py_ssize_t n, double *prior) {
+    Py_ssize_t K = PySequence_Fast_GET_SIZE(levels);
+    for (Py_ssize_t j = k + 1; j < K; j++) {
+        Py_buffer Jb, vb;
+        int id;
+        if (level_views(PySequence_Fast_GET_ITEM(levels, j), &Jb, &vb, &id, n) != 0) return -1;
+        int found = id && vb.shape[0] == n;
+        if (found) {
+            double s = AT2(Jb, 0, 0);
+            for (Py_ssize_t i = 0; i < n; i++) prior[i] = AT1(vb, i) / s;
+        }
+        PyBuffer_Release(&Jb);
+        PyBuffer_Release(&vb);
+        if (found) return 1;
+    }
+    return 0;
+}
+
+/* Q ← Q + w (JᵀJ)², w = min(1/(release·total)², cap/tr(JᵀJ)): a damped level's soft hold
+ * (assemble.py `hold_matrix`). */
+static void add_hold(const Py_buffer *J, Py_ssize_t n, double release, double cap, double total,
+                     double *Q) {
+    static double G[N_MAX * N_MAX];
+    Py_ssize_t m = J->shape[0];
+    double trace = 0.0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        for (Py_ssize_t j = 0; j <= i; j++) {
+            double s = 0.0;
+            for (Py_ssize_t t = 0; t < m; t++) s += AT2(*J, t, i) * AT2(*J, t, j);
+            G[i * n + j] = G[j * n + i] = s;
+        }
+        trace += G[i * n + i];
+    }
+    double w = 1.0 / ((release * total) * (release * total));
+    if (trace > 0.0 && cap / trace < w) w = cap / trace;
+    for (Py_ssize_t i = 0; i < n; i++)
+        for (Py_ssize_t j = 0; j < n; j++) {
+            double s = 0.0;
+            for (Py_ssize_t t = 0; t < n; t++) s += G[i * n + t] * G[t * n + j];
+            Q[i * n + j] += w * s;
+        }
+}
+
+/* damp_closed(levels, lambdas, release, cap, lower, upper, C, c_lower, c_upper, vout) -> bool:
+ * assemble.py `damp_levels` for a stack whose joint-space levels are postures, where every
+ * damped level's step settles in closed form. Level k's step (λ > 0) is that of lm_closed
+ * with the cumulative damping Λ_k = Σ_{j<=k} λ_j, toward the joint velocity of the first
+ * identity level below (v/J[0, 0]), softly holding the damped levels above (the hold Q summed
+ * over them, at the previous step); then every damped level's target is J q̇ of the last step
+ * (λ <= 0: v copied), written to vout (all levels' rows, in order). True when done; False,
+ * vout unspecified, at the first step that does not settle (the caller solves them all). */
 static PyObject *damp_closed(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 8) {
-        PyErr_SetString(PyExc_TypeError,
-                        "damp_closed(levels, lambdas, lower, upper, C, c_lower, c_upper, vout)");
+    if (nargs != 10) {
+        PyErr_SetString(PyExc_TypeError, "damp_closed(levels, lambdas, release, cap, lower, "
+                                         "upper, C, c_lower, c_upper, vout)");
         return NULL;
     }
+    double release = PyFloat_AsDouble(args[2]), cap = PyFloat_AsDouble(args[3]);
+    if (PyErr_Occurred()) return NULL;
     PyObject *levels = PySequence_Fast(args[0], "damp_closed: levels must be a sequence");
     if (levels == NULL) return NULL;
     PyObject *lams = PySequence_Fast(args[1], "damp_closed: lambdas must be a sequence");
@@ -341,19 +414,25 @@ static PyObject *damp_closed(PyObject *self, PyObject *const *args, Py_ssize_t n
     int have[6] = {0};
     static const char *names[6] = {"lower", "upper", "C", "c_lower", "c_upper", "vout"};
     PyObject *ret = NULL;
-    Py_ssize_t settled = 0, rows = 0, n = 0;
+    Py_ssize_t rows = 0, n = 0, total_rows = 0;
+    int solved = 0;
     if (PySequence_Fast_GET_SIZE(lams) != K) {
         PyErr_SetString(PyExc_ValueError, "damp_closed: one λ per level");
         goto done;
     }
+    if (!(release > 0.0) || !(cap > 0.0)) {
+        PyErr_SetString(PyExc_ValueError, "damp_closed: release and cap must be positive");
+        goto done;
+    }
     for (int i = 0; i < 6; i++) {
-        if (args[i + 2] == Py_None && i >= 2 && i <= 4) continue;
-        if (view_of(args[i + 2], &b[i], i == 5, names[i]) != 0) goto done;
+        if (args[i + 4] == Py_None && i >= 2 && i <= 4) continue;
+        if (view_of(args[i + 4], &b[i], i == 5, names[i]) != 0) goto done;
         have[i] = 1;
     }
     n = b[0].shape[0];
-    if (b[0].ndim != 1 || b[1].ndim != 1 || b[1].shape[0] != n || b[5].ndim != 1) {
-        PyErr_SetString(PyExc_ValueError, "damp_closed: lower, upper (n,), vout 1-D");
+    if (b[0].ndim != 1 || b[1].ndim != 1 || b[1].shape[0] != n || b[5].ndim != 1 ||
+        b[5].strides[0] != sizeof(double)) {
+        PyErr_SetString(PyExc_ValueError, "damp_closed: lower, upper (n,), vout contiguous 1-D");
         goto done;
     }
     if (have[2] || have[3] || have[4]) {
@@ -365,74 +444,66 @@ static PyObject *damp_closed(PyObject *self, PyObject *const *args, Py_ssize_t n
         }
         rows = b[2].shape[0];
     }
-    static double A[N_MAX * N_MAX];
-    double hb[N_MAX], l[N_MAX], u[N_MAX], x[N_MAX], prior[N_MAX];
-    int held = 0;
-    Py_ssize_t offset = 0;
-    if (n <= 0 || n > N_MAX) goto answer;
+    static double Q[N_MAX * N_MAX];
+    double l[N_MAX], u[N_MAX], x[N_MAX], last[N_MAX], prior[N_MAX], none[1] = {0.0};
+    double lambdas[N_MAX];
+    if (n <= 0 || n > N_MAX || K > N_MAX) goto answer;
     for (Py_ssize_t i = 0; i < n; i++) l[i] = AT1(b[0], i), u[i] = AT1(b[1], i);
-    for (Py_ssize_t k = 0; k < K; k++) {
+    for (Py_ssize_t i = 0; i < n * n; i++) Q[i] = 0.0;
+    int held = 0;
+    double total = 0.0;
+    for (Py_ssize_t k = 0; k < K; k++) { /* the steps, level by level */
         Py_buffer J, v;
         int identity;
         if (level_views(PySequence_Fast_GET_ITEM(levels, k), &J, &v, &identity, n) != 0)
             goto done;
-        Py_ssize_t m = J.shape[0];
-        double lam = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(lams, k));
-        int ok = !(lam == -1.0 && PyErr_Occurred()) && offset + m <= b[5].shape[0];
-        if (!ok) {
-            PyBuffer_Release(&J);
-            PyBuffer_Release(&v);
-            if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "damp_closed: vout too short");
-            goto done;
-        }
-        double *out = (double *)b[5].buf; /* contiguous: checked below */
-        if (b[5].strides[0] != sizeof(double)) {
-            PyBuffer_Release(&J);
-            PyBuffer_Release(&v);
-            PyErr_SetString(PyExc_ValueError, "damp_closed: vout must be contiguous");
-            goto done;
-        }
-        if (!(lam > 0.0)) {
-            for (Py_ssize_t i = 0; i < m; i++) out[offset + i] = AT1(v, i);
-        } else {
-            const double *p = NULL; /* the first identity level below: q̇_p = v / J[0, 0] */
-            for (Py_ssize_t j = k + 1; j < K && p == NULL; j++) {
-                Py_buffer Jb, vb;
-                int id;
-                if (level_views(PySequence_Fast_GET_ITEM(levels, j), &Jb, &vb, &id, n) != 0) {
-                    PyBuffer_Release(&J);
-                    PyBuffer_Release(&v);
-                    goto done;
-                }
-                if (id && vb.shape[0] == n) {
-                    double s = AT2(Jb, 0, 0);
-                    for (Py_ssize_t i = 0; i < n; i++) prior[i] = AT1(vb, i) / s;
-                    p = prior;
-                }
-                PyBuffer_Release(&Jb);
-                PyBuffer_Release(&vb);
-            }
-            ok = held + m <= N_MAX && solve(&J, &v, lam, p, A, hb, held, l, u, x) &&
+        total_rows += J.shape[0];
+        double lam = lambdas[k] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(lams, k));
+        int ok = !(lam == -1.0 && PyErr_Occurred());
+        if (ok && lam > 0.0) {
+            total += lam;
+            int found = posture_below(levels, k, n, prior);
+            ok = found >= 0 &&
+                 solve(&J, &v, total, found ? prior : NULL, held ? Q : NULL, last, none, none,
+                       0, l, u, x) &&
                  rows_hold(&b[2], &b[3], &b[4], rows, n, x);
-            if (ok) { /* the new target J q̇, held by the levels below */
-                for (Py_ssize_t i = 0; i < m; i++) {
-                    double s = 0.0;
-                    for (Py_ssize_t j = 0; j < n; j++) s += AT2(J, i, j) * x[j];
-                    out[offset + i] = s;
-                    hb[held] = s;
-                    for (Py_ssize_t j = 0; j < n; j++) A[held * n + j] = AT2(J, i, j);
-                    held++;
-                }
+            if (ok) {
+                add_hold(&J, n, release, cap, total, Q);
+                memcpy(last, x, (size_t)n * sizeof(double));
+                held = 1;
             }
         }
         PyBuffer_Release(&J);
         PyBuffer_Release(&v);
-        if (!ok) break;
-        offset += m;
-        settled = k + 1;
+        if (PyErr_Occurred()) goto done;
+        if (!ok) goto answer;
     }
+    if (total_rows > b[5].shape[0]) {
+        PyErr_SetString(PyExc_ValueError, "damp_closed: vout too short");
+        goto done;
+    }
+    double *out = (double *)b[5].buf;
+    Py_ssize_t offset = 0;
+    for (Py_ssize_t k = 0; k < K; k++) { /* every damped level's target: J q̇ of the last step */
+        Py_buffer J, v;
+        int identity;
+        if (level_views(PySequence_Fast_GET_ITEM(levels, k), &J, &v, &identity, n) != 0)
+            goto done;
+        for (Py_ssize_t i = 0; i < J.shape[0]; i++) {
+            double s = 0.0;
+            if (lambdas[k] > 0.0)
+                for (Py_ssize_t j = 0; j < n; j++) s += AT2(J, i, j) * last[j];
+            else
+                s = AT1(v, i);
+            out[offset + i] = s;
+        }
+        offset += J.shape[0];
+        PyBuffer_Release(&J);
+        PyBuffer_Release(&v);
+    }
+    solved = 1;
 answer:
-    ret = PyLong_FromSsize_t(settled);
+    ret = PyBool_FromLong(solved);
 done:
     for (int i = 0; i < 6; i++)
         if (have[i]) PyBuffer_Release(&b[i]);
@@ -443,10 +514,12 @@ done:
 
 static PyMethodDef methods[] = {
     {"damp_closed", (PyCFunction)(void (*)(void))damp_closed, METH_FASTCALL,
-     "damp_closed(levels, lambdas, lower, upper, C, c_lower, c_upper, vout) -> int: the "
-     "leading levels' LM targets in C (see _lm.c)"},
+     "damp_closed(levels, lambdas, release, cap, lower, upper, C, c_lower, c_upper, vout) -> "
+     "bool: "
+     "the damped levels' LM targets in C (see _lm.c)"},
     {"lm_closed", (PyCFunction)(void (*)(void))lm_closed, METH_FASTCALL,
-     "lm_closed(J, v, lam, prior, A, b, lower, upper, C, c_lower, c_upper, out) -> bool: the "
+     "lm_closed(J, v, lam, prior, A, b, hold, hold_at, lower, upper, C, c_lower, c_upper, out) "
+     "-> bool: the "
      "constrained LM step in closed form where it meets the box and rows (see _lm.c)"},
     {NULL, NULL, 0, NULL},
 };

@@ -4,12 +4,12 @@ Singularity robustness lives here, in the problem, so that every backend gets it
 level's target v = gain·e (+ feed-forward) is replaced by the task velocity J q̇_LM of its
 constrained Levenberg-Marquardt step (`damp_levels`, `lm_step`)
 
-    q̇_LM = argmin ‖J q̇ − v‖² + λ‖q̇ − q̇_p‖²  over the box, the hard rows and the levels above,
-    λ = weight·(c·gain·dt·‖e‖ + λ₀),
+    q̇_LM = argmin ‖J q̇ − v‖² + Λ‖q̇ − q̇_p‖² + (soft hold of the levels above)  over the box
+    and the hard rows, λ = weight·(c·gain·dt·‖e‖ + λ₀) per level, Λ the sum of the λ down to it,
 
 (Sugihara, "Solvability-unconcerned inverse kinematics by the Levenberg-Marquardt method",
 IEEE T-RO 2011: damping that grows with the error), q̇_p the posture level's joint velocity.
-Three causes of sign alternation at and beyond the workspace boundary, one term each:
+Four causes of sign alternation at and beyond the workspace boundary, one term each:
 
 - the step size. Near the closest reachable point the tick is the map q ← q + dt·q̇_LM(q),
   whose slope along a direction J cannot see is 1 − dt·gain·h/λ, h the curvature of ½‖e‖²
@@ -31,9 +31,15 @@ Three causes of sign alternation at and beyond the workspace boundary, one term 
   targets and centring are joint-space levels too: they give the prior, and one that drives
   only some joints is granted its share of the step above (joint_levels.py: a far wrist
   target under an out-of-reach goal alternated at ±v_max otherwise).
+- the levels above. Held exactly, the alignment level could move only in the null space of
+  the stretched arm's distance rows, which turns by O(1) per tick near the singularity (an
+  algorithmic singularity): out-of-reach goals with an orientation alternated at up to v_max
+  on every 6- and 7-DOF arm. A level above is held softly instead, hard where it can move
+  its task and released where its own step is damped out (`damp_levels`), and the damping
+  accumulates down the hierarchy.
 
-Every level's new target is met exactly by q̇_LM, inside the limits, so the backends solve a
-consistent hierarchy.
+Every damped level's new target is met exactly by the last level's q̇_LM, inside the limits,
+so the backends solve a consistent hierarchy.
 """
 
 from __future__ import annotations
@@ -95,17 +101,22 @@ def lm_step(
     problem: StackProblem,
     held: Sequence[tuple[FloatArray, FloatArray]] = (),
     prior: FloatArray | None = None,
+    hold: tuple[FloatArray, FloatArray] | None = None,
 ) -> FloatArray | None:
     """The constrained Levenberg-Marquardt step argmin ‖J q̇ − v‖² + λ‖q̇ − prior‖² [rad/s or m/s].
 
     Subject to the problem's box and hard rows (its levels are ignored) and J_j q̇ = v_j for
-    each (J_j, v_j) in `held`; prior None: 0. None when daqp finds no such step (infeasible
-    or failed). One dense daqp solve, H = JᵀJ + λI (positive definite for λ > 0).
+    each (J_j, v_j) in `held`; prior None: 0. hold (Q, x₀) adds (q̇ − x₀)ᵀQ(q̇ − x₀), the soft
+    hold of the damped levels above (`damp_levels`). None when daqp finds no such step
+    (infeasible or failed). One dense daqp solve, H = JᵀJ + λI + Q (positive definite, λ > 0).
     """
     n = problem.nv
     H = J.T @ J
     H.flat[:: n + 1] += lam
     f = -(J.T @ v) if prior is None else -(J.T @ v + lam * prior)
+    if hold is not None:
+        H += hold[0]
+        f -= hold[0] @ hold[1]
     blocks = [] if problem.C is None else [problem.C]
     upper = [np.clip(problem.upper, -_INF, _INF)]
     lower = [np.clip(problem.lower, -_INF, _INF)]
@@ -147,87 +158,128 @@ def _bounded_prior(level: LevelProblem, prior: FloatArray) -> FloatArray:
     return scaled
 
 
+HOLD_RELEASE = 1.0
+"""κ of the soft hold: a level above is released where σ² < κ·Λ (`damp_levels`)."""
+HOLD_CAP = 1e6
+"""The soft hold's largest eigenvalue is at most HOLD_CAP·tr(JᵀJ) (`hold_matrix`)."""
+
+
+def hold_matrix(J: FloatArray, total: float) -> FloatArray:
+    """Q = w·(JᵀJ)², w = min(1/(κΛ)², HOLD_CAP/tr(JᵀJ)): a damped level's soft hold.
+
+    Λ: the level's cumulative damping. The cap keeps the step's H = JᵀJ + ΛI + Q within a
+    condition number ~1e10 (Λ >= 1e-4), where daqp and the Cholesky factor agree to ~1e-8;
+    at 1e12 (Λ = 1e-4 uncapped) daqp's step was off by 0.3 rad/s. The cap still leaves the
+    level above less than ~1e-6 of the pull of the level below in its strong directions.
+    """
+    G = J.T @ J
+    trace = float(G.trace())
+    w = 1.0 / (HOLD_RELEASE * total) ** 2
+    if trace > 0.0:
+        w = min(w, HOLD_CAP / trace)
+    Q: FloatArray = (G @ G) * w
+    return Q
+
+
 def damp_levels(
     problem: StackProblem, damping: Sequence[float]
 ) -> tuple[StackProblem, tuple[bool, ...]]:
-    """Each damped level's target → the task velocity J q̇_LM of its constrained LM step.
+    """Each damped level's target → the task velocity J q̇ of the last damped level's LM step.
 
-    damping: λ per level (0: undamped, the level is left as it is). Level k's step
-    (`lm_step`) keeps the box, the hard rows and every damped level above at its new target,
-    so the new targets are met together, inside the limits: a level whose free joints are
-    fewer than its Jacobian's (a joint at a limit, a velocity saturated) is damped for the
-    joints it has, not for the ones the box took away. It is damped toward the joint velocity
-    q̇_p of the joint-space levels below (`joint_prior`: a posture J = s·I gives q̇_p = v/s;
-    scaled by `_bounded_prior`), else toward 0 (see the module doc); a joint-space level
-    driving some joints only, below a damped level, is granted its share of that step
-    (`JointLevels`, taskctl/control/solvers/joint_levels.py). Where daqp finds no step the
-    closed form `damped_target` (no box) is used, and the steps of the levels below do not
-    hold that level.
-    Returns the problem with the new targets and, per level, whether its target is the
-    constrained step's. The leading levels whose steps the C active set settles (certified by
-    their KKT conditions, `_lm.damp_closed`) are done in one call; from the first it does not
-    settle (a hard row active, dependent held rows), each step is `lm_closed` else daqp's
-    `lm_step`. The C call knows posture levels only: a problem with other joint-space levels
-    (joint targets, centring) takes the Python path.
+    damping: λ per level (0: undamped, the level is left as it is). Level k's step, in order,
+
+        q̇_k = argmin ‖J_k q̇ − v_k‖² + Λ_k‖q̇ − q̇_p‖² + Σ_{j<k} ‖J_jᵀJ_j (q̇ − q̇_{k−1})‖² / (κΛ_j)²
+
+    over the box and the hard rows (`lm_step`), Λ_k = Σ_{j<=k} λ_j, then every damped level's
+    target is J q̇_K of the last step: the new targets are met together, inside the limits, so
+    the backends solve a consistent hierarchy. A level whose free joints are fewer than its
+    Jacobian's (a joint at a limit, a velocity saturated) is damped for the joints it has.
+
+    The levels above are held softly, in each singular direction of J_j with weight
+    σ⁴/(κΛ_j)²: where level j can move its task (σ² >> κΛ_j) the hold is all but exact, where
+    it cannot (σ² << κΛ_j, its own step is damped out there) the level below may use that
+    direction. Held exactly instead, as before, an out-of-reach goal WITH an orientation
+    alternated at up to v_max on every 6- and 7-DOF arm in robots/ (35 of 36 runs: the null
+    space of the stretched arm's distance rows turns by O(1) per tick, an algorithmic
+    singularity of the alignment level); the damping Λ accumulates down the hierarchy for the
+    same reason (a level below that moves a level's damped direction is damped at least as
+    much: with λ_k alone, 15 of 48 runs alternated). Measured after: 0 of 48 (8 arms x 6 far
+    pose goals, dt 10 ms) and 0 of 16 at serve's dt 2 ms with 20 rad/s² (probe of
+    tests/taskctl/test_settle.py).
+
+    q̇_p is the joint velocity of the joint-space levels below (`joint_prior`: a posture
+    J = s·I gives q̇_p = v/s; scaled by `_bounded_prior` against the level's own J and v),
+    else 0; a joint-space level driving some joints only, below a damped level, is granted
+    its share of that step and then held exactly (`JointLevels`, joint_levels.py). Where
+    daqp finds no step the closed form `damped_target` (no box) is used and the levels below
+    do not hold that level. Returns the problem with the new targets and, per level, whether
+    its target is a constrained step's. A stack whose joint-space levels are postures is done
+    in one C call where every step settles in closed form (`_lm.damp_closed`, certified by its
+    KKT conditions); else each step is `lm_closed`, else daqp's `lm_step`.
     """
     P, n = problem, problem.nv
     joint = JointLevels(problem)  # joint-space levels: priors and grants (joint_levels.py)
-    vout = np.empty(sum(lv.J.shape[0] for lv in P.levels))
-    settled = 0
+    box = (P.lower, P.upper, P.C, P.c_lower, P.c_upper)
     if joint.postures_only:
-        box = (P.lower, P.upper, P.C, P.c_lower, P.c_upper)
-        settled = damp_closed(P.levels, damping, *box, vout)
-    levels: list[LevelProblem] = []
-    held: list[tuple[FloatArray, FloatArray]] = []
+        vout = np.empty(sum(lv.J.shape[0] for lv in P.levels))
+        if damp_closed(P.levels, damping, HOLD_RELEASE, HOLD_CAP, *box, vout):
+            levels, row = [], 0
+            for lv, lam in zip(P.levels, damping, strict=True):
+                m = lv.J.shape[0]
+                if lam > 0.0:
+                    v = vout[row : row + m]
+                    lv = LevelProblem(lv.J, v, lv.identity, lv.G, lv.g_lower, lv.g_upper)
+                levels.append(lv)
+                row += m
+            return problem._replace(levels=tuple(levels)), tuple(lam > 0.0 for lam in damping)
+    out: list[LevelProblem] = []
     exact: list[bool] = []
-    row = 0
-    for lv, lam in zip(P.levels[:settled], damping, strict=False):  # done in C
-        m = lv.J.shape[0]
-        if lam > 0.0:
-            v = vout[row : row + m]
-            held.append((lv.J, v))
-            lv = LevelProblem(lv.J, v, lv.identity, lv.G, lv.g_lower, lv.g_upper)
-        levels.append(lv)
-        exact.append(lam > 0.0)
-        row += m
-    if settled == len(P.levels):
-        return problem._replace(levels=tuple(levels)), tuple(exact)
-    A = np.concatenate([J for J, _ in held]) if held else np.zeros((0, n))
-    b = np.concatenate([v for _, v in held]) if held else np.zeros(0)
-    for k in range(settled, len(P.levels)):
-        lv, lam = P.levels[k], damping[k]
+    stepped: list[int] = []  # the damped levels whose targets J q̇_K become
+    A, b = np.zeros((0, n)), np.zeros(0)  # granted joint levels, held exactly
+    Q: FloatArray | None = None
+    last: FloatArray | None = None
+    total = 0.0
+    for k, (lv, lam) in enumerate(zip(P.levels, damping, strict=True)):
         granted = joint.target(k, lv.v)
         if granted is not None:  # a joint subset below a damped level: its share of the step
             lv = lv._replace(v=granted)
             if joint.whole:
-                held.append((lv.J, lv.v))
                 A, b = np.concatenate((A, lv.J)), np.concatenate((b, lv.v))
-                levels.append(lv)
+                out.append(lv)
                 exact.append(True)
                 continue
         if lam <= 0.0:
-            levels.append(lv)
+            out.append(lv)
             exact.append(False)
             continue
+        total += lam
         prior = joint.prior(k)
         step = np.empty(n)
         dq: FloatArray | None = step
-        if not lm_closed(
-            lv.J, lv.v, lam, prior, A, b, P.lower, P.upper, P.C, P.c_lower, P.c_upper, step
-        ):
+        if not lm_closed(lv.J, lv.v, total, prior, A, b, Q, last, *box, step):
             bounded = None if prior is None else _bounded_prior(lv, prior)
-            dq = lm_step(lv.J, lv.v, lam, problem, held, bounded)
+            hold = None if Q is None or last is None else (Q, last)
+            dq = lm_step(lv.J, lv.v, total, problem, _rows(A, b), bounded, hold)
         if dq is None:
-            levels.append(lv._replace(v=damped_target(lv.J, lv.v, lam)))
+            out.append(lv._replace(v=damped_target(lv.J, lv.v, total)))
             exact.append(False)
             continue
         joint.record(k, dq, prior)
-        v = lv.J @ dq
-        held.append((lv.J, v))
-        A, b = np.concatenate((A, lv.J)), np.concatenate((b, v))
-        levels.append(lv._replace(v=v))
+        held = hold_matrix(lv.J, total)
+        Q = held if Q is None else Q + held
+        last = dq
+        stepped.append(k)
+        out.append(lv)
         exact.append(True)
-    return problem._replace(levels=tuple(levels)), tuple(exact)
+    if last is not None:
+        for k in stepped:
+            out[k] = out[k]._replace(v=out[k].J @ last)
+    return problem._replace(levels=tuple(out)), tuple(exact)
+
+
+def _rows(A: FloatArray, b: FloatArray) -> tuple[tuple[FloatArray, FloatArray], ...]:
+    """The exactly held rows A q̇ = b as `lm_step`'s `held` (none: empty)."""
+    return ((A, b),) if b.size else ()
 
 
 def level_damping(task: Task, error: FloatArray, damping: Damping | None, dt: float) -> float:
