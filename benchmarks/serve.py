@@ -23,17 +23,17 @@ it records.
 - Goal latency: from the client's put of a goal to the arrival of the first command computed
   with it: the first whose goal epoch (the number of goals serve has accepted, which every
   command carries, read with the goal the tick computed with; docs/protocol.md) counts this
-  goal. Every goal the client sends is accepted (one source, in its envelope, under its rate), so
-  the k-th goal of the window is epoch e0 + k, e0 that of the commands before the first put; a
-  goal is unmatched only if serve never computed with it (superseded first). serve's own
-  accept time (the command's `epoch_stamp`) splits that latency into put → accepted (Zenoh,
-  serve's goal worker) and accepted → command published (the tick). As a cross-check, the
+  goal. Each new epoch's goal is the last one put before serve accepted it (the command's
+  `epoch_stamp`, same wall clock); a goal is unmatched only if serve never computed with it (a
+  newer one superseded it first). That accept time splits the latency into put → accepted
+  (Zenoh, serve's goal worker) and accepted → command published (the tick). As a cross-check, the
   first command of each goal is replayed with a local Controller (q = q_next − q̇·dt): it
   "reflects" the goal when its q̇ is nearer the local q̇ for the new goal than for the old one.
 """
 
 from __future__ import annotations
 
+import bisect
 import gc
 import json
 import math
@@ -345,17 +345,21 @@ def _goal_latency(
     to_publish: list[float] = []
     to_accept: list[float] = []
     agrees = 0
-    first_epoch = int(decoded[0][1].epoch)
-    j = 0
-    for s_i, (t_put, wall_put, gi) in enumerate(sent):
-        target = first_epoch + s_i + 1
-        while j < len(decoded) and decoded[j][1].epoch < target:
-            j += 1
-        if j == len(decoded):
-            break
-        t_arr, cmd = decoded[j]
-        if cmd.epoch != target:  # superseded before any tick computed with it
+    puts = [wall for _, wall, _ in sent]
+    seen = {int(decoded[0][1].epoch)}  # goals accepted before the window (the warm-up)
+    first_of: dict[int, int] = {}  # goal (index in sent) → its first command (in decoded)
+    for index, (_, cmd) in enumerate(decoded):
+        if cmd.epoch in seen:
             continue
+        seen.add(cmd.epoch)
+        # the goal serve accepted: the last one put before (a newer one may have superseded an
+        # older one in the same drain, so epochs do not count goals one for one)
+        s_i = bisect.bisect_right(puts, cmd.epoch_stamp) - 1
+        if s_i >= 0 and s_i not in first_of:
+            first_of[s_i] = index
+    for s_i, index in sorted(first_of.items()):
+        t_put, wall_put, gi = sent[s_i]
+        t_arr, cmd = decoded[index]
         latencies.append((t_arr - t_put) * 1e6)
         to_publish.append((cmd.stamp - wall_put) * 1e6)
         to_accept.append((cmd.epoch_stamp - wall_put) * 1e6)
