@@ -26,6 +26,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from benchmarks.splice import splice_section
 from benchmarks.stats import markdown_table
 from taskctl.control.controller import Controller
 from taskctl.link.messages import Goal
@@ -197,12 +198,36 @@ def settle_section(rows: list[SettleFigures]) -> str:
 
 
 def main() -> None:
-    """`python -m benchmarks.settle [--trials N]`: print the table."""
+    """`python -m benchmarks.settle [--trials N] [--into REPORT]`: print (or splice) the table.
+
+    --into: replace section 3b of that markdown report (docs/benchmarks.md), the rest as it
+    was; the section then names its own revision, date and load (the report's header is for
+    the other sections).
+    """
     import argparse
+    import datetime
+    import os
+    import subprocess
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=3)
-    print(settle_section(settle(parser.parse_args().trials)))
+    parser.add_argument("--into", type=Path, help="replace section 3b of this report")
+    args = parser.parse_args()
+    load = os.getloadavg()[0]
+    section = settle_section(settle(args.trials))
+    if args.into is None:
+        print(section)
+        return
+    revision = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False
+    ).stdout.strip()
+    when = datetime.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z")
+    heading, rest = section.split("\n", 1)
+    note = (
+        f"Re-measured on its own: `python -m benchmarks.settle --trials {args.trials} --into "
+        f"{args.into}` at revision {revision or 'unknown'}, {when}, load {load:.1f}."
+    )
+    splice_section(args.into, "## 3b. ", f"{heading}\n\n{note}\n{rest}", before="## 3c. ")
 
 
 if __name__ == "__main__":
