@@ -193,3 +193,36 @@ def test_out_of_reach_pose_goals_settle_at_serve_settings(path: Path) -> None:
     )
     qdots, _ = _settle(controller, robot, _far_pose_goal(robot, 7, 0), dt)
     _assert_settled(qdots, f"{path.name} far pose goal at 2 ms", dt)
+
+
+def _anti_aligned_ur5_goal() -> Goal:
+    """ur5, 97% of serve's default reach (1.193 m) along x, the tool's z toward the base."""
+    position = np.array([0.97 * 1.193, 0.0, 0.0])
+    z = -position / np.linalg.norm(position)
+    x = np.array([0.0, 0.0, 1.0])
+    R = np.column_stack([x, np.cross(z, x), z])
+    return Goal(position=position, quat_xyzw=pin.Quaternion(R).coeffs().copy())
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="#13 open: this pose goal at the boundary alternates at up to v_max on ur5 without "
+    "an acceleration limit (elbow flipping through straight; before and after the soft hold)",
+)
+def test_anti_aligned_pose_goal_at_the_boundary_settles() -> None:
+    """Tracked defect: a boundary goal whose orientation points the tool back at the base."""
+    robot, rf = load_robot(ROBOTS / "ur5.dh")
+    controller = Controller.from_robot_file(rf, robot, dt=DT, global_ik=False)
+    qdots, _ = _settle(controller, robot, _anti_aligned_ur5_goal())
+    _assert_settled(qdots, "ur5 anti-aligned pose goal")
+
+
+def test_anti_aligned_pose_goal_settles_with_an_acceleration_limit() -> None:
+    """The same goal with serve's tick and a 20 rad/s² limit (the workaround): at rest."""
+    robot, rf = load_robot(ROBOTS / "ur5.dh")
+    dt = 0.002
+    controller = Controller.from_robot_file(
+        rf, robot, dt=dt, global_ik=False, max_joint_acceleration=20.0
+    )
+    qdots, _ = _settle(controller, robot, _anti_aligned_ur5_goal(), dt)
+    _assert_settled(qdots, "ur5 anti-aligned pose goal, 20 rad/s²", dt)
