@@ -6,13 +6,13 @@ the commands serve publishes (the robot's own input), by count, not by time.
 
 Tracked defect (#13 open): with serve's defaults (no acceleration limit) this goal still
 alternates at up to v_max on ur5 (joints 2-4, the elbow flipping through straight), on the code
-before and after the soft hold of `damp_levels`; with a 20 rad/s² acceleration limit it comes
-to rest (tests/taskctl/test_settle.py checks both in process).
+before and after the soft hold of `damp_levels`. A 20 rad/s² acceleration limit brings it to
+rest in process (tests/taskctl/test_settle.py) but not here: through serve and the robot
+process it still swung at up to v_max, 4-8 sign changes per second per joint (checked once
+with an envelope setting max_joint_acceleration = 20).
 """
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -42,7 +42,7 @@ def tool_back_at_the_base(fraction: float) -> dict[str, list[float]]:
 )
 @pytest.mark.timeout(300)
 def test_out_of_reach_pose_goal_comes_to_rest_over_zenoh(
-    procs: Procs, clients: list[PlainClient], tmp_path: Path
+    procs: Procs, clients: list[PlainClient]
 ) -> None:
     """After 12 s of commands no joint's commanded q̇ alternates, and it has decayed."""
     endpoint = free_endpoint()
@@ -56,12 +56,13 @@ def test_out_of_reach_pose_goal_comes_to_rest_over_zenoh(
     client.put("taskctl/ur5/goal", tool_back_at_the_base(0.97))
     with command.lock:
         start = command.count
+    assert wait_until(lambda: command.count - start >= WINDOW, 60), command.count
+    with command.lock:  # the first second after the goal (the history keeps only 5000)
+        early = [v["qdot"] for _, v in list(command.history)[-(command.count - start) :]]
+    first = float(np.max(np.abs(np.array(early))))
     assert wait_until(lambda: command.count - start >= SETTLE, 120), command.count
     with command.lock:
-        values = [v for _, v in list(command.history)]
-    qdots = np.array([v["qdot"] for v in values])
-    moving = np.array([v["epoch"] > 0 for v in values])
-    first = float(np.max(np.abs(qdots[moving][:WINDOW])))
+        qdots = np.array([v["qdot"] for _, v in list(command.history)])
     last = qdots[-WINDOW:]
     still = np.abs(last) <= 1e-6
     flips = ((np.sign(last[1:]) != np.sign(last[:-1])) & ~still[1:] & ~still[:-1]).sum(axis=0)

@@ -218,7 +218,11 @@ def test_anti_aligned_pose_goal_at_the_boundary_settles() -> None:
 
 
 def test_anti_aligned_pose_goal_settles_with_an_acceleration_limit() -> None:
-    """The same goal with serve's tick and a 20 rad/s² limit (the workaround): at rest."""
+    """The same goal with serve's tick and a 20 rad/s² limit: at rest in process.
+
+    Not through serve and the robot process (tests/integration/test_serve_settle.py): this is
+    the controller and the exact integrator alone, with no state delay.
+    """
     robot, rf = load_robot(ROBOTS / "ur5.dh")
     dt = 0.002
     controller = Controller.from_robot_file(

@@ -188,9 +188,10 @@ def damp_levels(
 
     damping: λ per level (0: undamped, the level is left as it is). Level k's step, in order,
 
-        q̇_k = argmin ‖J_k q̇ − v_k‖² + Λ_k‖q̇ − q̇_p‖² + Σ_{j<k} ‖J_jᵀJ_j (q̇ − q̇_{k−1})‖² / (κΛ_j)²
+        q̇_k = argmin ‖J_k q̇ − v_k‖² + Λ_k‖q̇ − q̇_p‖² + Σ_{j<k} w_j ‖J_jᵀJ_j (q̇ − q̇_{k−1})‖²
 
-    over the box and the hard rows (`lm_step`), Λ_k = Σ_{j<=k} λ_j, then every damped level's
+    over the box and the hard rows (`lm_step`), Λ_k = Σ_{j<=k} λ_j, w_j = 1/(κΛ_j)² capped
+    (`hold_matrix`), then every damped level's
     target is J q̇_K of the last step: the new targets are met together, inside the limits, so
     the backends solve a consistent hierarchy. A level whose free joints are fewer than its
     Jacobian's (a joint at a limit, a velocity saturated) is damped for the joints it has.
@@ -204,7 +205,7 @@ def damp_levels(
     singularity of the alignment level); the damping Λ accumulates down the hierarchy for the
     same reason (a level below that moves a level's damped direction is damped at least as
     much: with λ_k alone, 15 of 48 runs alternated). Measured after: 0 of 48 (8 arms x 6 far
-    pose goals, dt 10 ms) and 0 of 16 at serve's dt 2 ms with 20 rad/s² (probe of
+    pose goals, dt 10 ms) and 0 of 24 at serve's dt 2 ms with 20 rad/s² (probe of
     tests/taskctl/test_settle.py).
 
     q̇_p is the joint velocity of the joint-space levels below (`joint_prior`: a posture
