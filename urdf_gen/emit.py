@@ -203,9 +203,13 @@ def link_inertials(rf: RobotFile, parts: dict[str, list[Inertial]]) -> dict[str,
 def effort_limits(joints: list[UrdfJoint], inertials: dict[str, Inertial]) -> dict[str, float]:
     """<limit effort> of each movable joint: EFFORT_MARGIN × its gravity bound, rounded up.
 
-    The gravity bound of joint j is g·Σ m_k·(L_jk + |c_k|) over the links k after it: L_jk
-    is the length of the chain of frame origins from joint j to link k and c_k the link's
-    centre of mass, so no configuration loads the joint more (a prismatic joint: g·Σ m_k).
+    The gravity bound of a revolute joint j is g·Σ m_k·(L_jk + E_jk + |c_k|) [N·m] over the
+    links k after it: L_jk is the length of the chain of frame origins from joint j to link k,
+    E_jk the sum of max(|lower|, |upper|) [m] over the prismatic joints after j that move link
+    k (each moves it that far along its axis) and c_k the link's centre of mass. By the
+    triangle inequality the centre of mass lies within L_jk + E_jk + |c_k| of joint j's frame
+    origin, a point of its axis, so no configuration within the joint limits loads the joint
+    with more torque. A prismatic joint: g·Σ m_k [N].
     """
     out: dict[str, float] = {}
     for j, joint in enumerate(joints):
@@ -216,6 +220,8 @@ def effort_limits(joints: list[UrdfJoint], inertials: dict[str, Inertial]) -> di
         for later in joints[j:]:
             if later is not joint:
                 path += float(np.linalg.norm(later.origin[:3, 3]))
+                if later.type == "prismatic":
+                    path += max(abs(later.lower), abs(later.upper))
             inertial = inertials.get(later.child)
             if inertial is not None:
                 lever = (
