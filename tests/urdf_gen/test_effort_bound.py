@@ -1,4 +1,4 @@
-"""The estimated <limit effort> bounds gravity: Pinocchio's gravity torques over the joint range."""
+"""The estimated <limit effort> bounds gravity: Pinocchio gravity torques over the joint range."""
 
 from __future__ import annotations
 
