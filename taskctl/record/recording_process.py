@@ -7,11 +7,21 @@ parent only fills preallocated tick buffers (`TickBuffer.add`, a few µs) and a 
 pickles each full buffer into a pipe. A child process (multiprocessing "spawn") rebuilds the
 robot model from its URDF and runs a `Recorder` that writes the buffers.
 
-Shutdown: `close()` sends what is buffered and waits for the child to close the file. When the
-parent dies without closing (SIGKILL, a crash), the child sees the pipe close and closes the
-file too: only the parent's unsent buffer (at most `flush_every` ticks) is lost. The child
-ignores SIGINT and SIGTERM (a Ctrl-C or a systemd stop reaches the whole process group) and
-stops when its parent does. It runs at niceness +10: on a busy machine the control path wins.
+A child that falls behind (a busy machine: it runs at niceness +10, so the control path wins
+the CPU) catches up: the sender hands it the whole backlog at once, up to MAX_MERGED_BATCHES
+buffers in one message, and the child writes them as one buffer (tick_buffer.merge_batches),
+which costs Rerun a fraction per tick of writing them one by one.
+
+Shutdown is bounded: `close()` hands over what is buffered and gives the child STOP_WRITE_S to
+write its backlog, then STOP_CLOSE_S to close the file (STOP_BOUND_S in all). Ticks the child
+has not written by then are dropped, not waited for: it logs a WARN event saying how many into
+the recording, closes the file (a valid .rrd with its footer), and close() logs one warning
+line with the count (`dropped_ticks`). A child that does not close the file within the bound
+(stopped, stuck in the sink) is killed; the file then has no footer and reads back up to its
+last batch (record.reader). When the parent dies without closing (SIGKILL, a crash), the child
+sees the pipe close and closes the file too: only the parent's unsent buffer (at most
+`flush_every` ticks) is lost. The child ignores SIGINT and SIGTERM (a Ctrl-C or a systemd stop
+reaches the whole process group) and stops when its parent does.
 """
 
 from __future__ import annotations
@@ -19,6 +29,7 @@ from __future__ import annotations
 import atexit
 import itertools
 import logging
+import math
 import multiprocessing
 import os
 import queue
@@ -28,6 +39,7 @@ import threading
 import time
 import weakref
 from multiprocessing.connection import Connection
+from multiprocessing.sharedctypes import Synchronized
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +52,7 @@ from taskctl.errors import ConfigError
 from taskctl.link.messages import Goal
 from taskctl.model.robot_model import RobotModel
 from taskctl.record.destination import check_recording_target, close_at_exit
-from taskctl.record.tick_buffer import TickBuffer, Tracking, wrapped_joints
+from taskctl.record.tick_buffer import TickBuffer, Tracking, merge_batches, wrapped_joints
 
 FloatArray = NDArray[np.float64]
 
@@ -54,7 +66,19 @@ RECORDER_NICE = 10
 control loop's Zenoh threads (goal and state delivery) and to other processes' loops."""
 
 REPLY_TIMEOUT_S = 60.0
-"""How long flush() and close() wait for the child to write what it was sent."""
+"""How long flush() waits for the child to write what it was sent."""
+
+STOP_WRITE_S = 2.0
+"""close(): how long the child may go on writing its backlog [s]; ticks left are dropped."""
+
+STOP_CLOSE_S = 3.0
+"""close(): then how long the child has to close the file [s] before it is killed."""
+
+STOP_BOUND_S = STOP_WRITE_S + STOP_CLOSE_S
+"""close() returns within this [s] (plus a kill and reap), whatever the child's backlog."""
+
+MAX_MERGED_BATCHES = 10
+"""The sender joins up to this many queued buffers into one message (a backlog catching up)."""
 
 
 def _robot_spec(robot: RobotModel) -> dict[str, Any]:
@@ -69,10 +93,29 @@ def _robot_spec(robot: RobotModel) -> dict[str, Any]:
     }
 
 
+def _child_entry(*args: Any) -> None:
+    """The child process: _child_main, then exit at once (the file is closed by then).
+
+    os._exit skips the interpreter's teardown (Rerun's and Pinocchio's), which took seconds at
+    niceness +10 on a busy machine while serve waited for it.
+    """
+    _child_main(*args)
+    os._exit(0)
+
+
 def _child_main(
-    inbox: Connection, replies: Connection, spec: dict[str, Any], options: dict[str, Any]
+    inbox: Connection,
+    replies: Connection,
+    spec: dict[str, Any],
+    options: dict[str, Any],
+    stop_by: Synchronized[float],
+    written: Synchronized[int],
 ) -> None:
-    """The child: a Recorder fed from `inbox` until "close" or until the parent is gone."""
+    """A Recorder fed from `inbox` until "close" or until the parent is gone.
+
+    stop_by: a time.monotonic() [s] after which tick buffers are dropped, not written (the
+    parent sets it when it closes); written: ticks written so far, for the parent to read.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     try:  # recording is best effort: below the control loops and Zenoh's threads for the CPU
@@ -88,6 +131,7 @@ def _child_main(
         replies.send(("error", str(exc)))
         return
     replies.send(("ready",))
+    dropped = _Dropped()
     try:
         while True:
             try:
@@ -96,7 +140,12 @@ def _child_main(
                 break
             kind = message[0]
             if kind == "ticks":
-                recorder.log_batch(message[1])
+                for batch in merge_batches(message[1]):
+                    if time.monotonic() > stop_by.value:
+                        dropped.add(batch)
+                        continue
+                    recorder.log_batch(batch)
+                    written.value += batch.n
             elif kind == "goal":
                 recorder.log_goal(message[1], message[3], wall_s=message[2])
             elif kind == "event":
@@ -108,6 +157,8 @@ def _child_main(
                 replies.send(("flushed", message[1]))
             elif kind == "close":
                 break
+        if dropped.n:
+            recorder.log_event(dropped.t_first, "WARN", dropped.text(), wall_s=dropped.wall_first)
     except Exception as exc:
         print(
             f"taskctl serve: error: recording {options.get('path')}: {exc}",
@@ -121,18 +172,42 @@ def _child_main(
     finally:
         recorder.close()
         try:
-            replies.send(("closed",))
+            replies.send(("closed", written.value))
         except OSError:
             pass
+
+
+class _Dropped:
+    """Tick buffers the child received after the stop deadline: counted, not written."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.t_first = self.t_last = self.wall_first = math.nan
+
+    def add(self, batch: TickBuffer) -> None:
+        """Count the ticks of `batch` (sim times [s] kept for the message)."""
+        if self.n == 0:
+            self.t_first, self.wall_first = float(batch.t[0]), float(batch.wall[0])
+        self.t_last = float(batch.t[batch.n - 1])
+        self.n += batch.n
+
+    def text(self) -> str:
+        """The WARN event logged into the recording."""
+        return (
+            f"recording: {self.n} ticks at sim time {self.t_first:.3f}-{self.t_last:.3f} s not "
+            f"written: the recorder was behind when the session stopped (STOP_WRITE_S = "
+            f"{STOP_WRITE_S:g} s)"
+        )
 
 
 class RecorderProcess(Closing):
     """A `taskctl.record.recording.Recorder` run in a child process (see the module doc).
 
     Same arguments and methods as Recorder (log_goal, log_tick, log_event, log_collision, flush,
-    close). A
-    failure of the child (it died, it could not write) is raised as ConfigError from the next
-    call that hands it data; a failure to start is raised here.
+    close), plus begin_close(). A failure of the child (it died, it could not write) is raised
+    as ConfigError from the next call that hands it data; a failure to start is raised here.
+    After close(): `dropped_ticks`, the ticks handed over but not written (0 normally), and
+    `complete`, whether the child closed the file (False: it was killed, no footer).
     """
 
     def __init__(
@@ -150,8 +225,15 @@ class RecorderProcess(Closing):
         self.robot = robot
         self.flush_every = int(flush_every)
         self._closed = False
+        self._closing = False
         self._error: BaseException | None = None
+        self.dropped_ticks = 0
+        self.complete = False
+        self._handed = 0  # ticks queued for the child (the final partial buffer included)
+        self._close_by = math.inf
         context = multiprocessing.get_context("spawn")
+        self._stop_by: Synchronized[float] = context.Value("d", math.inf, lock=False)
+        self._written: Synchronized[int] = context.Value("q", 0, lock=False)
         inbox_reader, self._inbox = context.Pipe(duplex=False)
         self._replies, replies_writer = context.Pipe(duplex=False)
         options = {
@@ -163,8 +245,15 @@ class RecorderProcess(Closing):
             "flush_every": self.flush_every,
         }
         self._process = context.Process(
-            target=_child_main,
-            args=(inbox_reader, replies_writer, _robot_spec(robot), options),
+            target=_child_entry,
+            args=(
+                inbox_reader,
+                replies_writer,
+                _robot_spec(robot),
+                options,
+                self._stop_by,
+                self._written,
+            ),
             name=f"taskctl-recorder-{robot.name}",
         )
         self._process.start()
@@ -219,7 +308,7 @@ class RecorderProcess(Closing):
 
     def flush(self) -> None:
         """Send every buffered tick and wait until the child has written it."""
-        if self._closed:
+        if self._closing:
             return
         if self._buf.n:
             self._dispatch()
@@ -235,28 +324,65 @@ class RecorderProcess(Closing):
             elif reply[0] == "error":
                 self._fail(ConfigError(str(reply[1])))
 
-    def close(self) -> None:
-        """Send what is buffered, let the child close the file, wait for it. Idempotent."""
-        if self._closed:
+    def begin_close(self) -> None:
+        """Hand over what is buffered and start the stop clock (STOP_BOUND_S); do not wait.
+
+        For closing several recorders at once: begin_close() each, then close() each.
+        """
+        if self._closing:
             return
-        self._closed = True
+        self._closing = True
+        now = time.monotonic()
+        self._stop_by.value = now + STOP_WRITE_S
+        self._close_by = now + STOP_BOUND_S
         if self._buf.n and self._error is None:
+            self._handed += self._buf.n
             self._outbox.put(("ticks", self._buf))
         self._outbox.put(("close",))
         self._outbox.put(None)
-        self._sender.join(REPLY_TIMEOUT_S)
-        self._process.join(REPLY_TIMEOUT_S)
-        if self._process.is_alive():  # pragma: no cover - a child stuck in the sink
-            logger.error("recording %s: the recording process did not exit; killed", self.path)
+
+    def close(self) -> None:
+        """begin_close(), then wait for the child to close the file, at most STOP_BOUND_S.
+
+        Ticks not written by then are counted in `dropped_ticks` and reported in one warning
+        line; a child still running at the bound is killed. Idempotent.
+        """
+        self.begin_close()
+        if self._closed:
+            return
+        self._closed = True
+        while not self.complete:
+            reply = self._reply(self._close_by - time.monotonic())
+            if reply is None:
+                break
+            self.complete = reply[0] == "closed"
+        self._process.join(1.0 if self.complete else 0.0)
+        if self._process.is_alive():
             self._process.kill()
             self._process.join(5.0)
+        self._sender.join(1.0)  # unblocked: the pipe's reader is gone
         self._inbox.close()
         self._replies.close()
+        self.dropped_ticks = max(0, self._handed - self._written.value)
+        if not self.complete:
+            logger.warning(
+                "recording %s: the recording process did not close the file within %g s "
+                "(killed if still running); %d of %d ticks not written; the file has no footer "
+                "and reads back up to its last batch",
+                self.path, STOP_BOUND_S, self.dropped_ticks, self._handed,
+            )  # fmt: skip
+        elif self.dropped_ticks:
+            logger.warning(
+                "recording %s: %d of %d ticks not written (the newest): the recording process "
+                "was behind when stopping and had %g s to catch up; the file is complete up to "
+                "them",
+                self.path, self.dropped_ticks, self._handed, STOP_WRITE_S,
+            )  # fmt: skip
 
     # --- plumbing --------------------------------------------------------------------------
 
     def _post(self, message: tuple[Any, ...]) -> None:
-        if self._closed:
+        if self._closing:
             raise ConfigError("recorder: already closed")
         self._check()
         self._outbox.put(message)
@@ -269,17 +395,41 @@ class RecorderProcess(Closing):
         except queue.Empty:  # the sender is behind: never block the control loop, allocate
             self._buf = TickBuffer(self.flush_every, self.robot.nq)
         self._post(("ticks", full))
+        self._handed += full.n
 
     def _send_loop(self) -> None:
-        while (message := self._outbox.get()) is not None:
+        """Pipe each message to the child; consecutive tick buffers go together (a backlog)."""
+        held: tuple[Any, ...] | None = None
+        while True:
+            message = held if held is not None else self._outbox.get()
+            held = None
+            if message is None:
+                return
+            if message[0] == "ticks":
+                batches = [message[1]]
+                while len(batches) < MAX_MERGED_BATCHES:
+                    try:
+                        following = self._outbox.get_nowait()
+                    except queue.Empty:
+                        break
+                    if following is None or following[0] != "ticks":
+                        held = following
+                        if following is None:  # the end: send these, then stop
+                            held = ("end",)
+                        break
+                    batches.append(following[1])
+                message = ("ticks", batches)
+            if message[0] == "end":
+                return
             if self._error is None:
                 try:
                     self._inbox.send(message)
                 except (OSError, ValueError) as exc:  # the child is gone
                     self._error = exc
             if message[0] == "ticks":
-                message[1].reset()
-                self._free.put(message[1])
+                for batch in message[1]:
+                    batch.reset()
+                    self._free.put(batch)
 
     def _reply(self, timeout_s: float) -> tuple[Any, ...] | None:
         """The child's next reply, or None after `timeout_s` or when it is gone."""

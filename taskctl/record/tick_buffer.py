@@ -144,3 +144,51 @@ class TickBuffer:
         for arr in self.tasks.values():
             arr.fill(np.nan)
         self.messages.clear()
+
+
+_COLUMNS = (
+    "t", "wall", "q", "qdot", "pos_err", "ori_err", "solve_us", "active", "found", "ee",
+    "q_cmd", "qdot_meas", "track_q", "track_qdot",
+)  # fmt: skip
+"""The per-tick columns of a TickBuffer (tasks and messages are joined apart)."""
+
+
+def merge_batches(batches: list[TickBuffer]) -> list[TickBuffer]:
+    """Consecutive buffers joined into as few as possible, in order, empty ones left out.
+
+    A backlog written as one buffer costs Rerun a fraction per tick of many small ones (each
+    `send_columns` has a fixed cost). Buffers join while every task column they share has the
+    same width; a task stack that resizes a task starts a new buffer.
+    """
+    runs: list[list[TickBuffer]] = []
+    dims: dict[str, int] = {}
+    for b in batches:
+        if b.n == 0:
+            continue
+        widths = {name: arr.shape[1] for name, arr in b.tasks.items()}
+        if runs and all(dims.get(name, w) == w for name, w in widths.items()):
+            runs[-1].append(b)
+            dims.update(widths)
+        else:
+            runs.append([b])
+            dims = widths
+    return [run[0] if len(run) == 1 else _join(run) for run in runs]
+
+
+def _join(run: list[TickBuffer]) -> TickBuffer:
+    """One full buffer holding the ticks of `run`, in order (task columns NaN where absent)."""
+    total = sum(b.n for b in run)
+    out = TickBuffer(total, run[0].nq)
+    for name in _COLUMNS:
+        np.concatenate([getattr(b, name)[: b.n] for b in run], out=getattr(out, name))
+    start = 0
+    for b in run:
+        for name, arr in b.tasks.items():
+            column = out.tasks.get(name)
+            if column is None:
+                column = out.task_array(name, arr.shape[1])
+            column[start : start + b.n] = arr[: b.n]
+        out.messages.extend((start + i, text) for i, text in b.messages)
+        start += b.n
+    out.n = total
+    return out

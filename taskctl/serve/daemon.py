@@ -213,6 +213,8 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
     finally:
         for _, controller, _ in loaded:
             controller.close()
+        for recorder in recorders.values():  # each has STOP_BOUND_S, all at once
+            recorder.begin_close()
         for name, recorder in recorders.items():
             recorder.close()
             if recorder.path is not None:
