@@ -394,8 +394,9 @@ class RecorderProcess(Closing):
             self._buf = self._free.get_nowait()
         except queue.Empty:  # the sender is behind: never block the control loop, allocate
             self._buf = TickBuffer(self.flush_every, self.robot.nq)
+        n = full.n  # read before the sender resets it
         self._post(("ticks", full))
-        self._handed += full.n
+        self._handed += n
 
     def _send_loop(self) -> None:
         """Pipe each message to the child; consecutive tick buffers go together (a backlog)."""
