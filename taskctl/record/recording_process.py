@@ -367,8 +367,8 @@ class RecorderProcess(Closing):
         if not self.complete:
             logger.warning(
                 "recording %s: the recording process did not close the file within %g s "
-                "(killed if still running); %d of %d ticks not written; the file has no footer "
-                "and reads back up to its last batch",
+                "(killed if still running); up to %d of %d ticks not written (a batch may be "
+                "in part); the file has no footer and reads back up to its last batch",
                 self.path, STOP_BOUND_S, self.dropped_ticks, self._handed,
             )  # fmt: skip
         elif self.dropped_ticks:

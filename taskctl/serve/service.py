@@ -19,8 +19,9 @@ force: the robot stays still until a new goal arrives (no motion restarts by its
 Holding (zero velocity): with no state received yet nothing is commanded (the robot's watchdog
 keeps it still); with a state older than `state_timeout_s`, or when a solver fails, the command
 is qdot = 0 at the last measured q. SIGINT/SIGTERM stop at a tick boundary: a zero-velocity
-command and a "stopped" status are published, the recording is closed, the session is closed
-and the process exits 0. A second SIGINT forces exit (status 130).
+command and a "stopped" status are published, the session is closed, the recording is closed
+within its bound (record.recording_process.STOP_BOUND_S: what the recorder is behind on by then
+is dropped and counted) and the process exits 0. A second SIGINT forces exit (status 130).
 """
 
 from __future__ import annotations
