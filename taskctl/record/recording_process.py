@@ -16,12 +16,14 @@ Shutdown is bounded: `close()` hands over what is buffered and gives the child S
 write its backlog, then STOP_CLOSE_S to close the file (STOP_BOUND_S in all). Ticks the child
 has not written by then are dropped, not waited for: it logs a WARN event saying how many into
 the recording, closes the file (a valid .rrd with its footer), and close() logs one warning
-line with the count (`dropped_ticks`). A child that does not close the file within the bound
-(stopped, stuck in the sink) is killed; the file then has no footer and reads back up to its
-last batch (record.reader). When the parent dies without closing (SIGKILL, a crash), the child
-sees the pipe close and closes the file too: only the parent's unsent buffer (at most
-`flush_every` ticks) is lost. The child ignores SIGINT and SIGTERM (a Ctrl-C or a systemd stop
-reaches the whole process group) and stops when its parent does.
+line with the count (`dropped_ticks`). Where permitted (CAP_SYS_NICE) close() first gives the
+child the parent's niceness back, so that on a busy machine it gets the CPU to finish. A child
+that does not close the file within the bound (stopped, stuck in the sink) is killed; the file
+then has no footer and reads back up to its last batch (record.reader). When the parent dies
+without closing (SIGKILL, a crash), the child sees the pipe close and closes the file too: only
+the parent's unsent buffer (at most `flush_every` ticks) is lost. The child ignores SIGINT and
+SIGTERM (a Ctrl-C or a systemd stop reaches the whole process group) and stops when its parent
+does.
 """
 
 from __future__ import annotations
@@ -340,6 +342,24 @@ class RecorderProcess(Closing):
             self._outbox.put(("ticks", self._buf))
         self._outbox.put(("close",))
         self._outbox.put(None)
+        self._raise_child_priority()
+
+    def _raise_child_priority(self) -> None:
+        """Give the child this process's niceness back: the control loop no longer needs the CPU.
+
+        At niceness +10 on a busy machine the child gets a few percent of a core: too little to
+        close the file within the bound. Lowering a niceness needs CAP_SYS_NICE (root, or a
+        unit that grants it); without it the child stays at +10.
+        """
+        pid = self._process.pid
+        if pid is None or not self._process.is_alive():
+            return
+        try:
+            os.setpriority(os.PRIO_PROCESS, pid, os.getpriority(os.PRIO_PROCESS, 0))
+        except OSError as exc:  # not permitted (or the child just exited)
+            logger.debug(
+                "recording %s: the recording process keeps niceness +10: %s", self.path, exc
+            )
 
     def close(self) -> None:
         """begin_close(), then wait for the child to close the file, at most STOP_BOUND_S.

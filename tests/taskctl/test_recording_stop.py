@@ -163,9 +163,10 @@ def test_close_returns_within_the_bound_when_the_recording_process_is_stuck(
 ) -> None:
     """A stopped (SIGSTOP) recording process: close() kills it at the bound and counts the loss.
 
-    The ticks flushed before the stop read back from the file (no footer: it was killed); the
-    ticks logged after it are `dropped_ticks`. Before the bound existed close() waited 60 s
-    for the sender and 60 s more for the process.
+    begin_close() gives it this process's niceness back where permitted. The ticks flushed
+    before the stop read back from the file (no footer: it was killed); the ticks logged after
+    it are `dropped_ticks`. Before the bound existed close() waited 60 s for the sender and 60 s
+    more for the process.
     """
     path = tmp_path / "stuck.rrd"
     recorder = RecorderProcess(arm, path=path, flush_every=10)
@@ -179,6 +180,8 @@ def test_close_returns_within_the_bound_when_the_recording_process_is_stuck(
         for k in range(40, 95):
             recorder.log_tick(0.002 * k, np.full(arm.nq, 0.001 * k), _result(arm, k, {}))
         start = time.monotonic()
+        recorder.begin_close()
+        niceness = os.getpriority(os.PRIO_PROCESS, pid)
         recorder.close()
         took = time.monotonic() - start
     finally:
@@ -187,6 +190,9 @@ def test_close_returns_within_the_bound_when_the_recording_process_is_stuck(
     assert took < STOP_BOUND_S + 20.0  # the bound plus a kill, with room for a busy machine
     assert not recorder.complete
     assert recorder.dropped_ticks == 55
+    own = os.getpriority(os.PRIO_PROCESS, 0)
+    may_lower = os.geteuid() == 0  # CAP_SYS_NICE: begin_close() gives the child our niceness
+    assert niceness == (own if may_lower else own + recording_process.RECORDER_NICE)
     t, q = RecordingData(path).scalars("joints/position")
     np.testing.assert_allclose(t, 0.002 * np.arange(40), atol=1e-9)
     np.testing.assert_allclose(q[:, 0], 0.001 * np.arange(40))
