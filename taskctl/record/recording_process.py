@@ -10,7 +10,9 @@ robot model from its URDF and runs a `Recorder` that writes the buffers.
 A child that falls behind (a busy machine: it runs at niceness +10, so the control path wins
 the CPU) catches up: the sender hands it the whole backlog at once, up to MAX_MERGED_BATCHES
 buffers in one message, and the child writes them as one buffer (tick_buffer.merge_batches),
-which costs Rerun a fraction per tick of writing them one by one.
+which costs Rerun a fraction per tick of writing them one by one. A child that cannot catch up
+costs bounded memory: past MAX_QUEUED waiting messages buffers are dropped and counted (one
+warning line; a WARN event in the recording marks the gap).
 
 Shutdown is bounded: `close()` hands over what is buffered and gives the child STOP_WRITE_S to
 write its backlog, then STOP_CLOSE_S to close the file (STOP_BOUND_S in all). Ticks the child
@@ -54,7 +56,13 @@ from taskctl.errors import ConfigError
 from taskctl.link.messages import Goal
 from taskctl.model.robot_model import RobotModel
 from taskctl.record.destination import check_recording_target, close_at_exit
-from taskctl.record.tick_buffer import TickBuffer, Tracking, merge_batches, wrapped_joints
+from taskctl.record.tick_buffer import (
+    DroppedTicks,
+    TickBuffer,
+    Tracking,
+    merge_batches,
+    wrapped_joints,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -81,6 +89,11 @@ STOP_BOUND_S = STOP_WRITE_S + STOP_CLOSE_S
 
 MAX_MERGED_BATCHES = 10
 """The sender joins up to this many queued buffers into one message (a backlog catching up)."""
+
+MAX_QUEUED = 50
+"""Messages queued for the sender at most (5 s of ticks in serve's 0.1 s batches): a buffer
+that finds the queue this long is dropped and counted instead, so that a starved child costs
+the parent bounded memory (and a bounded backlog to write at the stop)."""
 
 
 def _robot_spec(robot: RobotModel) -> dict[str, Any]:
@@ -133,7 +146,7 @@ def _child_main(
         replies.send(("error", str(exc)))
         return
     replies.send(("ready",))
-    dropped = _Dropped()
+    dropped = DroppedTicks()
     try:
         while True:
             try:
@@ -160,7 +173,10 @@ def _child_main(
             elif kind == "close":
                 break
         if dropped.n:
-            recorder.log_event(dropped.t_first, "WARN", dropped.text(), wall_s=dropped.wall_first)
+            why = f"the recorder was behind when the session stopped ({STOP_WRITE_S:g} s)"
+            recorder.log_event(
+                dropped.t_first, "WARN", dropped.text(why), wall_s=dropped.wall_first
+            )
     except Exception as exc:
         print(
             f"taskctl serve: error: recording {options.get('path')}: {exc}",
@@ -177,29 +193,6 @@ def _child_main(
             replies.send(("closed", written.value))
         except OSError:
             pass
-
-
-class _Dropped:
-    """Tick buffers the child received after the stop deadline: counted, not written."""
-
-    def __init__(self) -> None:
-        self.n = 0
-        self.t_first = self.t_last = self.wall_first = math.nan
-
-    def add(self, batch: TickBuffer) -> None:
-        """Count the ticks of `batch` (sim times [s] kept for the message)."""
-        if self.n == 0:
-            self.t_first, self.wall_first = float(batch.t[0]), float(batch.wall[0])
-        self.t_last = float(batch.t[batch.n - 1])
-        self.n += batch.n
-
-    def text(self) -> str:
-        """The WARN event logged into the recording."""
-        return (
-            f"recording: {self.n} ticks at sim time {self.t_first:.3f}-{self.t_last:.3f} s not "
-            f"written: the recorder was behind when the session stopped (STOP_WRITE_S = "
-            f"{STOP_WRITE_S:g} s)"
-        )
 
 
 class RecorderProcess(Closing):
@@ -233,6 +226,8 @@ class RecorderProcess(Closing):
         self.complete = False
         self._handed = 0  # ticks queued for the child (the final partial buffer included)
         self._close_by = math.inf
+        self._shed = DroppedTicks()  # the current run of buffers dropped (MAX_QUEUED)
+        self._shed_warned = False
         context = multiprocessing.get_context("spawn")
         self._stop_by: Synchronized[float] = context.Value("d", math.inf, lock=False)
         self._written: Synchronized[int] = context.Value("q", 0, lock=False)
@@ -345,11 +340,9 @@ class RecorderProcess(Closing):
         self._raise_child_priority()
 
     def _raise_child_priority(self) -> None:
-        """Give the child this process's niceness back: the control loop no longer needs the CPU.
+        """Give the child our niceness back (needs CAP_SYS_NICE; else it stays +10).
 
-        At niceness +10 on a busy machine the child gets a few percent of a core: too little to
-        close the file within the bound. Lowering a niceness needs CAP_SYS_NICE (root, or a
-        unit that grants it); without it the child stays at +10.
+        At +10 on a busy machine it gets a few percent of a core: too little for the bound.
         """
         pid = self._process.pid
         if pid is None or not self._process.is_alive():
@@ -408,15 +401,39 @@ class RecorderProcess(Closing):
         self._outbox.put(message)
 
     def _dispatch(self) -> None:
-        """Queue the full buffer for the sender; continue in a free (or new) one."""
+        """Queue the full buffer for the sender; continue in a free (or new) one.
+
+        With MAX_QUEUED messages already waiting the buffer is dropped and counted (one warning
+        line, the first time); once the queue is shorter, a WARN event marks the gap.
+        """
         full = self._buf
+        n = full.n
+        if self._outbox.qsize() >= MAX_QUEUED:
+            self._shed_buffer(full)
+            self._handed += n
+            return
+        if self._shed.n:
+            shed, self._shed = self._shed, DroppedTicks()
+            text = shed.text(f"the recorder was {MAX_QUEUED} batches behind")
+            self._post(("event", shed.t_first, shed.wall_first, "WARN", text))
         try:
             self._buf = self._free.get_nowait()
         except queue.Empty:  # the sender is behind: never block the control loop, allocate
             self._buf = TickBuffer(self.flush_every, self.robot.nq)
-        n = full.n  # read before the sender resets it
         self._post(("ticks", full))
-        self._handed += n
+        self._handed += n  # counted from n: the sender may have reset `full` already
+
+    def _shed_buffer(self, full: TickBuffer) -> None:
+        """Drop `full` (the child is MAX_QUEUED messages behind): count it, reuse the buffer."""
+        self._shed.add(full)
+        if not self._shed_warned:
+            self._shed_warned = True
+            logger.warning(
+                "recording %s: the recording process is %d batches behind; dropping ticks "
+                "until it catches up (counted when the recording closes)",
+                self.path, MAX_QUEUED,
+            )  # fmt: skip
+        full.reset()
 
     def _send_loop(self) -> None:
         """Pipe each message to the child; consecutive tick buffers go together (a backlog)."""

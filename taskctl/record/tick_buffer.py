@@ -146,6 +146,30 @@ class TickBuffer:
         self.messages.clear()
 
 
+class DroppedTicks:
+    """A run of tick buffers dropped instead of written: how many, and their sim times [s]."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.t_first = self.t_last = self.wall_first = math.nan
+
+    def add(self, batch: TickBuffer) -> None:
+        """Count the ticks of `batch`."""
+        if batch.n == 0:
+            return
+        if self.n == 0:
+            self.t_first, self.wall_first = float(batch.t[0]), float(batch.wall[0])
+        self.t_last = float(batch.t[batch.n - 1])
+        self.n += batch.n
+
+    def text(self, why: str) -> str:
+        """The WARN event that marks the gap in the recording."""
+        return (
+            f"recording: {self.n} ticks at sim time {self.t_first:.3f}-{self.t_last:.3f} s not "
+            f"written: {why}"
+        )
+
+
 _COLUMNS = (
     "t", "wall", "q", "qdot", "pos_err", "ori_err", "solve_us", "active", "found", "ee",
     "q_cmd", "qdot_meas", "track_q", "track_qdot",

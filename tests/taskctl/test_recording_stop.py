@@ -7,6 +7,7 @@ recordings written to tmp_path and read back (taskctl.record.reader).
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import os
 import signal
@@ -18,13 +19,19 @@ from typing import Any
 import numpy as np
 import pytest
 from _arms import ur5
+from _taskctl_net import wait_until
 from rerun.chunk import RrdReader
 
 from taskctl.control.controller import TickResult
 from taskctl.model.robot_model import RobotModel
 from taskctl.record import recording_process
 from taskctl.record.reader import RecordingData
-from taskctl.record.recording_process import STOP_BOUND_S, RecorderProcess, _child_main
+from taskctl.record.recording_process import (
+    MAX_QUEUED,
+    STOP_BOUND_S,
+    RecorderProcess,
+    _child_main,
+)
 from taskctl.record.tick_buffer import TickBuffer, merge_batches
 
 
@@ -153,7 +160,7 @@ def test_ticks_after_the_stop_deadline_are_dropped_counted_and_logged(
     dropped = [text for row in rows for text in row if "not written" in text]
     assert dropped == [
         "recording: 25 ticks at sim time 0.060-0.108 s not written: the recorder was behind "
-        "when the session stopped (STOP_WRITE_S = 2 s)"
+        "when the session stopped (2 s)"
     ]
 
 
@@ -196,3 +203,63 @@ def test_close_returns_within_the_bound_when_the_recording_process_is_stuck(
     t, q = RecordingData(path).scalars("joints/position")
     np.testing.assert_allclose(t, 0.002 * np.arange(40), atol=1e-9)
     np.testing.assert_allclose(q[:, 0], 0.001 * np.arange(40))
+
+
+@pytest.mark.slow  # a recording process stopped on purpose, then let go: seconds
+def test_a_starved_recorder_costs_bounded_memory_and_marks_the_gap(
+    arm: RobotModel, tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """With the child stopped, at most MAX_QUEUED buffers wait; later ones are dropped, counted.
+
+    One warning line says so; once the child runs again and the queue is short, a WARN event
+    marks the gap in the recording, and close() counts exactly the dropped ticks.
+    """
+    path = tmp_path / "starved.rrd"
+    recorder = RecorderProcess(arm, path=path, flush_every=10)
+    k = 0
+
+    def log(ticks: int) -> None:
+        nonlocal k
+        for _ in range(ticks):
+            recorder.log_tick(0.002 * k, np.full(arm.nq, 0.001 * k), _result(arm, k, {}))
+            k += 1
+
+    pid = recorder._process.pid
+    assert pid is not None
+    try:
+        log(40)
+        recorder.flush()
+        os.kill(pid, signal.SIGSTOP)
+        with caplog.at_level(logging.WARNING, logger="taskctl.record.recording_process"):
+            log(10 * (MAX_QUEUED + 100))  # the pipe holds a few, the queue MAX_QUEUED
+            assert recorder._outbox.qsize() <= MAX_QUEUED
+        os.kill(pid, signal.SIGCONT)
+        assert wait_until(lambda: recorder._outbox.qsize() == 0, 30)
+        log(20)  # the queue is short again: the gap is marked, these are written
+        recorder.close()
+    finally:
+        if recorder._process.is_alive():
+            os.kill(pid, signal.SIGCONT)
+            recorder._process.kill()
+    warnings = [r.getMessage() for r in caplog.records if "batches behind" in r.getMessage()]
+    assert len(warnings) == 1, warnings
+    assert recorder.complete
+    data = RecordingData(path)
+    t, _ = data.scalars("joints/position")
+    assert recorder.dropped_ticks > 0
+    assert len(t) + recorder.dropped_ticks == k  # every tick written or counted
+    np.testing.assert_allclose(t[-20:], 0.002 * np.arange(k - 20, k), atol=1e-9)
+    _, rows = data.column("events", "TextLog:text")
+    gaps = [text for row in rows for text in row if "batches behind" in text]
+    assert gaps == [
+        f"recording: {recorder.dropped_ticks} ticks at sim time {t_first:.3f}-{t_last:.3f} s "
+        f"not written: the recorder was {MAX_QUEUED} batches behind"
+        for t_first, t_last in [_gap(t, k)]
+    ]
+
+
+def _gap(t: np.ndarray[Any, Any], k: int) -> tuple[float, float]:
+    """First and last sim time [s] of the ticks 0..k-1 (0.002 s apart) missing from t."""
+    missing = sorted(set(range(k)) - {round(x / 0.002) for x in t})
+    assert missing == list(range(missing[0], missing[-1] + 1))  # one run
+    return 0.002 * missing[0], 0.002 * missing[-1]
