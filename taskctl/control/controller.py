@@ -96,9 +96,10 @@ class Controller:
     taskctl.control.solvers) | "weighted" (soft; `qp_solver` names any qpsolvers backend;
     damping: its ‖q̇‖² weight) | "pinv" (SVO pseudo-inverse, clips at limits).
     regularization: the problem's relative ‖q̇‖² weight ρ (hqp). singularity_damping:
-    λ = error·gain·dt·‖e‖ + bias of each task level's constrained LM step (None: off; see
-    solvers/assemble.py): at and beyond the workspace boundary the arm comes to rest without
-    sign alternation at the (locally) closest reachable point. A goal is
+    λ = error·gain·max(dt, time)·‖e‖·(nested below a damped level) + bias of each task
+    level's constrained LM step (None: off; see solvers/assemble.py `Damping`): at and beyond
+    the workspace boundary the arm comes to rest without sign alternation at the (locally)
+    closest reachable point, also with the state a few ticks late. A goal is
     `unreachable` (TickResult.unreachable) while not converged and the distance task's
     approach speed −d‖η‖/dt = ηᵀJq̇/‖η‖ predicts more than `unreachable_time` seconds to go
     (scaled by the task gain: a tracked goal predicts 1/gain), for `stall_time`/4 of ticks.
@@ -465,6 +466,7 @@ class Controller:
         for tasks in stack.levels:
             parts: list[LevelProblem] = []
             lam = 0.0
+            nested = any(above > 0.0 for above in lambdas)
             for task in tasks:
                 if task is stack.alignment and not orientation:
                     continue
@@ -475,7 +477,7 @@ class Controller:
                     measured[0] = math.sqrt(e @ e)
                 errors.setdefault(task.name, e)
                 parts.append(assemble_level(task, cfg, e, moving=moving))
-                lam += level_damping(task, e, damping, step)
+                lam += level_damping(task, e, damping, step, nested)
             if len(parts) == 1:
                 levels.append(parts[0])
             elif parts:

@@ -4,12 +4,11 @@ The goal is inside serve's default envelope (within the arm's reach of the base)
 orientation, out of reach: the tool pointing back at the base from 97% of the reach. Judged on
 the commands serve publishes (the robot's own input), by count, not by time.
 
-Tracked defect (#13 open): with serve's defaults (no acceleration limit) this goal still
-alternates at up to v_max on ur5 (joints 2-4, the elbow flipping through straight), on the code
-before and after the soft hold of `damp_levels`. A 20 rad/s² acceleration limit brings it to
-rest in process (tests/taskctl/test_settle.py) but not here: through serve and the robot
-process it still swung at up to v_max, 4-8 sign changes per second per joint (checked once
-with an envelope setting max_joint_acceleration = 20).
+Before `Damping.nested` and `Damping.time` (taskctl/control/solvers/assemble.py) this goal
+alternated at up to v_max on ur5 (joints 2-4, the elbow flipping through straight), with and
+without a 20 rad/s² acceleration limit: serve reads a state one or two ticks old, and the
+damping then allowed per-tick gains up to 1 (tests/taskctl/test_settle.py, the same goal with
+the state late in process).
 """
 
 from __future__ import annotations
@@ -37,9 +36,6 @@ def tool_back_at_the_base(fraction: float) -> dict[str, list[float]]:
     return {"position": position.tolist(), "quat_xyzw": quat_xyzw(R)}
 
 
-@pytest.mark.xfail(
-    strict=True, reason="#13 open: anti-aligned pose goal at the boundary alternates"
-)
 @pytest.mark.timeout(300)
 def test_out_of_reach_pose_goal_comes_to_rest_over_zenoh(
     procs: Procs, clients: list[PlainClient]

@@ -60,18 +60,24 @@ def _reach(robot: RobotModel, rng: np.random.Generator) -> tuple[FloatArray, Flo
 
 
 def _settle(
-    controller: Controller, robot: RobotModel, goal: Goal, dt: float = DT
+    controller: Controller, robot: RobotModel, goal: Goal, dt: float = DT, delay: int = 0
 ) -> tuple[FloatArray, TickResult]:
+    """Ticks for SECONDS against the exact integrator, the state seen `delay` ticks late.
+
+    Serve reads the robot's newest state, one or two ticks old at 500 Hz.
+    """
     sim = SimulatedRobot(robot, robot.initial_q)
+    seen = [sim.q.copy()] * (delay + 1)
     qdots = []
     r = controller.tick(sim.q, goal, dt)
     for _ in range(int(SECONDS / dt)):
         q = sim.q
         assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
-        r = controller.tick(q, goal, dt)
+        r = controller.tick(seen[0], goal, dt)
         assert r.found, r.message
         qdots.append(r.qdot)
         sim.step(r.qdot, dt)
+        seen = [*seen[1:], sim.q.copy()]
     return np.array(qdots), r
 
 
@@ -139,7 +145,6 @@ def test_out_of_reach_and_boundary_goals_settle(path: Path, trial: int) -> None:
     _assert_settled(qdots, f"{path.name} boundary goal")
 
 
-@pytest.mark.slow
 def _far_pose_goal(robot: RobotModel, seed: int, trial: int) -> Goal:
     """A goal 1.5 reaches away from the first joint in a random direction, random orientation."""
     rng = np.random.default_rng(seed)
@@ -163,6 +168,20 @@ def test_out_of_reach_pose_goals_settle(path: Path) -> None:
     controller = Controller.from_robot_file(rf, robot, dt=DT, global_ik=False)
     qdots, _ = _settle(controller, robot, _far_pose_goal(robot, 5, 0))
     _assert_settled(qdots, f"{path.name} far pose goal")
+
+
+@pytest.mark.parametrize("path", _arm_files(), ids=lambda p: p.name)
+def test_out_of_reach_pose_goals_settle_with_a_late_state(path: Path) -> None:
+    """The same far pose goal at serve's 2 ms tick, the state 2 ticks late: at rest.
+
+    Before `Damping.time` (λ ∝ dt: per-tick gains up to 1 at any rate, which a delayed loop
+    does not tolerate) panda, puma560, ur5 and ur5_urdf alternated at up to v_max here.
+    """
+    robot, rf = load_robot(path)
+    dt = 0.002
+    controller = Controller.from_robot_file(rf, robot, dt=dt, global_ik=False)
+    qdots, _ = _settle(controller, robot, _far_pose_goal(robot, 5, 0), dt, delay=2)
+    _assert_settled(qdots, f"{path.name} far pose goal, 2 ms, state 2 ticks late", dt)
 
 
 @pytest.mark.slow
@@ -204,17 +223,21 @@ def _anti_aligned_ur5_goal() -> Goal:
     return Goal(position=position, quat_xyzw=pin.Quaternion(R).coeffs().copy())
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="#13 open: this pose goal at the boundary alternates at up to v_max on ur5 without "
-    "an acceleration limit (elbow flipping through straight; before and after the soft hold)",
+@pytest.mark.parametrize(
+    ("dt", "delay"), [(DT, 0), (DT, 1), (0.002, 2), (0.001, 4)], ids=lambda v: str(v)
 )
-def test_anti_aligned_pose_goal_at_the_boundary_settles() -> None:
-    """Tracked defect: a boundary goal whose orientation points the tool back at the base."""
+def test_anti_aligned_pose_goal_at_the_boundary_settles(dt: float, delay: int) -> None:
+    """A boundary goal whose orientation points the tool back at the base: at rest.
+
+    The alignment level pushes against the distance level's half-held weak direction, which
+    turns as the elbow passes straight; before `Damping.nested` the elbow flipped through
+    straight at v_max every tick (joints 2-4), and before `Damping.time` a state 2 ticks late
+    at 2 ms (serve) did the same (assemble.py, "the hold's turn" and "the loop's delay").
+    """
     robot, rf = load_robot(ROBOTS / "ur5.dh")
-    controller = Controller.from_robot_file(rf, robot, dt=DT, global_ik=False)
-    qdots, _ = _settle(controller, robot, _anti_aligned_ur5_goal())
-    _assert_settled(qdots, "ur5 anti-aligned pose goal")
+    controller = Controller.from_robot_file(rf, robot, dt=dt, global_ik=False)
+    qdots, _ = _settle(controller, robot, _anti_aligned_ur5_goal(), dt, delay)
+    _assert_settled(qdots, f"ur5 anti-aligned pose goal, dt {dt}, state {delay} ticks late", dt)
 
 
 def test_anti_aligned_pose_goal_settles_with_an_acceleration_limit() -> None:

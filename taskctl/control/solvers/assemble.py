@@ -5,11 +5,12 @@ level's target v = gain·e (+ feed-forward) is replaced by the task velocity J q
 constrained Levenberg-Marquardt step (`damp_levels`, `lm_step`)
 
     q̇_LM = argmin ‖J q̇ − v‖² + Λ‖q̇ − q̇_p‖² + (soft hold of the levels above)  over the box
-    and the hard rows, λ = weight·(c·gain·dt·‖e‖ + λ₀) per level, Λ the sum of the λ down to it,
+    and the hard rows, λ = weight·(c·gain·max(dt, τ)·‖e‖ + λ₀) per level, Λ the sum of the λ
+    down to it,
 
 (Sugihara, "Solvability-unconcerned inverse kinematics by the Levenberg-Marquardt method",
 IEEE T-RO 2011: damping that grows with the error), q̇_p the posture level's joint velocity.
-Four causes of sign alternation at and beyond the workspace boundary, one term each:
+Six causes of sign alternation at and beyond the workspace boundary, one term each:
 
 - the step size. Near the closest reachable point the tick is the map q ← q + dt·q̇_LM(q),
   whose slope along a direction J cannot see is 1 − dt·gain·h/λ, h the curvature of ½‖e‖²
@@ -37,6 +38,20 @@ Four causes of sign alternation at and beyond the workspace boundary, one term e
   on every 6- and 7-DOF arm. A level above is held softly instead, hard where it can move
   its task and released where its own step is damped out (`damp_levels`), and the damping
   accumulates down the hierarchy.
+- the hold's turn. Where a level above is half held (σ² ≈ κΛ_j: neither held nor released)
+  the level below pushes against it, and the direction it pushes along turns with q, at
+  ≈ ‖∂J_j‖/σ per rad: the tick's map then has a per-tick gain ≈ that rate times the level's
+  own gain·dt·‖e‖/λ. Measured 2.4 on ur5 (a pose goal at the boundary, the tool toward the
+  base: the elbow flipped through straight at v_max every tick). So a level below a damped
+  level gets c = `Damping.nested` = 3 (gain 0.8; the orientation converges barely slower
+  where σ² ≫ λ, and λ → λ₀ as e → 0).
+- the loop's delay. With λ ∝ dt the per-tick gains above are the same at any rate and may
+  reach 1, which a loop whose state is d ticks late does not tolerate (x ← x − g·x_{t−d} is
+  stable only for g < 2 sin(π/(4d+2)): 0.62 for d = 2). Serve reads a state one or two ticks
+  old: far pose goals at 2 ms with the state 2 ticks late alternated on 9 of 18 runs (panda,
+  puma560, ur5, ur5_urdf). So λ uses max(dt, τ), τ = `Damping.time` = 10 ms: faster loops
+  are damped like a 100 Hz one, per-tick gains ≤ dt/τ (0 of 18; the goal above at rest at
+  1 ms with the state 8 ticks late).
 
 Every damped level's new target is met exactly by the last level's q̇_LM, inside the limits,
 so the backends solve a consistent hierarchy.
@@ -74,10 +89,17 @@ _EQUALITY = 5
 
 
 class Damping(NamedTuple):
-    """λ = error·gain·dt·‖e‖ + bias [task units², m² for a distance task]; error [m]."""
+    """λ = error·gain·max(dt, time)·‖e‖·(nested below a damped level) + bias.
+
+    [task units², m² for a distance task]; error [m]; time [s]: the damping time τ, the loop
+    is damped as if it ran no faster than 1/τ; nested: the factor for a level below another
+    damped level (`level_damping`).
+    """
 
     error: float = 1.0
     bias: float = 1e-4
+    time: float = 0.01
+    nested: float = 3.0
 
 
 def damped_target(J: FloatArray, v: FloatArray, lam: float) -> FloatArray:
@@ -283,15 +305,19 @@ def _rows(A: FloatArray, b: FloatArray) -> tuple[tuple[FloatArray, FloatArray], 
     return ((A, b),) if b.size else ()
 
 
-def level_damping(task: Task, error: FloatArray, damping: Damping | None, dt: float) -> float:
-    """λ = weight·(error·gain·dt·‖e‖ + bias) of the task's level (0: undamped, as J = I).
+def level_damping(
+    task: Task, error: FloatArray, damping: Damping | None, dt: float, nested: bool = False
+) -> float:
+    """λ = weight·(error·gain·max(dt, τ)·‖e‖·c + bias) of the task's level (0: undamped).
 
-    Tasks with J = I (`identity_jacobian`: posture, manipulability) have no singularity.
+    c = `Damping.nested` if a damped level is above the task's (nested), else 1. Tasks with
+    J = I (`identity_jacobian`: posture, manipulability) have no singularity.
     """
     if damping is None or task.identity_jacobian:
         return 0.0
     size = math.sqrt(float(error @ error))
-    return task.weight * (damping.error * task.gain * dt * size + damping.bias)
+    length = damping.error * (damping.nested if nested else 1.0)
+    return task.weight * (length * task.gain * max(dt, damping.time) * size + damping.bias)
 
 
 def assemble_level(
@@ -395,8 +421,12 @@ def build_problem(
         parts = [assemble_level(t, configuration, e) for t, e in zip(tasks, errors, strict=True)]
         if not parts:
             continue
+        nested = any(lam > 0.0 for lam in lambdas)
         lambdas.append(
-            sum(level_damping(t, e, damping, dt) for t, e in zip(tasks, errors, strict=True))
+            sum(
+                level_damping(t, e, damping, dt, nested)
+                for t, e in zip(tasks, errors, strict=True)
+            )
         )
         if len(parts) == 1:
             built.append(parts[0])
