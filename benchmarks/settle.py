@@ -5,9 +5,11 @@ Per arm, `trials` random directions from the first joint; in each, two position 
 *boundary* (the sampled point farthest along that direction), and a *far pose* goal (the far
 position with a random orientation). The hqp controller (its default QP, dt = 10 ms, no
 global IK) drives the exact kinematic robot for 10 s from the robot file's initial
-configuration. Figures per arm, over every trial:
+configuration; the far pose goal once more as serve runs it, dt = 2 ms with the state the
+controller sees 2 ticks late (*late*). Figures per arm, over every trial:
 - flips: sign changes of q̇ between consecutive ticks in the last second (|q̇| > 1e-6), of
-  the position goals; pose flips and pose last |q̇|: the same of the far pose goals;
+  the position goals; pose flips and pose last |q̇|: the same of the far pose goals, and
+  late pose flips of the late runs;
 - last |q̇|: the largest joint speed of the last second [rad/s or m/s], and the ratio to the
   largest of the first second;
 - rest time: first time after which every |q̇| stays below 1e-3 [s] (nan: never);
@@ -36,6 +38,10 @@ from taskctl.robot.sim import SimulatedRobot
 FloatArray = NDArray[np.float64]
 ROBOTS_DIR = Path(__file__).resolve().parents[1] / "robots"
 DT = 0.01
+LATE_DT = 0.002
+"""[s]: serve's tick."""
+LATE_TICKS = 2
+"""How many ticks late the late runs see the state."""
 SECONDS = 10.0
 REST = 1e-3
 """[rad/s or m/s]: every joint slower than this is at rest."""
@@ -55,6 +61,8 @@ class SettleFigures:
     excess_mm: float
     pose_flips: int
     pose_last_speed: float
+    late_flips: int
+    late_last_speed: float
 
 
 def _samples(robot: RobotModel, n: int, seed: int) -> tuple[FloatArray, FloatArray]:
@@ -69,23 +77,25 @@ def _samples(robot: RobotModel, n: int, seed: int) -> tuple[FloatArray, FloatArr
 
 
 def _drive(
-    robot: RobotModel, controller: Controller, goal: Goal
+    robot: RobotModel, controller: Controller, goal: Goal, dt: float = DT, late: int = 0
 ) -> tuple[FloatArray, bool, float]:
-    """q̇ of every tick, and the last tick's unreachable flag and position error [m]."""
+    """q̇ of every tick (the state seen `late` ticks late), the last unreachable flag, error [m]."""
     sim = SimulatedRobot(robot, robot.initial_q)
-    qdots = np.empty((int(SECONDS / DT), robot.nq))
+    seen = [sim.q.copy()] * (late + 1)
+    qdots = np.empty((int(SECONDS / dt), robot.nq))
     unreachable, error = False, math.nan
     for k in range(qdots.shape[0]):
-        r = controller.tick(sim.q, goal, DT)
+        r = controller.tick(seen[0], goal, dt)
         qdots[k] = r.qdot
         unreachable, error = r.unreachable, r.position_error
-        sim.step(r.qdot, DT)
+        sim.step(r.qdot, dt)
+        seen = [*seen[1:], sim.q.copy()]
     return qdots, unreachable, error
 
 
-def _motion(qdots: FloatArray) -> tuple[int, float, float, float]:
+def _motion(qdots: FloatArray, dt: float = DT) -> tuple[int, float, float, float]:
     """(flips in the last second, last second's max |q̇|, its ratio to the first's, rest time)."""
-    window = int(1.0 / DT)
+    window = int(1.0 / dt)
     last = qdots[-window:]
     moving = np.abs(last) > 1e-6
     flips = int(np.sum((np.sign(last[1:]) != np.sign(last[:-1])) & moving[1:] & moving[:-1]))
@@ -98,7 +108,7 @@ def _motion(qdots: FloatArray) -> tuple[int, float, float, float]:
     elif above[-1] == speed.size - 1:
         rest = math.nan
     else:
-        rest = float(above[-1] + 1) * DT
+        rest = float(above[-1] + 1) * dt
     return flips, last_speed, decay, rest
 
 
@@ -108,8 +118,8 @@ def settle_arm(path: Path, trials: int = 3, seed: int = 13) -> SettleFigures:
     points, base = _samples(robot, 2000, seed)
     radius = float(np.max(np.linalg.norm(points - base, axis=1)))
     rng = np.random.default_rng(seed + 1)
-    flips, unreachable, pose_flips = 0, 0, 0
-    last_speed, decay, rest, excess, pose_speed = 0.0, 0.0, 0.0, -math.inf, 0.0
+    flips, unreachable, pose_flips, late_flips = 0, 0, 0, 0
+    last_speed, decay, rest, excess, pose_speed, late_speed = 0.0, 0.0, 0.0, -math.inf, 0.0, 0.0
     for _ in range(trials):
         direction = rng.normal(size=3)
         direction /= np.linalg.norm(direction)
@@ -119,6 +129,11 @@ def settle_arm(path: Path, trials: int = 3, seed: int = 13) -> SettleFigures:
         pose = Goal(position=far, quat_xyzw=quat / np.linalg.norm(quat))
         f, s, _, _ = _motion(_drive(robot, controller, pose)[0])
         pose_flips, pose_speed = pose_flips + f, max(pose_speed, s)
+        controller.close()
+        controller = Controller.from_robot_file(rf, robot, dt=LATE_DT, global_ik=False)
+        qdots = _drive(robot, controller, pose, LATE_DT, LATE_TICKS)[0]
+        f, s, _, _ = _motion(qdots, LATE_DT)
+        late_flips, late_speed = late_flips + f, max(late_speed, s)
         controller.close()
         boundary = points[int(np.argmax((points - base) @ direction))]
         for goal, is_far in ((far, True), (boundary, False)):
@@ -144,6 +159,8 @@ def settle_arm(path: Path, trials: int = 3, seed: int = 13) -> SettleFigures:
         excess,
         pose_flips,
         pose_speed,
+        late_flips,
+        late_speed,
     )
 
 
@@ -170,6 +187,8 @@ def settle_section(rows: list[SettleFigures]) -> str:
             f"{r.excess_mm:+.2f}",
             f"{r.pose_flips} / {r.trials}",
             f"{r.pose_last_speed:.2e}",
+            f"{r.late_flips} / {r.trials}",
+            f"{r.late_last_speed:.2e}",
         ]
         for r in rows
     ]
@@ -184,6 +203,8 @@ def settle_section(rows: list[SettleFigures]) -> str:
         "distance − nearest sample mm (worst)",
         "pose flips / goals",
         "pose last |q̇| max",
+        "late pose flips / goals",
+        "late pose last |q̇| max",
     ]
     return "\n".join(
         [

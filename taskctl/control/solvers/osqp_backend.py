@@ -10,10 +10,11 @@ inequality rows (each normalised to unit norm):
 
 Every entry that can be non-zero is allocated at setup (dense pattern), so each tick only
 updates values (Px, Ax, q, l, u) and warm-starts from the level's previous primal and dual
-solution. Tolerances are tight (1e-9): OSQP's defaults (1e-3) give steps visibly off the
-optimum (shared/NOTES.md). Polishing is off: at 1e-9 it changes no level's residual by more
-than RESIDUAL_RTOL in the differential fuzz, and osqp 1.1 prints "Polishing not needed" to
-stdout on every such solve, whatever `verbose` says. A level OSQP does not solve to its
+solution. Tolerances are tight (1e-7, infeasibility 1e-9): OSQP's defaults (1e-3) give
+steps visibly off the optimum (shared/NOTES.md). Polishing is on (3 refinement iterations:
+the answer lands on its active set); osqp 1.1 prints "Polishing not needed" to stdout
+whenever a problem has no active constraint, whatever `verbose` says, so every workspace
+carries an always-active anchor variable (`_anchor`). A level OSQP does not solve to its
 tolerances (inaccurate, iteration cap) makes the whole solve FAILED: never a silent
 approximate answer.
 """
@@ -54,7 +55,7 @@ SETTINGS: dict[str, Any] = {
     "max_iter": 20000,
     "check_termination": 10,
 }
-"""Tight tolerances, no polishing (see the module doc)."""
+"""Tight tolerances, polishing on (see the module doc and `_anchor`)."""
 
 _INFEASIBLE = {
     osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
