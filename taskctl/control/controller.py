@@ -463,10 +463,10 @@ class Controller:
         damping = self.singularity_damping
         levels: list[LevelProblem] = []
         lambdas: list[float] = []
+        nested = False  # a damped level is above this one
         for tasks in stack.levels:
             parts: list[LevelProblem] = []
             lam = 0.0
-            nested = any(above > 0.0 for above in lambdas)
             for task in tasks:
                 if task is stack.alignment and not orientation:
                     continue
@@ -485,6 +485,7 @@ class Controller:
                 levels.append(LevelProblem(J, np.concatenate([p.v for p in parts])))
             if parts:
                 lambdas.append(lam)
+                nested = nested or lam > 0.0
         return levels, lambdas
 
     def close(self) -> None:

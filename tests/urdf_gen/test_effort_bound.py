@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -19,15 +18,6 @@ DH_ROBOT_FILES = sorted(
     if load_robot_file(p).urdf is None  # URDF input keeps its own efforts
 )
 SAMPLES = 4000
-
-
-def _efforts(urdf: str) -> dict[str, float]:
-    root = ET.fromstring(urdf)
-    return {
-        j.get("name", ""): float(limit.get("effort", "nan"))
-        for j in root.iter("joint")
-        if (limit := j.find("limit")) is not None
-    }
 
 
 def _configurations(model: pin.Model, rng: np.random.Generator) -> np.ndarray:
@@ -49,14 +39,13 @@ def test_gravity_torque_stays_within_half_the_estimated_effort(path: Path) -> No
     """
     rf = load_robot_file(path)
     urdf = emit_urdf(rf)
-    efforts = _efforts(urdf)
     given = {j.name for j in rf.joints if j.effort_limit is not None}
-    model = pin.buildModelFromXML(urdf)
+    model = pin.buildModelFromXML(urdf)  # Pinocchio reads <limit effort> into effortLimit
     assert model.nq == model.nv == len(rf.joints)
     data = model.createData()
     names = [model.names[i] for i in range(1, model.njoints)]
-    assert set(names) == set(efforts)
-    half = np.array([efforts[n] / EFFORT_MARGIN for n in names])
+    half = np.asarray(model.effortLimit) / EFFORT_MARGIN
+    assert np.all(np.isfinite(half) & (half > 0.0)), half
     checked = np.array([n not in given for n in names])
     assert checked.any()
     worst = np.zeros(model.nv)
