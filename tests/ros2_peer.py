@@ -14,18 +14,23 @@ checked against an independent reading of the same source.
   (liveliness_utils.cpp), entity ids counting from 0 across the context.
 - Data keys: `<domain>/<topic>/<pkg>::msg::dds_::<Name>_/<RIHS01 or TypeHashNotSupported>`.
 - Every JointState carries the attachment (int64 seq from 1, int64 stamp [ns], 16-byte GID =
-  XXH3-128 of the publisher's token, low half first). A command sample without an attachment,
-  or with one that does not deserialize, is dropped and counted, as rmw_zenoh's subscription
-  drops it (rmw_subscription_data.cpp); a command whose length is not the number of joints is
-  ignored, as forward_command_controller ignores it.
+  XXH3-128 of the publisher's token, low half first), its bytes written here by hand as
+  zenoh-cpp's `ext::Serializer` writes them for attachment_helpers.cpp (int64 little-endian;
+  `std::array<uint8_t, 16>` as a sequence: LEB128 length, then the bytes). `--legacy-attachment`
+  writes instead the keyed layout of rmw_zenoh before PR #601 (jazzy < 0.2.4, humble < 0.1.2):
+  each value after its name as a length-prefixed string. A command sample without an
+  attachment, or with one AttachmentData(bytes) cannot read (not int64, int64, a 16-byte
+  sequence; trailing bytes are not looked at), is dropped and counted, as rmw_zenoh's
+  subscription drops it (rmw_subscription_data.cpp); a command whose length is not the number
+  of joints is ignored, as forward_command_controller ignores it.
 - The arm integrates velocity commands (q += v·dt at its rate) or applies position commands
   (q = the last command at each of its ticks, the velocity it reports being the change of q
   over the tick, as joint_state_broadcaster reports a position-controlled joint's velocity).
 
 Run: python tests/ros2_peer.py --listen tcp/127.0.0.1:PORT --joints a,b,c [...]. It prints
 one line `ready` when its endpoints are declared, and on SIGINT/SIGTERM one JSON line of
-statistics (commands taken, dropped without attachment, ignored, the last command, the graph
-it saw); it puts the same statistics on `ros2_peer/stats` every 50 ms. On SIGUSR1 it stops
+statistics (commands taken, dropped without attachment, ignored, the last command, the largest
+|value| of any command taken, the graph it saw); it puts the same statistics on `ros2_peer/stats` every 50 ms. On SIGUSR1 it stops
 publishing JointState (a hung driver), everything else goes on; `--silent` starts that way.
 """
 
@@ -34,6 +39,7 @@ from __future__ import annotations
 import argparse
 import json
 import signal
+import struct
 import subprocess
 import sys
 import threading
@@ -43,7 +49,6 @@ from typing import Any
 import numpy as np
 import xxhash
 import zenoh
-import zenoh.ext
 from rosbags.typesys import Stores, get_typestore
 
 STORES = {
@@ -56,6 +61,60 @@ STORES = {
 STATS_KEY = "ros2_peer/stats"
 """Where the peer puts its statistics every 50 ms (JSON), for tests that wait on them."""
 QOS_DEFAULT_DEPTH_10 = "::,10:,:,:,,"  # reliable, volatile, keep last 10 vs rmw_zenoh's 42
+
+
+def leb128(n: int) -> bytes:
+    """An unsigned LEB128 varint (zenoh-ext's sequence and string lengths)."""
+    out = bytearray()
+    while True:
+        byte, n = n & 0x7F, n >> 7
+        out.append(byte | (0x80 if n else 0))
+        if not n:
+            return bytes(out)
+
+
+def attachment(seq: int, stamp_ns: int, gid: bytes, legacy: bool = False) -> bytes:
+    """attachment_helpers.cpp's serialize_to_zbytes (legacy: the keyed layout before #601)."""
+    seq_b, stamp_b = struct.pack("<q", seq), struct.pack("<q", stamp_ns)
+    gid_b = leb128(len(gid)) + gid
+    if not legacy:
+        return seq_b + stamp_b + gid_b
+
+    def key(name: str) -> bytes:
+        return leb128(len(name)) + name.encode()
+
+    return (
+        key("sequence_number")
+        + seq_b
+        + key("source_timestamp")
+        + stamp_b
+        + key("source_gid")
+        + gid_b
+    )
+
+
+def read_attachment(raw: bytes) -> tuple[int, int, bytes]:
+    """AttachmentData(const zenoh::Bytes &): int64, int64, std::array<uint8_t, 16>.
+
+    Raises ValueError where zenoh-cpp's Deserializer throws (too short, a sequence length
+    other than 16); bytes after the GID are not read.
+    """
+    if len(raw) < 17:
+        raise ValueError("attachment too short")
+    seq, stamp = struct.unpack_from("<qq", raw)
+    length, shift, i = 0, 0, 16
+    while True:
+        if i >= len(raw):
+            raise ValueError("truncated sequence length")
+        byte = raw[i]
+        i += 1
+        length |= (byte & 0x7F) << shift
+        shift += 7
+        if not byte & 0x80:
+            break
+    if length != 16 or len(raw) < i + 16:
+        raise ValueError("Incorrect sequence size")
+    return seq, stamp, raw[i : i + 16]
 
 
 def dds(ros_type: str) -> str:
@@ -107,6 +166,9 @@ class ArmPeer:
         n = len(self.joints)
         self.q = np.array([float(v) for v in args.q0.split(",")]) if args.q0 else np.zeros(n)
         self.qdot = np.zeros(n)
+        self.effort = (
+            np.array([float(v) for v in args.effort.split(",")]) if args.effort else np.zeros(n)
+        )
         self.q_command: np.ndarray[Any, np.dtype[np.float64]] | None = None
         self.store = get_typestore(STORES[args.distro])
         self.hashes = args.distro != "humble"
@@ -119,6 +181,7 @@ class ArmPeer:
             "seqs": [],
             "gids": [],
             "last_command": None,
+            "max_abs": 0.0,
             "states": 0,
         }
         router = zenoh.Config()
@@ -196,12 +259,8 @@ class ArmPeer:
                 self.stats["no_attachment"] += 1
             return
         try:
-            seq, _stamp, gid = zenoh.ext.z_deserialize(
-                tuple[zenoh.ext.Int64, zenoh.ext.Int64, bytes], sample.attachment
-            )
-            if len(gid) != 16:
-                raise ValueError("gid length")
-        except (zenoh.ext.ZDeserializeError, ValueError):
+            seq, _stamp, gid = read_attachment(sample.attachment.to_bytes())
+        except ValueError:
             with self.lock:
                 self.stats["bad_attachment"] += 1
             return
@@ -216,6 +275,7 @@ class ArmPeer:
             if bytes(gid).hex() not in self.stats["gids"]:
                 self.stats["gids"].append(bytes(gid).hex())
             self.stats["last_command"] = data.tolist()
+            self.stats["max_abs"] = max(self.stats["max_abs"], float(np.max(np.abs(data))))
             if self.args.interface == "velocity":
                 self.qdot = data
             else:
@@ -258,7 +318,7 @@ class ArmPeer:
             name=self.state_names,
             position=self.q[order].copy(),
             velocity=self.qdot[order].copy(),
-            effort=np.zeros(len(order)),
+            effort=self.effort[order].copy(),
         )
         return bytes(self.store.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
 
@@ -283,11 +343,9 @@ class ArmPeer:
             last = now
             if self.silent.is_set():
                 continue
-            attachment = zenoh.ext.z_serialize(
-                (zenoh.ext.Int64(self.seq), zenoh.ext.Int64(time.time_ns()), self.gid)
-            )
+            raw = attachment(self.seq, time.time_ns(), self.gid, self.args.legacy_attachment)
             self.seq += 1
-            self.publisher.put(payload, attachment=attachment)
+            self.publisher.put(payload, attachment=raw)
             self.stats["states"] += 1
 
     def snapshot(self) -> dict[str, Any]:
@@ -407,6 +465,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--state-type", default="sensor_msgs/msg/JointState")
     p.add_argument("--rate", type=float, default=100.0, help="state rate [Hz]")
     p.add_argument("--silent", action="store_true", help="publish no JointState (as SIGUSR1)")
+    p.add_argument("--effort", help="the efforts it reports, in --joints order (default zeros)")
+    p.add_argument(
+        "--legacy-attachment",
+        action="store_true",
+        help="attach JointStates in the keyed layout of rmw_zenoh before PR #601",
+    )
     args = p.parse_args(argv)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

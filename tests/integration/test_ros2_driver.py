@@ -304,3 +304,130 @@ def test_stop_event_ends_the_wait_for_the_first_joint_state(
     assert "stopped while waiting for the first JointState on /joint_states" in str(outcome[0])
     stats = peer.stop()
     assert stats["commands"] == 0 and stats["no_attachment"] == 0
+
+
+@pytest.mark.parametrize(
+    ("names", "listed"),
+    [
+        ("joint1,joint2,joint3,finger", "['finger', 'joint1', 'joint2', 'joint3']"),
+        ("joint1,joint2", "['joint1', 'joint2']"),
+    ],
+)
+def test_an_extra_or_a_missing_joint_lists_both_sets(
+    zrobot: tuple[RobotModel, RobotFile], peers: list[PeerProcess], names: str, listed: str
+) -> None:
+    """A JointState with one joint too many (a gripper finger) or too few: both sets, one line."""
+    endpoint = free_endpoint()
+    _peer(peers, endpoint, "--state-names", names)
+    with pytest.raises(ConfigError) as info:
+        _driver(zrobot, endpoint)
+    text = str(info.value)
+    assert "\n" not in text
+    assert f"/joint_states has {listed}, the robot file has ['joint1', 'joint2', 'joint3']" in text
+
+
+def test_velocities_and_efforts_are_measured_state_by_name(
+    zrobot: tuple[RobotModel, RobotFile], peers: list[PeerProcess]
+) -> None:
+    """q, q̇ and effort come from the JointState, each reordered by name to the robot's order.
+
+    The arm lists its joints as joint3, joint1, joint2 and reports the velocity it integrates
+    and fixed efforts; read() gives them in joint1..joint3 order.
+    """
+    endpoint = free_endpoint()
+    _peer(peers, endpoint, "--state-names", "joint3,joint1,joint2", "--effort", "1.5,-2.5,3.5")
+    with _driver(zrobot, endpoint, stale_ms="5000") as driver:
+        state = driver.read()
+        assert state.effort is not None and state.effort.tolist() == [1.5, -2.5, 3.5]
+        assert state.qdot.tolist() == [0.0, 0.0, 0.0]
+        qdot = np.array([0.3, -0.2, 0.1])
+        driver.command_velocity(qdot)
+        assert wait_until(lambda: np.allclose(driver.read().qdot, qdot), 10.0)
+        assert driver.read().effort.tolist() == [1.5, -2.5, 3.5]  # type: ignore[union-attr]
+
+
+def test_an_arm_on_rmw_zenoh_before_the_33_byte_attachment_is_named(
+    zrobot: tuple[RobotModel, RobotFile], peers: list[PeerProcess]
+) -> None:
+    """JointStates with the keyed attachment of old rmw_zenoh: ConfigError naming the releases.
+
+    Such an arm would drop every command taskctl sends (it cannot read the 33-byte layout),
+    so the driver refuses at once instead of waiting out start_timeout_s for a valid state.
+    """
+    endpoint = free_endpoint()
+    peer = _peer(peers, endpoint, "--legacy-attachment")
+    with pytest.raises(
+        ConfigError, match=r"before humble 0\.1\.2, jazzy 0\.2\.4.*update rmw_zenoh"
+    ):
+        _driver(zrobot, endpoint, start_timeout_s="60")
+    assert peer.stop()["commands"] == 0
+
+
+TOML_ARM = """
+[robot]
+name = "tomlarm"
+mode = "sim"
+
+[[joints]]
+name = "j1"
+d = 0.1
+alpha = 1.5707963267948966
+lower = -3
+upper = 3
+
+[[joints]]
+name = "j2"
+a = 0.2
+lower = -3
+upper = 3
+
+[[joints]]
+name = "j3"
+a = 0.2
+lower = -3
+upper = 3
+
+[[tasks]]
+name = "distance"
+
+[ros2]
+router = ["{endpoint}"]
+distro = "humble"
+joint_names = ["a", "b", "c"]
+command_topic = "/arm_controller/commands"
+interface = "position"
+stale_ms = 5000
+"""
+
+
+def test_the_robot_files_ros2_table_configures_the_driver(
+    tmp_path: Path, peers: list[PeerProcess]
+) -> None:
+    """[ros2] alone (router, distro, joint names, command topic, interface) reaches the arm.
+
+    The arm (a Humble one, joints a, b, c, a position controller on /arm_controller/commands)
+    is reachable only with every one of those settings; an option overrides the table
+    (distro=jazzy: the type hash mismatch is named).
+    """
+    endpoint = free_endpoint()
+    path = tmp_path / "tomlarm.toml"
+    path.write_text(TOML_ARM.format(endpoint=endpoint), encoding="utf-8")
+    robot = load_robot(path)
+    peer = PeerProcess(
+        "--listen", endpoint, "--joints", "a,b,c", "--q0", "0.5,0.25,-0.5", "--distro", "humble",
+        "--interface", "position", "--command-topic", "/arm_controller/commands",
+    )  # fmt: skip
+    peers.append(peer)
+    peer.wait_ready()
+    model, robot_file = robot
+    context = DriverContext(model, robot_file, rate_hz=100.0, options={})
+    driver = Ros2Driver(context)
+    with driver:
+        assert (driver.interface, driver.distro.name) == ("position", "humble")
+        assert np.allclose(driver.read().q, [0.5, 0.25, -0.5])
+        driver.command_position(np.array([0.4, 0.3, -0.4]))
+        assert wait_until(lambda: np.allclose(driver.read().q, [0.4, 0.3, -0.4]), 10.0)
+    with pytest.raises(ConfigError, match="TypeHashNotSupported, distro jazzy expects RIHS01_"):
+        Ros2Driver(DriverContext(model, robot_file, rate_hz=100.0, options={"distro": "jazzy"}))
+    stats = peer.stop()
+    assert stats["last_command"] == [0.4, 0.3, -0.4] and stats["no_attachment"] == 0

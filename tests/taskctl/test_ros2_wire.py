@@ -14,7 +14,12 @@ import numpy as np
 import pytest
 
 from taskctl.errors import ConfigError, MessageError
-from taskctl.link.ros2.attachment import Attachment, decode_attachment, encode_attachment
+from taskctl.link.ros2.attachment import (
+    Attachment,
+    decode_attachment,
+    encode_attachment,
+    is_legacy_attachment,
+)
 from taskctl.link.ros2.cdr import Codec
 from taskctl.link.ros2.names import (
     FLOAT64_MULTI_ARRAY,
@@ -131,6 +136,37 @@ def test_gid_is_xxh3_128_low_half_first() -> None:
     assert len(gid(node_token(IDENTITY))) == 16
 
 
+GIDS_FROM_RMW_ZENOH = {
+    "@ros2_lv/0/1f2e3d4c5b6a79881f2e3d4c5b6a7988/0/0/NN/%/%/taskctl": (
+        "2264d165f2a818265e32e20514e95519"
+    ),
+    "@ros2_lv/0/1f2e3d4c5b6a79881f2e3d4c5b6a7988/0/1/MS/%/%/taskctl/%joint_states/"
+    "sensor_msgs::msg::dds_::JointState_/TypeHashNotSupported/::,10:,:,:,,": (
+        "7f5c9e34423ac3bdfbd67d292c9bfdd6"
+    ),
+    "@ros2_lv/0/1f2e3d4c5b6a79881f2e3d4c5b6a7988/0/2/MP/%/%/taskctl/"
+    "%forward_velocity_controller%commands/std_msgs::msg::dds_::Float64MultiArray_/"
+    "RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f/::,10:,:,:,,": (
+        "f434cd14f947770e03bf5dedace8236c"
+    ),
+    "@ros2_lv/0/1f2e3d4c5b6a79881f2e3d4c5b6a7988/0/2/MP/%/%/taskctl/"
+    "%a%very_long_namespace_for_the_arm_in_the_cell_number_seven%forward_velocity_controller"
+    "%commands/std_msgs::msg::dds_::Float64MultiArray_/"
+    "RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f/::,10:,:,:,,": (
+        "9afe1b979059a1c2a1c4780347bee419"
+    ),
+}
+"""Token → GID as rmw_zenoh computes it: its own simplified_xxhash3.cpp (ros2/rmw_zenoh rolling
+bfc065f8), compiled with g++, fed these tokens, the GID memcpy'd low64 then high64 as in
+liveliness_utils.cpp. 62, 146, 225 and 284 bytes: XXH3's 17-128, 129-240 and >240 paths."""
+
+
+def test_gid_equals_rmw_zenohs_own_hash() -> None:
+    """The GID taskctl computes (PyPI xxhash) is rmw_zenoh's own C++ XXH3 of real tokens."""
+    for token, expected in GIDS_FROM_RMW_ZENOH.items():
+        assert gid(token).hex() == expected, token
+
+
 def test_attachment_bytes() -> None:
     """int64 seq, int64 stamp, then the GID as a sequence: LEB128 length 0x10 and 16 bytes."""
     g = bytes(range(16))
@@ -148,6 +184,38 @@ def test_bad_attachments_are_refused() -> None:
         decode_attachment(struct.pack("<qq", 1, 2) + b"\x0f" + bytes(15), "k")
     with pytest.raises(MessageError, match="gid"):
         encode_attachment(Attachment(1, 2, bytes(8)))
+
+
+def _legacy_attachment(seq: int, stamp: int, g: bytes) -> bytes:
+    """rmw_zenoh before PR #601: zenoh-ext strings (LEB128 length, UTF-8) before each value."""
+
+    def key(name: str) -> bytes:
+        return bytes([len(name)]) + name.encode()
+
+    return (
+        key("sequence_number")
+        + struct.pack("<q", seq)
+        + key("source_timestamp")
+        + struct.pack("<q", stamp)
+        + key("source_gid")
+        + b"\x10"
+        + g
+    )
+
+
+def test_the_attachment_of_rmw_zenoh_before_601_is_named() -> None:
+    """The keyed layout (jazzy < 0.2.4, humble < 0.1.2) is refused, naming the releases to get.
+
+    Read as the current layout, its first 16 bytes would pass for two int64 and the GID check
+    would fail with a misleading 'GID of N bytes'; it must say which rmw_zenoh to update.
+    """
+    raw = _legacy_attachment(1, 1_700_000_000_000_000_000, bytes(range(16)))
+    assert is_legacy_attachment(raw)
+    assert not is_legacy_attachment(encode_attachment(Attachment(1, 2, bytes(16))))
+    with pytest.raises(
+        MessageError, match=r"before humble 0\.1\.2, jazzy 0\.2\.4.*update rmw_zenoh"
+    ):
+        decode_attachment(raw, "k")
 
 
 # --- CDR, against a hand-written little-endian encoder -----------------------------------------

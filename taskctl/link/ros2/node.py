@@ -27,7 +27,12 @@ import zenoh
 
 from taskctl.closing import Closing
 from taskctl.errors import LinkError, MessageError
-from taskctl.link.ros2.attachment import Attachment, decode_attachment, encode_attachment
+from taskctl.link.ros2.attachment import (
+    Attachment,
+    decode_attachment,
+    encode_attachment,
+    is_legacy_attachment,
+)
 from taskctl.link.ros2.names import (
     ADMIN_SPACE,
     DEFAULT_DISTRO,
@@ -148,11 +153,16 @@ class Ros2Publisher:
 
 @dataclass
 class SubscriptionCounts:
-    """What one subscription received: taken, and dropped for lack of a valid attachment."""
+    """What one subscription received: taken, and dropped for lack of a valid attachment.
+
+    legacy_attachment: of the bad ones, those in the keyed layout of rmw_zenoh releases before
+    the 33-byte one (taskctl.link.ros2.attachment).
+    """
 
     taken: int = 0
     no_attachment: int = 0
     bad_attachment: int = 0
+    legacy_attachment: int = 0
 
 
 class Ros2Node(Closing):
@@ -267,10 +277,12 @@ class Ros2Node(Closing):
                 counts.no_attachment += 1
                 self._problems.report(key, "attachment", "sample without attachment dropped")
                 return
+            raw_bytes = raw.to_bytes()
             try:
-                attachment = decode_attachment(raw.to_bytes(), key)
+                attachment = decode_attachment(raw_bytes, key)
             except MessageError as exc:
                 counts.bad_attachment += 1
+                counts.legacy_attachment += is_legacy_attachment(raw_bytes)
                 self._problems.report(key, exc.field, f"sample dropped: {exc}")
                 return
             counts.taken += 1

@@ -42,7 +42,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from taskctl.errors import ConfigError, LinkError, MessageError, TaskDefinitionError
-from taskctl.link.ros2.attachment import Attachment
+from taskctl.link.ros2.attachment import MINIMUM_RELEASES, Attachment
 from taskctl.link.ros2.cdr import Codec, JointStateMsg
 from taskctl.link.ros2.names import (
     DEFAULT_DISTRO,
@@ -212,6 +212,12 @@ class Ros2Driver(RobotDriver):
                 raise ConfigError(f"driver 'ros2': {mismatch}")
             if state is not None:
                 break
+            if self._counts.legacy_attachment:
+                raise ConfigError(
+                    f"driver 'ros2': {self.joint_states} carries the attachment layout of "
+                    f"rmw_zenoh before {MINIMUM_RELEASES}, which cannot read taskctl's "
+                    "commands either: update rmw_zenoh on the robot"
+                )
             if self._stop.is_set():
                 raise LinkError(
                     f"driver 'ros2': stopped while waiting for the first JointState on "
@@ -222,10 +228,21 @@ class Ros2Driver(RobotDriver):
                 self._check_graph()
                 next_graph = now + 0.5
             if now >= deadline:
+                counts = self._counts
+                dropped = counts.no_attachment + counts.bad_attachment
+                with self._inbox.lock:
+                    rejected, error = self._inbox.rejected, self._inbox.last_error
+                why = (
+                    f"; {dropped} samples dropped for a missing or bad attachment"
+                    if dropped
+                    else f"; {rejected} rejected, the last: {error}"
+                    if rejected
+                    else "; is the joint_state_broadcaster active?"
+                )
                 raise LinkError(
-                    f"driver 'ros2': no sensor_msgs/msg/JointState on {self.joint_states} "
-                    f"within {timeout_s:g} s (domain {self.settings.domain_id}, distro "
-                    f"{self.distro.name}); is the joint_state_broadcaster active?"
+                    f"driver 'ros2': no valid sensor_msgs/msg/JointState on "
+                    f"{self.joint_states} within {timeout_s:g} s (domain "
+                    f"{self.settings.domain_id}, distro {self.distro.name}){why}"
                 )
             self._stop.wait(0.01)
         self._check_graph()
