@@ -30,8 +30,9 @@ checked against an independent reading of the same source.
 Run: python tests/ros2_peer.py --listen tcp/127.0.0.1:PORT --joints a,b,c [...]. It prints
 one line `ready` when its endpoints are declared, and on SIGINT/SIGTERM one JSON line of
 statistics (commands taken, dropped without attachment, ignored, the last command, the largest
-|value| of any command taken, the graph it saw); it puts the same statistics on `ros2_peer/stats` every 50 ms. On SIGUSR1 it stops
-publishing JointState (a hung driver), everything else goes on; `--silent` starts that way.
+|value| of any command taken, the graph it saw); it puts the same statistics on
+`ros2_peer/stats` every 50 ms. On SIGUSR1 it stops publishing JointState (a hung driver),
+everything else goes on; `--silent` starts that way.
 """
 
 from __future__ import annotations
