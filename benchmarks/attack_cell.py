@@ -72,7 +72,13 @@ class Stream:
 class Cell:
     """A router, robot and (optionally) serve, and an observer session."""
 
-    def __init__(self, tmp: Path, serve: bool = True, serve_args: tuple[str, ...] = ()) -> None:
+    def __init__(
+        self,
+        tmp: Path,
+        serve: bool = True,
+        serve_args: tuple[str, ...] = (),
+        robot_args: tuple[str, ...] = (),
+    ) -> None:
         self.tmp = tmp
         self.endpoint = _endpoint()
         self.env = dict(os.environ, TASKCTL_STATE_DIR=str(tmp / "state"), PYTHONUNBUFFERED="1")
@@ -80,7 +86,7 @@ class Cell:
         self.start("router", "router", "--listen", self.endpoint)
         if serve:
             self.start("serve", "serve", ROBOT_FILE, "--connect", self.endpoint, *serve_args)
-        self.start("robot", "robot", ROBOT_FILE, "--connect", self.endpoint)
+        self.start("robot", "robot", ROBOT_FILE, "--connect", self.endpoint, *robot_args)
         config = zenoh.Config()
         config.insert_json5("mode", '"client"')
         config.insert_json5("connect/endpoints", json.dumps([self.endpoint]))

@@ -3,17 +3,18 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from benchmarks.attack_cell import KEY, Cell, Row, wait_until
+from benchmarks.attack_threads import describe, sample_threads
 
 FLOODER = """
 import json, sys, time, zenoh
@@ -48,31 +49,68 @@ def _loadavg() -> str:
         return "?"
 
 
-def _first(
-    items: list[tuple[float, dict[str, Any]]], cond: Callable[[dict[str, Any]], bool]
-) -> float:
-    """Arrival time of the first item satisfying cond (nan if none)."""
-    return next((t for t, v in items if cond(v)), float("nan"))
-
-
 def _still(v: dict[str, Any]) -> bool:
     return all(x == 0.0 for x in v.get("qdot") or [1.0])
+
+
+def _stamped_first(items: list[tuple[float, dict[str, Any]]], wall: float) -> tuple[float, float]:
+    """(arrival, stamp) of the first still message stamped at or after `wall` (nan if none)."""
+    return next(
+        ((t, float(v["stamp"])) for t, v in items if _still(v) and v.get("stamp", 0.0) >= wall),
+        (float("nan"), float("nan")),
+    )
+
+
+def _on_time(commands: list[dict[str, Any]], period: float) -> tuple[float, float, int, int]:
+    """Ticks on time, from serve's command stamps.
+
+    (share of gaps <= 1.5 periods between commands as received, stamp order: a lost command
+    counts as a late one; the same between consecutive seqs only: serve's own timing;
+    commands lost (seqs missing at the observer); commands received).
+    """
+    by_seq = sorted((int(c["seq"]), float(c["stamp"])) for c in commands if c.get("seq"))
+    if len(by_seq) < 2:
+        return float("nan"), float("nan"), 0, len(by_seq)
+    seqs = np.array([s for s, _ in by_seq])
+    stamps = np.array([t for _, t in by_seq])
+    gaps = np.diff(np.sort(stamps))
+    consecutive = np.diff(seqs) == 1
+    serve_gaps = np.diff(stamps)[consecutive]
+    lost = int(seqs[-1] - seqs[0] + 1 - len(np.unique(seqs)))
+    return (
+        float(np.mean(gaps <= 1.5 * period)),
+        float(np.mean(serve_gaps <= 1.5 * period)) if serve_gaps.size else float("nan"),
+        lost,
+        len(by_seq),
+    )
+
+
+def _ms(values: list[float]) -> str:
+    a = np.array(values) * 1e3
+    if not np.any(np.isfinite(a)):
+        return "none"
+    return f"median {np.nanmedian(a):.0f} ms, p99 {np.nanpercentile(a, 99):.0f} ms"
 
 
 def goal_flood(
     tmp: Path,
     senders: int = 4,
     rate_hz: float = 10_000.0,
-    seconds: float = 8.0,
+    seconds: float = 14.0,
     nice: int = 0,
     serve_args: tuple[str, ...] = (),
+    robot_args: tuple[str, ...] = (),
+    estops: int = 20,
 ) -> list[Row]:
-    """4 x 10 kHz goals from 4 processes: e-stop effect x 10, ticks on time, loop rate.
+    """4 x 10 kHz goals from 4 processes: e-stop effect x `estops`, ticks on time, loop rate.
 
-    The e-stop's effect: serve's first zero-velocity command and the robot's first still state.
-    `nice`: the flooders' niceness (they stand for other hosts).
+    The e-stop's effect, from the put (wall clock, the same machine): serve's first
+    zero-velocity command and the robot's first still state, each by its own stamp (when the
+    part acted) and by its arrival at the observer (what a watcher sees, the observer's own
+    delays included). `nice`: the flooders' niceness (they stand for other hosts). Each
+    thread's CPU time and run-queue wait during the e-stops go to stderr.
     """
-    cell = Cell(tmp, serve_args=serve_args)
+    cell = Cell(tmp, serve_args=serve_args, robot_args=robot_args)
     rows: list[Row] = []
     period = 1.0 / 500.0
     try:
@@ -90,48 +128,60 @@ def goal_flood(
         ]  # fmt: skip
         time.sleep(1.0)
         t_start = time.monotonic()
-        serve_lat, robot_lat = [], []
-        for _ in range(10):
+        pids = {name: cell.procs[name].pid for name in ("serve", "robot", "router")}
+        pids.update({f"flooder{k}": f.pid for k, f in enumerate(flooders)})
+        threads_before = {name: sample_threads(pid) for name, pid in pids.items()}
+        serve_at, serve_seen, robot_at, robot_seen = [], [], [], []
+        for _ in range(estops):
             wait_until(lambda: not _still(cell.state.latest()), 3)  # the arm moves again
             moving = not _still(cell.state.latest())
-            t_estop = time.monotonic()
+            t_estop, wall = time.monotonic(), time.time()
             cell.put("estop", {"engage": True, "reason": "flood"})
             wait_until(
-                lambda t0=t_estop: (  # type: ignore[misc]
-                    any(_still(c) for _, c in cell.command.since(t0))
-                    and any(_still(s) for _, s in cell.state.since(t0))
+                lambda t0=t_estop, w=wall: (  # type: ignore[misc]
+                    math.isfinite(_stamped_first(cell.command.since(t0), w)[0])
+                    and math.isfinite(_stamped_first(cell.state.since(t0), w)[0])
                 ),
                 5,
             )
-            serve_lat.append(_first(cell.command.since(t_estop), _still) - t_estop)
-            hit = _first(cell.state.since(t_estop), _still) - t_estop
-            robot_lat.append(hit if moving else float("nan"))
+            seen, stamp = _stamped_first(cell.command.since(t_estop), wall)
+            serve_at.append(stamp - wall)
+            serve_seen.append(seen - t_estop)
+            seen, stamp = _stamped_first(cell.state.since(t_estop), wall)
+            robot_at.append(stamp - wall if moving else float("nan"))
+            robot_seen.append(seen - t_estop if moving else float("nan"))
             cell.put("estop", {"release": True})
             time.sleep(0.3)
         t_end = time.monotonic()
+        threads_after = {name: sample_threads(pid) for name, pid in pids.items()}
         load_after = _loadavg()
         sent = sum(int(f.communicate(timeout=120)[0].strip() or 0) for f in flooders)
         status = cell.status.latest()
-        commands = cell.command.since(t_start)
+        commands = [c for t, c in cell.command.since(t_start) if t <= t_end]
         rate = len(commands) / (t_end - t_start)
-        stamps = np.array([c["stamp"] for _, c in commands if c.get("seq")])
-        gaps = np.diff(np.sort(stamps))
-        on_time = float(np.mean(gaps <= 1.5 * period)) if gaps.size else float("nan")
-        serve_ms, robot_ms = np.array(serve_lat) * 1e3, np.array(robot_lat) * 1e3
+        received_on_time, serve_on_time, lost, received = _on_time(commands, period)
         niced = f", flooders at nice {nice}" if nice else ""
         served = f", serve {' '.join(serve_args)}" if serve_args else ""
+        robot = f", robot {' '.join(robot_args)}" if robot_args else ""
+        for name in pids:
+            window = t_end - t_start
+            line = describe(threads_before[name], threads_after[name], window)
+            print(f"# {name}: {line}", file=sys.stderr, flush=True)
         rows.append(
             (
                 f"goal flood: {senders} processes x {rate_hz / 1e3:g} kHz for {seconds:g} s "
-                f"({sent / seconds / 1e3:.1f} kHz sent{niced}{served}), 10 e-stops during it",
+                f"({sent / seconds / 1e3:.1f} kHz sent{niced}{served}{robot}), {estops} "
+                "e-stops during it",
                 "goals through a Zenoh ring, the latest per source read once a ms; e-stop and "
-                "state on their own callbacks; at most one goal-woken tick per 10 periods",
-                f"e-stop put to serve's first zero-velocity command: median "
-                f"{np.nanmedian(serve_ms):.0f} ms, p99 {np.nanpercentile(serve_ms, 99):.0f} ms; "
-                f"to the robot's first still state: median {np.nanmedian(robot_ms):.0f} ms, "
-                f"max {np.nanmax(robot_ms):.0f} ms ({int(np.sum(np.isfinite(robot_ms)))} moving); "
-                f"ticks on time (gap <= 1.5 periods) {100 * on_time:.1f}%; commands {rate:.0f}/s; "
-                f"loop {status.get('rate_hz') or 0:.0f} Hz, lateness p99 "
+                "state on serve's control session; at most one goal-woken tick per 10 periods",
+                f"e-stop put to serve's first zero-velocity command, by its stamp: "
+                f"{_ms(serve_at)} (as seen by the observer: {_ms(serve_seen)}); to the "
+                f"robot's first still state, by its stamp: {_ms(robot_at)} (seen: "
+                f"{_ms(robot_seen)}; {int(np.sum(np.isfinite(robot_at)))} moving); ticks on "
+                f"time (command gap <= 1.5 periods, serve's stamps) {100 * serve_on_time:.1f}%"
+                f" between consecutive seqs, {100 * received_on_time:.1f}% as received "
+                f"({lost} of {lost + received} commands lost on the way); commands "
+                f"{rate:.0f}/s; loop {status.get('rate_hz') or 0:.0f} Hz, lateness p99 "
                 f"{status.get('lateness_p99_us') or 0:.0f} µs, overruns "
                 f"{(status.get('overruns') or 0) - (before.get('overruns') or 0)}; load "
                 f"{load_before} → {load_after}",

@@ -1,4 +1,11 @@
-"""What Zenoh delivers and a loop reads: the e-stop latch, the latest joint state."""
+"""What Zenoh delivers and a loop reads: the e-stop latch, the latest joint state and health.
+
+Each can be fed by a callback (`on_payload`) or by a ring (`attach`: Link.subscribe_latest),
+which the reading loop drains itself: serve's control loop reads all three from rings at every
+tick, so Zenoh's receiving thread runs no Python (needs no interpreter lock, never waits for
+the loop or the goal worker) to deliver an e-stop, and the e-stop takes effect at the next
+tick.
+"""
 
 from __future__ import annotations
 
@@ -19,21 +26,35 @@ if TYPE_CHECKING:  # the ring's module imports zenoh; this one need not
 logger = logging.getLogger(__name__)
 
 
+ESTOP_RING_CAPACITY = 64
+"""E-stop samples Zenoh keeps for a ring-fed EStopLatch between two reads (beyond: the oldest
+dropped). Every message sets the latch outright (engaged or released), so the newest decide
+what it is, whatever was dropped before them."""
+
+
 class EStopLatch:
-    """The e-stop of one robot, written on Zenoh threads: engaged until a valid release.
+    """The e-stop of one robot: engaged until a valid release.
 
     Payloads (messages.decode_estop): {"engage": true} engages, {"release": true} releases,
     both with optional "reason" and "source". Anything else (bad JSON, unknown fields,
-    {"engage": false}) engages it too: a garbled stop request still stops.
+    {"engage": false}) engages it too: a garbled stop request still stops. Fed by
+    `on_payload` (a callback), or by a ring (`attach`) that `latest()` drains, every message in
+    arrival order, on the caller's thread.
     """
 
     def __init__(self, key: str, problems: ProblemLog) -> None:
         self.key = key
         self._problems = problems
         self._lock = threading.Lock()
+        self._ring: LatestSamples | None = None
+        self._read_lock = threading.Lock()
         self.engaged = False
         self.reason: str | None = None
         self.releases = 0
+
+    def attach(self, ring: LatestSamples) -> None:
+        """Read e-stop messages from `ring` (of ESTOP_RING_CAPACITY samples) in `latest()`."""
+        self._ring = ring
 
     def on_payload(self, payload: bytes) -> None:
         """Engage or release on one message."""
@@ -63,7 +84,12 @@ class EStopLatch:
             logger.warning("e-stop on %s %s", self.key, reason)
 
     def latest(self) -> tuple[bool, str | None, int]:
-        """(engaged, reason, releases so far)."""
+        """(engaged, reason, releases so far), after the messages waiting in the ring, if any."""
+        ring = self._ring
+        if ring is not None:
+            with self._read_lock:
+                for payload in ring.drain(ESTOP_RING_CAPACITY):
+                    self.on_payload(payload)
         with self._lock:
             return self.engaged, self.reason, self.releases
 
@@ -135,26 +161,47 @@ class StateInbox:
             return self.state, self.received_at
 
 
+HEALTH_RING_CAPACITY = 4
+"""Health reports Zenoh keeps for a ring-fed HealthInbox between two reads (the newest)."""
+
+
 class HealthInbox:
-    """The robot's latest health report (taskctl.link.robot_health), as a JSON object."""
+    """The robot's latest health report (taskctl.link.robot_health), as a JSON object.
+
+    Fed by `on_payload` (a callback) or by a ring (`attach`) that `latest()` reads: the newest
+    report that parses, the older ones dropped.
+    """
 
     def __init__(self, key: str, problems: ProblemLog) -> None:
         self.key = key
         self._problems = problems
         self._lock = threading.Lock()
+        self._ring: LatestSamples | None = None
+        self._read_lock = threading.Lock()
         self.health: dict[str, Any] | None = None
 
-    def on_payload(self, payload: bytes) -> None:
-        """Keep one health report if it parses."""
+    def attach(self, ring: LatestSamples) -> None:
+        """Read health reports from `ring` (of HEALTH_RING_CAPACITY samples) in `latest()`."""
+        self._ring = ring
+
+    def on_payload(self, payload: bytes) -> bool:
+        """Keep one health report if it parses (True), else report it."""
         try:
             health = decode_health(payload, self.key)
         except MessageError as exc:
             self._problems.report(self.key, exc.field, f"robot health ignored: {exc}")
-            return
+            return False
         with self._lock:
             self.health = health
+        return True
 
     def latest(self) -> dict[str, Any] | None:
-        """The latest health report, None before the first."""
+        """The latest health report (read from the ring first, if any), None before the first."""
+        ring = self._ring
+        if ring is not None:
+            with self._read_lock:
+                for payload in reversed(ring.drain(HEALTH_RING_CAPACITY)):
+                    if self.on_payload(payload):
+                        break
         with self._lock:
             return self.health

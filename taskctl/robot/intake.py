@@ -5,9 +5,13 @@ guard (taskctl.robot.guard, which is not thread-safe). Every callback is short: 
 count, keep.
 
 E-stop messages follow taskctl.link.inboxes.EStopLatch's rules (anything but a valid release
-engages, a garbled stop request still stops), and every change is persisted to the robot's
-latch file (taskctl.robot.latch_file) before the callback returns, so that a restart of the
-robot process, or of any other, finds the latch as it was.
+engages, a garbled stop request still stops). `taskctl robot` reads them from a Zenoh ring
+(`attach_estop`) at the start of every `tick`, so no Python runs on Zenoh's receiving thread
+to deliver one and it takes effect in that tick; the loop then persists the change to the
+robot's latch file (taskctl.robot.latch_file: `persist_latch`, after the tick has stopped the
+driver and published the state: the file's fsync, milliseconds, never delays the stop), so
+that a restart of the robot process, or of any other, finds the latch as it was. `on_estop`
+(a callback) applies and persists one message before it returns.
 """
 
 from __future__ import annotations
@@ -16,14 +20,19 @@ import logging
 import threading
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from taskctl.errors import ConfigError, MessageError
+from taskctl.link.inboxes import ESTOP_RING_CAPACITY
 from taskctl.link.messages import FloatArray, decode_command, decode_estop
 from taskctl.link.robot_health import decode_resume
 from taskctl.robot.guard import Guard, Verdict
 from taskctl.robot.latch_file import LatchFile
 from taskctl.robot.lease_view import LeaseView
 from taskctl.runtime.problems import ProblemLog
+
+if TYPE_CHECKING:  # the ring's module imports zenoh; this one need not
+    from taskctl.link.ring import LatestSamples
 
 logger = logging.getLogger(__name__)
 
@@ -59,7 +68,11 @@ class RobotIntake:
         self._monotonic = monotonic
         self._wall = wall
         self.malformed_commands = 0
+        self._estops: LatestSamples | None = None
+        self._latch_lock = threading.Lock()
         persisted = latch.read()
+        self._persisted = persisted.engaged
+        """What the latch file says (as last written or read)."""
         if persisted.engaged:
             guard.engage_estop(f"{persisted.reason} (latched before this start)")
             logger.warning("e-stop latched on disk (%s): %s", latch.path, persisted.reason)
@@ -93,8 +106,24 @@ class RobotIntake:
                 f"{verdict.reason}"
             )  # fmt: skip
 
+    def attach_estop(self, ring: LatestSamples) -> None:
+        """Read e-stop messages from `ring` (ESTOP_RING_CAPACITY samples) at every `tick`."""
+        self._estops = ring
+
     def on_estop(self, payload: bytes) -> None:
         """Engage (anything but a valid release) or release the latch, and persist it."""
+        self._apply_estop(payload)
+        self.persist_latch()
+
+    def read_estops(self) -> None:
+        """Apply the e-stop messages waiting in the ring, in arrival order (not persisted)."""
+        ring = self._estops
+        if ring is not None:
+            for payload in ring.drain(ESTOP_RING_CAPACITY):
+                self._apply_estop(payload)
+
+    def _apply_estop(self, payload: bytes) -> None:
+        """Engage or release the guard's latch on one message (in memory)."""
         try:
             message = decode_estop(payload, self.estop_key)
         except MessageError as exc:
@@ -110,7 +139,6 @@ class RobotIntake:
             return
         with self.lock:
             released = self.guard.release_estop()
-            self._persist(released=True)
         if released:
             logger.warning("e-stop released%s%s: waiting for a new goal or a resume", who, why)
 
@@ -118,20 +146,28 @@ class RobotIntake:
         with self.lock:
             was = self.guard.estop
             self.guard.engage_estop(reason)
-            if not was:
-                self._persist(released=False)
         if not was:
             logger.warning("e-stop %s", reason)
 
-    def _persist(self, *, released: bool) -> None:
-        """Write the latch file (under the lock, so that file and guard agree)."""
-        try:
-            if released:
-                self.latch.release()
-            else:
-                self.latch.engage(self.guard.estop_reason or "engaged", self._wall())
-        except ConfigError as exc:  # the latch in memory still holds; say so, loudly
-            logger.error("%s", exc)
+    def persist_latch(self) -> None:
+        """Write the latch file if it differs from the guard's latch (one write per change).
+
+        Not under the guard's lock, which the loop's tick needs: a slow disk delays no tick but
+        the caller's. A file that cannot be written is logged; the latch in memory still holds.
+        """
+        with self._latch_lock:
+            with self.lock:
+                engaged, reason = self.guard.estop, self.guard.estop_reason
+            if engaged == self._persisted:
+                return
+            self._persisted = engaged
+            try:
+                if engaged:
+                    self.latch.engage(reason or "engaged", self._wall())
+                else:
+                    self.latch.release()
+            except ConfigError as exc:
+                logger.error("%s", exc)
 
     def on_resume(self, payload: bytes) -> None:
         """`taskctl resume`: arm motion unless the e-stop is latched."""
@@ -173,7 +209,11 @@ class RobotIntake:
             return self.guard.armed
 
     def tick(self, q: FloatArray, now: float, dt: float) -> tuple[FloatArray, bool]:
-        """The guarded q̇ for the next dt [s] from measured q, and whether the e-stop holds."""
+        """The guarded q̇ for the next dt [s] from measured q, and whether the e-stop holds.
+
+        The e-stop messages waiting in the ring (if attached) are applied first.
+        """
+        self.read_estops()
         with self.lock:
             was_armed = self.guard.armed
             qdot = self.guard.tick(q, now, dt)

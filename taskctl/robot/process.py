@@ -39,6 +39,7 @@ import numpy as np
 
 from taskctl.errors import ConfigError
 from taskctl.exit_codes import EXIT_OK
+from taskctl.link.inboxes import ESTOP_RING_CAPACITY
 from taskctl.link.messages import FloatArray, JointState, encode_joint_state
 from taskctl.link.robot_health import HEALTH_RATE_HZ, RobotHealth, encode_health
 from taskctl.link.session import Link, LinkSettings, Role, estop_key, robot_keys
@@ -166,7 +167,8 @@ def run_robot(config: RobotProcessConfig, stop: threading.Event) -> int:
     ):
         state_pub = link.publisher(keys.state)
         health_pub = link.publisher(keys.health)
-        link.subscribe(intake.estop_key, intake.on_estop)
+        # e-stops in a ring that each tick reads (no Python on Zenoh's thread: RobotIntake)
+        intake.attach_estop(link.subscribe_latest(intake.estop_key, ESTOP_RING_CAPACITY))
         link.subscribe(keys.resume, intake.on_resume)
         link.watch_liveliness(keys.lease, intake.on_lease)
         link.subscribe(keys.command, intake.on_command)
@@ -229,6 +231,7 @@ def _loop(
                     age,
                     driver.max_state_age_s,
                 )
+            intake.read_estops()  # latched (and persisted below) while stale too
             intake.hold("stale", f"{driver.name} driver: stale measurement ({age:.3g} s old)")
             setpoint.reset()
             driver.stop()
@@ -253,6 +256,7 @@ def _loop(
             state = JointState(q=q, stamp=time.time(), qdot=after.qdot, effort=after.effort)
             put_state(encode_joint_state(state))
         was_stale = stale
+        intake.persist_latch()  # an e-stop change of this tick, now that the driver has it
         hz = rate.add(now)
         if now >= next_health:
             next_health = max(next_health + health_period, now)

@@ -2,19 +2,21 @@
 
 Each robot ticks at `rate_hz` on the latest joint state (absolute-deadline scheduling on
 time.perf_counter, so the rate does not drift), publishes a command every tick and a status at
-`status_rate_hz`. Goals and joint states arrive in Zenoh rings (no Python on Zenoh's receive
-thread for them: goals go through serve.goal_queue's worker, the tick reads the newest state);
-the other subscriber callbacks decode and keep only the latest value: a flood of messages costs
-CPU time, never memory. A bad goal is logged once per key and
-field, counted and reported in status; the last valid goal stays in force. So is a goal outside
+`status_rate_hz`. Goals, joint states, e-stops and robot health arrive in Zenoh rings (no
+Python on Zenoh's receive thread for them: goals go through serve.goal_queue's worker, each tick
+reads every e-stop message, the newest state and health); the other subscriber callbacks decode
+and keep only the latest value: a flood of messages costs CPU time, never memory. A bad goal is
+logged once per key and field, counted and reported in status; the last valid goal stays in
+force. So is a goal outside
 the robot's safety envelope (serve.envelope: workspace, maximum goal step), and goals over the
 per-source rate (a token bucket per goal `source`, plus one for all sources) are dropped and
 counted.
 
 E-stop: any put on `taskctl/<robot>/estop` other than a valid release ({"release": true})
-latches a hold: zero-velocity commands at the measured q, status state "estop", until a put of
-{"release": true}. A malformed put engages it too (fail-safe). A release clears the goal in
-force: the robot stays still until a new goal arrives (no motion restarts by itself).
+latches a hold from the next tick on: zero-velocity commands at the measured q, status state
+"estop", until a put of {"release": true}. A malformed put engages it too (fail-safe). A
+release clears the goal in force: the robot stays still until a new goal arrives (no motion
+restarts by itself).
 
 Holding (zero velocity): with no state received yet nothing is commanded (the robot's watchdog
 keeps it still); with a state older than `state_timeout_s`, or when a solver fails, the command
@@ -36,7 +38,14 @@ from typing import Any
 import numpy as np
 
 from taskctl.control.controller import Controller, TickResult
-from taskctl.link.inboxes import STATE_RING_CAPACITY, EStopLatch, HealthInbox, StateInbox
+from taskctl.link.inboxes import (
+    ESTOP_RING_CAPACITY,
+    HEALTH_RING_CAPACITY,
+    STATE_RING_CAPACITY,
+    EStopLatch,
+    HealthInbox,
+    StateInbox,
+)
 from taskctl.link.lease import acquire_lease
 from taskctl.link.messages import (
     ENCODER,
@@ -166,12 +175,14 @@ class RobotService:
             )
         )
         control = control_link or link  # e-stop, health, state: their own session if given
-        control.subscribe(self.estop_key, self.estop.on_payload)
-        control.subscribe(self.keys.health, self.health.on_payload)
+        # e-stop, health and states in rings that each tick reads: no Python (no GIL) on Zenoh's
+        # receive thread for them, so an e-stop waits for neither the loop nor the goal worker
+        # and takes effect at the next tick (link.inboxes)
+        self.estop.attach(control.subscribe_latest(self.estop_key, ESTOP_RING_CAPACITY))
+        self.health.attach(control.subscribe_latest(self.keys.health, HEALTH_RING_CAPACITY))
+        self.states.attach(control.subscribe_latest(self.keys.state, STATE_RING_CAPACITY))
         ring = link.subscribe_latest(self.keys.goal, RING_CAPACITY)  # no callback: see GoalQueue
         self.goal_queue = GoalQueue(self.goals, ring, robot.name)
-        # states in a ring too, read at each tick: no Python on Zenoh's receive thread per state
-        self.states.attach(control.subscribe_latest(self.keys.state, STATE_RING_CAPACITY))
         self.collision = CollisionIntake(
             link,
             obstacles_key(robot.name),
