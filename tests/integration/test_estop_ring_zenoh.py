@@ -114,12 +114,12 @@ def test_an_estop_put_stops_the_robot_in_the_tick_that_reads_it_then_persists(
             q = np.zeros(robot.nq)
             client.put(ESTOP, {"engage": True, "reason": "flood test"})
             ticks: list[tuple[np.ndarray, bool]] = []
-            stopped = wait_until(
-                lambda: ticks.append(intake.tick(q, time.perf_counter(), 0.002)) or ticks[-1][1],
-                10,
-                poll_s=0.002,
-            )
-            assert stopped and not np.any(ticks[-1][0])
+
+            def ticked() -> bool:  # one tick of the robot loop: does the e-stop hold?
+                ticks.append(intake.tick(q, time.perf_counter(), 0.002))
+                return ticks[-1][1]
+
+            assert wait_until(ticked, 10, poll_s=0.002) and not np.any(ticks[-1][0])
             assert guard.estop_reason is not None and "flood test" in guard.estop_reason
             assert not latch.read().engaged  # in memory first: the loop persists after the tick
             intake.persist_latch()
