@@ -4,70 +4,66 @@ Step: `Controller.tick` with and without the collision limit (self-collision, ev
 the robot file checked each tick), on the same closed loop toward random reachable goals as
 section 1 (a new goal every `switch_every` steps, dt = 2 ms), interleaved in blocks so a load
 spike hits both alike; the stall recovery (global IK) is off in both, so only steps are timed.
+Overhead: on minus off medians; limit: the collision limit's compute_rows alone, timed inside
+the `on` ticks.
 
 Scenario: for each of `n` random reachable goals (the poses of random in-limit q), a sphere is
 put between the start and the goal end-effector positions (centre at the midpoint, radius up
 to 8 cm, shrunk so that it clears the arm at the start and at the goal configuration by d_s +
-1 cm; goals where that leaves less than 2 cm are skipped and counted). The controller (robot
-file tasks, collision on, the stall recovery on: it may lead the arm around the sphere in
-joint space, under the same rows) runs from the initial configuration for up to `duration` s
-of simulated time. Every tick every checked pair's distance is measured independently of the
-controller's rows (Pinocchio's computeDistances over all pairs at the simulated robot's q): a
-collision is a tick with a pair below d_s − 0.1 mm. Converged: position error < 1e-4 m and
-orientation error < 1e-3 rad (as section 3); a run that stalls (no joint moving more than
-1e-7 rad over 500 ticks) is stopped.
+1 cm; goals where that leaves less than 2 cm are skipped and counted). The straight
+end-effector path from the start to the goal passes through the sphere (checked per run: the
+centre's distance to that segment is below the radius, "through"). The controller (robot file
+tasks, collision on, the stall recovery on: it may lead the arm around the sphere in joint
+space, under the same rows) runs from the initial configuration for up to 10 s of simulated
+time. Every tick every checked pair's distance is measured independently of the controller
+(its own Pinocchio data, computeDistances over all pairs at the simulated robot's q): a
+collision is a run with a tick with a pair below d_s − 0.1 mm. Converged: position error <
+1e-4 m and orientation error < 1e-3 rad (as section 3); a run that stalls (no joint moving more
+than 1e-7 rad over 500 ticks) is stopped. An unconverged run is *blocked* when it ends with the
+sphere within 1 mm of the damper's aim (d_s + 1 mm), i.e. stopped at the margin; else it
+stalled elsewhere or ran out of time (the tasks converge exponentially, at gain 1/s some 9 s from
+0.5 m to 1e-4 m: a detour costs time; how many timed-out runs ended within 1 mm of the goal is
+counted). "Sphere near": runs in which the sphere came within d_i
+of the arm (its rows were active). Goals run in worker processes, chunk by chunk, each finished
+chunk appended to a results file (`python -m benchmarks.collision --help`).
 """
 
 from __future__ import annotations
 
+import argparse
+import datetime as _dt
 import math
+import os
+import shlex
+import sys
 import time
-from dataclasses import dataclass
+from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
-from numpy.typing import NDArray
 
+from benchmarks.collision_results import (
+    CollisionTiming,
+    ScenarioResult,
+    StoredCollision,
+    append_goals,
+    append_meta,
+    append_step,
+    load,
+    scenario_result,
+)
+from benchmarks.collision_scenario import GoalRun, run_scenario, scenario_chunk
 from benchmarks.goals import load_arm, random_goals
-from benchmarks.stats import Summary, ns_to_us, summarize
-from taskctl.control.collision import CollisionLimit, build_collision_limit, obstacles_from_list
+from benchmarks.stats import ns_to_us, summarize
+from taskctl.control.collision import build_collision_limit
 from taskctl.control.controller import Controller
+from taskctl.control.limits.limit import Rows
+from taskctl.model.configuration import Configuration
 from taskctl.model.robot_model import RobotModel
 from taskctl.robot.sim import SimulatedRobot
 
-FloatArray = NDArray[np.float64]
-
 STEP_DT = 0.002
-PENETRATION_TOLERANCE = 1e-4
-"""A tick counts as a collision when a pair is closer than d_s minus this [m]."""
-STALL_TICKS = 500
-STALL_MOTION = 1e-7
-
-
-@dataclass(frozen=True)
-class CollisionTiming:
-    """Step times of one arm with and without self-collision, and how many rows it had."""
-
-    robot: str
-    pairs: int
-    off: Summary
-    on: Summary
-    rows_mean: float
-    ticks_with_rows: float
-
-
-@dataclass(frozen=True)
-class ScenarioResult:
-    """The obstacle scenario of one arm."""
-
-    robot: str
-    goals: int
-    skipped: int
-    converged: int
-    collisions: int
-    min_distance: float
-    steps_median: float
-    wall_s: float
+SEVEN_DOF = ("iiwa14", "panda")
 
 
 def _interleaved(
@@ -101,6 +97,16 @@ def bench_collision_step(
     """Tick times with self-collision off and on (same goals, interleaved blocks)."""
     robot, rf = load_arm(arm)
     limit = build_collision_limit(robot, rf)
+    inner: list[int] = []
+    compute_rows = limit.compute_rows
+
+    def timed(configuration: Configuration, dt: float) -> Rows | None:
+        t0 = time.perf_counter_ns()
+        out = compute_rows(configuration, dt)
+        inner.append(time.perf_counter_ns() - t0)
+        return out
+
+    limit.compute_rows = timed  # type: ignore[method-assign]
     rows: list[int] = []
     on = Controller.from_robot_file(rf, robot, collision=limit, dt=STEP_DT, global_ik=False)
     off = Controller.from_robot_file(rf, robot, dt=STEP_DT, global_ik=False)
@@ -117,95 +123,163 @@ def bench_collision_step(
         on=summarize(ns_to_us(times["on"])),
         rows_mean=float(counts.mean()) if counts.size else 0.0,
         ticks_with_rows=float((counts > 0).mean()) if counts.size else 0.0,
+        limit=summarize(ns_to_us(inner)),
     )
 
 
-def _min_distance(
-    limit: CollisionLimit, robot: RobotModel, data: pin.Data, q: FloatArray
-) -> float:
-    """The smallest signed distance over every checked pair at q [m] (all pairs, in C++)."""
-    cm = limit.collision_model
-    pin.framesForwardKinematics(robot.model, data, q)
-    pin.updateGeometryPlacements(robot.model, data, cm.geometry, cm.data)
-    k = int(pin.computeDistances(cm.geometry, cm.data))
-    return float(pin.computeDistance(cm.geometry, cm.data, k).min_distance)
+def collision_scenario(arm: str, n: int = 200) -> ScenarioResult:
+    """Goals behind a sphere on the straight path, in this process (see the module docstring)."""
+    return scenario_result(arm, scenario_chunk(arm, range(n), n), n)
 
 
-def _sphere_clearance(
-    limit: CollisionLimit, robot: RobotModel, data: pin.Data, q: FloatArray, centre: FloatArray
-) -> float:
-    """Distance [m] from `centre` to the robot's geometry at q (a point obstacle)."""
-    probe = obstacles_from_list(
-        [{"name": "probe", "shape": "sphere", "position": centre.tolist(), "radius": 1e-4}]
+def _revision() -> str:
+    """The repository's git revision (short hash, '+dirty' with local changes), or '?'."""
+    import subprocess
+
+    root = Path(__file__).resolve().parent.parent
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+        ).stdout.strip()
+    except OSError:
+        return "?"
+    return (rev or "?") + ("+dirty" if dirty else "")
+
+
+def _log(text: str) -> None:
+    print(f"[collision {time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
+
+
+def _deadline(text: str) -> float:
+    """HH:MM (local time, today or, if past, tomorrow) as time.time() [s]."""
+    now = _dt.datetime.now().astimezone()
+    hh, mm = (int(x) for x in text.split(":"))
+    at = now.replace(hour=hh, minute=mm, second=0, microsecond=0)
+    if at <= now:
+        at += _dt.timedelta(days=1)
+    return at.timestamp()
+
+
+def provenance(stored: StoredCollision, source: Path) -> str:
+    """Where a results file's numbers come from: each run's command, date, revision, load."""
+    runs = [
+        f"`python -m benchmarks.collision {shlex.join(m.get('argv', [])[1:])}` from "
+        f"{str(m.get('date', '?'))[:16]} at revision {m.get('revision', '?')} "
+        f"(load {'/'.join(f'{x:.1f}' for x in m.get('loadavg', []))})"
+        for m in stored.meta
+    ]
+    return (
+        f"Measured apart from the other sections, by {'; then '.join(runs) or 'unknown runs'}; "
+        f"reported from {source} (`python -m benchmarks.collision --from {source}`)."
     )
-    saved = limit.collision_model
-    limit.set_obstacles(probe)
-    cm = limit.collision_model
-    pin.framesForwardKinematics(robot.model, data, q)
-    pin.updateGeometryPlacements(robot.model, data, cm.geometry, cm.data)
-    best = math.inf
-    for k in range(cm.self_pairs, len(cm.pairs)):
-        best = min(best, float(pin.computeDistance(cm.geometry, cm.data, k).min_distance))
-    limit.use(saved)
-    return best + 1e-4
 
 
-def collision_scenario(arm: str, n: int = 200, *, duration: float = 10.0) -> ScenarioResult:
-    """Goals behind a sphere on the straight path (see the module docstring)."""
-    t0 = time.perf_counter()
-    robot, rf = load_arm(arm)
-    limit = build_collision_limit(robot, rf)
-    data = robot.model.createData()
-    pin.framesForwardKinematics(robot.model, data, robot.initial_q)
-    start = np.array(data.oMf[robot.end_effector_id].translation)
-    d_s = limit.safety_distance
-    skipped = converged = collisions = 0
-    lowest = math.inf
-    steps_to_converge: list[int] = []
-    ticks = round(duration / STEP_DT)
-    for goal in random_goals(robot, n, salt=29):
-        target = np.array(goal.pose.translation)
-        centre = (start + target) / 2.0
-        room = min(
-            _sphere_clearance(limit, robot, data, robot.initial_q, centre),
-            _sphere_clearance(limit, robot, data, goal.q, centre),
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    """Command-line options."""
+    p = argparse.ArgumentParser(
+        prog="python -m benchmarks.collision",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--goals", type=int, default=200, help="scenario goals per arm (0: none)")
+    p.add_argument("--steps", type=int, default=2000, help="timed ticks per loop (0: none)")
+    p.add_argument("--arms", type=lambda t: t.split(","), default=list(SEVEN_DOF))
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--chunk", type=int, default=5, help="goals per chunk (5)")
+    p.add_argument("--out", type=Path, help="results file (default out/collision-DATE.jsonl)")
+    p.add_argument("--resume", action="store_true", help="skip the goals --out already holds")
+    p.add_argument("--until", type=_deadline, default=math.inf, help="HH:MM: start no goal after")
+    p.add_argument("--from", dest="source", type=Path, help="report from this file, run none")
+    p.add_argument("--into", type=Path, help="with --from: replace section 7 of this report")
+    args = p.parse_args(argv)
+    bad = [a for a in args.arms if a not in SEVEN_DOF]
+    if bad:
+        p.error(f"unknown arm {bad}; arms: {list(SEVEN_DOF)}")
+    return args
+
+
+def run(args: argparse.Namespace) -> StoredCollision:
+    """Run the scenario goals, then the step timings, into the results file."""
+    out: Path = args.out or Path("out") / f"collision-{time.strftime('%Y%m%d-%H%M%S')}.jsonl"
+    stored = load(out) if args.resume and out.exists() else StoredCollision()
+    append_meta(
+        out,
+        n_goals=args.goals,
+        arms=list(args.arms),
+        steps=args.steps,
+        workers=args.workers,
+        resume=args.resume,
+        date=str(_dt.datetime.now().astimezone()),
+        revision=_revision(),
+        argv=sys.argv,
+        loadavg=list(os.getloadavg()),
+    )
+    stored.n_goals = max(stored.n_goals, args.goals)
+    start = time.perf_counter()
+
+    def finished(arm: str, runs: list[GoalRun]) -> None:
+        append_goals(out, arm, runs)
+        by_index = stored.goals.setdefault(arm, {})
+        by_index.update({r.index: r for r in runs})
+        s = scenario_result(arm, by_index.values())
+        _log(
+            f"{arm}: {s.goals}/{args.goals} goals, {s.skipped} skipped, {s.converged} converged,"
+            f" {s.blocked} blocked, {s.collisions} collisions, closest "
+            f"{1000 * s.min_distance:.3f} mm; elapsed {time.perf_counter() - start:.0f} s"
         )
-        radius = min(0.08, room - d_s - 0.01)
-        if radius < 0.02:
-            skipped += 1
-            continue
-        sphere = {"name": "wall", "shape": "sphere", "position": centre.tolist(), "radius": radius}
-        limit.set_obstacles(obstacles_from_list([sphere]))
-        controller = Controller.from_robot_file(rf, robot, collision=limit, dt=STEP_DT)
-        sim = SimulatedRobot(robot, robot.initial_q)
-        still = 0
-        hit = False
-        for step in range(1, ticks + 1):
-            result = controller.tick(sim.q, goal.goal, STEP_DT)
-            before = sim.q.copy()
-            sim.step(result.qdot, STEP_DT)
-            d = _min_distance(limit, robot, data, sim.q)
-            lowest = min(lowest, d)
-            hit = hit or d < d_s - PENETRATION_TOLERANCE
-            if result.converged:
-                converged += 1
-                steps_to_converge.append(step)
-                break
-            still = still + 1 if np.abs(sim.q - before).max() < STALL_MOTION else 0
-            if still >= STALL_TICKS:
-                break
-        collisions += hit
-        controller.close()
-    return ScenarioResult(
-        robot=arm,
-        goals=n,
-        skipped=skipped,
-        converged=converged,
-        collisions=collisions,
-        min_distance=lowest,
-        steps_median=float(np.median(steps_to_converge)) if steps_to_converge else math.nan,
-        wall_s=time.perf_counter() - t0,
-    )
+
+    if args.goals > 0:
+        run_scenario(
+            args.arms,
+            args.goals,
+            workers=args.workers,
+            chunk=args.chunk,
+            done=stored.done(),
+            finished=finished,
+            deadline=args.until,
+        )
+    if args.steps > 0:
+        for arm in args.arms:
+            timing = bench_collision_step(arm, steps=args.steps)
+            append_step(out, timing)
+            stored.steps[arm] = timing
+            _log(
+                f"{arm}: step off {timing.off.median:.0f} µs, on {timing.on.median:.0f} µs, "
+                f"limit {timing.limit.median:.1f} µs"
+            )
+    _log(f"results in {out}")
+    return stored
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """`python -m benchmarks.collision [options]`: print (or splice) section 7 (markdown)."""
+    from benchmarks.collision_report import collision_section, splice_collision
+
+    args = parse_args(argv)
+    source = args.source
+    stored = load(source) if source is not None else run(args)
+    if stored.skipped_lines:
+        _log(f"{source}: skipped {stored.skipped_lines} incomplete lines")
+    timings = [stored.steps[a] for a in args.arms if a in stored.steps]
+    scenarios = stored.scenarios(args.arms)
+    note = provenance(stored, source) if source is not None else ""
+    section = collision_section(timings, scenarios, __doc__ or "", note)
+    if args.into is not None and source is not None:
+        splice_collision(args.into, section, timings, scenarios)
+        _log(f"section 7 and its target rows written into {args.into}")
+    else:
+        print(section)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
 
 
 __all__ = ["CollisionTiming", "ScenarioResult", "bench_collision_step", "collision_scenario"]

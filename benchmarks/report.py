@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+from benchmarks import collision
 from benchmarks.collision_report import collision_section
 from benchmarks.fuzz_report import fuzz_section
 from benchmarks.machine import header
@@ -72,7 +73,7 @@ def write_report(res: Results, out: Path) -> list[Path]:
         serve_section(res, FIGURES["serve"]),
         multi_robot_section(res.robots, FIGURES["robots"]),
         physics_section(res.physics, res.physics_rtf, res.physics_goals) if res.physics else "",
-        collision_section(res.collision_steps, res.collision_scenarios),
+        collision_section(res.collision_steps, res.collision_scenarios, collision.__doc__ or ""),
     ]
     out.write_text("\n".join(parts).rstrip() + "\n", encoding="utf-8")
     return written

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from benchmarks.breakdown import Breakdown
-from benchmarks.collision import CollisionTiming, ScenarioResult
+from benchmarks.collision_results import CollisionTiming, ScenarioResult
 from benchmarks.convergence import ConvergenceResult
 from benchmarks.fuzz_report import FuzzRun
 from benchmarks.hotspots import Profile
