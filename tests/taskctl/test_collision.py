@@ -136,6 +136,37 @@ def test_rows_match_finite_differences(arm: str) -> None:
     assert smooth >= 0.9 * checked
 
 
+@pytest.mark.parametrize("arm", ["panda.toml", "iiwa14.toml"])
+def test_rows_are_the_pairs_within_detection_nearest_first(arm: str) -> None:
+    """Rows go to exactly the pairs closer than d_i (coal per pair, own data), nearest first."""
+    robot, rf = _arm(arm)
+    limit = build_collision_limit(
+        robot, rf, obstacles=obstacles_from_list(OBSTACLES), detection_distance=0.15
+    )
+    cfg = Configuration(robot)
+    rng = np.random.default_rng(11)
+    sizes = set()
+    for _ in range(20):
+        q = rng.uniform(robot.lower, robot.upper)
+        cfg.update(q)
+        rows = limit.compute_rows(cfg, 0.002)
+        d = _distances(limit, robot, q)
+        near = [int(k) for k in np.argsort(d, kind="stable") if d[k] < 0.15]
+        assert list(limit.row_pairs) == near
+        np.testing.assert_allclose(limit.row_distances, d[near], atol=1e-12)
+        assert (rows is None) == (not near)
+        if rows is not None:
+            assert rows.C.shape == (len(near), robot.nq)
+            np.testing.assert_allclose(
+                rows.lower, [limit.bound(float(x), 0.002) for x in d[near]], atol=1e-12
+            )
+        closest = limit.closest()
+        assert closest is not None
+        assert closest.distance == pytest.approx(float(d.min()), abs=1e-12)
+        sizes.add(len(near))
+    assert 0 in sizes and max(sizes) >= 2  # both the no-row tick and several rows are seen
+
+
 def test_bound_is_the_velocity_damper() -> None:
     """ḋ >= −ξ(d − d_a)/(d_i − d_a), capped by (d − d_a)/dt, 0 within d_a = d_s + 1 mm."""
     robot, rf = _arm("iiwa14.toml")

@@ -18,9 +18,10 @@ v(p) = v_O + ω × p is the velocity of the point of the moving body at p (world
 Pinocchio's joint Jacobians (WORLD frame) over the joints that support the body.
 
 Every pair is checked at every tick: one Pinocchio call computes all pair distances in C++
-(coal; for capsules and primitive obstacles well under a microsecond a pair, less than a
-Python-side bounding-sphere broad phase costs) and returns the closest; Python only touches
-the pairs closer than d_i.
+(coal; for capsules and primitive obstacles about 0.3 µs a pair, less than a Python-side
+bounding-sphere broad phase costs: reading one geometry placement from Python alone takes
+longer) and returns the closest; Python reads the other pairs' distances only when that one is
+closer than d_i, and builds rows for the pairs closer than d_i.
 """
 
 from __future__ import annotations
@@ -135,6 +136,7 @@ class CollisionLimit(Limit):
         self._box = Bounds(np.full(n, -np.inf), np.full(n, np.inf))
         self.collision_model = CollisionModel(robot, self.parts, obstacles, self.exclude)
         self._nearest: tuple[CollisionModel, int, float] | None = None
+        self._masks_of: tuple[CollisionModel, FloatArray] | None = None
         self._witness = np.empty((8, 3, 3))
         self.rows_last = 0
         """Rows of the last compute_rows (pairs closer than d_i)."""
@@ -165,66 +167,64 @@ class CollisionLimit(Limit):
         return self._box
 
     def compute_rows(self, configuration: Configuration, dt: float) -> Rows | None:
-        """One row per pair closer than d_i (None when there is none).
+        """One row per pair closer than d_i (None when there is none), nearest pair first.
 
         Every pair's exact distance is computed in C++ by one `pinocchio.computeDistances`
-        call, which returns the closest active pair; while that pair is closer than d_i it
-        gets a row and is set aside (deactivated) for the next round. m near pairs cost m + 1
-        calls; no Python work is spent on the far ones.
+        call, which also returns the closest pair; while that one is at least d_i away (the
+        usual tick) nothing else is read. Otherwise each pair's distance is read from the same
+        call's results (no pair is computed twice) and the near ones get rows.
         """
         cm = self.collision_model
         self.rows_last = 0
         self.row_pairs = ()
         self.row_distances = ()
-        total = cm.pairs.shape[0]
-        if total == 0:
+        results = cm.results
+        if not results:
             self._nearest = None
             return None
         model, data = self.robot.model, configuration.data
         geometry, gdata = cm.geometry, cm.data
         pin.updateGeometryPlacements(model, data, geometry, gdata)
-        found: list[int] = []
-        distances: list[float] = []
-        witness = self._witness
+        k = int(pin.computeDistances(geometry, gdata))
+        d = results[k].min_distance
+        self._nearest = (cm, k, d)
         d_i = self.detection_distance
-        try:
-            while len(found) < total:
-                k = int(pin.computeDistances(geometry, gdata))
-                result = pin.computeDistance(geometry, gdata, k)
-                d = float(result.min_distance)
-                if not found:
-                    self._nearest = (cm, k, d)
-                if d >= d_i:
-                    break
-                m = len(found)
-                if m == witness.shape[0]:  # more near pairs than ever: grow, keep the rows
-                    witness = self._witness = np.concatenate([witness, np.empty_like(witness)])
-                witness[m, 0] = result.normal
-                witness[m, 1] = result.getNearestPoint1()
-                witness[m, 2] = result.getNearestPoint2()
-                found.append(k)
-                distances.append(d)
-                gdata.deactivateCollisionPair(k)
-        finally:
-            for k in found:
-                gdata.activateCollisionPair(k)
-        if not found:
+        if d >= d_i:
             return None
-        m = len(found)
+        near = sorted((r.min_distance, j) for j, r in enumerate(results) if r.min_distance < d_i)
+        m = len(near)
+        witness = self._witness
+        if m > witness.shape[0]:  # more near pairs than ever: grow
+            witness = self._witness = np.empty((2 * m, 3, 3))
+        for row, (_, j) in enumerate(near):
+            result = results[j]
+            witness[row, 0] = result.normal
+            witness[row, 1] = result.getNearestPoint1()
+            witness[row, 2] = result.getNearestPoint2()
+        found = [j for _, j in near]
+        distances = [dist for dist, _ in near]
         self.rows_last = m
         self.row_pairs = tuple(found)
         self.row_distances = tuple(distances)
         n = witness[:m, 0]
-        pairs = cm.pairs[found]
+        masks = self._pair_masks(cm)[:, found]  # (2, m, nv): the joints moving p1, p2
         J = data.J
         # ḋ = nᵀ (v(p2) − v(p1)), v(p) = v_O + ω × p, and nᵀ (ω × p) = (p × n)ᵀ ω
         cross = np.einsum("ijk,mpj,mk->pmi", _LEVI_CIVITA, witness[:m, 1:], n)
         rotational = cross @ J[3:]  # (2, m, nv): p1 then p2
         along = n @ J[:3]
-        C = self._masks[cm.bodies[pairs[:, 1]]] * (along + rotational[1])
-        C -= self._masks[cm.bodies[pairs[:, 0]]] * (along + rotational[0])
-        lower = np.array([self.bound(d, dt) for d in distances])
+        C = masks[1] * (along + rotational[1])
+        C -= masks[0] * (along + rotational[0])
+        lower = np.array([self.bound(dist, dt) for dist in distances])
         return Rows(C, lower, np.full(m, np.inf))
+
+    def _pair_masks(self, cm: CollisionModel) -> FloatArray:
+        """(2, P, nv): 1 where a joint moves pair k's first (0) / second (1) geometry."""
+        cached = self._masks_of
+        if cached is None or cached[0] is not cm:
+            masks = self._masks[cm.bodies[cm.pairs.T]] if len(cm.pairs) else self._masks[:0]
+            cached = self._masks_of = (cm, masks)
+        return cached[1]
 
     def bound(self, d: float, dt: float) -> float:
         """Lower bound on ḋ [m/s] for a pair at signed distance d [m] and a step of dt [s].

@@ -222,6 +222,9 @@ class CollisionModel:
         self.data = pin.GeometryData(geometry)
         for request in self.data.distanceRequests:
             request.enable_signed_distance = True
+        self.results: tuple[coal.DistanceResult, ...] = tuple(self.data.distanceResults)
+        """Pair k's distance result in `data`, live (each computeDistances rewrites them): read
+        through these, as indexing `data.distanceResults` costs some 4 µs a call."""
         centres = np.zeros((geometry.ngeoms, 3))
         bounds = np.zeros(geometry.ngeoms)
         for g, obj in enumerate(geometry.geometryObjects):
