@@ -395,7 +395,10 @@ router = ["{endpoint}"]
 distro = "humble"
 joint_names = ["a", "b", "c"]
 command_topic = "/arm_controller/commands"
+joint_states = "/arm/joint_states"
 interface = "position"
+domain_id = 5
+node_name = "planner"
 stale_ms = 5000
 """
 
@@ -403,10 +406,11 @@ stale_ms = 5000
 def test_the_robot_files_ros2_table_configures_the_driver(
     tmp_path: Path, peers: list[PeerProcess]
 ) -> None:
-    """[ros2] alone (router, distro, joint names, command topic, interface) reaches the arm.
+    """[ros2] alone (router, distro, joints, topics, interface, domain) reaches the arm.
 
-    The arm (a Humble one, joints a, b, c, a position controller on /arm_controller/commands)
-    is reachable only with every one of those settings; an option overrides the table
+    The arm (a Humble one in domain 5, joints a, b, c on /arm/joint_states, a position
+    controller on /arm_controller/commands) is reachable only with every one of those
+    settings, and sees the node under its [ros2] name; an option overrides the table
     (distro=jazzy: the type hash mismatch is named).
     """
     endpoint = free_endpoint()
@@ -416,6 +420,7 @@ def test_the_robot_files_ros2_table_configures_the_driver(
     peer = PeerProcess(
         "--listen", endpoint, "--joints", "a,b,c", "--q0", "0.5,0.25,-0.5", "--distro", "humble",
         "--interface", "position", "--command-topic", "/arm_controller/commands",
+        "--joint-states", "/arm/joint_states", "--domain", "5",
     )  # fmt: skip
     peers.append(peer)
     peer.wait_ready()
@@ -431,3 +436,5 @@ def test_the_robot_files_ros2_table_configures_the_driver(
         Ros2Driver(DriverContext(model, robot_file, rate_hz=100.0, options={"distro": "jazzy"}))
     stats = peer.stop()
     assert stats["last_command"] == [0.4, 0.3, -0.4] and stats["no_attachment"] == 0
+    nodes = {e["node"] for e in stats["graph"] if e["kind"] == "NN"}
+    assert "/planner" in nodes, stats["graph"]
