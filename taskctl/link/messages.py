@@ -68,13 +68,16 @@ class JointState:
     """The robot's measured joint state at `stamp` [s, sender's clock].
 
     q: positions [rad or m]; qdot: velocities [rad/s or m/s] and effort: joint torques [N·m]
-    or forces [N], both measured, None where the robot does not send them.
+    or forces [N], both measured, None where the robot does not send them. command_seq: the
+    seq of the controller's latest command the robot had taken when it measured q, None where
+    the robot does not report it.
     """
 
     q: FloatArray
     stamp: float
     qdot: FloatArray | None = None
     effort: FloatArray | None = None
+    command_seq: int | None = None
 
 
 @dataclass(frozen=True)
@@ -271,7 +274,7 @@ def encode_estop(estop: EStop) -> bytes:
 
 
 def decode_joint_state(payload: bytes, key: str = "state", nq: int | None = None) -> JointState:
-    """Parse a joint state {q, stamp, qdot?, effort?}; `nq`, when given, is the length of q.
+    """Parse a joint state {q, stamp, qdot?, effort?, command_seq?}; `nq`: the length of q.
 
     qdot and effort, when present, have the length of q.
     """
@@ -284,6 +287,7 @@ def decode_joint_state(payload: bytes, key: str = "state", nq: int | None = None
         stamp=message.stamp,
         qdot=_same_size(message.qdot, q.size, "qdot", key),
         effort=_same_size(message.effort, q.size, "effort", key),
+        command_seq=message.command_seq,
     )
 
 
@@ -296,7 +300,7 @@ def _same_size(values: list[float] | None, size: int, name: str, key: str) -> Fl
 
 
 def encode_joint_state(state: JointState) -> bytes:
-    """Serialise a joint state as JSON (qdot and effort only when present)."""
+    """Serialise a joint state as JSON (qdot, effort and command_seq only when present)."""
     qdot, effort = state.qdot, state.effort
     return ENCODER.encode(
         JointStateMessage(
@@ -304,6 +308,7 @@ def encode_joint_state(state: JointState) -> bytes:
             stamp=_finite(state.stamp, "stamp"),
             qdot=None if qdot is None else _finite_list(qdot, "qdot"),
             effort=None if effort is None else _finite_list(effort, "effort"),
+            command_seq=state.command_seq,
         )
     )
 

@@ -98,12 +98,15 @@ class JointStateMessage(_Message, frozen=True, kw_only=True):
     """`taskctl/<robot>/state`: measured q [rad or m] at `stamp` [s, sender's clock].
 
     qdot [rad/s or m/s] and effort [N·m or N], measured, of q's length; None: not measured.
+    command_seq: the `seq` of the lease holder's latest command the robot had taken when it
+    measured q (the controller's measure of its loop's delay); None: not reported.
     """
 
     q: JointVector
     stamp: float
     qdot: JointVector | None = None
     effort: JointVector | None = None
+    command_seq: Count | None = None
 
 
 class CommandMessage(_Message, frozen=True, kw_only=True, omit_defaults=False):
@@ -158,7 +161,8 @@ class Status(
     normalised_goals count goals since start; last_rejection is the last rejection's reason,
     last_note the last normalisation's. seq counts status messages, tick counts controller
     ticks; rate_hz is the measured tick rate [Hz]; state_age_s the age of the latest joint
-    state [s]; rejected_states counts bad joint states; robot_alive is the robot's liveliness
+    state [s]; loop_delay_s its lag in the loop, (seq − command_seq)·dt [s] (None: no echo);
+    rejected_states counts bad joint states; robot_alive is the robot's liveliness
     token (None: not known yet). goal: the goal in force ({position, quat_xyzw}).
     envelope_rejected_goals counts the rejected goals that were outside the safety envelope
     (included in rejected_goals); superseded_goals counts goals a newer one replaced before
@@ -201,6 +205,7 @@ class Status(
     goal: dict[str, list[float] | None] | None = None
     rate_hz: float | None = None
     state_age_s: float | None = None
+    loop_delay_s: float | None = None
     last_note: str | None = None
     rejected_states: int = 0
     robot_alive: bool | None = None

@@ -208,6 +208,12 @@ class RobotIntake:
         with self.lock:
             return self.guard.armed
 
+    @property
+    def last_seq(self) -> int | None:
+        """The seq of the holder's latest command the guard took (None: none since the lease)."""
+        with self.lock:
+            return self.guard.last_seq
+
     def tick(self, q: FloatArray, now: float, dt: float) -> tuple[FloatArray, bool]:
         """The guarded q̇ for the next dt [s] from measured q, and whether the e-stop holds.
 

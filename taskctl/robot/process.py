@@ -239,6 +239,7 @@ def _loop(
         else:
             if was_stale:
                 logger.warning("%s driver: fresh measurements again", driver.name)
+            taken = intake.last_seq  # read first: a later command is not in this step
             qdot, estop = intake.tick(measured.q, now, dt)
             if estop:
                 setpoint.reset()
@@ -253,7 +254,13 @@ def _loop(
             driver.step(dt)
             after = driver.read()
             q: FloatArray = np.asarray(after.q)
-            state = JointState(q=q, stamp=time.time(), qdot=after.qdot, effort=after.effort)
+            state = JointState(
+                q=q,
+                stamp=time.time(),
+                qdot=after.qdot,
+                effort=after.effort,
+                command_seq=taken,  # the command this state reflects: the loop's delay
+            )
             put_state(encode_joint_state(state))
         was_stale = stale
         intake.persist_latch()  # an e-stop change of this tick, now that the driver has it

@@ -70,6 +70,7 @@ from taskctl.serve.config import ServeConfig
 from taskctl.serve.envelope import Envelope, GoalRateLimiter
 from taskctl.serve.goal_inbox import GoalInbox
 from taskctl.serve.goal_queue import RING_CAPACITY, GoalQueue
+from taskctl.serve.in_flight import InFlight
 from taskctl.serve.task_inbox import TaskInbox
 from taskctl.serve.workspace_bound import FeedForwardBound
 
@@ -134,6 +135,8 @@ class RobotService:
         self.command_pub: Publisher = link.publisher(self.keys.command)
         self.status_pub: Publisher = link.publisher(self.keys.status)
         self.tick_count = 0
+        # commands not yet in the robot's state (its command_seq echo): planned over
+        self.in_flight = InFlight(robot.lower, robot.upper, self.dt, config.state_timeout_s)
         self.commands_sent = 0
         self.ticks_without_command = 0
         self.overruns = 0
@@ -244,8 +247,9 @@ class RobotService:
         goal, epoch = self.goals.latest_with_epoch()
         self.collision.apply()  # a new obstacle set takes effect between ticks
         try:
-            bounded = self.feed_forward.apply(goal, state.q)  # never out of the workspace
-            result = self.controller.tick(state.q, bounded, self.dt)
+            q = self.in_flight.predict(state.q, state.command_seq, self.tick_count)
+            bounded = self.feed_forward.apply(goal, q)  # never out of the workspace
+            result = self.controller.tick(q, bounded, self.dt)
         except Exception as exc:  # a controller bug must not stop the daemon: hold, report
             if not self._tick_failure_logged:
                 logger.exception("controller tick failed for %s; holding", self.name)
@@ -262,6 +266,7 @@ class RobotService:
             self.report = _Report("converged" if result.converged else moving, None, result)
         command = self._command(result.q_next, result.qdot, epoch)
         self.command_pub.put(encode_command(command))
+        self.in_flight.sent(command.seq, command.qdot)
         self.commands_sent += 1
         if self.recorder is not None:
             self._record(now, state, goal, result)
@@ -406,6 +411,7 @@ class RobotService:
             },
             rate_hz=self._rate_hz,
             state_age_s=None if math.isinf(received_at) else now - received_at,
+            loop_delay_s=self.in_flight.delay_s,
             rejected_states=self.states.rejected,
             robot_alive=self.robot_alive,
             robot_health=_robot_health(self.health.latest()),

@@ -100,6 +100,31 @@ def test_forged_stale_and_oversized_commands_move_nothing(
         token.undeclare()  # type: ignore[no-untyped-call]  # untyped in zenoh's stub
 
 
+def test_states_echo_the_holders_latest_command_seq(
+    procs: Procs, clients: list[PlainClient]
+) -> None:
+    """No command_seq before any command; then the seq of the holder's latest, not a forger's."""
+    client, state, health = start_robot(procs, free_endpoint())
+    clients.append(client)
+    assert "command_seq" not in (state.snapshot() or {"command_seq": 0})
+    q0 = q_now(state)
+    token = client.session.liveliness().declare_token(f"{KEY}/lease/tester")
+    try:
+        assert wait_until(lambda: health.get("holder") == "tester", 5), health.snapshot()
+        fresh = {"controller": "tester", "epoch": 1, "epoch_stamp": time.time()}
+        for seq in range(1, 8):
+            client.put(f"{KEY}/command", command(q0.tolist(), [0.0, 0.0, 0.0], seq, **fresh))
+        assert wait_until(lambda: state.get("command_seq") == 7, 5), state.snapshot()
+        forged = {**fresh, "controller": "nobody"}
+        client.put(f"{KEY}/command", command(q0.tolist(), [0.0, 0.0, 0.0], 99, **forged))
+        assert wait_until(lambda: health.get("dropped", 0) >= 1, 5), health.snapshot()
+        count = state.count
+        assert wait_until(lambda: state.count > count + 5, 5)  # states after the drop
+        assert state.get("command_seq") == 7
+    finally:
+        token.undeclare()  # type: ignore[no-untyped-call]  # untyped in zenoh's stub
+
+
 def test_a_second_controller_exits_3_naming_the_holder(
     procs: Procs, clients: list[PlainClient]
 ) -> None:

@@ -154,6 +154,17 @@ def test_joint_state_carries_measured_velocity_and_effort() -> None:
         decode_joint_state(b'{"q": [1, 2], "stamp": 0, "effort": [1, "x"]}', "s")
 
 
+def test_joint_state_echoes_the_command_seq_it_reflects() -> None:
+    """command_seq survives a round trip, is omitted when None; a negative one is named."""
+    state = JointState(q=np.array([0.1, 0.2]), stamp=1.0, command_seq=41)
+    assert decode_joint_state(encode_joint_state(state), "s", nq=2).command_seq == 41
+    plain = encode_joint_state(JointState(q=np.array([0.1, 0.2]), stamp=1.0))
+    assert b"command_seq" not in plain
+    assert decode_joint_state(plain, "s").command_seq is None
+    with pytest.raises(MessageError, match="command_seq"):
+        decode_joint_state(b'{"q": [1, 2], "stamp": 0, "command_seq": -1}', "s")
+
+
 def test_command_round_trip_and_validation() -> None:
     """A command survives a round trip; q and qdot of different lengths are rejected."""
     command = Command(q=np.array([0.1, 0.2]), qdot=np.array([0.0, -1.0]), stamp=3.0, seq=7)

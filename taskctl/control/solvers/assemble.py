@@ -52,10 +52,10 @@ Six causes of sign alternation at and beyond the workspace boundary, one term ea
   puma560, ur5, ur5_urdf). So λ uses max(dt, τ), τ = `Damping.time` = 10 ms: faster loops
   are damped like a 100 Hz one, per-tick gains ≤ dt/τ (0 of 18; the goal above at rest at
   1 ms with the state 8 ticks late). Not beyond ~20 ms: at 2 ms with the state 10 ticks late
-  the goal above alternates again. τ = 50 ms cures that (and 0 of 18 far pose goals with the
-  state 10 ticks late) but damps the tested 10 ms loop too: reachable goals 4-6% slower
-  (median 9.21 → 9.57 s on iiwa14, 200/200), one ur5 goal of 200 not converged in 30 s, and
-  far position goals short of p* after 10 s; not taken.
+  the goal above alternates again. τ = 50 ms cures that but damps the tested 10 ms loop too
+  (reachable goals 4-6% slower, one ur5 goal of 200 not converged in 30 s), and a λ that
+  follows the measured delay moves the damped rest point whenever the delay jitters: serve
+  instead removes the delay of the commands in flight (taskctl/serve/in_flight.py).
 
 Every damped level's new target is met exactly by the last level's q̇_LM, inside the limits,
 so the backends solve a consistent hierarchy.
