@@ -41,6 +41,11 @@ from taskctl.link.ros2.names import (
 JOINT_STATE_RIHS01 = "RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e"
 """`ros2 topic info /joint_states --verbose` on Jazzy: 'Topic type hash: RIHS01_a13e…260e'."""
 
+FLOAT64_MULTI_ARRAY_RIHS01 = (
+    "RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f"
+)
+"""Float64MultiArray's RIHS01 as independent rmw_zenoh clients pin it (not from rosbags)."""
+
 HUMBLE, JAZZY = distro("humble"), distro("jazzy")
 
 
@@ -58,6 +63,9 @@ def test_type_hash_is_rihs01_from_iron_on_and_a_placeholder_on_humble() -> None:
     assert type_hash(JOINT_STATE, JAZZY) == JOINT_STATE_RIHS01
     assert type_hash(JOINT_STATE, distro("rolling")) == JOINT_STATE_RIHS01
     assert type_hash(JOINT_STATE, HUMBLE) == "TypeHashNotSupported"
+    assert type_hash(FLOAT64_MULTI_ARRAY, JAZZY) == FLOAT64_MULTI_ARRAY_RIHS01
+    assert type_hash(FLOAT64_MULTI_ARRAY, distro("kilted")) == FLOAT64_MULTI_ARRAY_RIHS01
+    assert type_hash(FLOAT64_MULTI_ARRAY, HUMBLE) == "TypeHashNotSupported"
 
 
 def test_data_keys_for_both_distros() -> None:
