@@ -1,5 +1,7 @@
 """Type stub of the C extension taskctl.control._kernel (source: taskctl/control/_kernel.c)."""
 
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -31,3 +33,17 @@ def integrate(
     active: NDArray[np.bool_],
 ) -> None:
     """q_next = clip(q + dq·dt); active = inside a limit's margin or q̇ at the box."""
+
+def collision_rows(
+    witness: FloatArray,
+    J: FloatArray,
+    masks: FloatArray,
+    found: Sequence[int],
+    distances: Sequence[float],
+    aim: float,
+    slope: float,
+    dt: float,
+    C: FloatArray,
+    lower: FloatArray,
+) -> None:
+    """C[i]: ḋ's row of pair found[i] from its witness (n, p1, p2); lower[i]: its bound."""

@@ -66,3 +66,29 @@ def test_helpers_name_the_vector_of_the_wrong_length() -> None:
     read_only.setflags(write=False)
     with pytest.raises(TypeError, match="lower"):  # an output that cannot be written
         _kernel.velocity_box(z, 1.0, z, z, z, z, read_only, np.empty(3))
+
+
+def test_collision_rows_match_numpy(rng: np.random.Generator) -> None:
+    """C = masks₂·(nᵀJ_v + (p₂×n)ᵀJ_ω) − masks₁·(nᵀJ_v + (p₁×n)ᵀJ_ω); lower = the damper bound."""
+    nv, pairs, dt, aim, slope = 7, 9, 0.002, 0.011, 1.0 / 0.039
+    for m in (1, 2, 5):
+        witness = rng.normal(size=(m + 2, 3, 3))  # spare rows are ignored
+        J = np.asfortranarray(rng.normal(size=(6, nv)))  # Pinocchio's data.J is column-major
+        masks = (rng.uniform(size=(2, pairs, nv)) < 0.6).astype(float)
+        found = [int(k) for k in rng.choice(pairs, m, replace=False)]
+        distances = [float(x) for x in rng.uniform(-0.01, 0.05, m)]
+        C, lower = np.empty((m, nv)), np.empty(m)
+        _kernel.collision_rows(witness, J, masks, found, distances, aim, slope, dt, C, lower)
+        n, p1, p2 = witness[:m, 0], witness[:m, 1], witness[:m, 2]
+        rate = [n @ J[:3] + np.cross(p, n) @ J[3:] for p in (p1, p2)]
+        ref = masks[1, found] * rate[1] - masks[0, found] * rate[0]
+        np.testing.assert_allclose(C, ref, rtol=1e-13, atol=1e-13)
+        e = np.array(distances) - aim
+        ref_lower = np.where(e <= 0.0, 0.0, -np.minimum(slope * e, e / dt))
+        np.testing.assert_allclose(lower, ref_lower, rtol=1e-15, atol=0.0)
+    with pytest.raises(IndexError, match="found"):
+        _kernel.collision_rows(witness, J, masks, [pairs], [0.0], aim, slope, dt,
+                               np.empty((1, nv)), np.empty(1))  # fmt: skip
+    with pytest.raises(ValueError, match="collision_rows"):
+        _kernel.collision_rows(witness, J, masks, [0], [0.0, 1.0], aim, slope, dt,
+                               np.empty((1, nv)), np.empty(1))  # fmt: skip

@@ -34,6 +34,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from taskctl.control import _kernel
 from taskctl.control.collision.geometry import CollisionModel, Part
 from taskctl.control.collision.obstacles import Obstacle
 from taskctl.control.limits.limit import Bounds, Limit, Rows
@@ -53,11 +54,6 @@ STEP_ALLOWANCE = 1e-3
 """[m] the damper aims this far outside d_s. A row is exact to first order only: each step
 adds the second-order term of d(q) (about 1e-6 m at 1 rad/s and 2 ms), and near d_s that
 accumulates to about term / (slope·dt), some 1e-4 m; aiming 1 mm out keeps it outside d_s."""
-
-
-_LEVI_CIVITA = np.zeros((3, 3, 3))
-for _i, _j, _k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
-    _LEVI_CIVITA[_i, _j, _k], _LEVI_CIVITA[_i, _k, _j] = 1.0, -1.0
 
 
 @dataclass(frozen=True)
@@ -206,16 +202,13 @@ class CollisionLimit(Limit):
         self.rows_last = m
         self.row_pairs = tuple(found)
         self.row_distances = tuple(distances)
-        n = witness[:m, 0]
-        masks = self._pair_masks(cm)[:, found]  # (2, m, nv): the joints moving p1, p2
-        J = data.J
-        # ḋ = nᵀ (v(p2) − v(p1)), v(p) = v_O + ω × p, and nᵀ (ω × p) = (p × n)ᵀ ω
-        cross = np.einsum("ijk,mpj,mk->pmi", _LEVI_CIVITA, witness[:m, 1:], n)
-        rotational = cross @ J[3:]  # (2, m, nv): p1 then p2
-        along = n @ J[:3]
-        C = masks[1] * (along + rotational[1])
-        C -= masks[0] * (along + rotational[0])
-        lower = np.array([self.bound(dist, dt) for dist in distances])
+        C = np.empty((m, model.nv))
+        lower = np.empty(m)
+        # ḋ = nᵀ (v(p2) − v(p1)), v(p) = v_O + ω × p, nᵀ (ω × p) = (p × n)ᵀ ω; lower: bound()
+        masks = self._pair_masks(cm)
+        _kernel.collision_rows(
+            witness, data.J, masks, found, distances, self._aim, self._slope, dt, C, lower
+        )
         return Rows(C, lower, np.full(m, np.inf))
 
     def _pair_masks(self, cm: CollisionModel) -> FloatArray:
