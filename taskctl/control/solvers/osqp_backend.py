@@ -110,19 +110,26 @@ class _LevelQP:
         self.solver.setup(P, self.q, A, self.l, self.u, **SETTINGS)
 
     def solve(self) -> tuple[FloatArray | None, Any, Any]:
-        """Update and solve, warm-started; a failed warm start is retried once from zero."""
+        """Update and solve, warm-started; a failed warm start is retried once from zero.
+
+        Calls osqp's extension object (`OSQP._solver`: update_data_vec/mat, warm_start,
+        solve, info, solution) directly: the Python wrapper's update and solve cost ~5x
+        OSQP's own solve per level here (constant lookups, a derivative cache, an info
+        namespace built per solve). l and u are within ±OSQP_INFTY by construction.
+        """
         Px = self.P[self.p_rows, self.p_cols]
         Ax = self.A.ravel(order="F")
-        self.solver.update(q=self.q, l=self.l, u=self.u, Px=Px, Ax=Ax)
-        warm = self.x0 is not None and self.y0 is not None
-        if warm:
-            self.solver.warm_start(x=self.x0, y=self.y0)
+        ext = self.solver._solver
+        ext.update_data_vec(q=self.q, l=self.l, u=self.u)
+        ext.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
+        if self.x0 is not None and self.y0 is not None:
+            ext.warm_start(self.x0, self.y0)
         for attempt in range(2):
-            result = self.solver.solve(raise_error=False)
-            status = result.info.status_val
+            ext.solve()
+            status = ext.info.status_val
             if status == osqp.SolverStatus.OSQP_SOLVED:
-                x = np.asarray(result.x, dtype=float)
-                y = np.asarray(result.y, dtype=float)
+                x = np.array(ext.solution.x, dtype=float)
+                y = np.array(ext.solution.y, dtype=float)
                 if bool(np.isfinite(x).all()):
                     self.x0, self.y0 = x, y
                     return x, y, status
@@ -131,6 +138,7 @@ class _LevelQP:
             # the state a workspace keeps from other problems of this shape (iterate, adapted
             # ρ) can stall ADMM: solve once more in a workspace set up on this problem
             self._setup(Px, Ax)
+            ext = self.solver._solver
         self.x0 = self.y0 = None
         return None, None, status
 
@@ -236,7 +244,7 @@ class OsqpBackend(CertifiedBackend):
             first = False
             x = x + Z @ z[:d]
             duals.append(y)
-            if m and s2 > 0.0 and d:
+            if m and s2 > 0.0 and d and k < len(levels) - 1:  # the last needs no Z after it
                 equalities.append(lv.J)
                 Z = _null_space(np.concatenate(equalities), n)
             if Gn is not None:
