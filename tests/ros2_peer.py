@@ -1,8 +1,9 @@
 """A ROS 2 arm on rmw_zenoh, played without ROS: rmw_zenohd plus a ros2_control arm.
 
-Written from ros2/rmw_zenoh's source (release branches humble 0.1.9 and jazzy 0.2.10), not
-from taskctl: it uses `zenoh`, `rosbags` and `xxhash` directly, so taskctl's wire code is
-checked against an independent reading of the same source.
+Written from ros2/rmw_zenoh's source (liveliness_utils.cpp, attachment_helpers.cpp as of PR
+#601, qos.cpp, rmw_publisher_data.cpp, rmw_subscription_data.cpp) and zenoh-cpp's
+ext/serialization.hxx, not from taskctl: it uses `zenoh`, `rosbags` and `xxhash` directly,
+so taskctl's wire code is checked against an independent reading of the same source.
 
 - A Zenoh router listens on the endpoint (rmw_zenohd: mode router, multicast scouting off).
 - A second session is the ROS process (rmw_zenoh's DEFAULT_RMW_ZENOH_SESSION_CONFIG: mode
@@ -12,6 +13,9 @@ checked against an independent reading of the same source.
   `forward_position_controller`) subscribes std_msgs/msg/Float64MultiArray on
   `<controller>/commands`. Each node and endpoint declares its liveliness token
   (liveliness_utils.cpp), entity ids counting from 0 across the context.
+- The nodes' publisher and subscriber are zenoh-ext's AdvancedPublisher and
+  AdvancedSubscriber with the options rmw_zenoh gives a VOLATILE topic, so taskctl's plain
+  ones are checked against those.
 - Data keys: `<domain>/<topic>/<pkg>::msg::dds_::<Name>_/<RIHS01 or TypeHashNotSupported>`.
 - Every JointState carries the attachment (int64 seq from 1, int64 stamp [ns], 16-byte GID =
   XXH3-128 of the publisher's token, low half first), its bytes written here by hand as
@@ -50,6 +54,7 @@ from typing import Any
 import numpy as np
 import xxhash
 import zenoh
+import zenoh.ext
 from rosbags.typesys import Stores, get_typestore
 
 STORES = {
@@ -209,9 +214,18 @@ class ArmPeer:
         controller = args.command_topic.strip("/").split("/")[0]
         node = self.node(controller)
         self.endpoint(node, "MS", args.command_topic, self.command_type)
-        self.publisher = self.session.declare_publisher(self.state_key)
+        # rmw_publisher_data.cpp / rmw_subscription_data.cpp: zenoh-ext's advanced publisher and
+        # subscriber, default options for a VOLATILE topic, DROP unless KEEP_ALL
+        self.publisher = zenoh.ext.declare_advanced_publisher(
+            self.session,
+            self.state_key,
+            congestion_control=zenoh.CongestionControl.DROP,
+            reliability=zenoh.Reliability.RELIABLE,
+        )
         self.entities.append(self.publisher)
-        self.entities.append(self.session.declare_subscriber(self.command_key, self.on_command))
+        self.entities.append(
+            zenoh.ext.declare_advanced_subscriber(self.session, self.command_key, self.on_command)
+        )
         self.graph: dict[str, dict[str, Any]] = {}
         self.invalid_tokens: list[str] = []
         self.entities.append(
