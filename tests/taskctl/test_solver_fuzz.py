@@ -26,8 +26,10 @@ from taskctl.control.solvers import (
     Status,
     make_backend,
 )
-from taskctl.control.solvers.certificate import certify
+from taskctl.control.solvers.certificate import certify, hard_rows_feasible
+from taskctl.control.solvers.daqp_backend import DaqpBackend
 from taskctl.control.solvers.fuzz import compare, random_stack
+from taskctl.control.solvers.osqp_backend import OsqpBackend
 from taskctl.control.solvers.problem import FEASIBILITY_TOL, rows_violation
 
 BACKENDS = [make_backend(name) for name in QP_BACKENDS]
@@ -123,3 +125,35 @@ def test_a_backend_reports_failure_instead_of_an_uncertified_answer(
     s = backend.solve(problem)
     assert s.status is Status.FAILED and "not certified" in s.message
     assert not s.dq.any()
+
+
+def test_an_infeasibility_claim_a_feasibility_lp_refutes_is_a_failure() -> None:
+    """Harsh fuzz problem 130 (seed [0, 0]): osqp called it infeasible, daqp solved it: FAILED."""
+    rng = np.random.default_rng([0, 0])
+    for _ in range(131):
+        problem = random_stack(rng, 50, harsh=True)
+    assert OsqpBackend(certify=False).solve(problem).status is Status.INFEASIBLE  # the trigger
+    daqp = DaqpBackend().solve(problem)
+    assert daqp.status is Status.OPTIMAL
+    assert np.all(problem.lower - 1e-9 <= daqp.dq) and np.all(daqp.dq <= problem.upper + 1e-9)
+    checked = OsqpBackend().solve(problem)
+    assert checked.status is Status.FAILED and "feasibility LP found a point" in checked.message
+
+
+def test_hard_rows_feasible_against_known_points() -> None:
+    """Rows around a chosen point are feasible; x₀ >= 0.6 and x₀ + x₁ <= -0.5 are not.
+
+    In the box [-1, 1]² the two rows need x₁ <= -1.1, though each row alone is feasible.
+    """
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        n = int(rng.integers(1, 12))
+        point = rng.normal(size=n)
+        C = rng.normal(size=(int(rng.integers(0, 6)), n))
+        c = C @ point
+        problem = StackProblem((), point - 0.1, point + 0.1, C, c - 1e-3, c + 1e-3)
+        assert hard_rows_feasible(problem)
+    C = np.array([[1.0, 0.0], [1.0, 1.0]])
+    lower, upper = np.array([0.6, -np.inf]), np.array([np.inf, -0.5])
+    closed = StackProblem((), -np.ones(2), np.ones(2), C, lower, upper)
+    assert not hard_rows_feasible(closed)

@@ -26,6 +26,10 @@ above are ill-conditioned (rows dependent to 1e-7 across levels) an error there 
 bound can move a lower level's optimum far: the multipliers of the held rows measure that
 (first-order sensitivity ∂f_k*/∂(J_j q̇) = −λ_j), so each held level j adds
 ‖λ_j‖·r_j·sqrt(δ_j) to δ_k. An answer whose bound is too large is not certified.
+
+An INFEASIBLE answer (no q̇ meets the box and the hard rows) is checked too: a feasibility
+LP (`hard_rows_feasible`, HiGHS through scipy) that finds a point turns it into FAILED (osqp's
+infeasibility detection called a harsh fuzz problem infeasible that daqp solved).
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import nnls
+from scipy.optimize import linprog, nnls
 
 from taskctl.control.solvers.problem import (
     RESIDUAL_RTOL,
@@ -238,9 +242,31 @@ class CertifiedBackend(Backend):
 
     def _solve_checked(self, problem: StackProblem, start: float) -> StackSolution:
         solution = super()._solve_checked(problem, start)
+        if self.certify and solution.status is Status.INFEASIBLE and hard_rows_feasible(problem):
+            why = "called the box and the hard rows infeasible; a feasibility LP found a point"
+            return self.hold(problem, Status.FAILED, f"{self.name}: {why}", start)
         if not self.certify or solution.status is not Status.OPTIMAL:
             return solution
         verdict = certify(problem, solution.dq)
         if verdict.ok:
             return solution
         return self.hold(problem, Status.FAILED, f"{self.name}: {verdict.why()}", start)
+
+
+def hard_rows_feasible(problem: StackProblem) -> bool:
+    """Whether a q̇ meets the box and the hard rows, by HiGHS's feasibility LP (its 1e-7)."""
+    C, lo, up = problem.C, problem.c_lower, problem.c_upper
+    A_ub: FloatArray | None = None
+    b_ub: FloatArray | None = None
+    if C is not None and lo is not None and up is not None and C.shape[0]:
+        rows = np.vstack([C, -C])
+        bounds = np.concatenate([up, -lo])
+        finite = np.isfinite(bounds) & (np.abs(bounds) < 1e29)
+        A_ub, b_ub = rows[finite], bounds[finite]
+    box = [
+        (None if not math.isfinite(a) or a <= -1e29 else float(a),
+         None if not math.isfinite(b) or b >= 1e29 else float(b))
+        for a, b in zip(problem.lower, problem.upper, strict=True)
+    ]  # fmt: skip
+    result = linprog(np.zeros(problem.nv), A_ub=A_ub, b_ub=b_ub, bounds=box, method="highs")
+    return bool(result.status == 0)
