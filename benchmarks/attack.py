@@ -243,6 +243,8 @@ def estops(tmp: Path) -> list[Row]:
     return rows
 
 
+REALTIME = ("--realtime-priority", "50")
+
 SCENARIOS: dict[str, Callable[[Path], list[Row]]] = {
     "forged": forged_commands,
     "controllers": two_controllers,
@@ -252,7 +254,11 @@ SCENARIOS: dict[str, Callable[[Path], list[Row]]] = {
     # the flooders at the lowest CPU priority: on this 2-core machine they stand for other hosts
     "flood-nice": lambda tmp: goal_flood(tmp, nice=19),
     # and the control loop under SCHED_FIFO (needs CAP_SYS_NICE: root or a capability)
-    "flood-rt": lambda tmp: goal_flood(tmp, nice=19, serve_args=("--realtime-priority", "50")),
+    "flood-rt": lambda tmp: goal_flood(tmp, nice=19, serve_args=REALTIME),
+    # and the robot's loop too: the e-stop's other half (the robot stops the arm)
+    "flood-rt-robot": lambda tmp: goal_flood(
+        tmp, nice=19, serve_args=REALTIME, robot_args=REALTIME
+    ),
 }
 
 

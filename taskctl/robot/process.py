@@ -56,7 +56,13 @@ from taskctl.robot.guard import (
 from taskctl.robot.intake import RobotIntake
 from taskctl.robot.latch_file import LatchFile, default_state_dir
 from taskctl.robot.setpoint import PositionSetpoint
-from taskctl.runtime.realtime import GIL_SWITCH_INTERVAL_S, check_realtime_priority, set_realtime
+from taskctl.runtime.realtime import (
+    GIL_SWITCH_INTERVAL_S,
+    ReceiveWorkers,
+    check_realtime_priority,
+    realtime_policy,
+    set_realtime,
+)
 from taskctl.runtime.signals import run_with_signals
 from taskctl.runtime.ticker import Ticker
 from urdf_gen.emit import inertial_note
@@ -175,7 +181,7 @@ def run_robot(config: RobotProcessConfig, stop: threading.Event) -> int:
         link.declare_token(keys.alive_robot)
         where = ", ".join(link.listen or config.link.connect) or "the Zenoh config's endpoints"
         priority = set_realtime(config.realtime_priority, "taskctl robot")
-        policy = f"SCHED_FIFO priority {priority}" if priority else "normal priority"
+        policy = realtime_policy(priority)
         print(
             f"taskctl robot: {robot.name} ({driver.name} driver, {driver.interface} interface, "
             f"{robot.nq} joints) at {config.rate_hz:g} Hz, {policy}, watchdog "
@@ -189,7 +195,9 @@ def run_robot(config: RobotProcessConfig, stop: threading.Event) -> int:
             print(f"taskctl robot: note: {note}", file=sys.stderr, flush=True)
         sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)  # see taskctl.serve.service
         setpoint = PositionSetpoint(robot)
-        _loop(config, driver, intake, setpoint, state_pub.put, health_pub.put, robot.name, stop)
+        receive = ReceiveWorkers(priority)  # with the loop: the e-stop's and commands' reader
+        loop_parts = (driver, intake, setpoint, state_pub.put, health_pub.put)
+        _loop(config, *loop_parts, robot.name, stop, receive)
         driver.stop()
         driver.step(1.0 / config.rate_hz)
     return EXIT_OK
@@ -204,8 +212,12 @@ def _loop(
     put_health: Any,
     name: str,
     stop: threading.Event,
+    receive: ReceiveWorkers | None = None,
 ) -> None:
-    """The loop: read, guard, command, step, publish; at config.rate_hz until `stop`."""
+    """The loop: read, guard, command, step, publish; at config.rate_hz until `stop`.
+
+    `receive`: Zenoh's receive workers, kept under SCHED_FIFO with the loop.
+    """
     ticker = Ticker(config.rate_hz)
     last = time.perf_counter()
     rate = _Rate(last)
@@ -264,6 +276,8 @@ def _loop(
             put_state(encode_joint_state(state))
         was_stale = stale
         intake.persist_latch()  # an e-stop change of this tick, now that the driver has it
+        if receive is not None:
+            receive.refresh(now)
         hz = rate.add(now)
         if now >= next_health:
             next_health = max(next_health + health_period, now)

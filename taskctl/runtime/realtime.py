@@ -1,7 +1,8 @@
-"""Real-time scheduling of the control loop thread and the GIL switch interval it needs."""
+"""Real-time scheduling: the control loop, Zenoh's receive worker, the GIL switch interval."""
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 
@@ -32,6 +33,82 @@ def set_realtime(priority: int, name: str) -> int:
         )
         return 0
     return priority
+
+
+ZENOH_RECEIVE_THREADS = "rx-"
+"""The name prefix of Zenoh's receive workers (`rx-0`, ...: they read the sockets and fill the
+subscribers' rings, or run their callbacks)."""
+
+
+def set_realtime_threads(
+    priority: int, prefix: str = ZENOH_RECEIVE_THREADS, skip: frozenset[int] = frozenset()
+) -> list[int]:
+    """Run this process's threads named `prefix`* (but those in `skip`) under SCHED_FIFO.
+
+    At `priority`; return the ids of the threads changed. Linux only (threads found by name in
+    /proc/self/task); a thread that cannot be changed is left as it is.
+    """
+    raised: list[int] = []
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except (OSError, ValueError):
+        return raised
+    for tid in tids:
+        if tid in skip:
+            continue
+        try:
+            with open(f"/proc/self/task/{tid}/comm", encoding="utf-8") as f:
+                name = f.read().strip()
+            if name.startswith(prefix):
+                policy = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK
+                os.sched_setscheduler(tid, policy, os.sched_param(priority))
+                raised.append(tid)
+        except (AttributeError, OSError):
+            continue
+    return sorted(raised)
+
+
+def receive_priority(priority: int) -> int:
+    """Zenoh's receive workers' SCHED_FIFO priority under a loop at `priority`: one below.
+
+    So the loop is never preempted by the reading of a flood.
+    """
+    return max(priority - 1, 1)
+
+
+class ReceiveWorkers:
+    """Zenoh's receive workers under SCHED_FIFO at `receive_priority(priority)` (0: left alone).
+
+    With the control loop alone under SCHED_FIFO, an e-stop or a joint state still waits for a
+    CPU in the worker that reads it from the socket (and fills the subscriber's ring), behind
+    every normal-priority process of the host. Workers start with connections (a listening
+    peer's when the first client connects), so the loop calls `refresh()` now and then
+    (REFRESH_S). The cost: a flood's samples are read at real-time priority too, CPU the host's
+    normal processes lose (bounded by the kernel's real-time throttling, by default 95% of
+    each CPU).
+    """
+
+    REFRESH_S = 1.0
+    """How often the loops look for new workers [s]."""
+
+    def __init__(self, priority: int) -> None:
+        self.priority = receive_priority(priority) if priority > 0 else 0
+        self.raised: frozenset[int] = frozenset()
+        self.next_refresh = -math.inf
+
+    def refresh(self, now: float) -> None:
+        """Raise the workers started since the last call, if REFRESH_S has passed (`now` [s])."""
+        if not self.priority or now < self.next_refresh:
+            return
+        self.next_refresh = now + self.REFRESH_S
+        self.raised |= frozenset(set_realtime_threads(self.priority, skip=self.raised))
+
+
+def realtime_policy(priority: int) -> str:
+    """How the loop runs, for the start-up line (`priority`: what `set_realtime` returned)."""
+    if not priority:
+        return "normal priority"
+    return f"SCHED_FIFO priority {priority} (Zenoh receive workers {receive_priority(priority)})"
 
 
 GIL_SWITCH_INTERVAL_S = 2e-4

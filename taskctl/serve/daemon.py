@@ -19,7 +19,12 @@ from taskctl.errors import ConfigError
 from taskctl.exit_codes import EXIT_OK
 from taskctl.link.session import Link, robot_keys
 from taskctl.model.robot_model import RobotModel, load_robot
-from taskctl.runtime.realtime import GIL_SWITCH_INTERVAL_S, set_realtime
+from taskctl.runtime.realtime import (
+    GIL_SWITCH_INTERVAL_S,
+    ReceiveWorkers,
+    realtime_policy,
+    set_realtime,
+)
 from taskctl.runtime.signals import last_words
 from taskctl.runtime.ticker import Ticker
 from taskctl.serve.config import ALL_ROBOTS, ServeConfig
@@ -191,7 +196,7 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
             logger.info("serving %s at %g Hz on %s", ", ".join(names), config.rate_hz, where)
             # this thread runs the loop; Zenoh's and the recorder's threads already exist
             priority = set_realtime(config.realtime_priority, "taskctl serve")
-            policy = f"SCHED_FIFO priority {priority}" if priority else "normal priority"
+            policy = realtime_policy(priority)
             print(
                 f"taskctl serve: {', '.join(names)} at {config.rate_hz:g} Hz, {policy} "
                 f"({link.mode}, {'listening on' if link.listen else 'connected to'} {where})",
@@ -207,7 +212,7 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
                 link.close()  # flushes the command out before the process ends
 
             with last_words(stop_now):
-                _loop(services, config.rate_hz, stop, wake)
+                _loop(services, config.rate_hz, stop, wake, ReceiveWorkers(priority))
                 for service in services:
                     service.shutdown()
     finally:
@@ -245,8 +250,12 @@ def _loop(
     rate_hz: float,
     stop: threading.Event,
     wake: threading.Event | None = None,
+    receive: ReceiveWorkers | None = None,
 ) -> None:
-    """Tick every service at `rate_hz` until `stop`; a set `wake` (new goal) ticks at once."""
+    """Tick every service at `rate_hz` until `stop`; a set `wake` (new goal) ticks at once.
+
+    `receive`: Zenoh's receive workers, kept under SCHED_FIFO with the loop.
+    """
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     ticker = Ticker(rate_hz)
     for service in services:
@@ -257,4 +266,6 @@ def _loop(
             service.overruns = ticker.overruns
             service.tick(now)
             service.maybe_status(now)
+        if receive is not None:
+            receive.refresh(now)
         now = ticker.wait(wake)

@@ -1,5 +1,7 @@
 """`--realtime-priority N`: the control loop of `serve` and `robot` runs under SCHED_FIFO.
 
+So does Zenoh's receive worker (`rx-*`), at N - 1; every other thread keeps the normal policy.
+
 The policy is read back independently from the kernel (os.sched_getscheduler on each thread
 of the subprocess), not only from what taskctl reports. Where SCHED_FIFO is not permitted
 (no CAP_SYS_NICE and RLIMIT_RTPRIO 0; as root, CAP_SYS_NICE is dropped with setpriv), the
@@ -40,12 +42,38 @@ def thread_policies(pid: int) -> dict[int, int]:
     return {tid: p & ~os.SCHED_RESET_ON_FORK for tid, p in policies.items()}
 
 
+def receive_threads(pid: int) -> set[int]:
+    """The ids of Zenoh's receive workers (threads named rx-*) of `pid`."""
+    out = set()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            if (task / "comm").read_text().startswith("rx-"):
+                out.add(int(task.name))
+        except OSError:  # the thread ended meanwhile
+            continue
+    return out
+
+
+def receive_under_fifo(pid: int) -> bool:
+    """Whether `pid` has receive workers, all SCHED_FIFO at PRIORITY - 1 (read from the kernel)."""
+    receive = receive_threads(pid)
+    policies = thread_policies(pid)
+    try:
+        return bool(receive) and all(
+            policies.get(tid) == os.SCHED_FIFO
+            and os.sched_getparam(tid).sched_priority == PRIORITY - 1
+            for tid in receive
+        )
+    except ProcessLookupError:  # a worker ended meanwhile: look again
+        return False
+
+
 needs_fifo = pytest.mark.skipif(not fifo_permitted(), reason="SCHED_FIFO is not permitted here")
 
 
 @needs_fifo
-def test_serve_runs_only_its_control_loop_under_sched_fifo(procs: Procs) -> None:
-    """The main thread of serve (its loop) is SCHED_FIFO at N, no other thread; status says N."""
+def test_serve_runs_its_loop_and_zenohs_receive_worker_under_sched_fifo(procs: Procs) -> None:
+    """Serve's loop (main thread) is SCHED_FIFO at N, its rx worker N - 1, no other; status N."""
     endpoint = free_endpoint()
     ur5 = str(ROBOTS / "ur5.dh")
     serve = procs.start(
@@ -64,7 +92,10 @@ def test_serve_runs_only_its_control_loop_under_sched_fifo(procs: Procs) -> None
         policies = thread_policies(pid)
         assert policies[pid] == os.SCHED_FIFO
         assert os.sched_getparam(pid).sched_priority == PRIORITY
-        others = {tid: p for tid, p in policies.items() if tid != pid}
+        assert wait_until(lambda: receive_under_fifo(pid), 10), thread_policies(pid)
+        receive = receive_threads(pid)
+        policies = thread_policies(pid)
+        others = {tid: p for tid, p in policies.items() if tid != pid and tid not in receive}
         assert others and set(others.values()) == {os.SCHED_OTHER}, policies
     finally:
         watcher.close()
@@ -75,13 +106,14 @@ def test_serve_runs_only_its_control_loop_under_sched_fifo(procs: Procs) -> None
 
 @needs_fifo
 def test_robot_runs_its_loop_under_sched_fifo(procs: Procs) -> None:
-    """`taskctl robot --realtime-priority N` puts its loop thread under SCHED_FIFO at N."""
+    """`taskctl robot --realtime-priority N`: its loop thread at N, its rx worker at N - 1."""
+    endpoint = free_endpoint()
     robot = procs.start(
         "robot",
         str(ROBOTS / "ur5.dh"),
         "--sim",
         "--listen",
-        free_endpoint(),
+        endpoint,
         "--realtime-priority",
         str(PRIORITY),
     )
@@ -90,6 +122,11 @@ def test_robot_runs_its_loop_under_sched_fifo(procs: Procs) -> None:
     assert f"SCHED_FIFO priority {PRIORITY}" in robot.output()
     assert thread_policies(pid)[pid] == os.SCHED_FIFO
     assert os.sched_getparam(pid).sched_priority == PRIORITY
+    watcher = PlainClient(endpoint)  # a connection: the robot's receive workers start
+    try:
+        assert wait_until(lambda: receive_under_fifo(pid), 10), thread_policies(pid)
+    finally:
+        watcher.close()
     assert robot.stop() == 0
 
 

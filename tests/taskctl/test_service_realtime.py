@@ -5,6 +5,7 @@ Processes started with `--realtime-priority` are tested in tests/integration/tes
 
 from __future__ import annotations
 
+import ctypes
 import os
 import threading
 from pathlib import Path
@@ -14,7 +15,7 @@ import pytest
 
 from taskctl.errors import ConfigError
 from taskctl.robot.process import RobotProcessConfig
-from taskctl.runtime.realtime import set_realtime
+from taskctl.runtime.realtime import ReceiveWorkers, set_realtime
 from taskctl.runtime.ticker import TickLateness
 from taskctl.serve.config import load_serve_config
 from taskctl.serve.daemon import recorder_batch
@@ -136,3 +137,43 @@ def test_recorder_batch_is_a_tenth_of_a_second_of_ticks_but_at_least_50() -> Non
     assert recorder_batch(1000.0) == 100
     assert recorder_batch(2000.0) == 200
     assert recorder_batch(100.0) == 50
+
+
+def _named_thread(name: bytes, ready: threading.Event, done: threading.Event) -> None:
+    """A thread that names itself (prctl PR_SET_NAME, as Zenoh's workers are named) and waits."""
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(15, ctypes.c_char_p(name), 0, 0, 0)  # 15: PR_SET_NAME
+    ready.set()
+    done.wait(10)
+
+
+def test_receive_workers_raise_only_the_threads_named_rx_and_each_once(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Only a thread named rx-* gets SCHED_FIFO at priority - 1; a refresh skips it after."""
+    calls: list[tuple[int, int, int]] = []
+
+    def record(tid: int, policy: int, param: os.sched_param) -> None:
+        calls.append((tid, policy & ~os.SCHED_RESET_ON_FORK, param.sched_priority))
+
+    monkeypatch.setattr(os, "sched_setscheduler", record)
+    ready, done = threading.Event(), threading.Event()
+    worker = threading.Thread(target=_named_thread, args=(b"rx-7", ready, done))
+    other = threading.Thread(target=_named_thread, args=(b"tx-7", threading.Event(), done))
+    worker.start()
+    other.start()
+    try:
+        assert ready.wait(10)
+        assert worker.native_id is not None
+        receive = ReceiveWorkers(30)
+        receive.refresh(100.0)
+        assert calls == [(worker.native_id, os.SCHED_FIFO, 29)]
+        receive.refresh(100.5)  # within REFRESH_S: not even looked for
+        receive.refresh(100.0 + ReceiveWorkers.REFRESH_S)  # looked for: already raised
+        assert len(calls) == 1 and receive.raised == {worker.native_id}
+        ReceiveWorkers(0).refresh(200.0)  # the loop at normal priority: nothing changes
+        assert len(calls) == 1
+    finally:
+        done.set()
+        worker.join(10)
+        other.join(10)
