@@ -166,13 +166,19 @@ def test_receive_workers_raise_only_the_threads_named_rx_and_each_once(
         assert ready.wait(10)
         assert worker.native_id is not None
         receive = ReceiveWorkers(30)
-        receive.refresh(100.0)
-        assert calls == [(worker.native_id, os.SCHED_FIFO, 29)]
+        receive.refresh(100.0)  # (other tests' Zenoh sessions may have rx workers here too)
+        assert (worker.native_id, os.SCHED_FIFO, 29) in calls
+        assert all(tid != other.native_id for tid, _, _ in calls)
+        assert all(priority == 29 for _, _, priority in calls)
+        first = len(calls)
         receive.refresh(100.5)  # within REFRESH_S: not even looked for
+        assert len(calls) == first
         receive.refresh(100.0 + ReceiveWorkers.REFRESH_S)  # looked for: already raised
-        assert len(calls) == 1 and receive.raised == {worker.native_id}
+        assert [tid for tid, _, _ in calls].count(worker.native_id) == 1
+        assert worker.native_id in receive.raised
+        calls.clear()
         ReceiveWorkers(0).refresh(200.0)  # the loop at normal priority: nothing changes
-        assert len(calls) == 1
+        assert calls == []
     finally:
         done.set()
         worker.join(10)
