@@ -259,6 +259,9 @@ SCENARIOS: dict[str, Callable[[Path], list[Row]]] = {
     "flood-rt-robot": lambda tmp: goal_flood(
         tmp, nice=19, serve_args=REALTIME, robot_args=REALTIME
     ),
+    # both real-time, the flooders at normal priority: on a loaded host niced flooders send a
+    # fraction of their 4 x 10 kHz; these send most of it
+    "flood-rt-loud": lambda tmp: goal_flood(tmp, serve_args=REALTIME, robot_args=REALTIME),
 }
 
 

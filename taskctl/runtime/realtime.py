@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 import math
 import os
 import sys
@@ -102,6 +103,45 @@ class ReceiveWorkers:
             return
         self.next_refresh = now + self.REFRESH_S
         self.raised |= frozenset(set_realtime_threads(self.priority, skip=self.raised))
+
+
+def worker_priority(priority: int) -> int:
+    """A Python worker's SCHED_FIFO priority under a loop at `priority`: two below.
+
+    Below Zenoh's receive workers too. A worker that holds the GIL must never be the one the
+    host's load preempts: the loop would wait for the GIL (measured under a goal flood: 92% of
+    ticks on time with the goal worker at normal priority, 99.5-99.9% with it at this one).
+    """
+    return max(priority - 2, 1)
+
+
+def set_thread_realtime(tid: int | None, priority: int) -> bool:
+    """Run thread `tid` (a native id) under SCHED_FIFO at `priority`; False if not possible."""
+    if tid is None:
+        return False
+    try:
+        os.sched_setscheduler(
+            tid, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority)
+        )
+    except (AttributeError, OSError):
+        return False
+    return True
+
+
+def name_this_thread(name: str) -> None:
+    """Give the calling thread an OS name (Linux: at most 15 bytes, shown in /proc and top).
+
+    Python does not (3.11); named, a worker can be found and its CPU time and policy read.
+    """
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_NAME, ctypes.c_char_p(name.encode()[:15]), 0, 0, 0)
+    except (AttributeError, OSError):  # not Linux: the name stays Python's own
+        pass
+
+
+PR_SET_NAME = 15
+"""prctl(2) option: set the calling thread's name."""
 
 
 def realtime_policy(priority: int) -> str:

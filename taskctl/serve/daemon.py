@@ -24,6 +24,8 @@ from taskctl.runtime.realtime import (
     ReceiveWorkers,
     realtime_policy,
     set_realtime,
+    set_thread_realtime,
+    worker_priority,
 )
 from taskctl.runtime.signals import last_words
 from taskctl.runtime.ticker import Ticker
@@ -205,6 +207,8 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
             )
             for service in services:
                 service.realtime_priority = priority
+                if priority:  # its GIL, never held by a thread the host's load preempts
+                    set_thread_realtime(service.goal_queue.thread_id, worker_priority(priority))
 
             def stop_now() -> None:  # a second SIGINT: the zero command, then the exit
                 for service in services:

@@ -27,6 +27,7 @@ import threading
 from taskctl.errors import MessageError
 from taskctl.link.messages import peek_goal_source
 from taskctl.link.ring import LatestSamples
+from taskctl.runtime.realtime import name_this_thread
 from taskctl.serve.goal_inbox import GoalInbox
 
 RING_CAPACITY = 1024
@@ -89,6 +90,7 @@ class GoalQueue:
         self._thread.start()
 
     def _run(self) -> None:
+        name_this_thread(self._thread.name)  # goals-<robot>: found by name, e.g. in benchmarks
         while not self._stop.wait(POLL_S):
             payloads = self._ring.drain(RING_CAPACITY)
             if not payloads:
@@ -98,6 +100,11 @@ class GoalQueue:
             self.superseded += len(payloads) - len(latest)
             for payload in latest:
                 self.inbox.on_payload(payload)
+
+    @property
+    def thread_id(self) -> int | None:
+        """The worker thread's native id (for its scheduling policy)."""
+        return self._thread.native_id
 
     def close(self) -> None:
         """Stop the worker (a daemon thread: shutdown does not wait for it beyond 0.1 s)."""

@@ -1,6 +1,7 @@
 """`--realtime-priority N`: the control loop of `serve` and `robot` runs under SCHED_FIFO.
 
-So does Zenoh's receive worker (`rx-*`), at N - 1; every other thread keeps the normal policy.
+So do Zenoh's receive workers (`rx-*`), at N - 1, and serve's goal worker (`goals-<robot>`), at
+N - 2; every other thread keeps the normal policy.
 
 The policy is read back independently from the kernel (os.sched_getscheduler on each thread
 of the subprocess), not only from what taskctl reports. Where SCHED_FIFO is not permitted
@@ -42,16 +43,21 @@ def thread_policies(pid: int) -> dict[int, int]:
     return {tid: p & ~os.SCHED_RESET_ON_FORK for tid, p in policies.items()}
 
 
-def receive_threads(pid: int) -> set[int]:
-    """The ids of Zenoh's receive workers (threads named rx-*) of `pid`."""
+def threads_named(pid: int, prefix: str) -> set[int]:
+    """The ids of the threads of `pid` whose name starts with `prefix`."""
     out = set()
     for task in Path(f"/proc/{pid}/task").iterdir():
         try:
-            if (task / "comm").read_text().startswith("rx-"):
+            if (task / "comm").read_text().startswith(prefix):
                 out.add(int(task.name))
         except OSError:  # the thread ended meanwhile
             continue
     return out
+
+
+def receive_threads(pid: int) -> set[int]:
+    """The ids of Zenoh's receive workers (threads named rx-*) of `pid`."""
+    return threads_named(pid, "rx-")
 
 
 def receive_under_fifo(pid: int) -> bool:
@@ -73,7 +79,7 @@ needs_fifo = pytest.mark.skipif(not fifo_permitted(), reason="SCHED_FIFO is not 
 
 @needs_fifo
 def test_serve_runs_its_loop_and_zenohs_receive_worker_under_sched_fifo(procs: Procs) -> None:
-    """Serve's loop (main thread) is SCHED_FIFO at N, its rx worker N - 1, no other; status N."""
+    """Serve's loop is SCHED_FIFO at N, rx workers N - 1, goal worker N - 2, no other; status N."""
     endpoint = free_endpoint()
     ur5 = str(ROBOTS / "ur5.dh")
     serve = procs.start(
@@ -95,7 +101,14 @@ def test_serve_runs_its_loop_and_zenohs_receive_worker_under_sched_fifo(procs: P
         assert wait_until(lambda: receive_under_fifo(pid), 10), thread_policies(pid)
         receive = receive_threads(pid)
         policies = thread_policies(pid)
-        others = {tid: p for tid, p in policies.items() if tid != pid and tid not in receive}
+        goals = threads_named(pid, "goals-ur5")  # the goal worker: N - 2, never preempted
+        assert len(goals) == 1 and all(policies[tid] == os.SCHED_FIFO for tid in goals)
+        assert {os.sched_getparam(tid).sched_priority for tid in goals} == {PRIORITY - 2}
+        others = {
+            tid: p
+            for tid, p in policies.items()
+            if tid != pid and tid not in receive and tid not in goals
+        }
         assert others and set(others.values()) == {os.SCHED_OTHER}, policies
     finally:
         watcher.close()
