@@ -15,6 +15,7 @@ import numpy as np
 
 from benchmarks.attack_cell import KEY, Cell, Row, wait_until
 from benchmarks.attack_threads import describe, sample_threads
+from taskctl.runtime.realtime import set_realtime_threads
 
 FLOODER = """
 import json, sys, time, zenoh
@@ -92,6 +93,27 @@ def _ms(values: list[float]) -> str:
     return f"median {np.nanmedian(a):.0f} ms, p99 {np.nanpercentile(a, 99):.0f} ms"
 
 
+OBSERVER_PRIORITY = 5
+"""SCHED_FIFO priority of the observer's main thread (which puts the e-stops) and Zenoh receive
+workers (which time what arrives), below serve's and the robot's."""
+
+
+def observer_first() -> bool:
+    """Put the observer before the host's normal processes; False if not permitted.
+
+    The observer (this process) stands for the operator's station, elsewhere in a deployment:
+    its own wait for a CPU should not be measured as the e-stop's. Threads and processes started
+    later keep the normal policy (the flooders are already running).
+    """
+    try:
+        policy = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK
+        os.sched_setscheduler(0, policy, os.sched_param(OBSERVER_PRIORITY))
+    except OSError:
+        return False
+    set_realtime_threads(OBSERVER_PRIORITY)
+    return True
+
+
 def goal_flood(
     tmp: Path,
     senders: int = 4,
@@ -127,6 +149,7 @@ def goal_flood(
             for k in range(senders)
         ]  # fmt: skip
         time.sleep(1.0)
+        observer = observer_first()
         t_start = time.monotonic()
         pids = {name: cell.procs[name].pid for name in ("serve", "robot", "router")}
         pids.update({f"flooder{k}": f.pid for k, f in enumerate(flooders)})
@@ -153,6 +176,8 @@ def goal_flood(
             cell.put("estop", {"release": True})
             time.sleep(0.3)
         t_end = time.monotonic()
+        if observer:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         threads_after = {name: sample_threads(pid) for name, pid in pids.items()}
         load_after = _loadavg()
         sent = sum(int(f.communicate(timeout=120)[0].strip() or 0) for f in flooders)
@@ -163,6 +188,7 @@ def goal_flood(
         niced = f", flooders at nice {nice}" if nice else ""
         served = f", serve {' '.join(serve_args)}" if serve_args else ""
         robot = f", robot {' '.join(robot_args)}" if robot_args else ""
+        robot += "" if observer else "; the observer at normal priority"
         for name in pids:
             window = t_end - t_start
             line = describe(threads_before[name], threads_after[name], window)
