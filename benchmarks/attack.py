@@ -262,6 +262,10 @@ SCENARIOS: dict[str, Callable[[Path], list[Row]]] = {
     # both real-time, the flooders at normal priority: on a loaded host niced flooders send a
     # fraction of their 4 x 10 kHz; these send most of it
     "flood-rt-loud": lambda tmp: goal_flood(tmp, serve_args=REALTIME, robot_args=REALTIME),
+    # and the router (every e-stop passes through it) under SCHED_FIFO 45, flooders niced
+    "flood-rt-all": lambda tmp: goal_flood(
+        tmp, nice=19, serve_args=REALTIME, robot_args=REALTIME, router_priority=45
+    ),
 }
 
 

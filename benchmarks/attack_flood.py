@@ -123,6 +123,7 @@ def goal_flood(
     serve_args: tuple[str, ...] = (),
     robot_args: tuple[str, ...] = (),
     estops: int = 20,
+    router_priority: int = 0,
 ) -> list[Row]:
     """4 x 10 kHz goals from 4 processes: e-stop effect x `estops`, ticks on time, loop rate.
 
@@ -132,7 +133,7 @@ def goal_flood(
     delays included). `nice`: the flooders' niceness (they stand for other hosts). Each
     thread's CPU time and run-queue wait during the e-stops go to stderr.
     """
-    cell = Cell(tmp, serve_args=serve_args, robot_args=robot_args)
+    cell = Cell(tmp, serve_args=serve_args, robot_args=robot_args, router_priority=router_priority)
     rows: list[Row] = []
     period = 1.0 / 500.0
     try:
@@ -188,6 +189,7 @@ def goal_flood(
         niced = f", flooders at nice {nice}" if nice else ""
         served = f", serve {' '.join(serve_args)}" if serve_args else ""
         robot = f", robot {' '.join(robot_args)}" if robot_args else ""
+        robot += f", router at SCHED_FIFO {router_priority}" if router_priority else ""
         robot += "" if observer else "; the observer at normal priority"
         for name in pids:
             window = t_end - t_start
