@@ -59,9 +59,14 @@ class RecordingData:
         return t[order], [values[i] for i in order]
 
     def scalars(self, entity: str) -> tuple[FloatArray, FloatArray]:
-        """(sim_time [s], values (rows, k)) of a Scalars entity; NaN where a value is null."""
+        """(sim_time [s], values (rows, k)) of a Scalars entity; NaN where a value is null.
+
+        An entity with no rows (or none of that name) gives empty arrays, values (0, 0).
+        """
         t, rows = self.column(entity, "Scalars:scalars")
-        clean = [[math.nan if v is None else v for v in row] for row in rows]
+        if not rows:
+            return t, np.empty((0, 0))
+        clean = [[math.nan if v is None else v for v in row or ()] for row in rows]
         return t, np.array(clean, dtype=float).reshape(len(t), -1)
 
     def static(self, entity: str, component: str) -> list[Any]:

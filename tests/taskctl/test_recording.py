@@ -28,6 +28,7 @@ from taskctl.link.messages import Goal
 from taskctl.model.robot_model import RobotModel
 from taskctl.record.destination import recording_path_for
 from taskctl.record.poses import quat_xyzw_from_matrices
+from taskctl.record.reader import RecordingData
 from taskctl.record.recording import Recorder
 from taskctl.record.recording_process import RecorderProcess
 
@@ -139,6 +140,17 @@ def _record(
         for t, (q, result) in zip(times, given, strict=True):
             recorder.log_tick(float(t), q, result)
     return times, given
+
+
+def test_an_entity_without_rows_reads_back_empty(
+    arm: RobotModel, rng: np.random.Generator, tmp_path: Path
+) -> None:
+    """scalars() of an entity never logged (or with no rows) is two empty arrays, no error."""
+    path = tmp_path / "few.rrd"
+    _record(arm, rng, path, 3, flush_every=1)
+    t, values = RecordingData(path).scalars("/joints/never_logged")
+    assert t.shape == (0,) and values.shape == (0, 0)
+    assert RecordingData(path).scalars("/joints/position")[1].shape == (3, arm.nq)
 
 
 @pytest.mark.parametrize("mode", ["background", "inline", "process"])
