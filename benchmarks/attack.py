@@ -266,6 +266,9 @@ SCENARIOS: dict[str, Callable[[Path], list[Row]]] = {
     "flood-rt-all": lambda tmp: goal_flood(
         tmp, nice=19, serve_args=REALTIME, robot_args=REALTIME, router_priority=45
     ),
+    "flood-rt-all-loud": lambda tmp: goal_flood(
+        tmp, serve_args=REALTIME, robot_args=REALTIME, router_priority=45
+    ),
 }
 
 

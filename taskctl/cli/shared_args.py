@@ -29,6 +29,7 @@ def add_realtime_arg(p: argparse.ArgumentParser, default: int | None) -> None:
         type=int,
         default=default,
         metavar="N",
-        help="run the control loop under SCHED_FIFO at priority N, 1-99 (needs CAP_SYS_NICE; "
-        "without it: a warning, normal priority); 0: off (default)",
+        help="run the control loop under SCHED_FIFO at priority N, 1-99, Zenoh's receive "
+        "workers at N-1 (and serve's goal worker at N-2) (needs CAP_SYS_NICE; without it: a "
+        "warning, normal priority); 0: off (default)",
     )
