@@ -21,10 +21,10 @@ collision is a run with a tick with a pair below d_s − 0.1 mm. Converged: posi
 1e-4 m and orientation error < 1e-3 rad (as section 3); a run that stalls (no joint moving more
 than 1e-7 rad over 500 ticks) is stopped. An unconverged run is *blocked* when it ends with the
 sphere within 1 mm of the damper's aim (d_s + 1 mm), i.e. stopped at the margin; else it
-stalled elsewhere or ran out of time (the tasks converge exponentially, at gain 1/s some 9 s from
-0.5 m to 1e-4 m: a detour costs time; how many timed-out runs ended within 1 mm of the goal is
-counted). "Sphere near": runs in which the sphere came within d_i
-of the arm (its rows were active). Goals run in worker processes, chunk by chunk, each finished
+stalled elsewhere or ran out of time (the tasks converge exponentially, at gain 1/s some 9 s
+from 0.5 m to 1e-4 m: a detour costs time; how many timed-out runs ended within 1 mm of the
+goal is counted). "Sphere near": runs in which the sphere came within d_i of the arm (its rows
+were active). Goals run in worker processes, chunk by chunk, each finished
 chunk appended to a results file (`python -m benchmarks.collision --help`).
 """
 
