@@ -57,6 +57,7 @@ def _distance(arm: DhArm, state: Any, target: Any) -> float:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(400)  # its waits add up to ~250 s on a loaded machine: above the default
 @pytest.mark.parametrize(
     ("distro", "interface"),
     [("humble", "velocity"), ("jazzy", "velocity"), ("humble", "position"), ("jazzy", "position")],
