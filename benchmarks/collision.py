@@ -54,6 +54,7 @@ from benchmarks.collision_results import (
 )
 from benchmarks.collision_scenario import GoalRun, run_scenario, scenario_chunk
 from benchmarks.goals import load_arm, random_goals
+from benchmarks.machine import git_revision
 from benchmarks.stats import ns_to_us, summarize
 from taskctl.control.collision import build_collision_limit
 from taskctl.control.controller import Controller
@@ -132,26 +133,6 @@ def collision_scenario(arm: str, n: int = 200) -> ScenarioResult:
     return scenario_result(arm, scenario_chunk(arm, range(n), n), n)
 
 
-def _revision() -> str:
-    """The repository's git revision (short hash, '+dirty' with local changes), or '?'."""
-    import subprocess
-
-    root = Path(__file__).resolve().parent.parent
-    try:
-        rev = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=root,
-            capture_output=True,
-            text=True,
-        ).stdout.strip()
-    except OSError:
-        return "?"
-    return (rev or "?") + ("+dirty" if dirty else "")
-
-
 def _log(text: str) -> None:
     print(f"[collision {time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
 
@@ -216,7 +197,7 @@ def run(args: argparse.Namespace) -> StoredCollision:
         workers=args.workers,
         resume=args.resume,
         date=str(_dt.datetime.now().astimezone()),
-        revision=_revision(),
+        revision=git_revision(),
         argv=sys.argv,
         loadavg=list(os.getloadavg()),
     )

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.collision_scenario import GoalRun
+from benchmarks.records import append_meta, append_records
 from benchmarks.stats import NAN_SUMMARY, Summary
 
 
@@ -116,37 +117,14 @@ class StoredCollision:
         ]
 
 
-def _clean(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
-    return value
-
-
-def _write(path: Path, records: Iterable[dict[str, Any]]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = "".join(
-        json.dumps({k: _clean(v) for k, v in r.items()}, allow_nan=False) + "\n" for r in records
-    )
-    with path.open("a", encoding="utf-8") as f:
-        f.write(text)
-        f.flush()
-
-
-def append_meta(path: Path, **meta: Any) -> None:
-    """Append a run's header record (goals planned as n_goals, and anything else said)."""
-    _write(path, [{"kind": "meta", **meta}])
-
-
 def append_goals(path: Path, arm: str, runs: Iterable[GoalRun]) -> None:
     """Append one record per goal run (a chunk at a time)."""
-    _write(path, [{"kind": "goal", "arm": arm, **dataclasses.asdict(r)} for r in runs])
+    append_records(path, [{"kind": "goal", "arm": arm, **dataclasses.asdict(r)} for r in runs])
 
 
 def append_step(path: Path, timing: CollisionTiming) -> None:
     """Append one arm's step timing."""
-    _write(path, [{"kind": "step", "arm": timing.robot, **dataclasses.asdict(timing)}])
+    append_records(path, [{"kind": "step", "arm": timing.robot, **dataclasses.asdict(timing)}])
 
 
 def _float(value: Any) -> float:

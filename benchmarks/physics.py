@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from benchmarks.goals import CONVERGENCE_ARMS, load_arm, random_goals
+from benchmarks.machine import git_revision
 from benchmarks.physics_report import physics_markdown
 from benchmarks.physics_results import (
     PhysicsResult,
@@ -204,26 +205,6 @@ def plan_jobs(
     return jobs
 
 
-def _revision() -> str:
-    """The repository's git revision (short hash, '+dirty' with local changes), or '?'."""
-    import subprocess
-
-    root = Path(__file__).resolve().parent.parent
-    try:
-        rev = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=root,
-            capture_output=True,
-            text=True,
-        ).stdout.strip()
-    except OSError:
-        return "?"
-    return (rev or "?") + ("+dirty" if dirty else "")
-
-
 def _log(text: str) -> None:
     print(f"[physics {time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
 
@@ -260,7 +241,7 @@ def physics(
             workers=workers,
             resume=resume,
             date=str(_dt.datetime.now().astimezone()),
-            revision=_revision(),
+            revision=git_revision(),
             argv=sys.argv,
             loadavg=list(os.getloadavg()),
         )

@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.records import append_meta, append_records
+
 
 @dataclass(frozen=True)
 class Run:
@@ -103,31 +105,9 @@ class Stored:
         return list(dict.fromkeys(d for _, d in self.runs))
 
 
-def _clean(value: Any) -> Any:
-    """A JSON-safe value: non-finite floats become None."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
-def _write(path: Path, records: Iterable[dict[str, Any]]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = "".join(
-        json.dumps({k: _clean(v) for k, v in r.items()}, allow_nan=False) + "\n" for r in records
-    )
-    with path.open("a", encoding="utf-8") as f:
-        f.write(text)
-        f.flush()
-
-
-def append_meta(path: Path, **meta: Any) -> None:
-    """Append a run's header record (goals planned as n_goals, and anything else said)."""
-    _write(path, [{"kind": "meta", **meta}])
-
-
 def append_runs(path: Path, arm: str, driver: str, runs: Iterable[Run]) -> None:
     """Append one record per run, flushed (a chunk at a time)."""
-    _write(
+    append_records(
         path,
         [{"kind": "run", "arm": arm, "driver": driver, **dataclasses.asdict(r)} for r in runs],
     )
@@ -135,7 +115,7 @@ def append_runs(path: Path, arm: str, driver: str, runs: Iterable[Run]) -> None:
 
 def append_rtf(path: Path, arm: str, factor: float) -> None:
     """Append an arm's physics real-time factor."""
-    _write(path, [{"kind": "rtf", "arm": arm, "factor": factor}])
+    append_records(path, [{"kind": "rtf", "arm": arm, "factor": factor}])
 
 
 _FLOATS = {f.name for f in dataclasses.fields(Run) if f.type in ("float", float)}
@@ -176,3 +156,6 @@ def load(path: Path) -> Stored:
         except (json.JSONDecodeError, KeyError, TypeError, ValueError):
             stored.skipped_lines += 1
     return stored
+
+
+__all__ = ["PhysicsResult", "Run", "append_meta", "append_rtf", "append_runs", "load"]

@@ -1,0 +1,38 @@
+"""JSON-lines results files of the long benchmarks (physics, collision): one record per line.
+
+A run appends its records as it goes (a killed run keeps what it finished; `--resume` reads
+them back). Non-finite floats are written as null: JSON has no NaN.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+
+def clean(value: Any) -> Any:
+    """A JSON-safe value: non-finite floats become None, inside dicts too."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: clean(v) for k, v in value.items()}
+    return value
+
+
+def append_records(path: Path, records: Iterable[dict[str, Any]]) -> None:
+    """Append records to `path` (created with its folders), one JSON object per line."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = "".join(
+        json.dumps({k: clean(v) for k, v in r.items()}, allow_nan=False) + "\n" for r in records
+    )
+    with path.open("a", encoding="utf-8") as f:
+        f.write(text)
+        f.flush()
+
+
+def append_meta(path: Path, **meta: Any) -> None:
+    """Append a run's header record (goals planned as n_goals, and anything else said)."""
+    append_records(path, [{"kind": "meta", **meta}])
