@@ -55,6 +55,7 @@ from benchmarks.collision_results import (
 from benchmarks.collision_scenario import GoalRun, run_scenario, scenario_chunk
 from benchmarks.goals import load_arm, random_goals
 from benchmarks.machine import git_revision
+from benchmarks.records import deadline
 from benchmarks.stats import ns_to_us, summarize
 from taskctl.control.collision import build_collision_limit
 from taskctl.control.controller import Controller
@@ -137,16 +138,6 @@ def _log(text: str) -> None:
     print(f"[collision {time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
 
 
-def _deadline(text: str) -> float:
-    """HH:MM (local time, today or, if past, tomorrow) as time.time() [s]."""
-    now = _dt.datetime.now().astimezone()
-    hh, mm = (int(x) for x in text.split(":"))
-    at = now.replace(hour=hh, minute=mm, second=0, microsecond=0)
-    if at <= now:
-        at += _dt.timedelta(days=1)
-    return at.timestamp()
-
-
 def provenance(stored: StoredCollision, source: Path) -> str:
     """Where a results file's numbers come from: each run's command, date, revision, load."""
     runs = [
@@ -175,7 +166,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--chunk", type=int, default=5, help="goals per chunk (5)")
     p.add_argument("--out", type=Path, help="results file (default out/collision-DATE.jsonl)")
     p.add_argument("--resume", action="store_true", help="skip the goals --out already holds")
-    p.add_argument("--until", type=_deadline, default=math.inf, help="HH:MM: start no goal after")
+    p.add_argument("--until", type=deadline, default=math.inf, help="HH:MM: start no goal after")
     p.add_argument("--from", dest="source", type=Path, help="report from this file, run none")
     p.add_argument("--into", type=Path, help="with --from: replace section 7 of this report")
     args = p.parse_args(argv)

@@ -10,7 +10,6 @@ an earlier one; a torn last line is skipped. Non-finite floats are written as nu
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -20,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.collision_scenario import GoalRun
-from benchmarks.records import append_meta, append_records
+from benchmarks.records import append_meta, append_records, read_records
 from benchmarks.stats import NAN_SUMMARY, Summary
 
 
@@ -164,24 +163,22 @@ def _step(record: dict[str, Any]) -> CollisionTiming:
 def load(path: Path) -> StoredCollision:
     """Read a results file (see the module docstring); n_goals: the largest planned."""
     stored = StoredCollision()
-    for line in path.read_text(encoding="utf-8").splitlines():
-        if not line.strip():
-            continue
-        try:
-            record = json.loads(line)
-            kind = record["kind"]
-            if kind == "meta":
-                stored.meta.append(record)
-                stored.n_goals = max(stored.n_goals, int(record.get("n_goals", 0)))
-            elif kind == "goal":
-                run = _goal(record)
-                stored.goals.setdefault(str(record["arm"]), {})[run.index] = run
-            elif kind == "step":
-                stored.steps[str(record["arm"])] = _step(record)
-            else:
-                stored.skipped_lines += 1
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
-            stored.skipped_lines += 1
+
+    def take(record: dict[str, Any]) -> bool:
+        kind = record["kind"]
+        if kind == "meta":
+            stored.meta.append(record)
+            stored.n_goals = max(stored.n_goals, int(record.get("n_goals", 0)))
+        elif kind == "goal":
+            run = _goal(record)
+            stored.goals.setdefault(str(record["arm"]), {})[run.index] = run
+        elif kind == "step":
+            stored.steps[str(record["arm"])] = _step(record)
+        else:
+            return False
+        return True
+
+    stored.skipped_lines = read_records(path, take)
     return stored
 
 

@@ -47,6 +47,7 @@ from benchmarks.physics_results import (
     append_runs,
     load,
 )
+from benchmarks.records import deadline
 from taskctl.control.controller import Controller
 from taskctl.control.goal import Goal
 from taskctl.robot.drivers.driver import DriverContext, RobotDriver, load_driver
@@ -331,16 +332,6 @@ def _names(text: str, valid: Sequence[str], what: str) -> list[str]:
     return names
 
 
-def _deadline(text: str) -> float:
-    """HH:MM (local time, today or, if past, tomorrow) as time.time() [s]."""
-    now = _dt.datetime.now().astimezone()
-    hh, mm = (int(x) for x in text.split(":"))
-    at = now.replace(hour=hh, minute=mm, second=0, microsecond=0)
-    if at <= now:
-        at += _dt.timedelta(days=1)
-    return at.timestamp()
-
-
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     """Command-line options."""
     arms, drivers = list(CONVERGENCE_ARMS), list(DRIVERS)
@@ -368,7 +359,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     p.add_argument(
         "--until",
-        type=_deadline,
+        type=deadline,
         default=math.inf,
         help="HH:MM local: start no goal after it, then report",
     )

@@ -11,7 +11,6 @@ Non-finite floats are written as null.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -20,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.records import append_meta, append_records
+from benchmarks.records import append_meta, append_records, read_records
 
 
 @dataclass(frozen=True)
@@ -136,25 +135,23 @@ def load(path: Path) -> Stored:
     (a run killed mid-write) are counted in skipped_lines, not raised.
     """
     stored = Stored()
-    for line in path.read_text(encoding="utf-8").splitlines():
-        if not line.strip():
-            continue
-        try:
-            record = json.loads(line)
-            kind = record["kind"]
-            if kind == "meta":
-                stored.meta.append(record)
-                stored.n_goals = max(stored.n_goals, int(record.get("n_goals", 0)))
-            elif kind == "run":
-                run = _run(record)
-                stored.runs.setdefault((record["arm"], record["driver"]), {})[run.index] = run
-            elif kind == "rtf":
-                factor = record["factor"]
-                stored.rtf[record["arm"]] = math.nan if factor is None else float(factor)
-            else:
-                stored.skipped_lines += 1
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
-            stored.skipped_lines += 1
+
+    def take(record: dict[str, Any]) -> bool:
+        kind = record["kind"]
+        if kind == "meta":
+            stored.meta.append(record)
+            stored.n_goals = max(stored.n_goals, int(record.get("n_goals", 0)))
+        elif kind == "run":
+            run = _run(record)
+            stored.runs.setdefault((record["arm"], record["driver"]), {})[run.index] = run
+        elif kind == "rtf":
+            factor = record["factor"]
+            stored.rtf[record["arm"]] = math.nan if factor is None else float(factor)
+        else:
+            return False
+        return True
+
+    stored.skipped_lines = read_records(path, take)
     return stored
 
 

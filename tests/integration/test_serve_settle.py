@@ -133,9 +133,10 @@ def test_goal_through_a_late_bridge_comes_to_rest_and_the_delay_is_measured(
 ) -> None:
     """The same goal through a bridge 20 commands late: at rest; status shows the delay.
 
-    With a fixed damping time (`Damping.time`, before the loop's measured delay) this goal
-    alternated at up to v_max on every run with the state 10 or more ticks late; the robot's
-    `command_seq` echo lets serve damp the loop by its own delay.
+    Before serve planned over its commands in flight (taskctl/serve/in_flight.py) this goal
+    alternated with the state 10 or more ticks late (in process at up to v_max; through serve
+    and this bridge, with a damping that followed the delay, 40-99 sign changes a second);
+    the bridge's `command_seq` echo tells serve which commands its state lacks.
     """
     robot, _ = load_robot(ROBOTS / "ur5.dh")
     endpoint = free_endpoint()
