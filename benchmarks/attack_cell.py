@@ -84,9 +84,10 @@ class Cell:
         self.endpoint = _endpoint()
         self.env = dict(os.environ, TASKCTL_STATE_DIR=str(tmp / "state"), PYTHONUNBUFFERED="1")
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
-        # router_priority: the whole router process under SCHED_FIFO (chrt; all its threads)
-        prefix = ("chrt", "-f", str(router_priority)) if router_priority else ()
-        self.start("router", "router", "--listen", self.endpoint, prefix=prefix)
+        # router_priority: the router's main thread and all its Zenoh workers under SCHED_FIFO
+        # (its own flag; the rows of docs/security.md before it were measured with chrt -f)
+        realtime = ("--realtime-priority", str(router_priority)) if router_priority else ()
+        self.start("router", "router", "--listen", self.endpoint, *realtime)
         if serve:
             self.start("serve", "serve", ROBOT_FILE, "--connect", self.endpoint, *serve_args)
         self.start("robot", "robot", ROBOT_FILE, "--connect", self.endpoint, *robot_args)
@@ -121,12 +122,10 @@ class Cell:
                     raise
                 time.sleep(0.05)
 
-    def start(
-        self, name: str, *args: str, prefix: tuple[str, ...] = ()
-    ) -> subprocess.Popen[bytes]:
-        """Start `taskctl ARGS` (after `prefix`, e.g. chrt) logging into the scenario's folder."""
+    def start(self, name: str, *args: str) -> subprocess.Popen[bytes]:
+        """Start `taskctl ARGS` logging into the scenario's folder."""
         log = (self.tmp / f"{name}.log").open("ab")
-        command = [*prefix, *taskctl_command(), *args]
+        command = [*taskctl_command(), *args]
         proc = subprocess.Popen(command, stdout=log, stderr=log, env=self.env)
         self.procs[name] = proc
         return proc

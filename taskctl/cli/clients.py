@@ -24,6 +24,12 @@ from taskctl.link.messages import (
 from taskctl.link.robot_health import decode_health, encode_resume
 from taskctl.link.session import Link, LinkSettings, robot_keys
 from taskctl.model.rotations import rpy_to_quat_xyzw
+from taskctl.runtime.realtime import (
+    ZENOH_RUNTIME_THREADS,
+    ZenohWorkers,
+    check_realtime_priority,
+    set_realtime,
+)
 from taskctl.runtime.signals import run_with_signals
 
 EXIT_NOBODY = 1
@@ -256,7 +262,12 @@ def status_command(args: Any) -> int:
 
 
 def router_command(args: Any) -> int:
-    """Run a Zenoh router until SIGINT/SIGTERM; exit 0."""
+    """Run a Zenoh router until SIGINT/SIGTERM; exit 0.
+
+    --realtime-priority N: every Zenoh worker of the router under SCHED_FIFO at N (as
+    `chrt -f N` would run the whole process); it has no loop of its own above them.
+    """
+    priority = check_realtime_priority(args.realtime_priority, "--realtime-priority")
     settings = LinkSettings(
         listen=tuple(args.listen or ()),
         connect=tuple(args.connect or ()),
@@ -266,9 +277,23 @@ def router_command(args: Any) -> int:
     def body(stop: threading.Event) -> int:
         with Link.open(settings, "router") as link:
             where = ", ".join(link.listen) or "the config's endpoints"
-            print(f"taskctl router: {link.mode} listening on {where}", file=sys.stderr, flush=True)
+            # this thread only waits; on it, set_realtime is the permission check and warning
+            fifo = set_realtime(priority, "taskctl router", what="the router's Zenoh workers")
+            policy = (
+                f"SCHED_FIFO priority {fifo} (all Zenoh workers)" if fifo else "normal priority"
+            )
+            print(
+                f"taskctl router: {link.mode} listening on {where}, {policy}",
+                file=sys.stderr,
+                flush=True,
+            )
+            # serve's mechanism for its receive workers, applied to all of the router's
+            # workers: a forwarded message crosses rx-*, tx-* and the acc-* that polls the
+            # socket (ZENOH_RUNTIME_THREADS); they start with the first connections
+            workers = ZenohWorkers(fifo, ZENOH_RUNTIME_THREADS)
+            workers.refresh(time.monotonic())
             while not stop.wait(0.5):
-                pass
+                workers.refresh(time.monotonic())
         return EXIT_OK
 
     return run_with_signals(body, "taskctl router")

@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 
 from taskctl.cli.overview import DESCRIPTION, EPILOG
 from taskctl.cli.ros2_flags import add_ros2_arguments, ros2_driver_options
-from taskctl.cli.shared_args import add_endpoint_args, add_realtime_arg
+from taskctl.cli.shared_args import ROUTER_REALTIME_HELP, add_endpoint_args, add_realtime_arg
 from taskctl.cli.tasks_args import register_tasks
 from taskctl.errors import TaskctlError
 from taskctl.exit_codes import EXIT_BAD_INPUT, EXIT_OK
@@ -308,6 +308,7 @@ def _register_router(sub: argparse._SubParsersAction[_Parser]) -> None:
     p.add_argument("--listen", action="append", metavar="EP", help="default tcp/127.0.0.1:7447")
     p.add_argument("--connect", action="append", metavar="EP", help="another router")
     p.add_argument("--config", metavar="FILE.json5", help="a Zenoh router config (zenohd's)")
+    add_realtime_arg(p, 0, ROUTER_REALTIME_HELP)
 
     def handler(args: argparse.Namespace) -> int:
         from taskctl.cli.clients import router_command

@@ -22,14 +22,21 @@ def add_endpoint_args(p: argparse.ArgumentParser, *, listen: bool = True) -> Non
     )
 
 
-def add_realtime_arg(p: argparse.ArgumentParser, default: int | None) -> None:
-    """--realtime-priority N (SCHED_FIFO for the control loop; 0 off)."""
-    p.add_argument(
-        "--realtime-priority",
-        type=int,
-        default=default,
-        metavar="N",
-        help="run the control loop under SCHED_FIFO at priority N, 1-99, Zenoh's receive "
-        "workers at N-1 (and serve's goal worker at N-2) (needs CAP_SYS_NICE; without it: a "
-        "warning, normal priority); 0: off (default)",
-    )
+LOOP_REALTIME_HELP = (
+    "run the control loop under SCHED_FIFO at priority N, 1-99, Zenoh's receive workers at "
+    "N-1 (and serve's goal worker at N-2) (needs CAP_SYS_NICE; without it: a warning, normal "
+    "priority); 0: off (default)"
+)
+"""serve's and robot's --realtime-priority (runtime.realtime: set_realtime, ReceiveWorkers)."""
+ROUTER_REALTIME_HELP = (
+    "run all of the router's Zenoh workers under SCHED_FIFO at priority N, 1-99 (needs "
+    "CAP_SYS_NICE; without it: a warning, normal priority); 0: off (default)"
+)
+"""The router's (runtime.realtime: ZenohWorkers with ZENOH_RUNTIME_THREADS)."""
+
+
+def add_realtime_arg(
+    p: argparse.ArgumentParser, default: int | None, help: str = LOOP_REALTIME_HELP
+) -> None:
+    """--realtime-priority N (SCHED_FIFO; 0 off): for the control loop unless `help` says."""
+    p.add_argument("--realtime-priority", type=int, default=default, metavar="N", help=help)

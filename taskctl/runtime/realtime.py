@@ -10,14 +10,14 @@ import sys
 from taskctl.errors import ConfigError
 
 
-def set_realtime(priority: int, name: str) -> int:
+def set_realtime(priority: int, name: str, what: str = "the control loop") -> int:
     """Run the calling thread (the control loop) under SCHED_FIFO at `priority`; 0: leave it.
 
     Only this thread: threads it starts later (e.g. the global IK worker) start at normal
     priority (SCHED_RESET_ON_FORK), and threads started before (Zenoh's, the recorder's
     writer) keep theirs. When the call is not permitted (no CAP_SYS_NICE or RLIMIT_RTPRIO, or
-    not Linux), print one warning line and go on at normal priority. Return the SCHED_FIFO
-    priority in force, 0 for the normal policy.
+    not Linux), print one warning line (naming `what` runs there) and go on at normal priority.
+    Return the SCHED_FIFO priority in force, 0 for the normal policy.
     """
     if priority <= 0:
         return 0
@@ -27,7 +27,7 @@ def set_realtime(priority: int, name: str) -> int:
     except (AttributeError, OSError) as exc:
         why = getattr(exc, "strerror", None) or "not supported on this platform"
         print(
-            f"{name}: warning: cannot run the control loop at SCHED_FIFO priority {priority} "
+            f"{name}: warning: cannot run {what} at SCHED_FIFO priority {priority} "
             f"({why}); running at normal priority",
             file=sys.stderr,
             flush=True,
@@ -40,9 +40,17 @@ ZENOH_RECEIVE_THREADS = "rx-"
 """The name prefix of Zenoh's receive workers (`rx-0`, ...: they read the sockets and fill the
 subscribers' rings, or run their callbacks)."""
 
+ZENOH_RUNTIME_THREADS = ("rx-", "tx-", "acc-", "net-", "app-")
+"""The name prefixes of all of Zenoh's runtime workers. A message a router forwards crosses more
+than its receive worker (which routes it into the outgoing link's queue): a tx-* worker writes
+it out, and each socket is polled by the runtime that opened it (an accepted link's by an acc-*
+worker: in a router forwarding 20 000 puts, rx-0 ran 0.93 s, tx-0 0.59 s, acc-0 0.27 s)."""
+
 
 def set_realtime_threads(
-    priority: int, prefix: str = ZENOH_RECEIVE_THREADS, skip: frozenset[int] = frozenset()
+    priority: int,
+    prefix: str | tuple[str, ...] = ZENOH_RECEIVE_THREADS,
+    skip: frozenset[int] = frozenset(),
 ) -> list[int]:
     """Run this process's threads named `prefix`* (but those in `skip`) under SCHED_FIFO.
 
@@ -77,23 +85,19 @@ def receive_priority(priority: int) -> int:
     return max(priority - 1, 1)
 
 
-class ReceiveWorkers:
-    """Zenoh's receive workers under SCHED_FIFO at `receive_priority(priority)` (0: left alone).
+class ZenohWorkers:
+    """This process's Zenoh workers named `prefix`* under SCHED_FIFO at `priority` (0: left alone).
 
-    With the control loop alone under SCHED_FIFO, an e-stop or a joint state still waits for a
-    CPU in the worker that reads it from the socket (and fills the subscriber's ring), behind
-    every normal-priority process of the host. Workers start with connections (a listening
-    peer's when the first client connects), so the loop calls `refresh()` now and then
-    (REFRESH_S). The cost: a flood's samples are read at real-time priority too, CPU the host's
-    normal processes lose (bounded by the kernel's real-time throttling, by default 95% of
-    each CPU).
+    Workers start with connections (a listener's when the first client connects), so the owner
+    calls `refresh()` now and then (REFRESH_S).
     """
 
     REFRESH_S = 1.0
     """How often the loops look for new workers [s]."""
 
-    def __init__(self, priority: int) -> None:
-        self.priority = receive_priority(priority) if priority > 0 else 0
+    def __init__(self, priority: int, prefix: str | tuple[str, ...]) -> None:
+        self.priority = max(priority, 0)
+        self.prefix = prefix
         self.raised: frozenset[int] = frozenset()
         self.next_refresh = -math.inf
 
@@ -102,7 +106,22 @@ class ReceiveWorkers:
         if not self.priority or now < self.next_refresh:
             return
         self.next_refresh = now + self.REFRESH_S
-        self.raised |= frozenset(set_realtime_threads(self.priority, skip=self.raised))
+        found = set_realtime_threads(self.priority, self.prefix, skip=self.raised)
+        self.raised |= frozenset(found)
+
+
+class ReceiveWorkers(ZenohWorkers):
+    """Zenoh's receive workers under SCHED_FIFO at `receive_priority(priority)` (0: left alone).
+
+    With the control loop alone under SCHED_FIFO, an e-stop or a joint state still waits for a
+    CPU in the worker that reads it from the socket (and fills the subscriber's ring), behind
+    every normal-priority process of the host; the loop calls `refresh()` (see ZenohWorkers).
+    The cost: a flood's samples are read at real-time priority too, CPU the host's normal
+    processes lose (bounded by the kernel's real-time throttling, by default 95% of each CPU).
+    """
+
+    def __init__(self, priority: int) -> None:
+        super().__init__(receive_priority(priority) if priority > 0 else 0, ZENOH_RECEIVE_THREADS)
 
 
 def worker_priority(priority: int) -> int:

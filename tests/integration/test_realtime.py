@@ -1,7 +1,8 @@
 """`--realtime-priority N`: the control loop of `serve` and `robot` runs under SCHED_FIFO.
 
 So do Zenoh's receive workers (`rx-*`), at N - 1, and serve's goal worker (`goals-<robot>`), at
-N - 2; every other thread keeps the normal policy.
+N - 2; every other thread keeps the normal policy. `taskctl router --realtime-priority N` runs
+its main thread and all of its Zenoh workers at N.
 
 The policy is read back independently from the kernel (os.sched_getscheduler on each thread
 of the subprocess), not only from what taskctl reports. Where SCHED_FIFO is not permitted
@@ -24,6 +25,9 @@ pytestmark = pytest.mark.slow  # real processes over Zenoh, seconds each: CI's s
 
 PRIORITY = 7
 FIFO_WARNING = "warning: cannot run the control loop at SCHED_FIFO priority"
+ROUTER_FIFO_WARNING = "warning: cannot run the router's Zenoh workers at SCHED_FIFO priority"
+ZENOH_WORKERS = ("rx-", "tx-", "acc-", "net-", "app-")
+"""The name prefixes of Zenoh's runtime threads (the zenoh-runtime crate names them so)."""
 
 
 def fifo_permitted() -> bool:
@@ -143,16 +147,68 @@ def test_robot_runs_its_loop_under_sched_fifo(procs: Procs) -> None:
     assert robot.stop() == 0
 
 
-def test_not_permitted_warns_once_and_runs_at_normal_priority(tmp_path: Path) -> None:
-    """Without CAP_SYS_NICE the robot prints one warning line, no traceback, and runs."""
+@needs_fifo
+def test_router_runs_all_its_zenoh_workers_under_sched_fifo_and_routes(procs: Procs) -> None:
+    """`taskctl router --realtime-priority N`: a put crosses it; main thread and workers at N."""
+    endpoint = free_endpoint()
+    router = procs.start("router", "--listen", endpoint, "--realtime-priority", str(PRIORITY))
+    listener, sender = PlainClient(endpoint), PlainClient(endpoint)  # wait until it listens
+    try:
+        seen = listener.watch("taskctl/rt/probe")
+
+        def routed() -> bool:
+            sender.put("taskctl/rt/probe", {"n": 1})
+            return bool(seen.get("n") == 1)
+
+        assert wait_until(routed, 10, poll_s=0.1), router.output()
+        pid = router.popen.pid
+        line = f"router listening on {endpoint}, SCHED_FIFO priority {PRIORITY}"
+        assert wait_until(lambda: line in router.output(), 10), router.output()
+
+        def workers_under_fifo() -> bool:  # raised within the router's refresh, about 1 s
+            workers = {t for prefix in ZENOH_WORKERS for t in threads_named(pid, prefix)}
+            policies = thread_policies(pid)
+            try:
+                return bool(workers) and all(
+                    policies.get(tid) == os.SCHED_FIFO
+                    and os.sched_getparam(tid).sched_priority == PRIORITY
+                    for tid in workers
+                )
+            except ProcessLookupError:  # a worker ended meanwhile: look again
+                return False
+
+        assert wait_until(workers_under_fifo, 10), thread_policies(pid)
+        assert threads_named(pid, "rx-") and threads_named(pid, "tx-")  # the forwarding path
+        assert thread_policies(pid)[pid] == os.SCHED_FIFO
+        assert os.sched_getparam(pid).sched_priority == PRIORITY
+        seen_before = seen.count
+        assert wait_until(lambda: routed() and seen.count > seen_before, 10)  # still routes
+    finally:
+        listener.close()
+        sender.close()
+    assert router.stop() == 0
+
+
+@pytest.mark.parametrize(
+    ("args", "started", "warning"),
+    [
+        (["robot", str(ROBOTS / "ur5.dh"), "--sim"], "taskctl robot: ur5", FIFO_WARNING),
+        (["router"], "taskctl router: router listening", ROUTER_FIFO_WARNING),
+    ],
+    ids=["robot", "router"],
+)
+def test_not_permitted_warns_once_and_runs_at_normal_priority(
+    tmp_path: Path, args: list[str], started: str, warning: str
+) -> None:
+    """Without CAP_SYS_NICE robot and router print one warning line, no traceback, and run."""
     prefix: list[str] = []
     if os.geteuid() == 0:
         setpriv = shutil.which("setpriv")
         if setpriv is None:
             pytest.skip("running as root without setpriv: cannot drop CAP_SYS_NICE")
         prefix = [setpriv, "--bounding-set", "-sys_nice", "--"]
-    log = tmp_path / "robot.log"
-    args = ["robot", str(ROBOTS / "ur5.dh"), "--sim", "--listen", free_endpoint()]
+    log = tmp_path / f"{args[0]}.log"
+    args = [*args, "--listen", free_endpoint()]
     with log.open("wb") as out:
         proc = subprocess.Popen(
             [*prefix, *TASKCTL, *args, "--realtime-priority", str(PRIORITY)],
@@ -162,9 +218,8 @@ def test_not_permitted_warns_once_and_runs_at_normal_priority(tmp_path: Path) ->
             env=dict(os.environ, PYTHONUNBUFFERED="1"),
         )
         try:
-            started = wait_until(lambda: "taskctl robot: ur5" in log.read_text(), 20)
-            assert started, log.read_text()
-            assert thread_policies(proc.pid)[proc.pid] == os.SCHED_OTHER
+            assert wait_until(lambda: started in log.read_text(), 20), log.read_text()
+            assert set(thread_policies(proc.pid).values()) == {os.SCHED_OTHER}
         finally:
             proc.send_signal(2)  # SIGINT
             try:
@@ -173,9 +228,9 @@ def test_not_permitted_warns_once_and_runs_at_normal_priority(tmp_path: Path) ->
                 proc.kill()
                 rc = proc.wait()
     text = log.read_text()
-    warnings = [line for line in text.splitlines() if FIFO_WARNING in line]
+    warnings = [line for line in text.splitlines() if warning in line]
     assert len(warnings) == 1, text
-    assert warnings[0].startswith("taskctl robot: warning:")
+    assert warnings[0].startswith(f"taskctl {args[0]}: warning:")
     assert "normal priority" in warnings[0]
     assert "Traceback" not in text
     assert rc == 0, text
@@ -183,9 +238,9 @@ def test_not_permitted_warns_once_and_runs_at_normal_priority(tmp_path: Path) ->
 
 @pytest.mark.parametrize("value", ["100", "-1", "x"])
 def test_bad_priority_flag_is_one_line_and_exit_2(value: str) -> None:
-    """A priority outside 0-99 or not an integer: one error line, exit 2, for serve and robot."""
+    """A priority outside 0-99 or not an integer: one error line, exit 2: serve, robot, router."""
     ur5 = str(ROBOTS / "ur5.dh")
-    for args in (["serve", ur5], ["robot", ur5, "--sim"]):
+    for args in (["serve", ur5], ["robot", ur5, "--sim"], ["router", "--listen", free_endpoint()]):
         out = subprocess.run(
             [*TASKCTL, *args, f"--realtime-priority={value}"],
             cwd=REPO,

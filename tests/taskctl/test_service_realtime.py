@@ -15,7 +15,12 @@ import pytest
 
 from taskctl.errors import ConfigError
 from taskctl.robot.process import RobotProcessConfig
-from taskctl.runtime.realtime import ReceiveWorkers, set_realtime
+from taskctl.runtime.realtime import (
+    ZENOH_RUNTIME_THREADS,
+    ReceiveWorkers,
+    ZenohWorkers,
+    set_realtime,
+)
 from taskctl.runtime.ticker import TickLateness
 from taskctl.serve.config import load_serve_config
 from taskctl.serve.daemon import recorder_batch
@@ -183,3 +188,39 @@ def test_receive_workers_raise_only_the_threads_named_rx_and_each_once(
         done.set()
         worker.join(10)
         other.join(10)
+
+
+def test_zenoh_workers_raise_every_prefix_named_at_the_priority_itself(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The router's ZenohWorkers(30, all prefixes): tx-*, acc-* at 30 (not 29); others never."""
+    calls: list[tuple[int, int, int]] = []
+
+    def record(tid: int, policy: int, param: os.sched_param) -> None:
+        calls.append((tid, policy & ~os.SCHED_RESET_ON_FORK, param.sched_priority))
+
+    monkeypatch.setattr(os, "sched_setscheduler", record)
+    done = threading.Event()
+    names = (b"tx-7", b"acc-7", b"goals-7", b"rxx")  # the last two: no Zenoh runtime prefix
+    ready = [threading.Event() for _ in names]
+    threads = [
+        threading.Thread(target=_named_thread, args=(name, r, done))
+        for name, r in zip(names, ready, strict=True)
+    ]
+    for t in threads:
+        t.start()
+    try:
+        assert all(r.wait(10) for r in ready)
+        tids = [t.native_id for t in threads]
+        workers = ZenohWorkers(30, ZENOH_RUNTIME_THREADS)
+        workers.refresh(100.0)  # (other tests' Zenoh sessions may have workers here too)
+        ours = {tid: (policy, priority) for tid, policy, priority in calls if tid in tids}
+        assert ours == {tids[0]: (os.SCHED_FIFO, 30), tids[1]: (os.SCHED_FIFO, 30)}
+        assert {tids[0], tids[1]} <= workers.raised
+        calls.clear()
+        ZenohWorkers(0, ZENOH_RUNTIME_THREADS).refresh(200.0)  # 0: nothing changes
+        assert calls == []
+    finally:
+        done.set()
+        for t in threads:
+            t.join(10)
