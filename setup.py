@@ -1,4 +1,4 @@
-"""Build of the C parts: taskctl.control._kernel and taskctl.control.solvers._fast, _hqp, _lm.
+"""Build of the C parts: taskctl.control._kernel, _tick, and the solvers' _fast, _hqp, _lm.
 
 Everything else is declared in pyproject.toml.
 """
@@ -12,6 +12,12 @@ setup(
         Extension(
             "taskctl.control._kernel",
             sources=["taskctl/control/_kernel.c"],
+            extra_compile_args=COMPILE_ARGS,
+        ),
+        Extension(
+            "taskctl.control._tick",
+            sources=["taskctl/control/_tick.c"],
+            depends=["taskctl/control/solvers/_hqp.c", "taskctl/control/solvers/_lm.c"],
             extra_compile_args=COMPILE_ARGS,
         ),
         Extension(

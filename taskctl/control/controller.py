@@ -1,29 +1,27 @@
 """Controller: one pure tick of task-priority inverse kinematics.
 
-TickResult is the contract that the service, the recorder and `taskctl run` read.
+Its TickResult (tick_result.py) is the contract that the service, the recorder and `taskctl run`
+read.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from taskctl.control import _kernel
 from taskctl.control.collision.collision_limit import CollisionLimit
+from taskctl.control.fused_tick import FusedTick, fused_tick
 from taskctl.control.global_ik import IkSettings, StallRecovery
 from taskctl.control.goal import Goal
-from taskctl.control.limits import (
-    AccelerationLimit,
-    EndEffectorSpeedLimit,
-    JointPositionLimit,
-    Limit,
-    VelocityLimit,
-    join_rows,
-)
+from taskctl.control.goal_in_force import GoalInForce
+from taskctl.control.limits import join_rows
+from taskctl.control.limits.controller_limits import controller_limits
 from taskctl.control.limits.limit import Rows
 from taskctl.control.solvers import (
     DEFAULT_QP,
@@ -35,52 +33,21 @@ from taskctl.control.solvers import (
     StackProblem,
     make_solver,
 )
-from taskctl.control.solvers.assemble import (
-    Damping,
-    LimitConstraints,
-    assemble_level,
-    damp_levels,
-    level_damping,
-)
+from taskctl.control.solvers.assemble import Damping, LimitConstraints, damp_levels
+from taskctl.control.stack_levels import stack_levels
 from taskctl.control.stack_ramp import StackRamp
 from taskctl.control.task_stack import BuiltStack, robot_file_stack
 from taskctl.control.tasks import AlignmentTask, PositionTask, Task
+from taskctl.control.tick_result import TickResult
+from taskctl.control.unreachable import UnreachableWatch
 from taskctl.errors import SolverError, TaskDefinitionError
 from taskctl.model.configuration import Configuration
 from taskctl.model.robot_model import RobotModel
-from taskctl.model.rotations import quat_xyzw_to_matrix
 from urdf_gen.robot_file import RobotFile, TaskSpec
 
 FloatArray = NDArray[np.float64]
-
-
-class TickResult(NamedTuple):
-    """What one controller tick computed, at the state it was given.
-
-    qdot: joint velocities [rad/s or m/s]; q_next: q + qdot·dt, inside the limits.
-    position_error: ‖p_goal − p_ee‖ [m] before the step (nan without a goal).
-    orientation_error: rotation angle from ee to goal [rad] before the step; None when no
-    alignment task is active (no alignment task, or a goal without orientation).
-    task_errors: each task's error vector by task name (distance: η [m], alignment: ρ [rad],
-    posture: q_rest − q). active_limits: per joint, True where a limit constraint is active.
-    end_effector: 4×4 world pose of the end effector at q. solve_time_us: the solver's wall
-    time for this tick [µs]. found: False when a solver failed and the tick holds (qdot = 0).
-    unreachable: the goal is not met and the arm has come to rest as near it as it gets
-    (position_error is then the remaining distance [m]; see Controller).
-    """
-
-    qdot: FloatArray
-    q_next: FloatArray
-    position_error: float
-    orientation_error: float | None
-    converged: bool
-    task_errors: dict[str, FloatArray]
-    active_limits: NDArray[np.bool_]
-    end_effector: FloatArray
-    solve_time_us: float
-    found: bool = True
-    message: str = ""
-    unreachable: bool = False
+__all__ = ["Controller", "TickResult"]
+_clock = time.perf_counter
 
 
 class Controller:
@@ -100,9 +67,8 @@ class Controller:
     level's constrained LM step (None: off; see solvers/assemble.py `Damping`): at and beyond
     the workspace boundary the arm comes to rest without sign alternation at the (locally)
     closest reachable point, also with the state a few ticks late. A goal is
-    `unreachable` (TickResult.unreachable) while not converged and the distance task's
-    approach speed −d‖η‖/dt = ηᵀJq̇/‖η‖ predicts more than `unreachable_time` seconds to go
-    (scaled by the task gain: a tracked goal predicts 1/gain), for `stall_time`/4 of ticks.
+    `unreachable` (TickResult.unreachable) while not converged and the distance task predicts
+    more than `unreachable_time` to go, for `stall_time`/4 of ticks (unreachable.py).
     Converged: position error < position_tolerance [m] and, with an active
     alignment task, orientation error < orientation_tolerance [rad].
     global_ik: when a goal's error stalls for `stall_time` seconds of ticks (a local minimum or
@@ -119,6 +85,8 @@ class Controller:
     sqrt(3)·cap); pinv meets them by scaling q̇.
     collision: self-collision and obstacle rows (taskctl.control.collision), constraints at
     every priority level like the joint limits (None: off); holds stay holds (q̇ = 0).
+    fused: tick in one C call where it applies (fused_tick.py: the robot file's stack, default
+    limits, hqp on kernel; the general tick decides the rest); False: the general tick only.
     Extra keyword options go to the solver (e.g. svo_threshold, certify=True: off by default).
     """
 
@@ -150,6 +118,7 @@ class Controller:
         ik_settings: IkSettings | None = None,
         ik_in_background: bool = False,
         collision: CollisionLimit | None = None,
+        fused: bool = True,
         **solver_options: Any,
     ) -> None:
         if not (math.isfinite(dt) and dt > 0.0):
@@ -172,9 +141,7 @@ class Controller:
         self.regularization = float(regularization)
         self.singularity_damping = singularity_damping
         self.unreachable_time = float(unreachable_time)
-        self._slow_ticks = 0.0
-        """Seconds of consecutive ticks whose approach speed predicted an unreachable goal."""
-        self._unreachable_after = stall_time / 4.0
+        self._unreachable = UnreachableWatch(unreachable_time, stall_time / 4.0)
         self.position_tolerance = position_tolerance
         self.orientation_tolerance = orientation_tolerance
         self.max_linear_velocity = max_linear_velocity
@@ -185,19 +152,14 @@ class Controller:
             max_linear_velocity=max_linear_velocity,
             max_angular_velocity=max_angular_velocity,
         )
-        self._position_limit = JointPositionLimit(robot, gain=limit_gain, margin=limit_margin)
-        limits: list[Limit] = [self._position_limit, VelocityLimit(robot)]
-        if max_ee_linear_speed is not None or max_ee_angular_speed is not None:
-            limits.append(
-                EndEffectorSpeedLimit(
-                    robot, max_linear=max_ee_linear_speed, max_angular=max_ee_angular_speed
-                )
-            )
-        self.acceleration_limit: AccelerationLimit | None = None
-        if max_joint_acceleration is not None:  # first: the position limit wins a conflict
-            self.acceleration_limit = AccelerationLimit(robot, max_joint_acceleration)
-            limits.insert(0, self.acceleration_limit)
-        self.limits: tuple[Limit, ...] = tuple(limits)
+        self.limits, self._position_limit, self.acceleration_limit = controller_limits(
+            robot,
+            limit_gain=limit_gain,
+            limit_margin=limit_margin,
+            max_joint_acceleration=max_joint_acceleration,
+            max_ee_linear_speed=max_ee_linear_speed,
+            max_ee_angular_speed=max_ee_angular_speed,
+        )
         self._limit_constraints = LimitConstraints(self.limits)
         self.collision = collision
         solver_options = {"certify": False, **solver_options}  # it costs more than a tick
@@ -206,7 +168,14 @@ class Controller:
             return make_solver(solver, qp=qp, damping=damping, **solver_options)
 
         self.ramp = StackRamp(initial, new_solver(), new_solver)
-        self.configuration = Configuration(robot)
+        self._configuration = Configuration(robot)
+        self._stale_q: FloatArray | None = None
+        """q of the last fused tick, not yet applied to the configuration (see `configuration`)."""
+        self.fused = fused
+        self.fused_ticks = 0
+        """Ticks done by the fused C tick (taskctl/control/fused_tick.py)."""
+        self._fused_stack: BuiltStack | None = None
+        self._fused: FusedTick | None = None
         self.approach_gain = approach_gain
         self.recovery: StallRecovery | None = (
             StallRecovery(
@@ -222,13 +191,18 @@ class Controller:
         self._eye = np.eye(robot.nq)
         self._eye.setflags(write=False)
         self._shape = (robot.nq,)
-        self._goal_key: tuple[bytes | None, ...] | None = None
-        self._goal_object: Goal | None = None
-        self._goal_position = np.zeros(3)
-        self._goal_moving = False
+        self._goal = GoalInForce()
         margin = self._position_limit.margin
         near = (self._position_limit.lower + margin, self._position_limit.upper - margin)
         self._joint_window = (robot.lower, robot.upper, *near)
+
+    @property
+    def configuration(self) -> Configuration:
+        """The configuration at the latest tick's q (FK and Jacobians computed on first use)."""
+        if self._stale_q is not None:
+            q, self._stale_q = self._stale_q, None
+            self._configuration.update(q)
+        return self._configuration
 
     @property
     def solver(self) -> Backend:
@@ -302,33 +276,10 @@ class Controller:
         """Hand the goal to the tasks when it changed (by value); returns whether it moves."""
         if self.ramp.changed:  # a new stack: its goal tasks need the goal in force
             self.ramp.changed = False
-            self._goal_object = self._goal_key = None
-        if goal is self._goal_object:  # Goal is frozen: the same object, the same goal
-            return self._goal_moving
-        self._goal_object = goal
-        pos = np.asarray(goal.position, dtype=float)
-        quat = None if goal.quat_xyzw is None else np.asarray(goal.quat_xyzw, dtype=float)
-        lin = np.asarray(goal.linear_velocity, dtype=float)
-        ang = np.asarray(goal.angular_velocity, dtype=float)
-        key = (
-            pos.tobytes(),
-            None if quat is None else quat.tobytes(),
-            lin.tobytes(),
-            ang.tobytes(),
-        )
-        if key == self._goal_key:
-            return self._goal_moving
-        rotation = None if quat is None else quat_xyzw_to_matrix(quat)
-        for stack in self.ramp.stacks():
-            if stack.distance is not None:
-                stack.distance.set_target(pos, goal.linear_velocity)
-            if stack.alignment is not None and rotation is not None:
-                stack.alignment.set_target(rotation, goal.angular_velocity)
-        self._goal_key = key
-        self._slow_ticks = 0.0
-        self._goal_position = pos.copy()
-        self._goal_moving = bool(lin.any() or ang.any())
-        return self._goal_moving
+            self._goal.forget()
+        if self._goal.set(goal, self.ramp.stacks):
+            self._unreachable.clear()
+        return self._goal.moving
 
     def tick(self, q: FloatArray, goal: Goal | None, dt: float | None = None) -> TickResult:
         """One control step at joint positions q toward `goal` (None: hold, q̇ = 0)."""
@@ -340,44 +291,71 @@ class Controller:
             raise TaskDefinitionError(f"q has shape {q.shape}, expected ({self.robot.nq},)")
         if not math.isfinite(q @ q) and not np.isfinite(q).all():  # cheap test first
             return self._hold(q, "q has non-finite entries; holding", found=False)
-        cfg = self.configuration
-        cfg.update(q)
         if goal is None:
+            self._stale_q = None
+            self._configuration.update(q)
             return self._hold(q, "no goal; holding")
+        if self.fused:
+            fused = self._fused_for(self.ramp.current)
+            if fused is not None:
+                result = self._tick_fused(fused, q, goal, step)
+                if result is not None:
+                    return result
+        return self._tick_general(q, goal, step)
+
+    def _tick_general(
+        self, q: FloatArray, goal: Goal, step: float, recovery: FloatArray | bool | None = True
+    ) -> TickResult:
+        """The tick through the solver seam (any stack, limits, solver and backend).
+
+        recovery: True asks the stall recovery (if any); else its answer, already asked for
+        this tick (None: run the stack; an array: the joint-space approach to it).
+        """
+        self._stale_q = None
+        cfg = self._configuration
+        cfg.update(q)
         moving = self._set_goal(goal)
         orientation = goal.quat_xyzw is not None
         errors: dict[str, FloatArray] = {}
         measured: list[float | None] = [None, None]  # position, orientation error
         ramp = self.ramp
-        levels, lambdas = self._levels(ramp.current, orientation, moving, step, errors, measured)
+        damping = self.singularity_damping
+        levels, lambdas = stack_levels(
+            ramp.current,
+            cfg,
+            damping,
+            orientation,
+            moving,
+            step,
+            errors,
+            measured,
+        )
         old_levels: list[LevelProblem] | None = None
         old_lambdas: list[float] = []
         if ramp.outgoing is not None:
-            old_levels, old_lambdas = self._levels(
-                ramp.outgoing, orientation, moving, step, errors, measured
+            old_levels, old_lambdas = stack_levels(
+                ramp.outgoing, cfg, damping, orientation, moving, step, errors, measured
             )
         position_error = math.nan if measured[0] is None else measured[0]
         orientation_error = measured[1]
         orientation = orientation_error is not None
         pose = cfg.end_effector_transform
         if self.distance is None:
-            eta = self._goal_position - pose.translation
+            eta = self._goal.position - pose.translation
             position_error = math.sqrt(eta @ eta)
         converged = position_error < self.position_tolerance and (
             orientation_error is None or orientation_error < self.orientation_tolerance
         )
         message = ""
         if self.recovery is not None and not moving and self.distance is not None:
-            rotation = self.alignment.target if orientation and self.alignment else None
-            target = self.recovery.target(
-                q,
-                self._goal_position,
-                rotation,
-                position_error + 0.1 * (orientation_error or 0.0),
-                converged,
-                step,
+            target = (
+                self._recovery_target(
+                    q, orientation, position_error, orientation_error, converged, step
+                )
+                if recovery is True
+                else recovery
             )
-            if target is not None:
+            if target is not None and not isinstance(target, bool):
                 message = "recovering: joint-space approach to a global IK solution"
                 v = self.approach_gain * (target - q)
                 levels, lambdas = [LevelProblem(J=self._eye, v=v, identity=True)], [0.0]
@@ -420,12 +398,9 @@ class Controller:
         if self.distance is not None and found and not converged and not message:
             eta = errors[self.distance.name]
             approach = float(eta @ (self.distance.compute_jacobian(cfg) @ dq))  # ‖η‖·speed
-            # time to go ‖η‖/speed, in units of the task's time constant 1/gain
-            slow = approach * self.unreachable_time <= self.distance.gain * (eta @ eta)
-            self._slow_ticks = self._slow_ticks + step if slow else 0.0
-            unreachable = self._slow_ticks >= self._unreachable_after
+            unreachable = self._unreachable.update(approach, eta, self.distance.gain, step)
         else:
-            self._slow_ticks = 0.0
+            self._unreachable.clear()
         q_next = np.empty(self._shape)
         active = np.empty(self._shape, dtype=bool)
         _kernel.integrate(q, dq, step, *self._joint_window, lower, upper, q_next, active)
@@ -444,49 +419,65 @@ class Controller:
             unreachable,
         )
 
-    def _levels(
-        self,
-        stack: BuiltStack,
-        orientation: bool,
-        moving: bool,
-        step: float,
-        errors: dict[str, FloatArray],
-        measured: list[float | None],
-    ) -> tuple[list[LevelProblem], list[float]]:
-        """The stack's levels at the configuration (its tasks stacked per level), λ of each.
+    def _recovery_target(
+        self, q: FloatArray, aligned: bool, e_p: float, e_o: float | None, done: bool, dt: float
+    ) -> FloatArray | None:
+        """The stall recovery's joint target (None: run the stack); e_p [m], e_o [rad]."""
+        assert self.recovery is not None
+        rotation = self.alignment.target if aligned and self.alignment else None
+        error = e_p + 0.1 * (e_o or 0.0)
+        return self.recovery.target(q, self._goal.position, rotation, error, done, dt)
 
-        Alignment is skipped without a goal orientation. Fills `errors` by task name (a name
-        already there is kept: the stack in force first) and `measured` = [position error,
-        orientation error] from the first stack that has the task. λ: Σ `level_damping`.
-        """
-        cfg = self.configuration
-        damping = self.singularity_damping
-        levels: list[LevelProblem] = []
-        lambdas: list[float] = []
-        nested = False  # a damped level is above this one
-        for tasks in stack.levels:
-            parts: list[LevelProblem] = []
-            lam = 0.0
-            for task in tasks:
-                if task is stack.alignment and not orientation:
-                    continue
-                e = task.compute_error(cfg)
-                if task is stack.alignment and measured[1] is None:
-                    measured[1] = math.sqrt(e @ e)
-                elif task is stack.distance and measured[0] is None:
-                    measured[0] = math.sqrt(e @ e)
-                errors.setdefault(task.name, e)
-                parts.append(assemble_level(task, cfg, e, moving=moving))
-                lam += level_damping(task, e, damping, step, nested)
-            if len(parts) == 1:
-                levels.append(parts[0])
-            elif parts:
-                J = np.vstack([p.J for p in parts])
-                levels.append(LevelProblem(J, np.concatenate([p.v for p in parts])))
-            if parts:
-                lambdas.append(lam)
-                nested = nested or lam > 0.0
-        return levels, lambdas
+    def _fused_for(self, stack: BuiltStack) -> FusedTick | None:
+        """The fused tick of the stack in force, or None where it does not apply."""
+        if stack is not self._fused_stack:
+            self._fused_stack = stack
+            self._fused = fused_tick(
+                self.robot,
+                stack,
+                self.limits,
+                self.singularity_damping,
+                self.regularization,
+                solver=self.solver_name,
+                backend=self.ramp.solver,
+                plain=self.acceleration_limit is None and self.collision is None,
+            )
+        return self._fused if self.ramp.outgoing is None else None
+
+    def _tick_fused(
+        self, fused: FusedTick, q: FloatArray, goal: Goal, step: float
+    ) -> TickResult | None:
+        """The tick in one C call (fused_tick.py), or None where the general tick must decide."""
+        moving = self._set_goal(goal)
+        fused.sync(self._goal.key)
+        orientation = goal.quat_xyzw is not None
+        start = _clock()
+        code, out, active = fused.step(q, step, moving, orientation)
+        solve_time = _clock() - start
+        if code != 0:
+            return None
+        aligned = orientation and fused.alignment is not None
+        position_error = float(out[-3])
+        orientation_error = float(out[-2]) if aligned else None
+        converged = position_error < self.position_tolerance and (
+            orientation_error is None or orientation_error < self.orientation_tolerance
+        )
+        if self.recovery is not None and not moving:
+            target = self._recovery_target(
+                q, aligned, position_error, orientation_error, converged, step
+            )
+            if target is not None:
+                return self._tick_general(q, goal, step, recovery=target)
+        self._stale_q = q.copy()
+        self.fused_ticks += 1
+        self.ramp.solver.solves += 1  # type: ignore[attr-defined]  # a KernelBackend
+        unreachable = False
+        if converged:
+            self._unreachable.clear()
+        else:
+            eta, gain = fused.eta(out), fused.distance.gain
+            unreachable = self._unreachable.update(float(out[-1]), eta, gain, step)
+        return fused.result(out, active, aligned, converged, solve_time * 1e6, unreachable)
 
     def close(self) -> None:
         """Release the background IK worker, if any (the controller still ticks after)."""

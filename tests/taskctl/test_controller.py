@@ -66,9 +66,13 @@ def test_tick_result_fields_and_task_names() -> None:
 def test_a_non_finite_step_from_the_solver_is_never_commanded(
     bad: float, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """A solver that returns nan/inf in q̇ (a fault injected here): the tick holds at q."""
+    """A solver that returns nan/inf in q̇ (a fault injected here): the tick holds at q.
+
+    The general tick's guard (the fused C tick never returns a non-finite q̇: _hqp.c's solve
+    reports it as a breakdown and the general tick decides).
+    """
     robot = iiwa()
-    c = Controller(robot, POSE_TASKS, dt=0.01)
+    c = Controller(robot, POSE_TASKS, dt=0.01, fused=False)
     q = robot.initial_q
     goal = _goal_at(robot, q + 0.1)
     real = c.solver.solve

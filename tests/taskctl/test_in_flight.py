@@ -90,7 +90,7 @@ def _commands(late: tuple[int, ...], ticks: int, predict: bool) -> FloatArray:
 
 
 def test_a_late_jittering_state_with_prediction_commands_what_a_prompt_one_does() -> None:
-    """A state 20-24 commands late, predicted over: the commands of the prompt loop, to 1e-9.
+    """A state 20-24 commands late, predicted over: the commands of the prompt loop, to 1e-8.
 
     The state a tick sees jumps irregularly; without the prediction the same loop alternates
     on this goal (checked below), with it the kinematic robot's loop is undelayed exactly.
@@ -98,7 +98,7 @@ def test_a_late_jittering_state_with_prediction_commands_what_a_prompt_one_does(
     ticks = 4000
     prompt = _commands((0,), ticks, predict=False)
     late = _commands((20, 24, 21, 23, 22, 24, 20), ticks, predict=True)
-    np.testing.assert_allclose(late, prompt, atol=1e-9)
+    np.testing.assert_allclose(late, prompt, atol=1e-8)  # the prediction rounds as a sum
     unpredicted = _commands((20, 24, 21, 23, 22, 24, 20), ticks, predict=False)
     last = unpredicted[-500:]
     moving = np.abs(last) > 1e-6

@@ -640,36 +640,22 @@ static void certify_level(int k, double kkt_rtol, double active_rtol, double xn,
     err_of[k] = kkt ? err : INFINITY;
 }
 
-/* ---- Python interface ---- */
-
-static int view(PyObject *obj, Py_buffer *b, int ndim, int writable, const char *what) {
-    int flags = PyBUF_STRIDES | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, b, flags) != 0) return -1;
-    if (b->ndim != ndim || b->itemsize != 8 || !b->format || strcmp(b->format, "d") != 0) {
-        PyBuffer_Release(b);
-        PyErr_Format(PyExc_ValueError, "%s: expected a %d-D float64 array", what, ndim);
-        return -1;
-    }
-    return 0;
-}
-
-#define AT1(b, i) (*(double *)((char *)(b).buf + (i) * (b).strides[0]))
-#define AT2(b, i, j) (*(const double *)((const char *)(b).buf + (i) * (b).strides[0] + (j) * (b).strides[1]))
-
-/* Copy level k (J, v as views) into the workspace; row norms, r², ‖v‖, the identity check. */
-static int load_level(int k, const Py_buffer *J, const Py_buffer *v, int identity) {
-    int n = n_, m = (int)J->shape[0];
+/* Copy level k into the workspace: J (m × n_) at J[r·rs + i·cs], v at v[r·vs] (in doubles);
+ * row norms, r², ‖v‖, the identity check. */
+static int load_level(int k, const double *J, Py_ssize_t rs, Py_ssize_t cs, int m,
+                      const double *v, Py_ssize_t vs, int identity) {
+    int n = n_;
     off[k + 1] = off[k] + m;
     double fro = 0.0, vv = 0.0;
     for (int r = 0; r < m; r++) {
         double *row = Jall + (size_t)(off[k] + r) * MAX_N, rn = 0.0;
         for (int i = 0; i < n; i++) {
-            double a = AT2(*J, r, i);
+            double a = J[r * rs + i * cs];
             if (!isfinite(a)) return NON_FINITE;
             row[i] = a;
             rn += a * a;
         }
-        double b = AT1(*v, r);
+        double b = v[r * vs];
         if (!isfinite(b)) return NON_FINITE;
         vall[off[k] + r] = b;
         vv += b * b;
@@ -689,6 +675,76 @@ static int load_level(int k, const Py_buffer *J, const Py_buffer *v, int identit
     }
     return CERTIFIED;
 }
+
+/* Certify x level by level into info[1..] (first level not certified, (bound, allowed)s). */
+static int certify_all(double rtol, double kkt_rtol, double active_rtol, double *info) {
+    double xn = 0.0, D = 0.0; /* D: the box's diagonal, a side at infinity counted 1e6 away */
+    for (int i = 0; i < n_; i++) {
+        xn += x[i] * x[i];
+        double w = fmin(hi[i] - lo[i], 1e6);
+        D += isfinite(w) ? w * w : 1e12;
+    }
+    xn = sqrt(xn);
+    D = sqrt(D);
+    int code = CERTIFIED;
+    info[1] = -1.0;
+    for (int k = 0; k < K_; k++) {
+        double bound, r = sqrt(s2[k]);
+        certify_level(k, kkt_rtol, active_rtol, xn, D, &bound);
+        double allowed = 0.5 * rtol * (vnorm[k] + r * xn + r);
+        info[2 + 2 * k] = bound;
+        info[3 + 2 * k] = allowed;
+        if (!(err_of[k] <= allowed) && code == CERTIFIED) {
+            code = UNCERTIFIED;
+            info[1] = k;
+        }
+    }
+    return code;
+}
+
+/* The hierarchy loaded by load_level (levels 0..K_-1, n_ joints, the box in lo, hi): solve it
+ * into x from 0 clipped into the box, then certify it (certify_all, into info). Returns
+ * CERTIFIED, UNCERTIFIED (x still written) or BROKE; info[0] = the iterations. */
+static int solve_loaded(double rho, double rtol, double kkt_rtol, double active_rtol,
+                        double *info) {
+    for (int i = 0; i < n_; i++) { /* start: 0 clipped into the box */
+        x[i] = fmin(fmax(0.0, lo[i]), hi[i]);
+        fixed_[i] = lo[i] == hi[i] ? 2 : x[i] > 0.0 ? -1 : x[i] < 0.0 ? 1 : 0;
+    }
+    dk = n_; /* Zk = I */
+    for (int j = 0; j < n_; j++)
+        for (int i = 0; i < n_; i++) Zk[i + j * MAX_N] = i == j ? 1.0 : 0.0;
+    int iterations = 0, code = CERTIFIED;
+    for (int k = 0; k < K_ && code == CERTIFIED && dk > 0; k++) {
+        if (s2[k] == 0.0) continue;
+        if (!solve_level(k, rho * RHO_SCALE, &iterations)) code = BROKE;
+        else if (k + 1 < K_) hold_level(k); /* the last level holds nothing */
+    }
+    info[0] = iterations;
+    for (int i = 0; i < n_ && code == CERTIFIED; i++) {
+        x[i] = fmin(fmax(x[i], lo[i]), hi[i]);
+        if (!isfinite(x[i])) code = BROKE;
+    }
+    return code == CERTIFIED ? certify_all(rtol, kkt_rtol, active_rtol, info) : code;
+}
+
+/* ---- Python interface ---- */
+#ifndef TASKCTL_HQP_CORE_ONLY /* _tick.c includes the solver alone */
+
+
+static int view(PyObject *obj, Py_buffer *b, int ndim, int writable, const char *what) {
+    int flags = PyBUF_STRIDES | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, b, flags) != 0) return -1;
+    if (b->ndim != ndim || b->itemsize != 8 || !b->format || strcmp(b->format, "d") != 0) {
+        PyBuffer_Release(b);
+        PyErr_Format(PyExc_ValueError, "%s: expected a %d-D float64 array", what, ndim);
+        return -1;
+    }
+    return 0;
+}
+
+#define AT1(b, i) (*(double *)((char *)(b).buf + (i) * (b).strides[0]))
+#define AT2(b, i, j) (*(const double *)((const char *)(b).buf + (i) * (b).strides[0] + (j) * (b).strides[1]))
 
 /* Load the box and the levels into the workspace: CERTIFIED (0) when the fast path can go on,
  * another code when it cannot, −1 with an exception on a programming error. */
@@ -730,38 +786,15 @@ static int load_problem(PyObject *levels, const Py_buffer *bl, const Py_buffer *
         }
         int bad = bJ.shape[1] != n || bv.shape[0] != bJ.shape[0];
         if (!bad && off[k] + bJ.shape[0] > MAX_ROWS) code = DECLINED;
-        else if (!bad) code = load_level(k, &bJ, &bv, identity);
+        else if (!bad)
+            code = load_level(k, (const double *)bJ.buf, bJ.strides[0] / 8, bJ.strides[1] / 8,
+                              (int)bJ.shape[0], (const double *)bv.buf, bv.strides[0] / 8,
+                              identity);
         PyBuffer_Release(&bJ);
         PyBuffer_Release(&bv);
         if (bad) {
             PyErr_Format(PyExc_ValueError, "level %d: J must be (m, %zd), v (m,)", k + 1, n);
             return -1;
-        }
-    }
-    return code;
-}
-
-/* Certify x level by level into info[1..] (first level not certified, (bound, allowed)s). */
-static int certify_all(double rtol, double kkt_rtol, double active_rtol, const Py_buffer *bi) {
-    double xn = 0.0, D = 0.0; /* D: the box's diagonal, a side at infinity counted 1e6 away */
-    for (int i = 0; i < n_; i++) {
-        xn += x[i] * x[i];
-        double w = fmin(hi[i] - lo[i], 1e6);
-        D += isfinite(w) ? w * w : 1e12;
-    }
-    xn = sqrt(xn);
-    D = sqrt(D);
-    int code = CERTIFIED;
-    AT1(*bi, 1) = -1.0;
-    for (int k = 0; k < K_; k++) {
-        double bound, r = sqrt(s2[k]);
-        certify_level(k, kkt_rtol, active_rtol, xn, D, &bound);
-        double allowed = 0.5 * rtol * (vnorm[k] + r * xn + r);
-        AT1(*bi, 2 + 2 * k) = bound;
-        AT1(*bi, 3 + 2 * k) = allowed;
-        if (!(err_of[k] <= allowed) && code == CERTIFIED) {
-            code = UNCERTIFIED;
-            AT1(*bi, 1) = k;
         }
     }
     return code;
@@ -773,8 +806,9 @@ static int get_views(PyObject *const *args, Py_buffer *v, int vec_writable) {
     if (view(args[2], &v[1], 1, 0, "upper")) goto f0;
     if (view(args[3], &v[2], 1, vec_writable, "dq")) goto f1;
     if (view(args[4], &v[3], 1, 1, "info")) goto f2;
-    if (v[2].shape[0] != v[0].shape[0] || v[3].shape[0] != 2 + 2 * PyTuple_Size(args[0])) {
-        PyErr_SetString(PyExc_ValueError, "dq or info does not fit the problem");
+    if (v[2].shape[0] != v[0].shape[0] || v[3].shape[0] != 2 + 2 * PyTuple_Size(args[0]) ||
+        v[3].strides[0] != sizeof(double)) {
+        PyErr_SetString(PyExc_ValueError, "dq or info (contiguous) does not fit the problem");
         PyBuffer_Release(&v[3]);
         goto f2;
     }
@@ -812,27 +846,9 @@ static PyObject *hqp_solve(PyObject *self, PyObject *const *args, Py_ssize_t nar
     if (code == -2) PyErr_SetString(PyExc_ValueError, "residuals does not fit the levels");
     if (code == CERTIFIED && !(rho > 0.0)) code = DECLINED;
     if (code == CERTIFIED) {
-        for (int i = 0; i < n_; i++) { /* start: 0 clipped into the box */
-            x[i] = fmin(fmax(0.0, lo[i]), hi[i]);
-            fixed_[i] = lo[i] == hi[i] ? 2 : x[i] > 0.0 ? -1 : x[i] < 0.0 ? 1 : 0;
-        }
-        dk = n_; /* Zk = I */
-        for (int j = 0; j < n_; j++)
-            for (int i = 0; i < n_; i++) Zk[i + j * MAX_N] = i == j ? 1.0 : 0.0;
-        int iterations = 0;
-        for (int k = 0; k < K_ && code == CERTIFIED && dk > 0; k++) {
-            if (s2[k] == 0.0) continue;
-            if (!solve_level(k, rho * RHO_SCALE, &iterations)) code = BROKE;
-            else if (k + 1 < K_) hold_level(k); /* the last level holds nothing */
-        }
-        AT1(v[3], 0) = iterations;
-        for (int i = 0; i < n_ && code == CERTIFIED; i++) {
-            x[i] = fmin(fmax(x[i], lo[i]), hi[i]);
-            if (!isfinite(x[i])) code = BROKE;
-        }
+        code = solve_loaded(rho, rtol, kkt_rtol, active_rtol, (double *)v[3].buf);
     }
-    if (code == CERTIFIED) {
-        code = certify_all(rtol, kkt_rtol, active_rtol, &v[3]);
+    if (code == CERTIFIED || code == UNCERTIFIED) {
         for (int i = 0; i < n_; i++) AT1(v[2], i) = x[i];
         for (int k = 0; k < K_; k++) {
             task_error(k, x, t1);
@@ -861,7 +877,7 @@ static PyObject *hqp_certify(PyObject *self, PyObject *const *args, Py_ssize_t n
             x[i] = AT1(v[2], i);
             if (!isfinite(x[i]) || x[i] < lo[i] || x[i] > hi[i]) code = UNCERTIFIED;
         }
-        if (code == CERTIFIED) code = certify_all(rtol, kkt_rtol, active_rtol, &v[3]);
+        if (code == CERTIFIED) code = certify_all(rtol, kkt_rtol, active_rtol, (double *)v[3].buf);
     }
     release(v, 4);
     return code < 0 ? NULL : PyLong_FromLong(code);
@@ -884,3 +900,4 @@ static struct PyModuleDef module = {
 };
 
 PyMODINIT_FUNC PyInit__hqp(void) { return PyModule_Create(&module); }
+#endif /* TASKCTL_HQP_CORE_ONLY */

@@ -32,27 +32,13 @@
 
 #define N_MAX 64
 
-static int view_of(PyObject *obj, Py_buffer *view, int writable, const char *what) {
-    int flags = PyBUF_STRIDES | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, view, flags) != 0) {
-        PyErr_Format(PyExc_TypeError, "lm_closed: %s: expected a float64 array", what);
-        return -1;
-    }
-    if (view->itemsize != 8 || view->format == NULL || strcmp(view->format, "d") != 0) {
-        PyBuffer_Release(view);
-        PyErr_Format(PyExc_ValueError, "lm_closed: %s: expected a float64 array", what);
-        return -1;
-    }
-    return 0;
-}
-
 #define AT1(b, i) (*(const double *)((const char *)(b).buf + (i) * (b).strides[0]))
 #define AT2(b, i, j) \
     (*(const double *)((const char *)(b).buf + (i) * (b).strides[0] + (j) * (b).strides[1]))
 
 /* In-place Cholesky of the n×n row-major G (lower triangle): 0, or -1 when a pivot is not
  * above rtol times the largest diagonal entry (not positive definite enough). */
-static int cholesky(double *G, int n, double rtol) {
+static int cholesky_rel(double *G, int n, double rtol) {
     double big = 0.0;
     for (int i = 0; i < n; i++)
         if (G[i * n + i] > big) big = G[i * n + i];
@@ -107,7 +93,7 @@ static int solve_free(const double *H, const double *g, const double *A, const d
             if (state[j] != 0) s -= H[i * n + j] * x[j];
         z[a] = s;
     }
-    if (f > 0 && cholesky(L, f, 1e-15) != 0) return 0;
+    if (f > 0 && cholesky_rel(L, f, 1e-15) != 0) return 0;
     forward(L, f, z);
     if (k > 0) {
         for (int c = 0; c < k; c++) { /* row c of Y = (L⁻¹ A_freeᵀ)ᵀ; r = b − A_fixed x_fixed */
@@ -128,7 +114,7 @@ static int solve_free(const double *H, const double *g, const double *A, const d
                 S[a * k + c] = t;
             }
         }
-        if (cholesky(S, k, 1e-12) != 0) return 0;
+        if (cholesky_rel(S, k, 1e-12) != 0) return 0;
         forward(S, k, mu);
         backward(S, k, mu);
         for (int c = 0; c < k; c++)
@@ -214,6 +200,48 @@ static int solve(const Py_buffer *J, const Py_buffer *v, double lam, const doubl
         int changed = worst >= 0;
         if (changed) state[worst] = 0;
         if (!changed) return 1;
+    }
+    return 0;
+}
+
+/* Q ← Q + w (JᵀJ)², w = min(1/(release·total)², cap/tr(JᵀJ)): a damped level's soft hold
+ * (assemble.py `hold_matrix`). */
+static void add_hold(const Py_buffer *J, Py_ssize_t n, double release, double cap, double total,
+                     double *Q) {
+    static double G[N_MAX * N_MAX];
+    Py_ssize_t m = J->shape[0];
+    double trace = 0.0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        for (Py_ssize_t j = 0; j <= i; j++) {
+            double s = 0.0;
+            for (Py_ssize_t t = 0; t < m; t++) s += AT2(*J, t, i) * AT2(*J, t, j);
+            G[i * n + j] = G[j * n + i] = s;
+        }
+        trace += G[i * n + i];
+    }
+    double w = 1.0 / ((release * total) * (release * total));
+    if (trace > 0.0 && cap / trace < w) w = cap / trace;
+    for (Py_ssize_t i = 0; i < n; i++)
+        for (Py_ssize_t j = 0; j < n; j++) {
+            double s = 0.0;
+            for (Py_ssize_t t = 0; t < n; t++) s += G[i * n + t] * G[t * n + j];
+            Q[i * n + j] += w * s;
+        }
+}
+
+/* ---- Python interface ---- */
+#ifndef TASKCTL_LM_CORE_ONLY /* _tick.c includes the step alone */
+
+static int view_of(PyObject *obj, Py_buffer *view, int writable, const char *what) {
+    int flags = PyBUF_STRIDES | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, view, flags) != 0) {
+        PyErr_Format(PyExc_TypeError, "lm_closed: %s: expected a float64 array", what);
+        return -1;
+    }
+    if (view->itemsize != 8 || view->format == NULL || strcmp(view->format, "d") != 0) {
+        PyBuffer_Release(view);
+        PyErr_Format(PyExc_ValueError, "lm_closed: %s: expected a float64 array", what);
+        return -1;
     }
     return 0;
 }
@@ -358,31 +386,6 @@ static int posture_below(PyObject *levels, Py_ssize_t k, Py_ssize_t n, double *p
         if (found) return 1;
     }
     return 0;
-}
-
-/* Q ← Q + w (JᵀJ)², w = min(1/(release·total)², cap/tr(JᵀJ)): a damped level's soft hold
- * (assemble.py `hold_matrix`). */
-static void add_hold(const Py_buffer *J, Py_ssize_t n, double release, double cap, double total,
-                     double *Q) {
-    static double G[N_MAX * N_MAX];
-    Py_ssize_t m = J->shape[0];
-    double trace = 0.0;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        for (Py_ssize_t j = 0; j <= i; j++) {
-            double s = 0.0;
-            for (Py_ssize_t t = 0; t < m; t++) s += AT2(*J, t, i) * AT2(*J, t, j);
-            G[i * n + j] = G[j * n + i] = s;
-        }
-        trace += G[i * n + i];
-    }
-    double w = 1.0 / ((release * total) * (release * total));
-    if (trace > 0.0 && cap / trace < w) w = cap / trace;
-    for (Py_ssize_t i = 0; i < n; i++)
-        for (Py_ssize_t j = 0; j < n; j++) {
-            double s = 0.0;
-            for (Py_ssize_t t = 0; t < n; t++) s += G[i * n + t] * G[t * n + j];
-            Q[i * n + j] += w * s;
-        }
 }
 
 /* damp_closed(levels, lambdas, release, cap, lower, upper, C, c_lower, c_upper, vout) -> bool:
@@ -531,3 +534,4 @@ static struct PyModuleDef module = {
 };
 
 PyMODINIT_FUNC PyInit__lm(void) { return PyModule_Create(&module); }
+#endif /* TASKCTL_LM_CORE_ONLY */

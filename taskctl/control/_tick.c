@@ -1,0 +1,537 @@
+/* taskctl.control._tick: one whole Controller tick in C, for the robot file's task stack.
+ *
+ *   step(plan, q, dt, moving, orientation, out, active) -> int
+ *   kinematics(plan, q, pose, jacobian) -> None
+ *
+ * The tick of taskctl/control/controller.py `Controller.tick` for the stack it is given most
+ * often: a distance task (level 1), an alignment task (level 2, used when `orientation`) on
+ * one frame, a posture task (last level, optional), the joint position limit's velocity damper and the
+ * velocity limit, strict priorities on the kernel backend, the Levenberg-Marquardt damping of
+ * solvers/assemble.py. The same numbers, in one call:
+ *
+ *   1. forward kinematics of a serial chain of 1-DOF joints (revolute or prismatic about a
+ *      unit axis in the joint frame, Pinocchio's oMi = oMi−1 · placement_i · motion_i(q_i)),
+ *      the frame's world pose and its LOCAL_WORLD_ALIGNED 6×n Jacobian ([linear; angular]);
+ *   2. the errors η = p* − p [m], ρ = log3(R* Rᵀ) [rad] (world axes), q_rest − q, the targets
+ *      v = gain·e (+ the feed-forward when `moving`), saturated to max_velocity, rows scaled
+ *      by sqrt(weight), each level's λ (assemble.py `level_damping`);
+ *   3. the box max(k(q_min − q), −v_max) <= q̇ <= min(k(q_max − q), v_max), k = gain/dt;
+ *   4. the damped levels' targets (assemble.py `damp_levels`, _lm.c's closed-form steps);
+ *   5. the strict hierarchy over the box, certified (_hqp.c's solver and certificate);
+ *   6. q_next = clip(q + q̇·dt, q_min, q_max), the active flags (_kernel.c `integrate`) and
+ *      the distance task's ηᵀJq̇ (the Controller's unreachable test).
+ *
+ * plan: a float64 array laid out by taskctl/control/fused_tick.py (PLAN_* below); out: float64
+ * (3n + 25): q̇, q_next, η, ρ, q_rest − q, the frame's 4×4 world pose (row-major), then ‖η‖,
+ * ‖ρ‖ and ηᵀJ_v q̇; active: bool (n,). Returns 0 when the tick is done, 1 when this path does
+ * not settle it (an empty or nan box, a damped step not in closed form, an answer the solver
+ * cannot certify): the caller then runs the general tick, which decides; out is unspecified.
+ * The GIL is held throughout (microseconds), which also guards the solvers' static workspace.
+ */
+#define TASKCTL_LM_CORE_ONLY
+#include "solvers/_lm.c"
+#undef AT1
+#undef AT2
+#define TASKCTL_HQP_CORE_ONLY
+#include "solvers/_hqp.c"
+
+enum { DONE = 0, NOT_SETTLED = 1 };
+
+/* The plan's header (doubles); the arrays follow at PLAN_ARRAYS. */
+enum {
+    PLAN_N,                /* joints n */
+    PLAN_FRAME_JOINT,      /* joints that move the frame (1..n): the frame's parent joint */
+    PLAN_D_GAIN,           /* distance: gain [1/s], weight, max_velocity (0: none) */
+    PLAN_D_WEIGHT,
+    PLAN_D_MAXV,
+    PLAN_A_GAIN,           /* alignment: gain, weight, max_velocity (0: none) */
+    PLAN_A_WEIGHT,
+    PLAN_A_MAXV,
+    PLAN_HAS_ALIGNMENT,    /* 1: the stack has an alignment level */
+    PLAN_P_GAIN,           /* posture: gain, weight, max_velocity (0: none) */
+    PLAN_P_WEIGHT,
+    PLAN_P_MAXV,
+    PLAN_DAMPING,          /* 1: singularity damping on, then its error, bias, time, nested */
+    PLAN_DAMP_ERROR,
+    PLAN_DAMP_BIAS,
+    PLAN_DAMP_TIME,
+    PLAN_DAMP_NESTED,
+    PLAN_LIMIT_GAIN,       /* the position limit's gain (0, 1] */
+    PLAN_RHO,              /* the problem's regularization ρ */
+    PLAN_RTOL,             /* the certificate's RESIDUAL_RTOL, KKT_RTOL, ACTIVE_RTOL */
+    PLAN_KKT_RTOL,
+    PLAN_ACTIVE_RTOL,
+    PLAN_RELEASE,          /* the soft hold's HOLD_RELEASE and HOLD_CAP */
+    PLAN_CAP,
+    PLAN_HAS_POSTURE,      /* 1: the stack ends with a posture level */
+    PLAN_ARRAYS = 32
+};
+
+/* Offsets of the plan's arrays for n joints (in doubles from the plan's start). */
+typedef struct {
+    Py_ssize_t goal_p, goal_r, ff_lin, ff_ang, rest, q_min, q_max, near_min, near_max, lim_min,
+        lim_max, v_max, kind, axis, placement, frame, size;
+} Layout;
+
+static Layout layout_of(Py_ssize_t n) {
+    Layout L;
+    Py_ssize_t at = PLAN_ARRAYS;
+    L.goal_p = at, at += 3;      /* p* [m], world */
+    L.goal_r = at, at += 9;      /* R* row-major, world */
+    L.ff_lin = at, at += 3;      /* the goal's linear velocity [m/s] */
+    L.ff_ang = at, at += 3;      /* the goal's angular velocity [rad/s] */
+    L.rest = at, at += n;        /* the posture's q_rest */
+    L.q_min = at, at += n;       /* the robot's joint range (integration clip) */
+    L.q_max = at, at += n;
+    L.near_min = at, at += n;    /* the limit's activation window (active flags) */
+    L.near_max = at, at += n;
+    L.lim_min = at, at += n;     /* the position limit's bounds (the damper's box) */
+    L.lim_max = at, at += n;
+    L.v_max = at, at += n;       /* velocity limits */
+    L.kind = at, at += n;        /* 0 revolute, 1 prismatic */
+    L.axis = at, at += 3 * n;    /* unit axis in the joint frame */
+    L.placement = at, at += 12 * n; /* joint placement in its parent: R row-major, then p */
+    L.frame = at, at += 12;      /* the frame's placement in its parent joint */
+    L.size = at;
+    return L;
+}
+
+/* ---- kinematics ---- */
+
+typedef struct {
+    double R[9], p[3];
+} Pose;
+
+/* a·b (rotations row-major, then a.p + a.R b.p). */
+static Pose compose(const Pose *a, const double *bR, const double *bp) {
+    Pose c;
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++)
+            c.R[3 * i + j] =
+                a->R[3 * i] * bR[j] + a->R[3 * i + 1] * bR[3 + j] + a->R[3 * i + 2] * bR[6 + j];
+        c.p[i] = a->p[i] + a->R[3 * i] * bp[0] + a->R[3 * i + 1] * bp[1] + a->R[3 * i + 2] * bp[2];
+    }
+    return c;
+}
+
+/* Rodrigues: the rotation by angle t about the unit axis u (row-major). */
+static void axis_rotation(const double *u, double t, double *R) {
+    double c = cos(t), s = sin(t), v = 1.0 - c;
+    double x = u[0], y = u[1], z = u[2];
+    R[0] = c + x * x * v, R[1] = x * y * v - z * s, R[2] = x * z * v + y * s;
+    R[3] = y * x * v + z * s, R[4] = c + y * y * v, R[5] = y * z * v - x * s;
+    R[6] = z * x * v - y * s, R[7] = z * y * v + x * s, R[8] = c + z * z * v;
+}
+
+/* The frame's world pose and its LOCAL_WORLD_ALIGNED Jacobian J (6 × n, row-major). */
+static void chain_forward(const double *plan, const Layout *L, int n, const double *q, Pose *frame,
+                    double *J) {
+    static double origin[MAX_N * 3], world_axis[MAX_N * 3];
+    int moving = (int)plan[PLAN_FRAME_JOINT];
+    Pose T = {{1, 0, 0, 0, 1, 0, 0, 0, 1}, {0, 0, 0}};
+    Pose at_frame_joint = T;
+    for (int j = 0; j < moving; j++) {
+        const double *M = plan + L->placement + 12 * j, *u = plan + L->axis + 3 * j;
+        T = compose(&T, M, M + 9);
+        double motion[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, shift[3] = {0, 0, 0};
+        if (plan[L->kind + j] == 0.0) axis_rotation(u, q[j], motion);
+        else
+            for (int i = 0; i < 3; i++) shift[i] = u[i] * q[j];
+        T = compose(&T, motion, shift);
+        for (int i = 0; i < 3; i++) {
+            origin[3 * j + i] = T.p[i];
+            world_axis[3 * j + i] = T.R[3 * i] * u[0] + T.R[3 * i + 1] * u[1] + T.R[3 * i + 2] * u[2];
+        }
+        at_frame_joint = T;
+    }
+    const double *F = plan + L->frame;
+    *frame = compose(&at_frame_joint, F, F + 9);
+    for (int j = 0; j < n; j++) {
+        double lin[3] = {0, 0, 0}, ang[3] = {0, 0, 0};
+        if (j < moving) {
+            const double *w = world_axis + 3 * j;
+            if (plan[L->kind + j] == 0.0) {
+                double r[3];
+                for (int i = 0; i < 3; i++) r[i] = frame->p[i] - origin[3 * j + i];
+                lin[0] = w[1] * r[2] - w[2] * r[1];
+                lin[1] = w[2] * r[0] - w[0] * r[2];
+                lin[2] = w[0] * r[1] - w[1] * r[0];
+                for (int i = 0; i < 3; i++) ang[i] = w[i];
+            } else {
+                for (int i = 0; i < 3; i++) lin[i] = w[i];
+            }
+        }
+        for (int i = 0; i < 3; i++) {
+            J[i * n + j] = lin[i];
+            J[(3 + i) * n + j] = ang[i];
+        }
+    }
+}
+
+/* ρ = log3(R) [rad]: the rotation vector of R (row-major), angle in [0, π]. */
+static void log3(const double *R, double *rho) {
+    double w[3] = {R[7] - R[5], R[2] - R[6], R[3] - R[1]}; /* 2 sin θ · axis */
+    double s = 0.5 * sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+    double c = 0.5 * (R[0] + R[4] + R[8] - 1.0);
+    double theta = atan2(s, c);
+    if (theta < 1e-4) { /* θ/sin θ = 1 + θ²/6 + O(θ⁴) */
+        double f = 0.5 * (1.0 + theta * theta / 6.0);
+        for (int i = 0; i < 3; i++) rho[i] = f * w[i];
+        return;
+    }
+    if (theta < M_PI - 1e-3) {
+        double f = theta / (2.0 * s);
+        for (int i = 0; i < 3; i++) rho[i] = f * w[i];
+        return;
+    }
+    /* near π: the axis from the symmetric part, R + Rᵀ = 2(cos θ I + (1 − cos θ) u uᵀ) */
+    double v = 1.0 - c, u[3];
+    int k = 0;
+    for (int i = 1; i < 3; i++)
+        if (R[4 * i] > R[4 * k]) k = i;
+    double uk = sqrt(fmax((R[4 * k] - c) / v, 0.0));
+    for (int i = 0; i < 3; i++)
+        u[i] = i == k ? uk : (R[3 * i + k] + R[3 * k + i]) / (2.0 * v * uk);
+    double sign = u[0] * w[0] + u[1] * w[1] + u[2] * w[2] < 0.0 ? -1.0 : 1.0;
+    for (int i = 0; i < 3; i++) rho[i] = sign * theta * u[i];
+}
+
+/* ---- the tick ---- */
+
+/* v ← v·(max/‖v‖) when ‖v‖ > max > 0 (Task.target_velocity_from_error). */
+static void saturate(double *v, int m, double max) {
+    if (!(max > 0.0)) return;
+    double s = 0.0;
+    for (int i = 0; i < m; i++) s += v[i] * v[i];
+    s = sqrt(s);
+    if (s > max)
+        for (int i = 0; i < m; i++) v[i] *= max / s;
+}
+
+static double norm3(const double *a) { return sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]); }
+
+/* A row-major m × n matrix as the Py_buffer _lm.c's steps read (AT1/AT2 by strides). */
+typedef struct {
+    Py_buffer b;
+    Py_ssize_t shape[2], strides[2];
+} Matrix;
+
+static void as_buffer(Matrix *M, const double *data, Py_ssize_t m, Py_ssize_t n, int ndim) {
+    memset(&M->b, 0, sizeof(M->b));
+    M->shape[0] = m, M->shape[1] = n;
+    M->strides[0] = ndim == 2 ? n * (Py_ssize_t)sizeof(double) : (Py_ssize_t)sizeof(double);
+    M->strides[1] = sizeof(double);
+    M->b.buf = (void *)data;
+    M->b.ndim = ndim;
+    M->b.itemsize = sizeof(double);
+    M->b.shape = M->shape;
+    M->b.strides = M->strides;
+}
+
+/* λ of a task's level (assemble.py `level_damping`) for error size `size`. */
+static double level_lambda(const double *plan, double gain, double weight, double size, double dt,
+                           int nested) {
+    if (plan[PLAN_DAMPING] == 0.0) return 0.0;
+    double length = plan[PLAN_DAMP_ERROR] * (nested ? plan[PLAN_DAMP_NESTED] : 1.0);
+    return weight * (length * gain * fmax(dt, plan[PLAN_DAMP_TIME]) * size + plan[PLAN_DAMP_BIAS]);
+}
+
+/* The levels' damped targets (assemble.py `damp_levels` through _lm.c's closed-form steps):
+ * 1 when every step settled (then v of each damped level is J q̇ of the last step), else 0. */
+static int damp(int K, const double *const *J, const int *rows, double *const *v,
+                const double *lambda, int n, const double *prior, const double *l,
+                const double *u, double release, double cap) {
+    static double Q[N_MAX * N_MAX], last[N_MAX], step_[N_MAX];
+    double none[1] = {0.0}, total = 0.0;
+    int held = 0;
+    for (int i = 0; i < n * n; i++) Q[i] = 0.0;
+    for (int k = 0; k < K; k++) {
+        if (!(lambda[k] > 0.0)) continue;
+        total += lambda[k];
+        Matrix Jb, vb;
+        as_buffer(&Jb, J[k], rows[k], n, 2);
+        as_buffer(&vb, v[k], rows[k], 1, 1);
+        if (!solve(&Jb.b, &vb.b, total, prior, held ? Q : NULL, last, none, none, 0, l, u, step_))
+            return 0;
+        add_hold(&Jb.b, n, release, cap, total, Q);
+        memcpy(last, step_, (size_t)n * sizeof(double));
+        held = 1;
+    }
+    if (!held) return 1;
+    for (int k = 0; k < K; k++) {
+        if (!(lambda[k] > 0.0)) continue;
+        for (int r = 0; r < rows[k]; r++) {
+            double s = 0.0;
+            for (int j = 0; j < n; j++) s += J[k][r * n + j] * last[j];
+            v[k][r] = s;
+        }
+    }
+    return 1;
+}
+
+static int tick(const double *plan, const Layout *L, int n, const double *q, double dt,
+                int moving, int orientation, double *out, char *active) {
+    static double Jf[6 * MAX_N], Jd[3 * MAX_N], Ja[3 * MAX_N], Jp[MAX_N * MAX_N];
+    static double vp[MAX_N], prior[MAX_N], l[MAX_N], u[MAX_N], info[2 + 2 * MAX_LEVELS];
+    double *dq = out, *q_next = out + n, *eta = out + 2 * n, *rho = eta + 3, *post = rho + 3;
+    double *pose = post + n, *scalars = pose + 16;
+    Pose F;
+    chain_forward(plan, L, n, q, &F, Jf);
+    /* errors */
+    const double *goal = plan + L->goal_p, *Rg = plan + L->goal_r;
+    for (int i = 0; i < 3; i++) eta[i] = goal[i] - F.p[i];
+    double Re[9]; /* R* Rᵀ */
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            Re[3 * i + j] =
+                Rg[3 * i] * F.R[3 * j] + Rg[3 * i + 1] * F.R[3 * j + 1] + Rg[3 * i + 2] * F.R[3 * j + 2];
+    log3(Re, rho);
+    for (int i = 0; i < n; i++) post[i] = plan[L->rest + i] - q[i];
+    int aligned = orientation && plan[PLAN_HAS_ALIGNMENT] != 0.0;
+    /* the levels: rows scaled by sqrt(weight), targets gain·e (+ feed-forward) saturated */
+    double vd[3], va[3];
+    double wd = plan[PLAN_D_WEIGHT], wa = plan[PLAN_A_WEIGHT], wp = plan[PLAN_P_WEIGHT];
+    double sd = wd != 1.0 ? sqrt(wd) : 1.0, sa = wa != 1.0 ? sqrt(wa) : 1.0;
+    double sp = wp != 1.0 ? sqrt(wp) : 1.0;
+    for (int i = 0; i < 3; i++) {
+        vd[i] = plan[PLAN_D_GAIN] * eta[i] + (moving ? plan[L->ff_lin + i] : 0.0);
+        va[i] = plan[PLAN_A_GAIN] * rho[i] + (moving ? plan[L->ff_ang + i] : 0.0);
+    }
+    saturate(vd, 3, plan[PLAN_D_MAXV]);
+    saturate(va, 3, plan[PLAN_A_MAXV]);
+    for (int i = 0; i < n; i++) vp[i] = plan[PLAN_P_GAIN] * post[i];
+    saturate(vp, n, plan[PLAN_P_MAXV]);
+    for (int i = 0; i < 3; i++) {
+        vd[i] *= sd;
+        va[i] *= sa;
+        for (int j = 0; j < n; j++) {
+            Jd[i * n + j] = sd * Jf[i * n + j];
+            Ja[i * n + j] = sa * Jf[(3 + i) * n + j];
+        }
+    }
+    for (int i = 0; i < n; i++) {
+        vp[i] *= sp;
+        for (int j = 0; j < n; j++) Jp[i * n + j] = i == j ? sp : 0.0;
+    }
+    double lambda[3] = {0.0, 0.0, 0.0};
+    double size_d = norm3(eta), size_a = norm3(rho);
+    lambda[0] = level_lambda(plan, plan[PLAN_D_GAIN], wd, size_d, dt, 0);
+    if (aligned)
+        lambda[1] = level_lambda(plan, plan[PLAN_A_GAIN], wa, size_a, dt, lambda[0] > 0.0);
+    /* the levels in order: distance, alignment (if aligned), posture (if any) */
+    int posture = plan[PLAN_HAS_POSTURE] != 0.0, K = 0;
+    const double *Js[3];
+    double *vs[3], lams[3];
+    int rows[3];
+    Js[K] = Jd, vs[K] = vd, rows[K] = 3, lams[K++] = lambda[0];
+    if (aligned) Js[K] = Ja, vs[K] = va, rows[K] = 3, lams[K++] = lambda[1];
+    if (posture) Js[K] = Jp, vs[K] = vp, rows[K] = n, lams[K++] = 0.0;
+    /* the box */
+    double k = plan[PLAN_LIMIT_GAIN] / dt;
+    for (int i = 0; i < n; i++) {
+        double kq = k * q[i];
+        l[i] = fmax(k * plan[L->lim_min + i] - kq, -plan[L->v_max + i]);
+        u[i] = fmin(k * plan[L->lim_max + i] - kq, plan[L->v_max + i]);
+        if (!(l[i] <= u[i]) || kq != kq) return NOT_SETTLED; /* the general tick decides */
+    }
+    for (int i = 0; i < n; i++) prior[i] = vp[i] / sp; /* the posture's joint velocity */
+    if (!damp(K, Js, rows, vs, lams, n, posture ? prior : NULL, l, u, plan[PLAN_RELEASE],
+              plan[PLAN_CAP]))
+        return NOT_SETTLED;
+    /* the hierarchy */
+    n_ = n;
+    K_ = K;
+    off[0] = 0;
+    for (int i = 0; i < n; i++) lo[i] = l[i], hi[i] = u[i];
+    for (int j = 0; j < K; j++)
+        if (load_level(j, Js[j], n, 1, rows[j], vs[j], 1, Js[j] == Jp) != CERTIFIED)
+            return NOT_SETTLED;
+    if (!(plan[PLAN_RHO] > 0.0)) return NOT_SETTLED;
+    if (solve_loaded(plan[PLAN_RHO], plan[PLAN_RTOL], plan[PLAN_KKT_RTOL], plan[PLAN_ACTIVE_RTOL],
+                     info) != CERTIFIED)
+        return NOT_SETTLED;
+    /* integration, active flags, the distance task's approach ηᵀ J_v q̇ */
+    double approach = 0.0;
+    for (int i = 0; i < n; i++) dq[i] = x[i];
+    for (int r = 0; r < 3; r++) {
+        double s = 0.0;
+        for (int j = 0; j < n; j++) s += Jf[r * n + j] * dq[j];
+        approach += eta[r] * s;
+    }
+    for (int i = 0; i < n; i++) {
+        q_next[i] = fmin(fmax(q[i] + dq[i] * dt, plan[L->q_min + i]), plan[L->q_max + i]);
+        double room = fmin(dq[i] - l[i], u[i] - dq[i]);
+        active[i] = (char)(q[i] < plan[L->near_min + i] || q[i] > plan[L->near_max + i] ||
+                           room <= 1e-9);
+    }
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++) pose[4 * i + j] = F.R[3 * i + j];
+        pose[4 * i + 3] = F.p[i];
+        pose[12 + i] = 0.0;
+    }
+    pose[15] = 1.0;
+    scalars[0] = size_d;
+    scalars[1] = size_a;
+    scalars[2] = approach;
+    return DONE;
+}
+
+/* ---- Python interface ---- */
+
+static int contiguous(PyObject *obj, Py_buffer *b, int writable, const char *format,
+                      Py_ssize_t at_least, const char *what) {
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, b, flags) != 0) {
+        PyErr_Clear();
+        PyErr_Format(PyExc_TypeError, "_tick: %s: expected a contiguous %s array", what,
+                     writable ? "writable" : "");
+        return -1;
+    }
+    if (b->format == NULL || strcmp(b->format, format) != 0 || b->ndim != 1 ||
+        b->shape[0] < at_least) {
+        PyBuffer_Release(b);
+        PyErr_Format(PyExc_ValueError, "_tick: %s: expected a 1-D array of %zd or more", what,
+                     at_least);
+        return -1;
+    }
+    return 0;
+}
+
+/* The plan's n and layout, checked against its size; -1 with an error. */
+static int plan_of(const Py_buffer *p, Layout *L) {
+    double nd = p->shape[0] > PLAN_N ? ((const double *)p->buf)[PLAN_N] : 0.0;
+    double fj = p->shape[0] > PLAN_FRAME_JOINT ? ((const double *)p->buf)[PLAN_FRAME_JOINT] : 0.0;
+    int n = (int)nd;
+    if (!(nd >= 1.0 && nd <= MAX_N && nd == n && fj >= 1.0 && fj <= nd)) {
+        PyErr_SetString(PyExc_ValueError, "_tick: plan: bad joint count or frame joint");
+        return -1;
+    }
+    *L = layout_of(n);
+    if (p->shape[0] < L->size) {
+        PyErr_SetString(PyExc_ValueError, "_tick: plan: too short for its joint count");
+        return -1;
+    }
+    return n;
+}
+
+static PyObject *tick_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError, "step(plan, q, dt, moving, orientation, out, active)");
+        return NULL;
+    }
+    double dt = PyFloat_AsDouble(args[2]);
+    int moving = PyObject_IsTrue(args[3]), orientation = PyObject_IsTrue(args[4]);
+    if (PyErr_Occurred() || moving < 0 || orientation < 0) return NULL;
+    Py_buffer b[4];
+    Layout L;
+    int n, code;
+    if (contiguous(args[0], &b[0], 0, "d", PLAN_ARRAYS, "plan")) return NULL;
+    if ((n = plan_of(&b[0], &L)) < 0) goto fail0;
+    if (contiguous(args[1], &b[1], 0, "d", n, "q")) goto fail0;
+    if (contiguous(args[5], &b[2], 1, "d", 3 * n + 25, "out")) goto fail1;
+    if (contiguous(args[6], &b[3], 1, "?", n, "active")) goto fail2;
+    code = !(dt > 0.0) || !isfinite(dt) ? NOT_SETTLED
+                                        : tick((const double *)b[0].buf, &L, n,
+                                               (const double *)b[1].buf, dt, moving,
+                                               orientation, (double *)b[2].buf, (char *)b[3].buf);
+    for (int i = 0; i < 4; i++) PyBuffer_Release(&b[i]);
+    return PyLong_FromLong(code);
+fail2:
+    PyBuffer_Release(&b[2]);
+fail1:
+    PyBuffer_Release(&b[1]);
+fail0:
+    PyBuffer_Release(&b[0]);
+    return NULL;
+}
+
+static PyObject *tick_kinematics(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "kinematics(plan, q, pose, jacobian)");
+        return NULL;
+    }
+    Py_buffer b[4];
+    Layout L;
+    int n;
+    if (contiguous(args[0], &b[0], 0, "d", PLAN_ARRAYS, "plan")) return NULL;
+    if ((n = plan_of(&b[0], &L)) < 0) goto fail0;
+    if (contiguous(args[1], &b[1], 0, "d", n, "q")) goto fail0;
+    if (contiguous(args[2], &b[2], 1, "d", 16, "pose")) goto fail1;
+    if (contiguous(args[3], &b[3], 1, "d", 6 * n, "jacobian")) goto fail2;
+    Pose F;
+    chain_forward((const double *)b[0].buf, &L, n, (const double *)b[1].buf, &F, (double *)b[3].buf);
+    double *pose = (double *)b[2].buf;
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++) pose[4 * i + j] = F.R[3 * i + j];
+        pose[4 * i + 3] = F.p[i];
+        pose[12 + i] = 0.0;
+    }
+    pose[15] = 1.0;
+    for (int i = 0; i < 4; i++) PyBuffer_Release(&b[i]);
+    Py_RETURN_NONE;
+fail2:
+    PyBuffer_Release(&b[2]);
+fail1:
+    PyBuffer_Release(&b[1]);
+fail0:
+    PyBuffer_Release(&b[0]);
+    return NULL;
+}
+
+static PyObject *tick_log3(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "log3(R, out): R (9,) row-major, out (3,)");
+        return NULL;
+    }
+    Py_buffer b[2];
+    if (contiguous(args[0], &b[0], 0, "d", 9, "R")) return NULL;
+    if (contiguous(args[1], &b[1], 1, "d", 3, "out")) {
+        PyBuffer_Release(&b[0]);
+        return NULL;
+    }
+    log3((const double *)b[0].buf, (double *)b[1].buf);
+    PyBuffer_Release(&b[0]);
+    PyBuffer_Release(&b[1]);
+    Py_RETURN_NONE;
+}
+
+static PyObject *tick_layout(PyObject *self, PyObject *arg) {
+    (void)self;
+    Py_ssize_t n = PyLong_AsSsize_t(arg);
+    if (n == -1 && PyErr_Occurred()) return NULL;
+    if (n < 1 || n > MAX_N) {
+        PyErr_Format(PyExc_ValueError, "_tick: 1 to %d joints, got %zd", MAX_N, n);
+        return NULL;
+    }
+    Layout L = layout_of(n);
+    return Py_BuildValue("{sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn}", "goal_p",
+                         L.goal_p, "goal_r", L.goal_r, "ff_lin", L.ff_lin, "ff_ang", L.ff_ang,
+                         "rest", L.rest, "q_min", L.q_min, "q_max", L.q_max, "near_min",
+                         L.near_min, "near_max", L.near_max, "lim_min", L.lim_min, "lim_max",
+                         L.lim_max, "v_max", L.v_max, "kind", L.kind, "axis", L.axis,
+                         "placement", L.placement, "frame", L.frame, "size", L.size);
+}
+
+static PyMethodDef methods[] = {
+    {"step", (PyCFunction)(void (*)(void))tick_step, METH_FASTCALL,
+     "step(plan, q, dt, moving, orientation, out, active) -> int: one tick (see _tick.c)"},
+    {"kinematics", (PyCFunction)(void (*)(void))tick_kinematics, METH_FASTCALL,
+     "kinematics(plan, q, pose, jacobian) -> None: the frame's 4x4 world pose and its 6xn "
+     "LOCAL_WORLD_ALIGNED Jacobian (row-major)"},
+    {"log3", (PyCFunction)(void (*)(void))tick_log3, METH_FASTCALL,
+     "log3(R, out) -> None: the rotation vector of R (9 floats, row-major) into out (3,)"},
+    {"layout", (PyCFunction)tick_layout, METH_O,
+     "layout(n) -> dict: the plan's array offsets for n joints (the header is 32 floats)"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_tick",
+    "One whole Controller tick in C for the robot file's stack (see the file's header).", -1,
+    methods, NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__tick(void) { return PyModule_Create(&module); }

@@ -1,0 +1,26 @@
+"""Type stub of the C extension taskctl.control._tick (source: taskctl/control/_tick.c)."""
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+def step(
+    plan: FloatArray,
+    q: FloatArray,
+    dt: float,
+    moving: bool,
+    orientation: bool,
+    out: FloatArray,
+    active: NDArray[np.bool_],
+) -> int:
+    """One fused tick at q into out and active: 0 done, 1 not settled (run the general tick)."""
+
+def kinematics(plan: FloatArray, q: FloatArray, pose: FloatArray, jacobian: FloatArray) -> None:
+    """The plan's frame: its 4×4 world pose and 6×n LOCAL_WORLD_ALIGNED Jacobian (row-major)."""
+
+def log3(R: FloatArray, out: FloatArray) -> None:
+    """The rotation vector [rad] of R (9 floats, row-major) into out (3,)."""
+
+def layout(n: int) -> dict[str, int]:
+    """The plan's array offsets for n joints, and its size."""

@@ -1,0 +1,254 @@
+"""FusedTick: the Controller's tick in one C call (`_tick.step`) for the robot file's stack.
+
+The general tick (controller.py) assembles a StackProblem in Python and hands it to the
+solver seam: about 30 NumPy and C calls per tick. For the stack a robot file gives (distance,
+then alignment, then a posture if any, one task per level, on one frame of a serial chain) with the
+Controller's default limits (joint position damper + velocity limit), strict priorities on
+the kernel backend, _tick.c computes the same tick in one call: the chain's kinematics, the
+tasks, the damped targets of solvers/assemble.py, the certified hierarchy of solvers/_hqp.c
+and the integration. Where that call does not settle a tick (an empty box, a step it cannot
+certify) the Controller runs the general tick, which decides (then daqp may answer).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from taskctl.control import _tick
+from taskctl.control.limits.joint_limit import JointPositionLimit
+from taskctl.control.limits.velocity_limit import VelocityLimit
+from taskctl.control.solvers.assemble import HOLD_CAP, HOLD_RELEASE, Damping
+from taskctl.control.solvers.certificate import ACTIVE_RTOL, KKT_RTOL
+from taskctl.control.solvers.kernel_backend import KernelBackend
+from taskctl.control.solvers.problem import RESIDUAL_RTOL, Backend
+from taskctl.control.task_stack import BuiltStack
+from taskctl.control.tasks import AlignmentTask, PositionTask, PostureTask
+from taskctl.control.tick_result import TickResult
+from taskctl.model.robot_model import RobotModel
+from taskctl.model.serial_chain import serial_chain
+
+FloatArray = NDArray[np.float64]
+
+# the plan's header, in the order of _tick.c's PLAN_* enum
+(
+    N,
+    FRAME_JOINT,
+    D_GAIN,
+    D_WEIGHT,
+    D_MAXV,
+    A_GAIN,
+    A_WEIGHT,
+    A_MAXV,
+    HAS_ALIGNMENT,
+    P_GAIN,
+    P_WEIGHT,
+    P_MAXV,
+    DAMPING,
+    DAMP_ERROR,
+    DAMP_BIAS,
+    DAMP_TIME,
+    DAMP_NESTED,
+    LIMIT_GAIN,
+    RHO,
+    RTOL,
+    KKT,
+    ACTIVE,
+    RELEASE,
+    CAP,
+    HAS_POSTURE,
+) = range(25)
+
+
+def _max_velocity(value: float | None) -> float:
+    """A task's max_velocity for the plan (0: none)."""
+    return 0.0 if value is None else float(value)
+
+
+class FusedTick:
+    """The plan of one stack's fused tick: constants, then the targets (`load_targets`).
+
+    out of `step`: q̇ (n), q_next (n), η (3) [m], ρ (3) [rad], q_rest − q (n), the frame's 4×4
+    world pose (16, row-major), ‖η‖, ‖ρ‖, ηᵀJ_v q̇ (see _tick.c).
+    """
+
+    def __init__(
+        self,
+        plan: FloatArray,
+        n: int,
+        distance: PositionTask,
+        alignment: AlignmentTask | None,
+        posture: PostureTask | None,
+    ) -> None:
+        self.plan = plan
+        self.n = n
+        self.out_size = 3 * n + 25
+        self.distance = distance
+        self.alignment = alignment
+        self.posture = posture
+        self._layout: dict[str, int] = _tick.layout(n)
+        self.goal_key: object = None
+        """The Controller's goal key the targets were loaded for (None: not yet)."""
+        self.rest: FloatArray | None = None
+        """The posture's rest_q array loaded (reloaded when the task's changes)."""
+
+    def load_targets(self, goal_key: object) -> None:
+        """Copy the tasks' current targets into the plan (after a goal or rest change)."""
+        plan, at = self.plan, self._layout
+        d, a, n = self.distance, self.alignment, self.n
+        if d.target is not None:
+            plan[at["goal_p"] : at["goal_p"] + 3] = d.target
+        ff = d.target_velocity
+        plan[at["ff_lin"] : at["ff_lin"] + 3] = 0.0 if ff is None else ff
+        if a is not None and a.target is not None:
+            plan[at["goal_r"] : at["goal_r"] + 9] = a.target.reshape(9)
+            ff = a.target_velocity
+            plan[at["ff_ang"] : at["ff_ang"] + 3] = 0.0 if ff is None else ff
+        if self.posture is not None:
+            self.rest = self.posture.rest_q
+            plan[at["rest"] : at["rest"] + n] = self.rest
+        self.goal_key = goal_key
+
+    def sync(self, goal_key: object) -> None:
+        """Load the targets when the Controller's goal key or the posture's rest_q changed."""
+        posture = self.posture
+        if self.goal_key is not goal_key or (
+            posture is not None and self.rest is not posture.rest_q
+        ):
+            self.load_targets(goal_key)
+
+    def step(
+        self, q: FloatArray, dt: float, moving: bool, orientation: bool
+    ) -> tuple[int, FloatArray, NDArray[np.bool_]]:
+        """(code, out, active) of one tick at q (code 0: done; 1: run the general tick)."""
+        out = np.empty(self.out_size)
+        active = np.empty(self.n, dtype=bool)
+        code = _tick.step(self.plan, q, dt, moving, orientation, out, active)
+        return code, out, active
+
+    def eta(self, out: FloatArray) -> FloatArray:
+        """The distance task's error η [m] in a step's out."""
+        return out[2 * self.n : 2 * self.n + 3]
+
+    def result(
+        self,
+        out: FloatArray,
+        active: NDArray[np.bool_],
+        aligned: bool,
+        converged: bool,
+        solve_time_us: float,
+        unreachable: bool,
+    ) -> TickResult:
+        """The TickResult of a step that settled (its arrays are views of `out`)."""
+        n = self.n
+        errors = {self.distance.name: self.eta(out)}
+        if aligned and self.alignment is not None:
+            errors[self.alignment.name] = out[2 * n + 3 : 2 * n + 6]
+        if self.posture is not None:
+            errors[self.posture.name] = out[2 * n + 6 : 3 * n + 6]
+        return TickResult(
+            out[:n],
+            out[n : 2 * n],
+            float(out[-3]),
+            float(out[-2]) if aligned else None,
+            converged,
+            errors,
+            active,
+            out[3 * n + 6 : 3 * n + 22].reshape(4, 4),
+            solve_time_us,
+            True,
+            "",
+            unreachable,
+        )
+
+
+def fused_tick(
+    robot: RobotModel,
+    stack: BuiltStack,
+    limits: Sequence[object],
+    damping: Damping | None,
+    regularization: float,
+    *,
+    solver: str,
+    backend: Backend,
+    plain: bool,
+) -> FusedTick | None:
+    """The fused tick of `stack` over `limits`, or None where _tick.c does not apply.
+
+    It applies to levels [distance], [alignment] (optional), [posture] (optional), each of
+    exactly that task type, distance and alignment on one frame of a serial chain
+    (SerialChain), limits exactly (JointPositionLimit, VelocityLimit), solver "hqp" on an
+    uncertified KernelBackend (the Python certificate is the general tick's), `plain`: no
+    acceleration limit and no collision rows. The caller checks that no ramp is in progress.
+    """
+    if solver != "hqp" or type(backend) is not KernelBackend or backend.certify or not plain:
+        return None
+    levels = [tuple(level) for level in stack.levels]
+    if any(len(level) != 1 for level in levels) or not 1 <= len(levels) <= 3:
+        return None
+    distance, *tasks = [level[0] for level in levels]
+    posture: PostureTask | None = None
+    if tasks and type(tasks[-1]) is PostureTask:
+        posture = tasks.pop()  # type: ignore[assignment]  # its type was just checked
+    alignment: AlignmentTask | None = None
+    if tasks and type(tasks[-1]) is AlignmentTask:
+        alignment = tasks.pop()  # type: ignore[assignment]
+    if type(distance) is not PositionTask or tasks:
+        return None
+    if stack.distance is not distance or stack.alignment is not alignment:
+        return None
+    if len(limits) != 2 or type(limits[0]) is not JointPositionLimit:
+        return None
+    position, velocity = limits[0], limits[1]
+    if type(velocity) is not VelocityLimit:
+        return None
+    frame = robot.frame_id(distance.frame)
+    if alignment is not None and robot.frame_id(alignment.frame) != frame:
+        return None
+    chain = serial_chain(robot, frame)
+    n = robot.model.nv
+    if chain is None or n > 64 or (posture is not None and posture.rest_q.shape != (n,)):
+        return None
+    at = _tick.layout(n)
+    plan = np.zeros(at["size"])
+    plan[N], plan[FRAME_JOINT] = n, chain.frame_joint
+    plan[D_GAIN], plan[D_WEIGHT] = distance.gain, distance.weight
+    plan[D_MAXV] = _max_velocity(distance.max_velocity)
+    if alignment is not None:
+        plan[A_GAIN], plan[A_WEIGHT] = alignment.gain, alignment.weight
+        plan[A_MAXV] = _max_velocity(alignment.max_velocity)
+        plan[HAS_ALIGNMENT] = 1.0
+    if posture is not None:
+        plan[P_GAIN], plan[P_WEIGHT] = posture.gain, posture.weight
+        plan[P_MAXV] = _max_velocity(posture.max_velocity)
+        plan[HAS_POSTURE] = 1.0
+    if damping is not None:
+        plan[DAMPING] = 1.0
+        plan[DAMP_ERROR], plan[DAMP_BIAS] = damping.error, damping.bias
+        plan[DAMP_TIME], plan[DAMP_NESTED] = damping.time, damping.nested
+    plan[LIMIT_GAIN], plan[RHO] = position.gain, regularization
+    plan[RTOL], plan[KKT], plan[ACTIVE] = RESIDUAL_RTOL, KKT_RTOL, ACTIVE_RTOL
+    plan[RELEASE], plan[CAP] = HOLD_RELEASE, HOLD_CAP
+    margin = position.margin
+    arrays = {
+        "q_min": robot.lower,
+        "q_max": robot.upper,
+        "near_min": position.lower + margin,
+        "near_max": position.upper - margin,
+        "lim_min": position.lower,
+        "lim_max": position.upper,
+        "v_max": velocity.velocity_limit,
+        "kind": chain.kinds.astype(float),
+        "axis": chain.axes.reshape(-1),
+        "placement": np.hstack(
+            (chain.rotations.reshape(n, 9), chain.translations.reshape(n, 3))
+        ).reshape(-1),
+        "frame": np.concatenate((chain.frame_rotation.reshape(9), chain.frame_translation)),
+    }
+    for name, values in arrays.items():
+        values = np.asarray(values, dtype=float).reshape(-1)
+        plan[at[name] : at[name] + values.size] = values
+    plan[at["goal_r"] : at["goal_r"] + 9] = np.eye(3).reshape(9)
+    return FusedTick(plan, n, distance, alignment, posture)
