@@ -168,7 +168,8 @@ def breakdown(name: str, *, steps: int, switch_every: int = 500) -> Breakdown:
     """Time the parts of taskctl hqp's tick along the step section's trajectory on arm `name`."""
     robot, rf = load_arm(name)
     goals = random_goals(robot, 8, salt=1)
-    plain = Controller.from_robot_file(rf, robot, solver="hqp", dt=STEP_DT)
+    # the general tick (fused=False): the fused C tick is one call, timed in section 1
+    plain = Controller.from_robot_file(rf, robot, solver="hqp", dt=STEP_DT, fused=False)
     plain_ns = np.empty(steps, dtype=np.int64)
 
     def keep_plain(i: int, q: FloatArray, result: TickResult, dt_ns: int) -> None:
@@ -177,7 +178,7 @@ def breakdown(name: str, *, steps: int, switch_every: int = 500) -> Breakdown:
     gc.collect()
     trajectory_ticks(plain, robot, goals, steps, switch_every, keep_plain)
 
-    controller = Controller.from_robot_file(rf, robot, solver="hqp", dt=STEP_DT)
+    controller = Controller.from_robot_file(rf, robot, solver="hqp", dt=STEP_DT, fused=False)
     timers = _Timers()
     per_part: dict[str, NDArray[np.int64]] = {}
     calls: dict[str, int] = defaultdict(int)

@@ -6,7 +6,9 @@ every `switch_every` steps, so that joint limits sometimes activate. Methods are
 blocks of `block` steps, so a load spike on the shared machine hits every method alike.
 
 taskctl's step is `Controller.tick` (FK + Jacobians + task assembly + every QP level +
-integration into q_next); the simulated robot's step is not timed. Pink's step is
+integration into q_next; on the kernel backend the fused C tick of taskctl/control/_tick.c,
+and once more with `fused=False`, the general tick through the solver seam); the simulated
+robot's step is not timed. Pink's step is
 `pink.solve_ik` + `Configuration.integrate_inplace` (which recomputes FK + Jacobians).
 """
 
@@ -66,10 +68,11 @@ class OursLoop:
         qp_solver: str | None = None,
         dt: float = STEP_DT,
         name: str | None = None,
+        fused: bool = True,
     ) -> None:
         self.name = name or f"taskctl {solver}"
         self.controller = Controller.from_robot_file(
-            rf, robot, solver=solver, qp=qp, dt=dt, qp_solver=qp_solver
+            rf, robot, solver=solver, qp=qp, dt=dt, qp_solver=qp_solver, fused=fused
         )
         self.sim = SimulatedRobot(robot)
         self.dt = dt
@@ -208,6 +211,9 @@ METHODS: dict[str, MethodFactory] = {
     ),
     "taskctl hqp (kernel)": lambda robot, rf: OursLoop(
         robot, rf, solver="hqp", qp="kernel", name="taskctl hqp (kernel)"
+    ),
+    "taskctl hqp (kernel, general tick)": lambda robot, rf: OursLoop(
+        robot, rf, qp="kernel", name="taskctl hqp (kernel, general tick)", fused=False
     ),
     "taskctl weighted (daqp)": lambda robot, rf: OursLoop(
         robot, rf, solver="weighted", qp_solver="daqp", name="taskctl weighted (daqp)"
