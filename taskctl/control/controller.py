@@ -25,12 +25,11 @@ from taskctl.control.limits.controller_limits import controller_limits
 from taskctl.control.limits.limit import Rows
 from taskctl.control.solvers import (
     DEFAULT_QP,
-    QP_BACKENDS,
     REGULARIZATION,
-    SOLVERS,
     Backend,
     LevelProblem,
     StackProblem,
+    check_solver_choice,
     make_solver,
 )
 from taskctl.control.solvers.assemble import Damping, LimitConstraints, damp_levels
@@ -40,7 +39,7 @@ from taskctl.control.task_stack import BuiltStack, robot_file_stack
 from taskctl.control.tasks import AlignmentTask, PositionTask, Task
 from taskctl.control.tick_result import TickResult
 from taskctl.control.unreachable import UnreachableWatch
-from taskctl.errors import SolverError, TaskDefinitionError
+from taskctl.errors import TaskDefinitionError
 from taskctl.model.configuration import Configuration
 from taskctl.model.robot_model import RobotModel
 from urdf_gen.robot_file import RobotFile, TaskSpec
@@ -48,6 +47,8 @@ from urdf_gen.robot_file import RobotFile, TaskSpec
 FloatArray = NDArray[np.float64]
 __all__ = ["Controller", "TickResult"]
 _clock = time.perf_counter
+_Near = tuple[Rows | None] | None  # the collision rows at q once computed (None: not yet)
+_Recovery = FloatArray | bool | None  # the stall recovery's answer (True: not asked yet)
 
 
 class Controller:
@@ -86,7 +87,8 @@ class Controller:
     collision: self-collision and obstacle rows (taskctl.control.collision), constraints at
     every priority level like the joint limits (None: off); holds stay holds (q̇ = 0).
     fused: tick in one C call where it applies (fused_tick.py: the robot file's stack, default
-    limits, hqp on kernel; the general tick decides the rest); False: the general tick only.
+    limits, hqp on kernel, collision rows only when a pair is near; the general tick decides
+    the rest); False: the general tick only.
     Extra keyword options go to the solver (e.g. svo_threshold, certify=True: off by default).
     """
 
@@ -123,16 +125,8 @@ class Controller:
     ) -> None:
         if not (math.isfinite(dt) and dt > 0.0):
             raise TaskDefinitionError(f"dt must be a positive number of seconds, got {dt}")
-        if solver not in SOLVERS:
-            raise SolverError(f"unknown solver {solver!r}; solvers: {list(SOLVERS)}")
-        if qp not in QP_BACKENDS:
-            raise SolverError(f"unknown QP backend {qp!r}; backends: {', '.join(QP_BACKENDS)}")
+        check_solver_choice(solver, qp, qp_solver)
         if qp_solver is not None:
-            if solver != "weighted":
-                raise SolverError(
-                    f"qp_solver {qp_solver!r} applies to the 'weighted' solver only, "
-                    f"not {solver!r}"
-                )
             solver_options["qp_solver"] = qp_solver
         self.robot = robot
         self.dt = float(dt)
@@ -295,25 +289,38 @@ class Controller:
             self._stale_q = None
             self._configuration.update(q)
             return self._hold(q, "no goal; holding")
-        if self.fused:
-            fused = self._fused_for(self.ramp.current)
-            if fused is not None:
-                result = self._tick_fused(fused, q, goal, step)
-                if result is not None:
-                    return result
-        return self._tick_general(q, goal, step)
+        fused = self._fused_for(self.ramp.current) if self.fused else None
+        if fused is None:
+            return self._tick_general(q, goal, step)
+        near: _Near = None
+        if self.collision is not None:  # a near pair's rows: the general tick's to solve
+            self._stale_q = None
+            self._configuration.update(q)
+            near = (self.collision.compute_rows(self._configuration, step),)
+        if near is None or near[0] is None:
+            result = self._tick_fused(fused, q, goal, step, near)
+            if result is not None:
+                return result
+        return self._tick_general(q, goal, step, near=near)
 
     def _tick_general(
-        self, q: FloatArray, goal: Goal, step: float, recovery: FloatArray | bool | None = True
+        self,
+        q: FloatArray,
+        goal: Goal,
+        step: float,
+        recovery: _Recovery = True,
+        near: _Near = None,
     ) -> TickResult:
         """The tick through the solver seam (any stack, limits, solver and backend).
 
         recovery: True asks the stall recovery (if any); else its answer, already asked for
-        this tick (None: run the stack; an array: the joint-space approach to it).
+        this tick (None: run the stack; an array: the joint-space approach to it). near: the
+        collision rows already computed at q this tick (the configuration is then at q).
         """
         self._stale_q = None
         cfg = self._configuration
-        cfg.update(q)
+        if near is None:
+            cfg.update(q)
         moving = self._set_goal(goal)
         orientation = goal.quat_xyzw is not None
         errors: dict[str, FloatArray] = {}
@@ -366,7 +373,7 @@ class Controller:
                 None
                 if C is None or c_lower is None or c_upper is None
                 else Rows(C, c_lower, c_upper),
-                self.collision.compute_rows(cfg, step),
+                self.collision.compute_rows(cfg, step) if near is None else near[0],
             )
             if rows is not None:
                 C, c_lower, c_upper = rows.C, rows.lower, rows.upper
@@ -440,12 +447,12 @@ class Controller:
                 self.regularization,
                 solver=self.solver_name,
                 backend=self.ramp.solver,
-                plain=self.acceleration_limit is None and self.collision is None,
+                plain=self.acceleration_limit is None,
             )
         return self._fused if self.ramp.outgoing is None else None
 
     def _tick_fused(
-        self, fused: FusedTick, q: FloatArray, goal: Goal, step: float
+        self, fused: FusedTick, q: FloatArray, goal: Goal, step: float, near: _Near
     ) -> TickResult | None:
         """The tick in one C call (fused_tick.py), or None where the general tick must decide."""
         moving = self._set_goal(goal)
@@ -467,8 +474,9 @@ class Controller:
                 q, aligned, position_error, orientation_error, converged, step
             )
             if target is not None:
-                return self._tick_general(q, goal, step, recovery=target)
-        self._stale_q = q.copy()
+                return self._tick_general(q, goal, step, recovery=target, near=near)
+        if near is None:  # the configuration is not at q yet
+            self._stale_q = q.copy()
         self.fused_ticks += 1
         self.ramp.solver.solves += 1  # type: ignore[attr-defined]  # a KernelBackend
         unreachable = False

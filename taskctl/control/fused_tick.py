@@ -181,7 +181,8 @@ def fused_tick(
     exactly that task type, distance and alignment on one frame of a serial chain
     (SerialChain), limits exactly (JointPositionLimit, VelocityLimit), solver "hqp" on an
     uncertified KernelBackend (the Python certificate is the general tick's), `plain`: no
-    acceleration limit and no collision rows. The caller checks that no ramp is in progress.
+    acceleration limit. The caller checks that no ramp is in progress and, with a collision
+    limit, that no pair is near (no rows this tick).
     """
     if solver != "hqp" or type(backend) is not KernelBackend or backend.certify or not plain:
         return None

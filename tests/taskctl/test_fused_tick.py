@@ -13,10 +13,12 @@ import pytest
 from numpy.typing import NDArray
 
 from taskctl.control import _tick
+from taskctl.control.collision import build_collision_limit, obstacles_from_list
 from taskctl.control.controller import Controller
 from taskctl.control.solvers.certificate import certify
 from taskctl.control.solvers.problem import StackProblem, StackSolution
 from taskctl.link.messages import Goal
+from taskctl.model.configuration import Configuration
 from taskctl.model.robot_model import RobotModel, load_robot
 from urdf_gen.robot_file import RobotFile
 
@@ -187,3 +189,42 @@ def test_the_configuration_follows_the_fused_ticks() -> None:
         )
         q = result.q_next
     assert fused.fused_ticks == 3
+
+
+@pytest.mark.parametrize("arm", ["iiwa14.toml", "panda.toml"])
+def test_with_collision_the_fused_tick_runs_only_while_no_pair_is_near(arm: str) -> None:
+    """Collision on: ticks with rows (a near pair) are the general tick's, the rest fused.
+
+    A goal behind a sphere on the straight path (test_collision's scenario): the arm meets
+    the sphere, so both kinds of ticks occur; each tick agrees with the general tick's.
+    """
+    robot, rf = load_robot(ROBOTS / arm)
+    assert isinstance(rf, RobotFile)
+    cfg = Configuration(robot, robot.initial_q)
+    start = cfg.end_effector_transform.translation.copy()
+    sphere = {
+        "name": "wall",
+        "shape": "sphere",
+        "position": (start + np.array([0.0, 0.0, -0.17])).tolist(),
+        "radius": 0.07,
+    }
+    pair = [
+        build_collision_limit(robot, rf, obstacles=obstacles_from_list([sphere])) for _ in range(2)
+    ]
+    fused = Controller(robot, rf.tasks, collision=pair[0], global_ik=False)
+    general = Controller(robot, rf.tasks, collision=pair[1], global_ik=False, fused=False)
+    goal = Goal(position=start + np.array([0.0, 0.0, -0.35]))
+    q = np.array(robot.initial_q, dtype=float)
+    with_rows = 0
+    for tick in range(600):
+        before = fused.fused_ticks
+        a, b = fused.tick(q, goal), general.tick(q, goal)
+        assert pair[0].rows_last == pair[1].rows_last
+        if pair[1].rows_last:
+            with_rows += 1
+            assert fused.fused_ticks == before, tick  # rows: never the fused tick
+            np.testing.assert_array_equal(a.qdot, b.qdot)
+        else:
+            np.testing.assert_allclose(a.qdot, b.qdot, atol=1e-8)
+        q = b.q_next
+    assert with_rows > 20 and fused.fused_ticks > 10, (with_rows, fused.fused_ticks)

@@ -92,3 +92,18 @@ def make_solver(
 
         return PinvSolver(**options)
     raise SolverError(f"unknown solver {name!r}; solvers: {list(SOLVERS)}")
+
+
+def check_solver_choice(solver: str, qp: str, qp_solver: str | None) -> None:
+    """Raise SolverError (one line): an unknown solver or QP backend, a misplaced qp_solver.
+
+    qp_solver (any qpsolvers backend) applies to the "weighted" solver only.
+    """
+    if solver not in SOLVERS:
+        raise SolverError(f"unknown solver {solver!r}; solvers: {list(SOLVERS)}")
+    if qp not in QP_BACKENDS:
+        raise SolverError(f"unknown QP backend {qp!r}; backends: {', '.join(QP_BACKENDS)}")
+    if qp_solver is not None and solver != "weighted":
+        raise SolverError(
+            f"qp_solver {qp_solver!r} applies to the 'weighted' solver only, not {solver!r}"
+        )
