@@ -283,25 +283,25 @@ class Controller:
         q = np.asarray(q, dtype=float)
         if q.shape != self._shape:
             raise TaskDefinitionError(f"q has shape {q.shape}, expected ({self.robot.nq},)")
+        fused = self._fused_for(self.ramp.current) if self.fused else None
+        if fused is not None and goal is not None and self.collision is None:
+            result = self._tick_fused(fused, q, goal, step, None)  # a nan q: not settled
+            if result is not None:
+                return result
+            fused = None  # the general tick decides this one
         if not math.isfinite(q @ q) and not np.isfinite(q).all():  # cheap test first
             return self._hold(q, "q has non-finite entries; holding", found=False)
         if goal is None:
             self._stale_q = None
             self._configuration.update(q)
             return self._hold(q, "no goal; holding")
-        fused = self._fused_for(self.ramp.current) if self.fused else None
-        if fused is None:
+        if fused is None or self.collision is None:
             return self._tick_general(q, goal, step)
-        near: _Near = None
-        if self.collision is not None:  # a near pair's rows: the general tick's to solve
-            self._stale_q = None
-            self._configuration.update(q)
-            near = (self.collision.compute_rows(self._configuration, step),)
-        if near is None or near[0] is None:
-            result = self._tick_fused(fused, q, goal, step, near)
-            if result is not None:
-                return result
-        return self._tick_general(q, goal, step, near=near)
+        self._stale_q = None  # collision on: its rows first (a near pair: the general tick's)
+        self._configuration.update(q)
+        near = (self.collision.compute_rows(self._configuration, step),)
+        result = None if near[0] is not None else self._tick_fused(fused, q, goal, step, near)
+        return result if result is not None else self._tick_general(q, goal, step, near=near)
 
     def _tick_general(
         self,
@@ -405,26 +405,17 @@ class Controller:
         if self.distance is not None and found and not converged and not message:
             eta = errors[self.distance.name]
             approach = float(eta @ (self.distance.compute_jacobian(cfg) @ dq))  # ‖η‖·speed
-            unreachable = self._unreachable.update(approach, eta, self.distance.gain, step)
+            square = float(eta @ eta)
+            unreachable = self._unreachable.update(approach, square, self.distance.gain, step)
         else:
             self._unreachable.clear()
         q_next = np.empty(self._shape)
         active = np.empty(self._shape, dtype=bool)
         _kernel.integrate(q, dq, step, *self._joint_window, lower, upper, q_next, active)
         return TickResult(
-            dq,
-            q_next,
-            position_error,
-            orientation_error,
-            converged,
-            errors,
-            active,
-            pose.homogeneous,
-            solve_time * 1e6,
-            found,
-            message,
-            unreachable,
-        )
+            dq, q_next, position_error, orientation_error, converged, errors, active,
+            pose.homogeneous, solve_time * 1e6, found, message, unreachable,
+        )  # fmt: skip
 
     def _recovery_target(
         self, q: FloatArray, aligned: bool, e_p: float, e_o: float | None, done: bool, dt: float
@@ -464,8 +455,8 @@ class Controller:
         if code != 0:
             return None
         aligned = orientation and fused.alignment is not None
-        position_error = float(out[-3])
-        orientation_error = float(out[-2]) if aligned else None
+        position_error, size, approach = out[-3:].tolist()
+        orientation_error = size if aligned else None
         converged = position_error < self.position_tolerance and (
             orientation_error is None or orientation_error < self.orientation_tolerance
         )
@@ -483,9 +474,11 @@ class Controller:
         if converged:
             self._unreachable.clear()
         else:
-            eta, gain = fused.eta(out), fused.distance.gain
-            unreachable = self._unreachable.update(float(out[-1]), eta, gain, step)
-        return fused.result(out, active, aligned, converged, solve_time * 1e6, unreachable)
+            square, gain = position_error * position_error, fused.distance.gain
+            unreachable = self._unreachable.update(approach, square, gain, step)
+        return fused.result(
+            out, active, position_error, orientation_error, converged, solve_time, unreachable
+        )
 
     def close(self) -> None:
         """Release the background IK worker, if any (the controller still ticks after)."""

@@ -128,40 +128,32 @@ class FusedTick:
         code = _tick.step(self.plan, q, dt, moving, orientation, out, active)
         return code, out, active
 
-    def eta(self, out: FloatArray) -> FloatArray:
-        """The distance task's error η [m] in a step's out."""
-        return out[2 * self.n : 2 * self.n + 3]
-
     def result(
         self,
         out: FloatArray,
         active: NDArray[np.bool_],
-        aligned: bool,
+        position_error: float,
+        orientation_error: float | None,
         converged: bool,
-        solve_time_us: float,
+        solve_time: float,
         unreachable: bool,
     ) -> TickResult:
-        """The TickResult of a step that settled (its arrays are views of `out`)."""
+        """The TickResult of a step that settled (its arrays are views of `out`); solve_time [s].
+
+        orientation_error: None when the alignment level was not used (no goal orientation).
+        """
         n = self.n
-        errors = {self.distance.name: self.eta(out)}
-        if aligned and self.alignment is not None:
+        errors = {self.distance.name: out[2 * n : 2 * n + 3]}
+        if orientation_error is not None and self.alignment is not None:
             errors[self.alignment.name] = out[2 * n + 3 : 2 * n + 6]
         if self.posture is not None:
             errors[self.posture.name] = out[2 * n + 6 : 3 * n + 6]
+        pose = out[3 * n + 6 : 3 * n + 22].reshape(4, 4)
+        qdot, q_next = out[:n], out[n : 2 * n]
         return TickResult(
-            out[:n],
-            out[n : 2 * n],
-            float(out[-3]),
-            float(out[-2]) if aligned else None,
-            converged,
-            errors,
-            active,
-            out[3 * n + 6 : 3 * n + 22].reshape(4, 4),
-            solve_time_us,
-            True,
-            "",
-            unreachable,
-        )
+            qdot, q_next, position_error, orientation_error, converged, errors, active, pose,
+            solve_time * 1e6, True, "", unreachable,
+        )  # fmt: skip
 
 
 def fused_tick(

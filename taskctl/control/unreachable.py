@@ -2,11 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
-from numpy.typing import NDArray
-
-FloatArray = NDArray[np.float64]
-
 
 class UnreachableWatch:
     """A goal is unreachable while its distance task predicts more than `horizon` to go.
@@ -25,9 +20,9 @@ class UnreachableWatch:
         self.slow_s = 0.0
         """Seconds of consecutive slow ticks so far."""
 
-    def update(self, approach: float, eta: FloatArray, gain: float, step: float) -> bool:
-        """One tick of `step` [s] with ηᵀJq̇ = approach [m²/s]: whether the goal is unreachable."""
-        slow = approach * self.horizon <= gain * float(eta @ eta)
+    def update(self, approach: float, square: float, gain: float, step: float) -> bool:
+        """One tick of `step` [s], ηᵀJq̇ = approach [m²/s], ‖η‖² = square: now unreachable?"""
+        slow = approach * self.horizon <= gain * square
         self.slow_s = self.slow_s + step if slow else 0.0
         return self.slow_s >= self.after
 
