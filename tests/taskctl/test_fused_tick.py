@@ -228,3 +228,17 @@ def test_with_collision_the_fused_tick_runs_only_while_no_pair_is_near(arm: str)
             np.testing.assert_allclose(a.qdot, b.qdot, atol=1e-8)
         q = b.q_next
     assert with_rows > 20 and fused.fused_ticks > 10, (with_rows, fused.fused_ticks)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_a_non_finite_q_is_held_by_the_general_tick(bad: float) -> None:
+    """The fused tick, tried first, does not settle a nan or inf q: the tick holds."""
+    robot, fused, _ = _controllers(ROBOTS / "iiwa14.toml")
+    q = np.array(robot.initial_q, dtype=float)
+    goal = Goal(position=np.array([0.4, 0.1, 0.6]))
+    fused.tick(q, goal)
+    q[2] = bad
+    result = fused.tick(q, goal)
+    assert not result.found and "non-finite" in result.message
+    np.testing.assert_array_equal(result.qdot, np.zeros(robot.nq))
+    assert fused.fused_ticks == 1
