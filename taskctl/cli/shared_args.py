@@ -23,9 +23,9 @@ def add_endpoint_args(p: argparse.ArgumentParser, *, listen: bool = True) -> Non
 
 
 LOOP_REALTIME_HELP = (
-    "run the control loop under SCHED_FIFO at priority N, 1-99, Zenoh's receive workers at "
-    "N-1 (and serve's goal worker at N-2) (needs CAP_SYS_NICE; without it: a warning, normal "
-    "priority); 0: off (default)"
+    "run the control loop under SCHED_FIFO at priority N, 1-99, Zenoh's rx-* and app-* "
+    "workers at N-1 (and serve's goal worker at N-2) (needs CAP_SYS_NICE; without it: a "
+    "warning, normal priority); 0: off (default)"
 )
 """serve's and robot's --realtime-priority (runtime.realtime: set_realtime, ReceiveWorkers)."""
 ROUTER_REALTIME_HELP = (

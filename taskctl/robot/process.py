@@ -195,7 +195,9 @@ def run_robot(config: RobotProcessConfig, stop: threading.Event) -> int:
             print(f"taskctl robot: note: {note}", file=sys.stderr, flush=True)
         sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)  # see taskctl.serve.service
         setpoint = PositionSetpoint(robot)
-        receive = ReceiveWorkers(priority)  # with the loop: the e-stop's and commands' reader
+        # the loop at N, Zenoh's rx-* and app-* workers (the e-stops' and commands' readers)
+        # at N - 1: never preempted by the host's normal load, never preempting the loop
+        receive = ReceiveWorkers(priority)
         loop_parts = (driver, intake, setpoint, state_pub.put, health_pub.put)
         _loop(config, *loop_parts, robot.name, stop, receive)
         driver.stop()
@@ -216,7 +218,7 @@ def _loop(
 ) -> None:
     """The loop: read, guard, command, step, publish; at config.rate_hz until `stop`.
 
-    `receive`: Zenoh's receive workers, kept under SCHED_FIFO with the loop.
+    `receive`: Zenoh's rx-* and app-* workers, kept under SCHED_FIFO below the loop.
     """
     ticker = Ticker(config.rate_hz)
     last = time.perf_counter()

@@ -1,4 +1,4 @@
-"""Real-time scheduling: the control loop, Zenoh's receive worker, the GIL switch interval."""
+"""Real-time scheduling: the control loop, Zenoh's workers, the GIL switch interval."""
 
 from __future__ import annotations
 
@@ -40,6 +40,17 @@ ZENOH_RECEIVE_THREADS = "rx-"
 """The name prefix of Zenoh's receive workers (`rx-0`, ...: they read the sockets and fill the
 subscribers' rings, or run their callbacks)."""
 
+ZENOH_CLIENT_THREADS = (ZENOH_RECEIVE_THREADS, "app-")
+"""The name prefixes of the Zenoh workers a serve or robot session's incoming data crosses.
+
+rx-* reads the socket and runs the callbacks (a client receiving 20 000 puts through a
+router, taskctl's settings: rx-0 0.80-0.91 s of CPU, app-0 0 ms; serve under a 20 000-goal
+flood: rx-0 0.46 s, app-0 10 ms). app-* is Zenoh's application runtime, which another
+measurement of a client saw polling the session's socket too (app-0 0.29 s beside rx-0
+0.56 s, rx-1 0.68 s); raised as well, since an idle worker under SCHED_FIFO costs nothing.
+tx-* and net-* did no measurable work in a client (0 ms), nor a listener's acc-* (0 ms with
+the flood sent straight to it)."""
+
 ZENOH_RUNTIME_THREADS = ("rx-", "tx-", "acc-", "net-", "app-")
 """The name prefixes of all of Zenoh's runtime workers. A message a router forwards crosses more
 than its receive worker (which routes it into the outgoing link's queue): a tx-* worker writes
@@ -78,9 +89,12 @@ def set_realtime_threads(
 
 
 def receive_priority(priority: int) -> int:
-    """Zenoh's receive workers' SCHED_FIFO priority under a loop at `priority`: one below.
+    """Zenoh's client workers' SCHED_FIFO priority under a loop at `priority`: one below.
 
-    So the loop is never preempted by the reading of a flood.
+    Those of ZENOH_CLIENT_THREADS (ReceiveWorkers): the loop is never preempted by the reading
+    of a flood, and the workers, which read the e-stops and states the loop acts on, are not
+    preempted by the host's normal load. The order in serve and robot: the loop at N, rx-* and
+    app-* at N - 1, serve's goal worker at N - 2 (worker_priority), the rest normal.
     """
     return max(priority - 1, 1)
 
@@ -111,25 +125,27 @@ class ZenohWorkers:
 
 
 class ReceiveWorkers(ZenohWorkers):
-    """Zenoh's receive workers under SCHED_FIFO at `receive_priority(priority)` (0: left alone).
+    """Zenoh's rx-* and app-* workers under SCHED_FIFO at `receive_priority(priority)`.
 
-    With the control loop alone under SCHED_FIFO, an e-stop or a joint state still waits for a
-    CPU in the worker that reads it from the socket (and fills the subscriber's ring), behind
-    every normal-priority process of the host; the loop calls `refresh()` (see ZenohWorkers).
-    The cost: a flood's samples are read at real-time priority too, CPU the host's normal
-    processes lose (bounded by the kernel's real-time throttling, by default 95% of each CPU).
+    0: left alone. With the control loop alone under SCHED_FIFO, an e-stop or a joint state
+    still waits for a CPU in the workers that read it from the socket (and fill the
+    subscriber's ring), behind every normal-priority process of the host; serve's and robot's
+    loops call `refresh()` (see ZenohWorkers). The cost: a flood's samples are read at
+    real-time priority too, CPU the host's normal processes lose (bounded by the kernel's
+    real-time throttling, by default 95% of each CPU).
     """
 
     def __init__(self, priority: int) -> None:
-        super().__init__(receive_priority(priority) if priority > 0 else 0, ZENOH_RECEIVE_THREADS)
+        super().__init__(receive_priority(priority) if priority > 0 else 0, ZENOH_CLIENT_THREADS)
 
 
 def worker_priority(priority: int) -> int:
     """A Python worker's SCHED_FIFO priority under a loop at `priority`: two below.
 
-    Below Zenoh's receive workers too. A worker that holds the GIL must never be the one the
-    host's load preempts: the loop would wait for the GIL (measured under a goal flood: 92% of
-    ticks on time with the goal worker at normal priority, 99.5-99.9% with it at this one).
+    Below Zenoh's rx-* and app-* workers too (receive_priority), whose reading it drains. A
+    worker that holds the GIL must never be the one the host's load preempts: the loop would
+    wait for the GIL (measured under a goal flood: 92% of ticks on time with the goal worker at
+    normal priority, 99.5-99.9% with it at this one).
     """
     return max(priority - 2, 1)
 
@@ -167,7 +183,7 @@ def realtime_policy(priority: int) -> str:
     """How the loop runs, for the start-up line (`priority`: what `set_realtime` returned)."""
     if not priority:
         return "normal priority"
-    return f"SCHED_FIFO priority {priority} (Zenoh receive workers {receive_priority(priority)})"
+    return f"SCHED_FIFO priority {priority} (Zenoh rx/app workers {receive_priority(priority)})"
 
 
 GIL_SWITCH_INTERVAL_S = 2e-4

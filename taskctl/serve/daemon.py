@@ -196,7 +196,10 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
             ]
             where = ", ".join(link.listen) or ", ".join(config.link.connect) or "zenoh"
             logger.info("serving %s at %g Hz on %s", ", ".join(names), config.rate_hz, where)
-            # this thread runs the loop; Zenoh's and the recorder's threads already exist
+            # this thread runs the loop; Zenoh's and the recorder's threads already exist.
+            # Under SCHED_FIFO the order is: this loop at N; Zenoh's rx-* and app-* workers at
+            # N - 1 (ReceiveWorkers: they read the e-stops and states the loop acts on); the
+            # goal worker at N - 2 (it drains what they read; its GIL must not be preempted)
             priority = set_realtime(config.realtime_priority, "taskctl serve")
             policy = realtime_policy(priority)
             print(
@@ -258,7 +261,7 @@ def _loop(
 ) -> None:
     """Tick every service at `rate_hz` until `stop`; a set `wake` (new goal) ticks at once.
 
-    `receive`: Zenoh's receive workers, kept under SCHED_FIFO with the loop.
+    `receive`: Zenoh's rx-* and app-* workers, kept under SCHED_FIFO below the loop.
     """
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     ticker = Ticker(rate_hz)

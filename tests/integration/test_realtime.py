@@ -1,8 +1,8 @@
 """`--realtime-priority N`: the control loop of `serve` and `robot` runs under SCHED_FIFO.
 
-So do Zenoh's receive workers (`rx-*`), at N - 1, and serve's goal worker (`goals-<robot>`), at
-N - 2; every other thread keeps the normal policy. `taskctl router --realtime-priority N` runs
-its main thread and all of its Zenoh workers at N.
+So do Zenoh's receive and application workers (`rx-*`, `app-*`), at N - 1, and serve's goal
+worker (`goals-<robot>`), at N - 2; every other thread keeps the normal policy. `taskctl router
+--realtime-priority N` runs its main thread and all of its Zenoh workers at N.
 
 The policy is read back independently from the kernel (os.sched_getscheduler on each thread
 of the subprocess), not only from what taskctl reports. Where SCHED_FIFO is not permitted
@@ -59,17 +59,22 @@ def threads_named(pid: int, prefix: str) -> set[int]:
     return out
 
 
+CLIENT_WORKERS = ("rx-", "app-")
+"""The Zenoh workers serve and robot raise to N - 1: receive and application runtime."""
+
+
 def receive_threads(pid: int) -> set[int]:
-    """The ids of Zenoh's receive workers (threads named rx-*) of `pid`."""
-    return threads_named(pid, "rx-")
+    """The ids of `pid`'s Zenoh workers raised with the loop (threads named rx-*, app-*)."""
+    return {t for prefix in CLIENT_WORKERS for t in threads_named(pid, prefix)}
 
 
 def receive_under_fifo(pid: int) -> bool:
-    """Whether `pid` has receive workers, all SCHED_FIFO at PRIORITY - 1 (read from the kernel)."""
+    """Whether `pid` has rx-* and app-* workers, all SCHED_FIFO at PRIORITY - 1 (the kernel's)."""
     receive = receive_threads(pid)
     policies = thread_policies(pid)
     try:
-        return bool(receive) and all(
+        every_prefix = all(threads_named(pid, prefix) for prefix in CLIENT_WORKERS)
+        return every_prefix and all(
             policies.get(tid) == os.SCHED_FIFO
             and os.sched_getparam(tid).sched_priority == PRIORITY - 1
             for tid in receive
@@ -82,8 +87,8 @@ needs_fifo = pytest.mark.skipif(not fifo_permitted(), reason="SCHED_FIFO is not 
 
 
 @needs_fifo
-def test_serve_runs_its_loop_and_zenohs_receive_worker_under_sched_fifo(procs: Procs) -> None:
-    """Serve's loop is SCHED_FIFO at N, rx workers N - 1, goal worker N - 2, no other; status N."""
+def test_serve_runs_its_loop_and_zenohs_rx_and_app_workers_under_sched_fifo(procs: Procs) -> None:
+    """Serve's loop is SCHED_FIFO at N, rx/app workers N - 1, goal worker N - 2, no other."""
     endpoint = free_endpoint()
     ur5 = str(ROBOTS / "ur5.dh")
     serve = procs.start(
@@ -123,7 +128,7 @@ def test_serve_runs_its_loop_and_zenohs_receive_worker_under_sched_fifo(procs: P
 
 @needs_fifo
 def test_robot_runs_its_loop_under_sched_fifo(procs: Procs) -> None:
-    """`taskctl robot --realtime-priority N`: its loop thread at N, its rx worker at N - 1."""
+    """`taskctl robot --realtime-priority N`: its loop thread at N, rx/app workers at N - 1."""
     endpoint = free_endpoint()
     robot = procs.start(
         "robot",

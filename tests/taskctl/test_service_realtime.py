@@ -152,42 +152,48 @@ def _named_thread(name: bytes, ready: threading.Event, done: threading.Event) ->
     done.wait(10)
 
 
-def test_receive_workers_raise_only_the_threads_named_rx_and_each_once(
+def test_receive_workers_raise_only_the_threads_named_rx_or_app_and_each_once(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """Only a thread named rx-* gets SCHED_FIFO at priority - 1; a refresh skips it after."""
+    """Threads named rx-*, app-* get SCHED_FIFO at priority - 1, once; tx-*, acc-* never."""
     calls: list[tuple[int, int, int]] = []
 
     def record(tid: int, policy: int, param: os.sched_param) -> None:
         calls.append((tid, policy & ~os.SCHED_RESET_ON_FORK, param.sched_priority))
 
     monkeypatch.setattr(os, "sched_setscheduler", record)
-    ready, done = threading.Event(), threading.Event()
-    worker = threading.Thread(target=_named_thread, args=(b"rx-7", ready, done))
-    other = threading.Thread(target=_named_thread, args=(b"tx-7", threading.Event(), done))
-    worker.start()
-    other.start()
+    done = threading.Event()
+    names = (b"rx-7", b"app-7", b"tx-7", b"acc-7")  # serve's and robot's: the first two
+    ready = [threading.Event() for _ in names]
+    threads = [
+        threading.Thread(target=_named_thread, args=(name, r, done))
+        for name, r in zip(names, ready, strict=True)
+    ]
+    for t in threads:
+        t.start()
     try:
-        assert ready.wait(10)
-        assert worker.native_id is not None
+        assert all(r.wait(10) for r in ready)
+        tids = [t.native_id for t in threads if t.native_id is not None]
+        assert len(tids) == len(threads)
         receive = ReceiveWorkers(30)
-        receive.refresh(100.0)  # (other tests' Zenoh sessions may have rx workers here too)
-        assert (worker.native_id, os.SCHED_FIFO, 29) in calls
-        assert all(tid != other.native_id for tid, _, _ in calls)
+        receive.refresh(100.0)  # (other tests' Zenoh sessions may have workers here too)
+        ours = {tid: (policy, priority) for tid, policy, priority in calls if tid in tids}
+        assert ours == {tids[0]: (os.SCHED_FIFO, 29), tids[1]: (os.SCHED_FIFO, 29)}
         assert all(priority == 29 for _, _, priority in calls)
         first = len(calls)
         receive.refresh(100.5)  # within REFRESH_S: not even looked for
         assert len(calls) == first
         receive.refresh(100.0 + ReceiveWorkers.REFRESH_S)  # looked for: already raised
-        assert [tid for tid, _, _ in calls].count(worker.native_id) == 1
-        assert worker.native_id in receive.raised
+        assert [tid for tid, _, _ in calls].count(tids[0]) == 1
+        assert [tid for tid, _, _ in calls].count(tids[1]) == 1
+        assert {tids[0], tids[1]} <= receive.raised
         calls.clear()
         ReceiveWorkers(0).refresh(200.0)  # the loop at normal priority: nothing changes
         assert calls == []
     finally:
         done.set()
-        worker.join(10)
-        other.join(10)
+        for t in threads:
+            t.join(10)
 
 
 def test_zenoh_workers_raise_every_prefix_named_at_the_priority_itself(
