@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 import taskctl.control.controller as controller_module
+import taskctl.control.stack_levels as levels_module
 from benchmarks.goals import PoseGoal, load_arm, random_goals
 from benchmarks.stats import Summary, ns_to_us, summarize
 from benchmarks.step import STEP_DT
@@ -114,14 +115,14 @@ def _instrumented(controller: Controller, timers: _Timers) -> Iterator[None]:
     """Wrap the tick's collaborators with timers; undo on exit."""
     cfg = controller.configuration
     solver = controller.solver
-    assemble = getattr(controller_module, "assemble_level")  # noqa: B009 - not re-exported
+    assemble = getattr(levels_module, "assemble_level")  # noqa: B009 - not re-exported
     bounds = getattr(controller, "_limit_constraints")  # noqa: B009 - private, timed here
     damp = getattr(controller_module, "damp_levels")  # noqa: B009 - not re-exported
     patches: list[tuple[object, str, AnyFn]] = [
         (cfg, "update", timers.wrap(cfg.update, "FK + Jacobians (Configuration.update)")),
         (solver, "solve", timers.wrap(solver.solve, "solver total")),
         (controller, "_limit_constraints", timers.wrap(bounds, BOX)),
-        (controller_module, "assemble_level", timers.wrap(assemble, ASSEMBLY)),
+        (levels_module, "assemble_level", timers.wrap(assemble, ASSEMBLY)),
         (controller_module, "damp_levels", timers.wrap(damp, ASSEMBLY)),
         (_kernel, "integrate", timers.wrap(_kernel.integrate, INTEGRATION)),
     ]

@@ -41,7 +41,12 @@ def step_section(res: Results, figure: str) -> str:
         "level, set up once, updated and warm-started; kernel solves a box-constrained "
         "hierarchy in one C call (`solvers/_hqp.c`, an active set per level in the null space "
         "of the levels above) with a KKT certificate of its own on every answer, and hands "
-        "daqp whatever it declines or cannot certify. BLAS/LAPACK run single-threaded in this "
+        "daqp whatever it declines or cannot certify. On the kernel backend the Controller "
+        "takes the fused tick where it applies (`taskctl/control/_tick.c`: the robot file's "
+        "stack, the default limits; the chain's kinematics, the tasks, the damped targets, that "
+        "certified hierarchy and the integration in one C call, the general tick deciding "
+        "whatever it does not settle): 'taskctl hqp (kernel)'; 'taskctl hqp (kernel, general "
+        "tick)' is the same backend with `fused=False`. BLAS/LAPACK run single-threaded in this "
         "process (`taskctl.control.solvers.blas.limit_blas_threads`, for Pink too): OpenBLAS's "
         "thread pool cost "
         "milliseconds per tiny LAPACK call on this shared 2-core machine.",
