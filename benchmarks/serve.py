@@ -58,6 +58,7 @@ from benchmarks.stats import Summary, summarize
 from benchmarks.wire_cost import free_port, zenoh_config
 from taskctl.control.controller import Controller
 from taskctl.link.messages import decode_command, decode_status, encode_goal
+from taskctl.runtime.realtime import ZenohWorkers
 
 FloatArray = NDArray[np.float64]
 
@@ -95,6 +96,10 @@ class ServeResult:
     serve_lateness: dict[str, float | None] = field(default_factory=dict)
     serve_overruns: int = 0
     serve_ticks: int = 0
+
+
+CLIENT_WORKERS = ("rx-", "app-", "net-")
+"""Zenoh's threads in a client session that read and dispatch its samples (by name prefix)."""
 
 
 def _taskctl() -> list[str]:
@@ -240,9 +245,15 @@ def bench_serve(
                 stdout=logs["robot"],
                 stderr=subprocess.STDOUT,
             )
+            # this client's Zenoh workers (reading serve's commands) above normal processes, as
+            # serve's and the robot's are: else, at normal priority on 2 cores beside three
+            # SCHED_FIFO loops and the recorder, they fell seconds behind the command stream
+            # (put → command received 7.8 s median while serve published it 5.4 ms after the put)
+            workers = ZenohWorkers(max(realtime_priority - 5, 0), CLIENT_WORKERS)
             goal_pub.put(encode_goal(goals[0].goal))
             deadline = time.monotonic() + 30.0
             while True:
+                workers.refresh(time.monotonic())
                 with lock:
                     n = len(commands)
                 if n > 200:
@@ -262,6 +273,7 @@ def bench_serve(
             k = 0
             with _gc_off():  # this client's own collections must not delay what it measures
                 while time.perf_counter() - start < duration:
+                    workers.refresh(time.monotonic())
                     k += 1
                     gi = k % len(goals)
                     payload = encode_goal(goals[gi].goal)
