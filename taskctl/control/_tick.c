@@ -168,6 +168,16 @@ static void chain_forward(const double *plan, const Layout *L, int n, const doub
     }
 }
 
+/* The 4×4 homogeneous matrix of F, row-major, into pose (16). */
+static void write_pose(const Pose *F, double *pose) {
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++) pose[4 * i + j] = F->R[3 * i + j];
+        pose[4 * i + 3] = F->p[i];
+        pose[12 + i] = 0.0;
+    }
+    pose[15] = 1.0;
+}
+
 /* ρ = log3(R) [rad]: the rotation vector of R (row-major), angle in [0, π]. */
 static void log3(const double *R, double *rho) {
     double w[3] = {R[7] - R[5], R[2] - R[6], R[3] - R[1]}; /* 2 sin θ · axis */
@@ -364,12 +374,7 @@ static int tick(const double *plan, const Layout *L, int n, const double *q, dou
         active[i] = (char)(q[i] < plan[L->near_min + i] || q[i] > plan[L->near_max + i] ||
                            room <= 1e-9);
     }
-    for (int i = 0; i < 3; i++) {
-        for (int j = 0; j < 3; j++) pose[4 * i + j] = F.R[3 * i + j];
-        pose[4 * i + 3] = F.p[i];
-        pose[12 + i] = 0.0;
-    }
-    pose[15] = 1.0;
+    write_pose(&F, pose);
     scalars[0] = size_d;
     scalars[1] = size_a;
     scalars[2] = approach;
@@ -390,8 +395,8 @@ static int contiguous(PyObject *obj, Py_buffer *b, int writable, const char *for
     if (b->format == NULL || strcmp(b->format, format) != 0 || b->ndim != 1 ||
         b->shape[0] < at_least) {
         PyBuffer_Release(b);
-        PyErr_Format(PyExc_ValueError, "_tick: %s: expected a 1-D array of %zd or more", what,
-                     at_least);
+        PyErr_Format(PyExc_ValueError, "_tick: %s: expected a 1-D %s array of %zd or more", what,
+                     strcmp(format, "?") == 0 ? "bool" : "float64", at_least);
         return -1;
     }
     return 0;
@@ -414,6 +419,17 @@ static int plan_of(const Py_buffer *p, Layout *L) {
     return n;
 }
 
+/* The plan and q as b[0], b[1] (checked against each other): n, or -1 with an error. */
+static int plan_and_q(PyObject *plan, PyObject *q, Py_buffer *b, Layout *L) {
+    int n;
+    if (contiguous(plan, &b[0], 0, "d", PLAN_ARRAYS, "plan")) return -1;
+    if ((n = plan_of(&b[0], L)) < 0 || contiguous(q, &b[1], 0, "d", n, "q")) {
+        PyBuffer_Release(&b[0]);
+        return -1;
+    }
+    return n;
+}
+
 static PyObject *tick_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
     if (nargs != 7) {
@@ -425,10 +441,8 @@ static PyObject *tick_step(PyObject *self, PyObject *const *args, Py_ssize_t nar
     if (PyErr_Occurred() || moving < 0 || orientation < 0) return NULL;
     Py_buffer b[4];
     Layout L;
-    int n, code;
-    if (contiguous(args[0], &b[0], 0, "d", PLAN_ARRAYS, "plan")) return NULL;
-    if ((n = plan_of(&b[0], &L)) < 0) goto fail0;
-    if (contiguous(args[1], &b[1], 0, "d", n, "q")) goto fail0;
+    int code, n = plan_and_q(args[0], args[1], b, &L);
+    if (n < 0) return NULL;
     if (contiguous(args[5], &b[2], 1, "d", 3 * n + 25, "out")) goto fail1;
     if (contiguous(args[6], &b[3], 1, "?", n, "active")) goto fail2;
     code = !(dt > 0.0) || !isfinite(dt) ? NOT_SETTLED
@@ -441,7 +455,6 @@ fail2:
     PyBuffer_Release(&b[2]);
 fail1:
     PyBuffer_Release(&b[1]);
-fail0:
     PyBuffer_Release(&b[0]);
     return NULL;
 }
@@ -454,28 +467,20 @@ static PyObject *tick_kinematics(PyObject *self, PyObject *const *args, Py_ssize
     }
     Py_buffer b[4];
     Layout L;
-    int n;
-    if (contiguous(args[0], &b[0], 0, "d", PLAN_ARRAYS, "plan")) return NULL;
-    if ((n = plan_of(&b[0], &L)) < 0) goto fail0;
-    if (contiguous(args[1], &b[1], 0, "d", n, "q")) goto fail0;
+    int n = plan_and_q(args[0], args[1], b, &L);
+    if (n < 0) return NULL;
     if (contiguous(args[2], &b[2], 1, "d", 16, "pose")) goto fail1;
     if (contiguous(args[3], &b[3], 1, "d", 6 * n, "jacobian")) goto fail2;
     Pose F;
     chain_forward((const double *)b[0].buf, &L, n, (const double *)b[1].buf, &F, (double *)b[3].buf);
     double *pose = (double *)b[2].buf;
-    for (int i = 0; i < 3; i++) {
-        for (int j = 0; j < 3; j++) pose[4 * i + j] = F.R[3 * i + j];
-        pose[4 * i + 3] = F.p[i];
-        pose[12 + i] = 0.0;
-    }
-    pose[15] = 1.0;
+    write_pose(&F, pose);
     for (int i = 0; i < 4; i++) PyBuffer_Release(&b[i]);
     Py_RETURN_NONE;
 fail2:
     PyBuffer_Release(&b[2]);
 fail1:
     PyBuffer_Release(&b[1]);
-fail0:
     PyBuffer_Release(&b[0]);
     return NULL;
 }

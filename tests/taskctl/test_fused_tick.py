@@ -43,6 +43,7 @@ def _plan(controller: Controller) -> FloatArray:
 
 @pytest.mark.parametrize("path", ARMS, ids=lambda p: p.name)
 def test_kinematics_match_pinocchio_and_finite_differences(path: Path) -> None:
+    """The C chain's pose and Jacobian: Pinocchio's to 1e-12, and a central difference."""
     robot, controller, _ = _controllers(path)
     plan, n = _plan(controller), robot.nq
     model, data = robot.model, robot.model.createData()
@@ -242,3 +243,24 @@ def test_a_non_finite_q_is_held_by_the_general_tick(bad: float) -> None:
     assert not result.found and "non-finite" in result.message
     np.testing.assert_array_equal(result.qdot, np.zeros(robot.nq))
     assert fused.fused_ticks == 1
+
+
+def test_the_c_entry_points_refuse_arrays_that_do_not_fit() -> None:
+    """A short plan, a short q or output, a float32 q: one ValueError naming the argument."""
+    robot, controller, _ = _controllers(ROBOTS / "ur5.dh")
+    plan, n = _plan(controller), robot.nq
+    q, out, active = np.zeros(n), np.empty(3 * n + 25), np.empty(n, dtype=bool)
+    assert _tick.step(plan, q, 0.002, False, True, out, active) in (0, 1)
+    with pytest.raises(ValueError, match="plan"):
+        _tick.step(plan[:40], q, 0.002, False, True, out, active)
+    with pytest.raises(ValueError, match="q"):
+        _tick.step(plan, q[:-1], 0.002, False, True, out, active)
+    with pytest.raises(ValueError, match="out"):
+        _tick.step(plan, q, 0.002, False, True, out[:-1], active)
+    with pytest.raises(ValueError, match="active"):
+        _tick.step(plan, q, 0.002, False, True, out, np.empty(n))  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="jacobian"):
+        _tick.kinematics(plan, q, np.empty(16), np.empty(6 * n - 1))
+    with pytest.raises(ValueError, match="float64"):
+        _tick.kinematics(plan, q.astype(np.float32), np.empty(16), np.empty(6 * n))
+    assert _tick.step(plan, q, -1.0, False, True, out, active) == 1  # not settled: no dt
