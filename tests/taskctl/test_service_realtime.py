@@ -5,9 +5,11 @@ Processes started with `--realtime-priority` are tested in tests/integration/tes
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -152,18 +154,21 @@ def _named_thread(name: bytes, ready: threading.Event, done: threading.Event) ->
     done.wait(10)
 
 
-def test_receive_workers_raise_only_the_threads_named_rx_or_app_and_each_once(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
-    """Threads named rx-*, app-* get SCHED_FIFO at priority - 1, once; tx-*, acc-* never."""
+def _record_scheduling(monkeypatch: pytest.MonkeyPatch) -> list[tuple[int, int, int]]:
+    """os.sched_setscheduler replaced by a recorder of (tid, policy, priority) calls."""
     calls: list[tuple[int, int, int]] = []
 
     def record(tid: int, policy: int, param: os.sched_param) -> None:
         calls.append((tid, policy & ~os.SCHED_RESET_ON_FORK, param.sched_priority))
 
     monkeypatch.setattr(os, "sched_setscheduler", record)
+    return calls
+
+
+@contextlib.contextmanager
+def _named_threads(*names: bytes) -> Iterator[list[int]]:
+    """Threads named `names`, running (their native ids) until the block ends."""
     done = threading.Event()
-    names = (b"rx-7", b"app-7", b"tx-7", b"acc-7")  # serve's and robot's: the first two
     ready = [threading.Event() for _ in names]
     threads = [
         threading.Thread(target=_named_thread, args=(name, r, done))
@@ -175,6 +180,20 @@ def test_receive_workers_raise_only_the_threads_named_rx_or_app_and_each_once(
         assert all(r.wait(10) for r in ready)
         tids = [t.native_id for t in threads if t.native_id is not None]
         assert len(tids) == len(threads)
+        yield tids
+    finally:
+        done.set()
+        for t in threads:
+            t.join(10)
+
+
+def test_receive_workers_raise_only_the_threads_named_rx_or_app_and_each_once(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Threads named rx-*, app-* get SCHED_FIFO at priority - 1, once; tx-*, acc-* never."""
+    calls = _record_scheduling(monkeypatch)
+    # serve's and robot's: the first two
+    with _named_threads(b"rx-7", b"app-7", b"tx-7", b"acc-7") as tids:
         receive = ReceiveWorkers(30)
         receive.refresh(100.0)  # (other tests' Zenoh sessions may have workers here too)
         ours = {tid: (policy, priority) for tid, policy, priority in calls if tid in tids}
@@ -190,34 +209,15 @@ def test_receive_workers_raise_only_the_threads_named_rx_or_app_and_each_once(
         calls.clear()
         ReceiveWorkers(0).refresh(200.0)  # the loop at normal priority: nothing changes
         assert calls == []
-    finally:
-        done.set()
-        for t in threads:
-            t.join(10)
 
 
 def test_zenoh_workers_raise_every_prefix_named_at_the_priority_itself(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """The router's ZenohWorkers(30, all prefixes): tx-*, acc-* at 30 (not 29); others never."""
-    calls: list[tuple[int, int, int]] = []
-
-    def record(tid: int, policy: int, param: os.sched_param) -> None:
-        calls.append((tid, policy & ~os.SCHED_RESET_ON_FORK, param.sched_priority))
-
-    monkeypatch.setattr(os, "sched_setscheduler", record)
-    done = threading.Event()
-    names = (b"tx-7", b"acc-7", b"goals-7", b"rxx")  # the last two: no Zenoh runtime prefix
-    ready = [threading.Event() for _ in names]
-    threads = [
-        threading.Thread(target=_named_thread, args=(name, r, done))
-        for name, r in zip(names, ready, strict=True)
-    ]
-    for t in threads:
-        t.start()
-    try:
-        assert all(r.wait(10) for r in ready)
-        tids = [t.native_id for t in threads]
+    calls = _record_scheduling(monkeypatch)
+    # the last two: no Zenoh runtime prefix
+    with _named_threads(b"tx-7", b"acc-7", b"goals-7", b"rxx") as tids:
         workers = ZenohWorkers(30, ZENOH_RUNTIME_THREADS)
         workers.refresh(100.0)  # (other tests' Zenoh sessions may have workers here too)
         ours = {tid: (policy, priority) for tid, policy, priority in calls if tid in tids}
@@ -226,7 +226,3 @@ def test_zenoh_workers_raise_every_prefix_named_at_the_priority_itself(
         calls.clear()
         ZenohWorkers(0, ZENOH_RUNTIME_THREADS).refresh(200.0)  # 0: nothing changes
         assert calls == []
-    finally:
-        done.set()
-        for t in threads:
-            t.join(10)
