@@ -5,7 +5,7 @@ Everything else is declared in pyproject.toml.
 
 from setuptools import Extension, setup
 
-COMPILE_ARGS = ["-O2", "-std=c99", "-Wall", "-Wextra", "-Wno-unused-parameter"]
+COMPILE_ARGS = ["-O3", "-std=c99", "-Wall", "-Wextra", "-Wno-unused-parameter"]
 
 setup(
     ext_modules=[

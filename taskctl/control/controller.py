@@ -422,7 +422,8 @@ class Controller:
     ) -> FloatArray | None:
         """The stall recovery's joint target (None: run the stack); e_p [m], e_o [rad]."""
         assert self.recovery is not None
-        rotation = self.alignment.target if aligned and self.alignment else None
+        alignment = self.ramp.current.alignment
+        rotation = alignment.target if aligned and alignment is not None else None
         error = e_p + 0.1 * (e_o or 0.0)
         return self.recovery.target(q, self._goal.position, rotation, error, done, dt)
 
@@ -445,15 +446,21 @@ class Controller:
     def _tick_fused(
         self, fused: FusedTick, q: FloatArray, goal: Goal, step: float, near: _Near
     ) -> TickResult | None:
-        """The tick in one C call (fused_tick.py), or None where the general tick must decide."""
-        moving = self._set_goal(goal)
-        fused.sync(self._goal.key)
+        """The tick in one C call (fused_tick.py), or None where the general tick must decide.
+
+        Kept to plain attribute reads: here each line of Python costs about 1 µs.
+        """
+        held = self._goal
+        changed = goal is not held.goal or self.ramp.changed
+        moving = self._set_goal(goal) if changed else held.moving
+        fused.sync(held.key)
         orientation = goal.quat_xyzw is not None
         start = _clock()
-        code, out, active = fused.step(q, step, moving, orientation)
+        settled = fused.step(q, step, moving, orientation)
         solve_time = _clock() - start
-        if code != 0:
+        if settled is None:
             return None
+        out, active = settled
         aligned = orientation and fused.alignment is not None
         position_error, size, approach = out[-3:].tolist()
         orientation_error = size if aligned else None
@@ -474,8 +481,9 @@ class Controller:
         if converged:
             self._unreachable.clear()
         else:
-            square, gain = position_error * position_error, fused.distance.gain
-            unreachable = self._unreachable.update(approach, square, gain, step)
+            unreachable = self._unreachable.update(
+                approach, position_error * position_error, fused.distance.gain, step
+            )
         return fused.result(
             out, active, position_error, orientation_error, converged, solve_time, unreachable
         )

@@ -121,12 +121,13 @@ class FusedTick:
 
     def step(
         self, q: FloatArray, dt: float, moving: bool, orientation: bool
-    ) -> tuple[int, FloatArray, NDArray[np.bool_]]:
-        """(code, out, active) of one tick at q (code 0: done; 1: run the general tick)."""
+    ) -> tuple[FloatArray, NDArray[np.bool_]] | None:
+        """(out, active) of one tick at q, or None where the general tick must decide."""
         out = np.empty(self.out_size)
         active = np.empty(self.n, dtype=bool)
-        code = _tick.step(self.plan, q, dt, moving, orientation, out, active)
-        return code, out, active
+        if _tick.step(self.plan, q, dt, moving, orientation, out, active):
+            return None
+        return out, active
 
     def result(
         self,
@@ -148,12 +149,16 @@ class FusedTick:
             errors[self.alignment.name] = out[2 * n + 3 : 2 * n + 6]
         if self.posture is not None:
             errors[self.posture.name] = out[2 * n + 6 : 3 * n + 6]
-        pose = out[3 * n + 6 : 3 * n + 22].reshape(4, 4)
-        qdot, q_next = out[:n], out[n : 2 * n]
-        return TickResult(
-            qdot, q_next, position_error, orientation_error, converged, errors, active, pose,
-            solve_time * 1e6, True, "", unreachable,
+        fields = (
+            out[:n], out[n : 2 * n], position_error, orientation_error, converged, errors,
+            active, out[3 * n + 6 : 3 * n + 22].reshape(4, 4), solve_time * 1e6, True, "",
+            unreachable,
         )  # fmt: skip
+        # tuple.__new__ directly: TickResult's generated __new__ is one more Python call
+        return _new_tuple(TickResult, fields)
+
+
+_new_tuple = tuple.__new__
 
 
 def fused_tick(
