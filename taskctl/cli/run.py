@@ -439,6 +439,7 @@ def _drive(
     service: Any, rate_hz: float, duration: float, wait: float, stop: threading.Event, key: str
 ) -> RunResult | str:
     """Wait for the first joint state, then tick `service` until converged or `duration`."""
+    from taskctl.runtime.heap import freeze_startup_heap
     from taskctl.runtime.ticker import Ticker
 
     robot = service.robot
@@ -454,6 +455,7 @@ def _drive(
     steps = 0
     result: TickResult | None = None
     converged = False
+    freeze_startup_heap()
     ticker = Ticker(rate_hz)
     now = started = time.perf_counter()
     try:

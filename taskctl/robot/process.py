@@ -56,6 +56,7 @@ from taskctl.robot.guard import (
 from taskctl.robot.intake import RobotIntake
 from taskctl.robot.latch_file import LatchFile, default_state_dir
 from taskctl.robot.setpoint import PositionSetpoint
+from taskctl.runtime.heap import freeze_startup_heap
 from taskctl.runtime.realtime import (
     GIL_SWITCH_INTERVAL_S,
     ReceiveWorkers,
@@ -199,6 +200,7 @@ def run_robot(config: RobotProcessConfig, stop: threading.Event) -> int:
         # at N - 1: never preempted by the host's normal load, never preempting the loop
         receive = ReceiveWorkers(priority)
         loop_parts = (driver, intake, setpoint, state_pub.put, health_pub.put)
+        freeze_startup_heap()
         _loop(config, *loop_parts, robot.name, stop, receive)
         driver.stop()
         driver.step(1.0 / config.rate_hz)

@@ -19,6 +19,7 @@ from taskctl.errors import ConfigError
 from taskctl.exit_codes import EXIT_OK
 from taskctl.link.session import Link, robot_keys
 from taskctl.model.robot_model import RobotModel, load_robot
+from taskctl.runtime.heap import freeze_startup_heap
 from taskctl.runtime.realtime import (
     GIL_SWITCH_INTERVAL_S,
     ReceiveWorkers,
@@ -219,6 +220,7 @@ def run_serve(config: ServeConfig, stop: threading.Event) -> int:
                 link.close()  # flushes the command out before the process ends
 
             with last_words(stop_now):
+                freeze_startup_heap()
                 _loop(services, config.rate_hz, stop, wake, ReceiveWorkers(priority))
                 for service in services:
                     service.shutdown()
