@@ -17,7 +17,11 @@ setup(
         Extension(
             "taskctl.control._tick",
             sources=["taskctl/control/_tick.c"],
-            depends=["taskctl/control/solvers/_hqp.c", "taskctl/control/solvers/_lm.c"],
+            depends=[
+                "taskctl/control/solvers/_hqp.c",
+                "taskctl/control/solvers/_lm.c",
+                "taskctl/control/collision/_capsules.h",
+            ],
             extra_compile_args=COMPILE_ARGS,
         ),
         Extension(

@@ -1,6 +1,7 @@
 /* taskctl.control._tick: one whole Controller tick in C, for the robot file's task stack.
  *
- *   step(plan, q, dt, moving, orientation, out, active) -> int
+ *   step(plan, q, dt, moving, orientation, out, active[, scene, nearest]) -> int
+ *   distances(plan, scene, q, out) -> int
  *   kinematics(plan, q, pose, jacobian) -> None
  *
  * The tick of taskctl/control/controller.py `Controller.tick` for the stack it is given most
@@ -26,6 +27,10 @@
  * ‖ρ‖ and ηᵀJ_v q̇; active: bool (n,). Returns 0 when the tick is done, 1 when this path does
  * not settle it (an empty or nan box, a damped step not in closed form, an answer the solver
  * cannot certify): the caller then runs the general tick, which decides; out is unspecified.
+ * With a collision scene (collision/_capsules.h: capsule and sphere segments on the chain's
+ * joints, the checked pairs, d_i) step first measures every pair exactly, writes the closest
+ * pair's index and signed distance [m] into nearest (2,), and returns 2 (nothing else done)
+ * when that distance is below d_i: the caller's collision rows then come from coal.
  * The GIL is held throughout (microseconds), which also guards the solvers' static workspace.
  */
 #define TASKCTL_LM_CORE_ONLY
@@ -34,8 +39,9 @@
 #undef AT2
 #define TASKCTL_HQP_CORE_ONLY
 #include "solvers/_hqp.c"
+#include "collision/_capsules.h"
 
-enum { DONE = 0, NOT_SETTLED = 1 };
+enum { DONE = 0, NOT_SETTLED = 1, NEAR = 2 };
 
 /* The plan's header (doubles); the arrays follow at PLAN_ARRAYS. */
 enum {
@@ -123,14 +129,24 @@ static void axis_rotation(const double *u, double t, double *R) {
     R[6] = z * x * v - y * s, R[7] = z * y * v + x * s, R[8] = c + z * z * v;
 }
 
-/* The frame's world pose and its LOCAL_WORLD_ALIGNED Jacobian J (6 × n, row-major). */
+/* T as 12 doubles (R row-major, then p) at dst. */
+static void put_pose(double *dst, const Pose *T) {
+    memcpy(dst, T->R, 9 * sizeof(double));
+    memcpy(dst + 9, T->p, 3 * sizeof(double));
+}
+
+/* The frame's world pose and its LOCAL_WORLD_ALIGNED Jacobian J (6 × n, row-major); with
+ * `poses` (not NULL) also the world pose of joints 0..upto (12 doubles each: R row-major, p;
+ * joint 0 the world), also beyond the frame's joint. */
 static void chain_forward(const double *plan, const Layout *L, int n, const double *q, Pose *frame,
-                    double *J) {
+                          double *J, int upto, double *poses) {
     static double origin[MAX_N * 3], world_axis[MAX_N * 3];
     int moving = (int)plan[PLAN_FRAME_JOINT];
     Pose T = {{1, 0, 0, 0, 1, 0, 0, 0, 1}, {0, 0, 0}};
     Pose at_frame_joint = T;
-    for (int j = 0; j < moving; j++) {
+    int last = poses != NULL && upto > moving ? upto : moving;
+    if (poses != NULL) put_pose(poses, &T);
+    for (int j = 0; j < last; j++) {
         const double *M = plan + L->placement + 12 * j, *u = plan + L->axis + 3 * j;
         T = compose(&T, M, M + 9);
         double motion[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, shift[3] = {0, 0, 0};
@@ -142,7 +158,8 @@ static void chain_forward(const double *plan, const Layout *L, int n, const doub
             origin[3 * j + i] = T.p[i];
             world_axis[3 * j + i] = T.R[3 * i] * u[0] + T.R[3 * i + 1] * u[1] + T.R[3 * i + 2] * u[2];
         }
-        at_frame_joint = T;
+        if (poses != NULL) put_pose(poses + 12 * (j + 1), &T);
+        if (j < moving) at_frame_joint = T;
     }
     const double *F = plan + L->frame;
     *frame = compose(&at_frame_joint, F, F + 9);
@@ -279,14 +296,24 @@ static int damp(int K, const double *const *J, const int *rows, double *const *v
     return 1;
 }
 
+/* scene (NULL: none) and nearest: the collision scene (collision/_capsules.h) and its closest
+ * pair's index and signed distance [m], written first; NEAR (nothing else done) when that
+ * distance is below d_i or nan. */
 static int tick(const double *plan, const Layout *L, int n, const double *q, double dt,
-                int moving, int orientation, double *out, char *active) {
+                int moving, int orientation, double *out, char *active, const double *scene,
+                double *nearest) {
     static double Jf[6 * MAX_N], Jd[3 * MAX_N], Ja[3 * MAX_N], Jp[MAX_N * MAX_N];
     static double vp[MAX_N], prior[MAX_N], l[MAX_N], u[MAX_N], info[2 + 2 * MAX_LEVELS];
+    static double poses[12 * (MAX_N + 1)];
     double *dq = out, *q_next = out + n, *eta = out + 2 * n, *rho = eta + 3, *post = rho + 3;
     double *pose = post + n, *scalars = pose + 16;
     Pose F;
-    chain_forward(plan, L, n, q, &F, Jf);
+    chain_forward(plan, L, n, q, &F, Jf, scene ? (int)scene[SCENE_BODIES] : 0,
+                  scene ? poses : NULL);
+    if (scene != NULL) {
+        nearest[0] = (double)scene_nearest(scene, poses, NULL, &nearest[1]);
+        if (!(nearest[1] >= scene[SCENE_DETECTION])) return NEAR;
+    }
     /* errors */
     const double *goal = plan + L->goal_p, *Rg = plan + L->goal_r;
     for (int i = 0; i < 3; i++) eta[i] = goal[i] - F.p[i];
@@ -430,27 +457,80 @@ static int plan_and_q(PyObject *plan, PyObject *q, Py_buffer *b, Layout *L) {
     return n;
 }
 
+/* The scene as b (checked against n joints); 0, or -1 with an error. */
+static int scene_of(PyObject *obj, Py_buffer *b, int n) {
+    if (contiguous(obj, b, 0, "d", SCENE_HEADER, "scene")) return -1;
+    const char *fault = scene_fault((const double *)b->buf, b->shape[0], n);
+    if (fault != NULL) {
+        PyBuffer_Release(b);
+        PyErr_Format(PyExc_ValueError, "_tick: scene: %s", fault);
+        return -1;
+    }
+    return 0;
+}
+
 static PyObject *tick_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 7) {
-        PyErr_SetString(PyExc_TypeError, "step(plan, q, dt, moving, orientation, out, active)");
+    if (nargs != 7 && nargs != 9) {
+        PyErr_SetString(PyExc_TypeError,
+                        "step(plan, q, dt, moving, orientation, out, active[, scene, nearest])");
         return NULL;
     }
     double dt = PyFloat_AsDouble(args[2]);
     int moving = PyObject_IsTrue(args[3]), orientation = PyObject_IsTrue(args[4]);
     if (PyErr_Occurred() || moving < 0 || orientation < 0) return NULL;
-    Py_buffer b[4];
+    Py_buffer b[6];
     Layout L;
-    int code, n = plan_and_q(args[0], args[1], b, &L);
+    int code, held = 4, n = plan_and_q(args[0], args[1], b, &L);
     if (n < 0) return NULL;
     if (contiguous(args[5], &b[2], 1, "d", 3 * n + 25, "out")) goto fail1;
     if (contiguous(args[6], &b[3], 1, "?", n, "active")) goto fail2;
-    code = !(dt > 0.0) || !isfinite(dt) ? NOT_SETTLED
-                                        : tick((const double *)b[0].buf, &L, n,
-                                               (const double *)b[1].buf, dt, moving,
-                                               orientation, (double *)b[2].buf, (char *)b[3].buf);
-    for (int i = 0; i < 4; i++) PyBuffer_Release(&b[i]);
+    if (nargs == 9) {
+        if (scene_of(args[7], &b[4], n)) goto fail3;
+        if (contiguous(args[8], &b[5], 1, "d", 2, "nearest")) goto fail4;
+        held = 6;
+    }
+    code = !(dt > 0.0) || !isfinite(dt)
+               ? NOT_SETTLED
+               : tick((const double *)b[0].buf, &L, n, (const double *)b[1].buf, dt, moving,
+                      orientation, (double *)b[2].buf, (char *)b[3].buf,
+                      held == 6 ? (const double *)b[4].buf : NULL,
+                      held == 6 ? (double *)b[5].buf : NULL);
+    for (int i = 0; i < held; i++) PyBuffer_Release(&b[i]);
     return PyLong_FromLong(code);
+fail4:
+    PyBuffer_Release(&b[4]);
+fail3:
+    PyBuffer_Release(&b[3]);
+fail2:
+    PyBuffer_Release(&b[2]);
+fail1:
+    PyBuffer_Release(&b[1]);
+    PyBuffer_Release(&b[0]);
+    return NULL;
+}
+
+static PyObject *tick_distances(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "distances(plan, scene, q, out)");
+        return NULL;
+    }
+    static double poses[12 * (MAX_N + 1)], jacobian[6 * MAX_N];
+    Py_buffer b[4];
+    Layout L;
+    int n = plan_and_q(args[0], args[2], b, &L);
+    if (n < 0) return NULL;
+    if (scene_of(args[1], &b[2], n)) goto fail1;
+    const double *scene = (const double *)b[2].buf;
+    if (contiguous(args[3], &b[3], 1, "d", (Py_ssize_t)scene[SCENE_PAIRS], "out")) goto fail2;
+    Pose F;
+    chain_forward((const double *)b[0].buf, &L, n, (const double *)b[1].buf, &F, jacobian,
+                  (int)scene[SCENE_BODIES], poses);
+    double best;
+    Py_ssize_t k = scene_nearest(scene, poses, (double *)b[3].buf, &best);
+    for (int i = 0; i < 4; i++) PyBuffer_Release(&b[i]);
+    return PyLong_FromSsize_t(k);
 fail2:
     PyBuffer_Release(&b[2]);
 fail1:
@@ -472,7 +552,8 @@ static PyObject *tick_kinematics(PyObject *self, PyObject *const *args, Py_ssize
     if (contiguous(args[2], &b[2], 1, "d", 16, "pose")) goto fail1;
     if (contiguous(args[3], &b[3], 1, "d", 6 * n, "jacobian")) goto fail2;
     Pose F;
-    chain_forward((const double *)b[0].buf, &L, n, (const double *)b[1].buf, &F, (double *)b[3].buf);
+    chain_forward((const double *)b[0].buf, &L, n, (const double *)b[1].buf, &F, (double *)b[3].buf,
+                  0, NULL);
     double *pose = (double *)b[2].buf;
     write_pose(&F, pose);
     for (int i = 0; i < 4; i++) PyBuffer_Release(&b[i]);
@@ -523,6 +604,9 @@ static PyObject *tick_layout(PyObject *self, PyObject *arg) {
 static PyMethodDef methods[] = {
     {"step", (PyCFunction)(void (*)(void))tick_step, METH_FASTCALL,
      "step(plan, q, dt, moving, orientation, out, active) -> int: one tick (see _tick.c)"},
+    {"distances", (PyCFunction)(void (*)(void))tick_distances, METH_FASTCALL,
+     "distances(plan, scene, q, out) -> int: every scene pair's signed distance [m] into out, "
+     "the closest pair's index (-1: no pairs)"},
     {"kinematics", (PyCFunction)(void (*)(void))tick_kinematics, METH_FASTCALL,
      "kinematics(plan, q, pose, jacobian) -> None: the frame's 4x4 world pose and its 6xn "
      "LOCAL_WORLD_ALIGNED Jacobian (row-major)"},

@@ -1,10 +1,13 @@
 """Type stub of the C extension taskctl.control._tick (source: taskctl/control/_tick.c)."""
 
+from typing import overload
+
 import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 
+@overload
 def step(
     plan: FloatArray,
     q: FloatArray,
@@ -15,6 +18,26 @@ def step(
     active: NDArray[np.bool_],
 ) -> int:
     """One fused tick at q into out and active: 0 done, 1 not settled (run the general tick)."""
+
+@overload
+def step(
+    plan: FloatArray,
+    q: FloatArray,
+    dt: float,
+    moving: bool,
+    orientation: bool,
+    out: FloatArray,
+    active: NDArray[np.bool_],
+    scene: FloatArray,
+    nearest: FloatArray,
+) -> int:
+    """The same, first measuring the scene's pairs; 2 when the closest is within d_i.
+
+    nearest: (the closest pair's index, its signed distance [m]); on 2 nothing else is done.
+    """
+
+def distances(plan: FloatArray, scene: FloatArray, q: FloatArray, out: FloatArray) -> int:
+    """Every scene pair's signed distance [m] at q into out; the closest pair (-1: no pairs)."""
 
 def kinematics(plan: FloatArray, q: FloatArray, pose: FloatArray, jacobian: FloatArray) -> None:
     """The plan's frame: its 4×4 world pose and 6×n LOCAL_WORLD_ALIGNED Jacobian (row-major)."""

@@ -87,8 +87,8 @@ class Controller:
     collision: self-collision and obstacle rows (taskctl.control.collision), constraints at
     every priority level like the joint limits (None: off); holds stay holds (q̇ = 0).
     fused: tick in one C call where it applies (fused_tick.py: the robot file's stack, default
-    limits, hqp on kernel, collision rows only when a pair is near; the general tick decides
-    the rest); False: the general tick only.
+    limits, hqp on kernel, no collision pair near, measured in C for capsules; the general
+    tick decides the rest); False: the general tick only.
     Extra keyword options go to the solver (e.g. svo_threshold, certify=True: off by default).
     """
 
@@ -297,6 +297,12 @@ class Controller:
             return self._hold(q, "no goal; holding")
         if fused is None or self.collision is None:
             return self._tick_general(q, goal, step)
+        fused.scene = scene = self.collision.fused_scene()  # capsules: every pair in the C tick
+        if scene is not None:  # a pair within d_i (or not settled): the general tick, coal rows
+            result = self._tick_fused(fused, q, goal, step, None)
+            if result is not None:
+                self.collision.note_nearest(*scene.closest())
+            return result if result is not None else self._tick_general(q, goal, step)
         self._stale_q = None  # collision on: its rows first (a near pair: the general tick's)
         self._configuration.update(q)
         near = (self.collision.compute_rows(self._configuration, step),)

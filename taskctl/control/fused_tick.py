@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from taskctl.control import _tick
+from taskctl.control.collision.capsule_scene import CapsuleScene
 from taskctl.control.limits.joint_limit import JointPositionLimit
 from taskctl.control.limits.velocity_limit import VelocityLimit
 from taskctl.control.solvers.assemble import HOLD_CAP, HOLD_RELEASE, Damping
@@ -93,6 +94,8 @@ class FusedTick:
         """The Controller's goal key the targets were loaded for (None: not yet)."""
         self.rest: FloatArray | None = None
         """The posture's rest_q array loaded (reloaded when the task's changes)."""
+        self.scene: CapsuleScene | None = None
+        """The collision scene `step` measures first (None: none; set by the Controller)."""
 
     def load_targets(self, goal_key: object) -> None:
         """Copy the tasks' current targets into the plan (after a goal or rest change)."""
@@ -122,10 +125,20 @@ class FusedTick:
     def step(
         self, q: FloatArray, dt: float, moving: bool, orientation: bool
     ) -> tuple[FloatArray, NDArray[np.bool_]] | None:
-        """(out, active) of one tick at q, or None where the general tick must decide."""
+        """(out, active) of one tick at q, or None where the general tick must decide.
+
+        With a `scene`, also None when a pair is within its d_i (the general tick's collision
+        rows come from coal); scene.nearest holds the closest pair either way.
+        """
         out = np.empty(self.out_size)
         active = np.empty(self.n, dtype=bool)
-        if _tick.step(self.plan, q, dt, moving, orientation, out, active):
+        scene = self.scene
+        if scene is None:
+            if _tick.step(self.plan, q, dt, moving, orientation, out, active):
+                return None
+        elif _tick.step(
+            self.plan, q, dt, moving, orientation, out, active, scene.array, scene.nearest
+        ):
             return None
         return out, active
 
@@ -179,7 +192,7 @@ def fused_tick(
     (SerialChain), limits exactly (JointPositionLimit, VelocityLimit), solver "hqp" on an
     uncertified KernelBackend (the Python certificate is the general tick's), `plain`: no
     acceleration limit. The caller checks that no ramp is in progress and, with a collision
-    limit, that no pair is near (no rows this tick).
+    limit, that no pair is near (no rows this tick) or that `scene` measures the pairs.
     """
     if solver != "hqp" or type(backend) is not KernelBackend or backend.certify or not plain:
         return None

@@ -17,11 +17,16 @@ positive escape speed, so it cannot make the top level infeasible and lock the a
 v(p) = v_O + ω × p is the velocity of the point of the moving body at p (world frame), from
 Pinocchio's joint Jacobians (WORLD frame) over the joints that support the body.
 
-Every pair is checked at every tick: one Pinocchio call computes all pair distances in C++
-(coal; for capsules and primitive obstacles about 0.3 µs a pair, less than a Python-side
-bounding-sphere broad phase costs: reading one geometry placement from Python alone takes
-longer) and returns the closest; Python reads the other pairs' distances only when that one is
-closer than d_i, and builds rows for the pairs closer than d_i.
+Every pair is checked at every tick, exactly (no broad phase: reading one geometry placement
+from Python alone costs more than a pair's distance). Where the robot is all capsules and the
+obstacles spheres and capsules (DH and .toml robot files; `fused_scene`), the Controller's
+fused C tick measures every pair itself (capsule_scene.py, _tick.c: segment distances at its
+own kinematics, no Pinocchio or coal call) and, while the closest pair is at least d_i away,
+settles the tick without rows and hands that pair to `note_nearest`. Otherwise (a pair within
+d_i, a box obstacle, URDF meshes, the general tick) compute_rows runs: one Pinocchio call
+computes all pair distances in C++ (coal, about 0.3 µs a pair for capsules and primitives)
+and returns the closest; Python reads the other pairs' distances only when that one is closer
+than d_i, and builds rows for the pairs closer than d_i.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from taskctl.control import _kernel
+from taskctl.control.collision.capsule_scene import CapsuleScene, capsule_scene
 from taskctl.control.collision.geometry import CollisionModel, Part
 from taskctl.control.collision.obstacles import Obstacle
 from taskctl.control.limits.limit import Bounds, Limit, Rows
@@ -132,6 +138,7 @@ class CollisionLimit(Limit):
         self._box = Bounds(np.full(n, -np.inf), np.full(n, np.inf))
         self.collision_model = CollisionModel(robot, self.parts, obstacles, self.exclude)
         self._nearest: tuple[CollisionModel, int, float] | None = None
+        self._scene: tuple[CollisionModel, CapsuleScene | None] | None = None
         self._masks_of: tuple[CollisionModel, FloatArray] | None = None
         self._witness = np.empty((8, 3, 3))
         self.rows_last = 0
@@ -157,6 +164,28 @@ class CollisionLimit(Limit):
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
         """Replace the obstacles: build, then use."""
         self.use(self.build(obstacles))
+
+    def fused_scene(self) -> CapsuleScene | None:
+        """The collision model in use as the fused C tick's scene (None: not capsules only).
+
+        Built on first use after `use` or `set_obstacles` swapped the model (capsule_scene.py).
+        """
+        cm = self.collision_model
+        cached = self._scene
+        if cached is None or cached[0] is not cm:
+            cached = self._scene = (cm, capsule_scene(cm, self.detection_distance))
+        return cached[1]
+
+    def note_nearest(self, cm: CollisionModel, k: int, d: float) -> None:
+        """Take pair k of `cm` at signed distance d [m] (>= d_i) as this tick's closest pair.
+
+        The state compute_rows leaves when no pair is within d_i: no rows, `closest()` that
+        pair (k < 0: no pairs, None). For the fused C tick, which measured every pair itself.
+        """
+        self.rows_last = 0
+        self.row_pairs = ()
+        self.row_distances = ()
+        self._nearest = None if k < 0 else (cm, k, d)
 
     def compute_bounds(self, configuration: Configuration, dt: float) -> Bounds:
         """No box: the limit is rows only (see compute_rows)."""
