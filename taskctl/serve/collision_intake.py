@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from typing import Any
 
 from taskctl.control.collision import ClosestPair, CollisionLimit, CollisionModel
@@ -16,8 +17,9 @@ from taskctl.serve.obstacle_inbox import ObstacleInbox
 class CollisionIntake:
     """Subscribes `taskctl/<robot>/obstacles`; applies new sets between ticks; reports.
 
-    configuration: the controller's (updated at every tick, also while holding), where status
-    measures the closest pair.
+    configuration: gives the controller's configuration at the latest tick's q (its
+    `configuration` property: a fused tick leaves the FK to it), where status measures the
+    closest pair.
 
     limit None (collision avoidance off for this robot): every obstacle set is rejected with
     that reason, so a sender learns why its obstacles have no effect.
@@ -29,7 +31,7 @@ class CollisionIntake:
         key: str,
         problems: ProblemLog,
         limit: CollisionLimit | None,
-        configuration: Configuration,
+        configuration: Callable[[], Configuration],
     ) -> None:
         self.key = key
         self.limit = limit
@@ -90,7 +92,7 @@ class CollisionIntake:
             with self._off_lock:
                 rejected = self._off_rejected
             return {"enabled": False, "rejected_obstacle_sets": rejected}
-        closest = self.limit.closest(self._configuration)  # at the latest tick's q
+        closest = self.limit.closest(self._configuration())  # at the latest tick's q
         self._closest = closest
         inbox = self.inbox
         with inbox._lock:

@@ -191,7 +191,7 @@ class RobotService:
             obstacles_key(robot.name),
             self.problems,
             controller.collision,
-            controller.configuration,
+            lambda: controller.configuration,  # synced to the latest tick's q when read
         )
         self.task_inbox = TaskInbox(link, tasks_key(robot.name), self.problems, controller)
         link.watch_liveliness(self.keys.alive_robot, self._on_robot_liveliness)
