@@ -284,11 +284,16 @@ class Controller:
         if q.shape != self._shape:
             raise TaskDefinitionError(f"q has shape {q.shape}, expected ({self.robot.nq},)")
         fused = self._fused_for(self.ramp.current) if self.fused else None
-        if fused is not None and goal is not None and self.collision is None:
-            result = self._tick_fused(fused, q, goal, step, None)  # a nan q: not settled
-            if result is not None:
-                return result
-            fused = None  # the general tick decides this one
+        collision = self.collision
+        if fused is not None and goal is not None:  # collision on: capsules measured in C
+            scene = fused.scene = None if collision is None else collision.fused_scene()
+            if collision is None or scene is not None:
+                result = self._tick_fused(fused, q, goal, step, None)  # a nan q: not settled
+                if result is not None:
+                    if collision is not None and scene is not None:
+                        collision.note_nearest(*scene.closest())
+                    return result
+                fused = None  # the general tick decides this one (a near pair: coal's rows)
         if not math.isfinite(q @ q) and not np.isfinite(q).all():  # cheap test first
             return self._hold(q, "q has non-finite entries; holding", found=False)
         if goal is None:
@@ -297,12 +302,6 @@ class Controller:
             return self._hold(q, "no goal; holding")
         if fused is None or self.collision is None:
             return self._tick_general(q, goal, step)
-        fused.scene = scene = self.collision.fused_scene()  # capsules: every pair in the C tick
-        if scene is not None:  # a pair within d_i (or not settled): the general tick, coal rows
-            result = self._tick_fused(fused, q, goal, step, None)
-            if result is not None:
-                self.collision.note_nearest(*scene.closest())
-            return result if result is not None else self._tick_general(q, goal, step)
         self._stale_q = None  # collision on: its rows first (a near pair: the general tick's)
         self._configuration.update(q)
         near = (self.collision.compute_rows(self._configuration, step),)
