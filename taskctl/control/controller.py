@@ -291,7 +291,7 @@ class Controller:
                 result = self._tick_fused(fused, q, goal, step, None)  # a nan q: not settled
                 if result is not None:
                     if collision is not None and scene is not None:
-                        collision.note_nearest(*scene.closest())
+                        collision.note_nearest(scene)
                     return result
                 fused = None  # the general tick decides this one (a near pair: coal's rows)
         if not math.isfinite(q @ q) and not np.isfinite(q).all():  # cheap test first

@@ -41,11 +41,6 @@ class CapsuleScene(NamedTuple):
     array: FloatArray
     nearest: FloatArray
 
-    def closest(self) -> tuple[CollisionModel, int, float]:
-        """(model, pair index, signed distance [m]) of the last step's closest pair (-1: none)."""
-        k, d = self.nearest.tolist()
-        return self.model, int(k), d
-
 
 def _segment(shape: coal.CollisionGeometry, placement: pin.SE3) -> FloatArray | None:
     """a, b [m] (in the placement's parent frame) and radius of a capsule or sphere, else None."""

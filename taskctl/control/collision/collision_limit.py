@@ -138,6 +138,8 @@ class CollisionLimit(Limit):
         self._box = Bounds(np.full(n, -np.inf), np.full(n, np.inf))
         self.collision_model = CollisionModel(robot, self.parts, obstacles, self.exclude)
         self._nearest: tuple[CollisionModel, int, float] | None = None
+        self._noted: CapsuleScene | None = None
+        """The scene whose `nearest` is the closest pair, when the fused tick measured it."""
         self._scene: tuple[CollisionModel, CapsuleScene | None] | None = None
         self._masks_of: tuple[CollisionModel, FloatArray] | None = None
         self._witness = np.empty((8, 3, 3))
@@ -176,16 +178,17 @@ class CollisionLimit(Limit):
             cached = self._scene = (cm, capsule_scene(cm, self.detection_distance))
         return cached[1]
 
-    def note_nearest(self, cm: CollisionModel, k: int, d: float) -> None:
-        """Take pair k of `cm` at signed distance d [m] (>= d_i) as this tick's closest pair.
+    def note_nearest(self, scene: CapsuleScene) -> None:
+        """This tick's closest pair is the one the fused C tick measured in `scene` (>= d_i).
 
-        The state compute_rows leaves when no pair is within d_i: no rows, `closest()` that
-        pair (k < 0: no pairs, None). For the fused C tick, which measured every pair itself.
+        The state compute_rows leaves when no pair is within d_i: no rows, and `closest()`
+        that pair (read from scene.nearest when asked, so a tick pays for no conversion).
         """
-        self.rows_last = 0
-        self.row_pairs = ()
-        self.row_distances = ()
-        self._nearest = None if k < 0 else (cm, k, d)
+        if self.rows_last:
+            self.rows_last = 0
+            self.row_pairs = ()
+            self.row_distances = ()
+        self._noted = scene
 
     def compute_bounds(self, configuration: Configuration, dt: float) -> Bounds:
         """No box: the limit is rows only (see compute_rows)."""
@@ -203,6 +206,7 @@ class CollisionLimit(Limit):
         self.rows_last = 0
         self.row_pairs = ()
         self.row_distances = ()
+        self._noted = None
         results = cm.results
         if not results:
             self._nearest = None
@@ -263,10 +267,11 @@ class CollisionLimit(Limit):
         """The closest checked pair and its exact distance (None: no pairs).
 
         With a configuration: measured at its q (e.g. while the controller holds, when no
-        rows are computed); without: the one found by the last compute_rows.
+        rows are computed); without: the one found by the last compute_rows or fused tick.
         """
         if configuration is not None:
             cm = self.collision_model
+            self._noted = None
             if cm.pairs.shape[0] == 0:
                 return None
             model, data = self.robot.model, configuration.data
@@ -274,6 +279,11 @@ class CollisionLimit(Limit):
             k = int(pin.computeDistances(cm.geometry, cm.data))
             d = float(pin.computeDistance(cm.geometry, cm.data, k).min_distance)
             self._nearest = (cm, k, d)
+        noted = self._noted
+        if noted is not None:  # the fused tick's: pair index, distance
+            self._noted = None
+            k, d = noted.nearest.tolist()
+            self._nearest = None if k < 0 else (noted.model, int(k), d)
         if self._nearest is None:
             return None
         cm, k, d = self._nearest
