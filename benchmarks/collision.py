@@ -5,7 +5,8 @@ the robot file checked each tick), on the same closed loop toward random reachab
 section 1 (a new goal every `switch_every` steps, dt = 2 ms), interleaved in blocks so a load
 spike hits both alike; the stall recovery (global IK) is off in both, so only steps are timed.
 Overhead: on minus off medians; limit: the collision limit's compute_rows alone, timed inside
-the `on` ticks.
+the `on` ticks that call it (the capsule arms' pair distances are the fused C tick's, so only
+ticks with a pair within d_i go through coal and compute_rows; n/a: none did).
 
 Scenario: for each of `n` random reachable goals (the poses of random in-limit q), a sphere is
 put between the start and the goal end-effector positions (centre at the midpoint, radius up

@@ -27,7 +27,8 @@ from benchmarks.stats import NAN_SUMMARY, Summary
 class CollisionTiming:
     """Step times of one arm with and without self-collision, and how many rows it had.
 
-    limit: the collision limit's own compute_rows per tick of the `on` loop [µs] (part of `on`).
+    limit: the collision limit's own compute_rows per call in the `on` loop [µs] (part of `on`;
+    only the ticks that take coal's path call it).
     """
 
     robot: str
