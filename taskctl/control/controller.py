@@ -284,16 +284,11 @@ class Controller:
         if q.shape != self._shape:
             raise TaskDefinitionError(f"q has shape {q.shape}, expected ({self.robot.nq},)")
         fused = self._fused_for(self.ramp.current) if self.fused else None
-        collision = self.collision
-        if fused is not None and goal is not None:  # collision on: capsules measured in C
-            scene = fused.scene = None if collision is None else collision.fused_scene()
-            if collision is None or scene is not None:
-                result = self._tick_fused(fused, q, goal, step, None)  # a nan q: not settled
-                if result is not None:
-                    if collision is not None and scene is not None:
-                        collision.note_nearest(scene)
-                    return result
-                fused = None  # the general tick decides this one (a near pair: coal's rows)
+        if fused is not None and goal is not None and fused.takes(self.collision):
+            result = self._tick_fused(fused, q, goal, step, None)  # a nan q: not settled
+            if result is not None:
+                return result
+            fused = None  # the general tick decides this one (a near pair: coal's rows)
         if not math.isfinite(q @ q) and not np.isfinite(q).all():  # cheap test first
             return self._hold(q, "q has non-finite entries; holding", found=False)
         if goal is None:

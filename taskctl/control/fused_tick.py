@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from taskctl.control import _tick
 from taskctl.control.collision.capsule_scene import CapsuleScene
+from taskctl.control.collision.collision_limit import CollisionLimit
 from taskctl.control.limits.joint_limit import JointPositionLimit
 from taskctl.control.limits.velocity_limit import VelocityLimit
 from taskctl.control.solvers.assemble import HOLD_CAP, HOLD_RELEASE, Damping
@@ -95,7 +96,20 @@ class FusedTick:
         self.rest: FloatArray | None = None
         """The posture's rest_q array loaded (reloaded when the task's changes)."""
         self.scene: CapsuleScene | None = None
-        """The collision scene `step` measures first (None: none; set by the Controller)."""
+        """The collision scene `step` measures first (None: none; see `takes`)."""
+        self._collision: CollisionLimit | None = None
+
+    def takes(self, collision: CollisionLimit | None) -> bool:
+        """Whether `step` settles ticks under `collision` (None: off), and set it up to.
+
+        It does with collision off, and where the collision model in use is a capsule scene
+        (CollisionLimit.fused_scene): step then measures every pair first, settles only ticks
+        without a pair within d_i, and notes the closest pair (note_nearest). Otherwise the
+        caller computes the rows (coal) before any step.
+        """
+        self._collision = collision
+        self.scene = None if collision is None else collision.fused_scene()
+        return collision is None or self.scene is not None
 
     def load_targets(self, goal_key: object) -> None:
         """Copy the tasks' current targets into the plan (after a goal or rest change)."""
@@ -127,8 +141,8 @@ class FusedTick:
     ) -> tuple[FloatArray, NDArray[np.bool_]] | None:
         """(out, active) of one tick at q, or None where the general tick must decide.
 
-        With a `scene`, also None when a pair is within its d_i (the general tick's collision
-        rows come from coal); scene.nearest holds the closest pair either way.
+        With a `scene` (see `takes`), also None when a pair is within its d_i (the general
+        tick's collision rows come from coal); else the closest pair is noted in the limit.
         """
         out = np.empty(self.out_size)
         active = np.empty(self.n, dtype=bool)
@@ -136,10 +150,13 @@ class FusedTick:
         if scene is None:
             if _tick.step(self.plan, q, dt, moving, orientation, out, active):
                 return None
-        elif _tick.step(
-            self.plan, q, dt, moving, orientation, out, active, scene.array, scene.nearest
-        ):
-            return None
+        else:
+            if _tick.step(
+                self.plan, q, dt, moving, orientation, out, active, scene.array, scene.nearest
+            ):
+                return None
+            if self._collision is not None:
+                self._collision.note_nearest(scene)
         return out, active
 
     def result(
