@@ -1,8 +1,10 @@
 """Build of the C parts: taskctl.control._kernel, _tick, and the solvers' _fast, _hqp, _lm.
 
-Everything else is declared in pyproject.toml.
+Everything else is declared in pyproject.toml. _tick uses NumPy's C API (its outputs are
+arrays it creates), so NumPy is a build requirement too.
 """
 
+import numpy
 from setuptools import Extension, setup
 
 COMPILE_ARGS = ["-O3", "-std=c99", "-Wall", "-Wextra", "-Wno-unused-parameter"]
@@ -22,6 +24,7 @@ setup(
                 "taskctl/control/solvers/_lm.c",
                 "taskctl/control/collision/_capsules.h",
             ],
+            include_dirs=[numpy.get_include()],
             extra_compile_args=COMPILE_ARGS,
         ),
         Extension(

@@ -1,5 +1,6 @@
 /* taskctl.control._tick: one whole Controller tick in C, for the robot file's task stack.
  *
+ *   run(plan, q, dt, moving, orientation[, scene, nearest]) -> None | tuple
  *   step(plan, q, dt, moving, orientation, out, active[, scene, nearest]) -> int
  *   distances(plan, scene, q, out) -> int
  *   kinematics(plan, q, pose, jacobian) -> None
@@ -31,6 +32,9 @@
  * joints, the checked pairs, d_i) step first measures every pair exactly, writes the closest
  * pair's index and signed distance [m] into nearest (2,), and returns 2 (nothing else done)
  * when that distance is below d_i: the caller's collision rows then come from coal.
+ * run is step with its own arrays: None where step does not return 0, else the tuple
+ * (q̇, q_next, η, ρ, q_rest − q, pose 4×4, active, ‖η‖, ‖ρ‖, ηᵀJ_v q̇), the arrays views of
+ * one new out (NumPy's C API: the views cost the Controller no Python slicing per tick).
  * The GIL is held throughout (microseconds), which also guards the solvers' static workspace.
  */
 #define TASKCTL_LM_CORE_ONLY
@@ -40,6 +44,9 @@
 #define TASKCTL_HQP_CORE_ONLY
 #include "solvers/_hqp.c"
 #include "collision/_capsules.h"
+
+#define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
+#include <numpy/arrayobject.h>
 
 enum { DONE = 0, NOT_SETTLED = 1, NEAR = 2 };
 
@@ -469,6 +476,25 @@ static int scene_of(PyObject *obj, Py_buffer *b, int n) {
     return 0;
 }
 
+/* args[2..4] as dt [s], moving, orientation; 0, or -1 with an error. */
+static int step_flags(PyObject *const *args, double *dt, int *moving, int *orientation) {
+    *dt = PyFloat_AsDouble(args[2]);
+    *moving = PyObject_IsTrue(args[3]);
+    *orientation = PyObject_IsTrue(args[4]);
+    return PyErr_Occurred() || *moving < 0 || *orientation < 0 ? -1 : 0;
+}
+
+/* The tick on acquired buffers (scene, nearest: NULL without collision): DONE, NOT_SETTLED
+ * (also for a dt that is not a positive number) or NEAR. */
+static int settle(const Py_buffer *b, const Layout *L, int n, double dt, int moving,
+                  int orientation, double *out, char *active, const Py_buffer *scene,
+                  const Py_buffer *nearest) {
+    if (!(dt > 0.0) || !isfinite(dt)) return NOT_SETTLED;
+    return tick((const double *)b[0].buf, L, n, (const double *)b[1].buf, dt, moving,
+                orientation, out, active, scene ? (const double *)scene->buf : NULL,
+                nearest ? (double *)nearest->buf : NULL);
+}
+
 static PyObject *tick_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
     if (nargs != 7 && nargs != 9) {
@@ -476,9 +502,9 @@ static PyObject *tick_step(PyObject *self, PyObject *const *args, Py_ssize_t nar
                         "step(plan, q, dt, moving, orientation, out, active[, scene, nearest])");
         return NULL;
     }
-    double dt = PyFloat_AsDouble(args[2]);
-    int moving = PyObject_IsTrue(args[3]), orientation = PyObject_IsTrue(args[4]);
-    if (PyErr_Occurred() || moving < 0 || orientation < 0) return NULL;
+    double dt;
+    int moving, orientation;
+    if (step_flags(args, &dt, &moving, &orientation)) return NULL;
     Py_buffer b[6];
     Layout L;
     int code, held = 4, n = plan_and_q(args[0], args[1], b, &L);
@@ -490,18 +516,82 @@ static PyObject *tick_step(PyObject *self, PyObject *const *args, Py_ssize_t nar
         if (contiguous(args[8], &b[5], 1, "d", 2, "nearest")) goto fail4;
         held = 6;
     }
-    code = !(dt > 0.0) || !isfinite(dt)
-               ? NOT_SETTLED
-               : tick((const double *)b[0].buf, &L, n, (const double *)b[1].buf, dt, moving,
-                      orientation, (double *)b[2].buf, (char *)b[3].buf,
-                      held == 6 ? (const double *)b[4].buf : NULL,
-                      held == 6 ? (double *)b[5].buf : NULL);
+    code = settle(b, &L, n, dt, moving, orientation, (double *)b[2].buf, (char *)b[3].buf,
+                  held == 6 ? &b[4] : NULL, held == 6 ? &b[5] : NULL);
     for (int i = 0; i < held; i++) PyBuffer_Release(&b[i]);
     return PyLong_FromLong(code);
 fail4:
     PyBuffer_Release(&b[4]);
 fail3:
     PyBuffer_Release(&b[3]);
+fail2:
+    PyBuffer_Release(&b[2]);
+fail1:
+    PyBuffer_Release(&b[1]);
+    PyBuffer_Release(&b[0]);
+    return NULL;
+}
+
+/* A float64 view of `count` (or 4×4 when square) doubles of base at data; NULL with an error. */
+static PyObject *view_of(PyObject *base, double *data, npy_intp count, int square) {
+    npy_intp dims[2] = {square ? 4 : count, 4};
+    PyObject *v = PyArray_SimpleNewFromData(square ? 2 : 1, dims, NPY_DOUBLE, data);
+    if (v == NULL) return NULL;
+    Py_INCREF(base);
+    if (PyArray_SetBaseObject((PyArrayObject *)v, base) < 0) {
+        Py_DECREF(v);
+        return NULL;
+    }
+    return v;
+}
+
+/* The tuple of run (see the file's header) over a settled out (3n + 25) and active. */
+static PyObject *outputs(PyObject *out, PyObject *active, int n) {
+    double *o = (double *)PyArray_DATA((PyArrayObject *)out);
+    return Py_BuildValue("(NNNNNNOddd)", view_of(out, o, n, 0), view_of(out, o + n, n, 0),
+                         view_of(out, o + 2 * n, 3, 0), view_of(out, o + 2 * n + 3, 3, 0),
+                         view_of(out, o + 2 * n + 6, n, 0), view_of(out, o + 3 * n + 6, 16, 1),
+                         active, o[3 * n + 22], o[3 * n + 23], o[3 * n + 24]);
+}
+
+static PyObject *tick_run(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 5 && nargs != 7) {
+        PyErr_SetString(PyExc_TypeError, "run(plan, q, dt, moving, orientation[, scene, nearest])");
+        return NULL;
+    }
+    double dt;
+    int moving, orientation;
+    if (step_flags(args, &dt, &moving, &orientation)) return NULL;
+    Py_buffer b[4];
+    Layout L;
+    int held = 2, n = plan_and_q(args[0], args[1], b, &L);
+    if (n < 0) return NULL;
+    if (nargs == 7) {
+        if (scene_of(args[5], &b[2], n)) goto fail1;
+        if (contiguous(args[6], &b[3], 1, "d", 2, "nearest")) goto fail2;
+        held = 4;
+    }
+    npy_intp size = 3 * n + 25, joints = n;
+    PyObject *out = PyArray_SimpleNew(1, &size, NPY_DOUBLE);
+    PyObject *active = PyArray_SimpleNew(1, &joints, NPY_BOOL);
+    PyObject *result = NULL;
+    if (out != NULL && active != NULL) {
+        int code = settle(b, &L, n, dt, moving, orientation,
+                          (double *)PyArray_DATA((PyArrayObject *)out),
+                          (char *)PyArray_DATA((PyArrayObject *)active),
+                          held == 4 ? &b[2] : NULL, held == 4 ? &b[3] : NULL);
+        if (code == DONE) {
+            result = outputs(out, active, n);
+        } else {
+            result = Py_None;
+            Py_INCREF(result);
+        }
+    }
+    Py_XDECREF(out);
+    Py_XDECREF(active);
+    for (int i = 0; i < held; i++) PyBuffer_Release(&b[i]);
+    return result;
 fail2:
     PyBuffer_Release(&b[2]);
 fail1:
@@ -602,6 +692,9 @@ static PyObject *tick_layout(PyObject *self, PyObject *arg) {
 }
 
 static PyMethodDef methods[] = {
+    {"run", (PyCFunction)(void (*)(void))tick_run, METH_FASTCALL,
+     "run(plan, q, dt, moving, orientation[, scene, nearest]) -> None | (qdot, q_next, eta, "
+     "rho, posture error, pose, active, |eta|, |rho|, eta.J.qdot): step with its own arrays"},
     {"step", (PyCFunction)(void (*)(void))tick_step, METH_FASTCALL,
      "step(plan, q, dt, moving, orientation, out, active) -> int: one tick (see _tick.c)"},
     {"distances", (PyCFunction)(void (*)(void))tick_distances, METH_FASTCALL,
@@ -623,4 +716,7 @@ static struct PyModuleDef module = {
     methods, NULL, NULL, NULL, NULL,
 };
 
-PyMODINIT_FUNC PyInit__tick(void) { return PyModule_Create(&module); }
+PyMODINIT_FUNC PyInit__tick(void) {
+    import_array();
+    return PyModule_Create(&module);
+}

@@ -6,6 +6,26 @@ import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+Settled = tuple[
+    FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, BoolArray,
+    float, float, float,
+]  # fmt: skip
+
+def run(
+    plan: FloatArray,
+    q: FloatArray,
+    dt: float,
+    moving: bool,
+    orientation: bool,
+    scene: FloatArray = ...,
+    nearest: FloatArray = ...,
+) -> Settled | None:
+    """`step` with its own arrays: None where step does not return 0, else its outputs.
+
+    (q̇, q_next, η, ρ, q_rest − q, the 4×4 pose, active: views of one new array; ‖η‖, ‖ρ‖,
+    ηᵀJ_v q̇).
+    """
 
 @overload
 def step(

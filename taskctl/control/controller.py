@@ -460,9 +460,8 @@ class Controller:
         solve_time = _clock() - start
         if settled is None:
             return None
-        out, active = settled
         aligned = orientation and fused.alignment is not None
-        position_error, size, approach = out[-3:].tolist()
+        position_error, size, approach = settled[7:]
         orientation_error = size if aligned else None
         converged = position_error < self.position_tolerance and (
             orientation_error is None or orientation_error < self.orientation_tolerance
@@ -484,9 +483,7 @@ class Controller:
             unreachable = self._unreachable.update(
                 approach, position_error * position_error, fused.distance.gain, step
             )
-        return fused.result(
-            out, active, position_error, orientation_error, converged, solve_time, unreachable
-        )
+        return fused.result(settled, orientation_error, converged, solve_time, unreachable)
 
     def close(self) -> None:
         """Release the background IK worker, if any (the controller still ticks after)."""

@@ -33,6 +33,12 @@ from taskctl.model.robot_model import RobotModel
 from taskctl.model.serial_chain import serial_chain
 
 FloatArray = NDArray[np.float64]
+Settled = tuple[
+    FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.bool_],
+    float, float, float,
+]  # fmt: skip
+"""`_tick.run`'s answer: q̇, q_next, η [m], ρ [rad], q_rest − q, the frame's 4×4 world pose,
+the active flags (views of one array, as numpy slices are), ‖η‖ [m], ‖ρ‖ [rad], ηᵀJ_v q̇."""
 
 # the plan's header, in the order of _tick.c's PLAN_* enum
 (
@@ -136,53 +142,41 @@ class FusedTick:
         ):
             self.load_targets(goal_key)
 
-    def step(
-        self, q: FloatArray, dt: float, moving: bool, orientation: bool
-    ) -> tuple[FloatArray, NDArray[np.bool_]] | None:
-        """(out, active) of one tick at q, or None where the general tick must decide.
+    def step(self, q: FloatArray, dt: float, moving: bool, orientation: bool) -> Settled | None:
+        """One tick at q (`_tick.run`'s tuple), or None where the general tick must decide.
 
         With a `scene` (see `takes`), also None when a pair is within its d_i (the general
         tick's collision rows come from coal); else the closest pair is noted in the limit.
         """
-        out = np.empty(self.out_size)
-        active = np.empty(self.n, dtype=bool)
         scene = self.scene
         if scene is None:
-            if _tick.step(self.plan, q, dt, moving, orientation, out, active):
-                return None
-        else:
-            if _tick.step(
-                self.plan, q, dt, moving, orientation, out, active, scene.array, scene.nearest
-            ):
-                return None
-            if self._collision is not None:
-                self._collision.note_nearest(scene)
-        return out, active
+            return _tick.run(self.plan, q, dt, moving, orientation)
+        settled = _tick.run(self.plan, q, dt, moving, orientation, scene.array, scene.nearest)
+        if settled is not None and self._collision is not None:
+            self._collision.note_nearest(scene)
+        return settled
 
     def result(
         self,
-        out: FloatArray,
-        active: NDArray[np.bool_],
-        position_error: float,
+        settled: Settled,
         orientation_error: float | None,
         converged: bool,
         solve_time: float,
         unreachable: bool,
     ) -> TickResult:
-        """The TickResult of a step that settled (its arrays are views of `out`); solve_time [s].
+        """The TickResult of a step that settled (its arrays are `settled`'s); solve_time [s].
 
         orientation_error: None when the alignment level was not used (no goal orientation).
         """
-        n = self.n
-        errors = {self.distance.name: out[2 * n : 2 * n + 3]}
+        qdot, q_next, eta, rho, posture_error, pose, active, position_error, _, _ = settled
+        errors = {self.distance.name: eta}
         if orientation_error is not None and self.alignment is not None:
-            errors[self.alignment.name] = out[2 * n + 3 : 2 * n + 6]
+            errors[self.alignment.name] = rho
         if self.posture is not None:
-            errors[self.posture.name] = out[2 * n + 6 : 3 * n + 6]
+            errors[self.posture.name] = posture_error
         fields = (
-            out[:n], out[n : 2 * n], position_error, orientation_error, converged, errors,
-            active, out[3 * n + 6 : 3 * n + 22].reshape(4, 4), solve_time * 1e6, True, "",
-            unreachable,
+            qdot, q_next, position_error, orientation_error, converged, errors, active, pose,
+            solve_time * 1e6, True, "", unreachable,
         )  # fmt: skip
         # tuple.__new__ directly: TickResult's generated __new__ is one more Python call
         return _new_tuple(TickResult, fields)

@@ -264,3 +264,37 @@ def test_the_c_entry_points_refuse_arrays_that_do_not_fit() -> None:
     with pytest.raises(ValueError, match="float64"):
         _tick.kinematics(plan, q.astype(np.float32), np.empty(16), np.empty(6 * n))
     assert _tick.step(plan, q, -1.0, False, True, out, active) == 1  # not settled: no dt
+
+
+def test_run_returns_step_s_numbers_as_views_of_one_new_array() -> None:
+    """`_tick.run` (the Controller's entry) gives exactly `step`'s out and active, as views."""
+    robot, controller, _ = _controllers(ROBOTS / "iiwa14.toml")
+    plan, n = _plan(controller), robot.nq
+    rng = np.random.default_rng(7)
+    settled_ticks = 0
+    for _ in range(20):
+        q = rng.uniform(robot.lower, robot.upper)
+        out, active = np.empty(3 * n + 25), np.empty(n, dtype=bool)
+        code = _tick.step(plan, q, 0.002, False, True, out, active)
+        settled = _tick.run(plan, q, 0.002, False, True)
+        if code != 0:
+            assert settled is None
+            continue
+        settled_ticks += 1
+        assert settled is not None
+        qdot, q_next, eta, rho, post, pose, run_active, e_p, e_o, approach = settled
+        parts = (qdot, q_next, eta, rho, post, pose.reshape(16))
+        np.testing.assert_array_equal(np.concatenate(parts), out[: 3 * n + 22])
+        assert [e_p, e_o, approach] == out[3 * n + 22 :].tolist()
+        np.testing.assert_array_equal(run_active, active)
+        assert pose.shape == (4, 4) and all(p.dtype == np.float64 for p in parts)
+        base = qdot.base
+        assert base is not None and all(p.base is base for p in (q_next, eta, rho, post, pose))
+        again = _tick.run(plan, q, 0.002, False, True)
+        assert again is not None and again[0].base is not base  # a new array every call
+    assert settled_ticks > 0
+    assert _tick.run(plan, np.zeros(n), -1.0, False, True) is None  # not settled: no dt
+    with pytest.raises(ValueError, match="q"):
+        _tick.run(plan, np.zeros(n - 1), 0.002, False, True)
+    with pytest.raises(TypeError, match="run"):
+        _tick.run(plan, np.zeros(n), 0.002, False)  # type: ignore[call-arg]
