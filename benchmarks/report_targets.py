@@ -92,10 +92,11 @@ def backend_target_rows(res: Results) -> list[list[str]]:
     for s in res.settle:
         rows.append(
             [
-                f"settle at the boundary, {s.arm}: sign flips in the last second",
+                f"settle at the boundary, {s.arm}: joints alternating sign in the last second",
                 "0",
-                f"{s.flips} (last |q̇| {s.last_speed:.1e}, {s.unreachable}/{s.trials} unreachable)",
-                verdict(s.flips == 0),
+                f"{s.alternating} ({s.flips} sign changes, last |q̇| {s.last_speed:.1e}, "
+                f"{s.unreachable}/{s.trials} unreachable)",
+                verdict(s.alternating == 0),
             ]
         )
     return rows

@@ -10,6 +10,10 @@ controller sees 2 ticks late (*late*). Figures per arm, over every trial:
 - flips: sign changes of q̇ between consecutive ticks in the last second (|q̇| > 1e-6), of
   the position goals; pose flips and pose last |q̇|: the same of the far pose goals, and
   late pose flips of the late runs;
+- alternating: joints whose q̇ changes sign more than once in the last second, over every run
+  (position, pose and late). That is the target, and tests/taskctl/test_settle.py's rule: a
+  joint that crosses zero once is still moving smoothly (e.g. easing into a boundary goal),
+  chatter changes sign on every tick;
 - last |q̇|: the largest joint speed of the last second [rad/s or m/s], and the ratio to the
   largest of the first second;
 - rest time: first time after which every |q̇| stays below 1e-3 [s] (nan: never);
@@ -63,6 +67,7 @@ class SettleFigures:
     pose_last_speed: float
     late_flips: int
     late_last_speed: float
+    alternating: int
 
 
 def _samples(robot: RobotModel, n: int, seed: int) -> tuple[FloatArray, FloatArray]:
@@ -93,12 +98,23 @@ def _drive(
     return qdots, unreachable, error
 
 
+def _flips(qdots: FloatArray, dt: float = DT) -> FloatArray:
+    """Per joint, the sign changes of q̇ between consecutive ticks of the last second."""
+    last = qdots[-int(1.0 / dt) :]
+    moving = np.abs(last) > 1e-6
+    changed = (np.sign(last[1:]) != np.sign(last[:-1])) & moving[1:] & moving[:-1]
+    return np.asarray(changed.sum(axis=0))
+
+
+def _alternating(qdots: FloatArray, dt: float = DT) -> int:
+    """Joints whose q̇ changes sign more than once in the last second (see the module doc)."""
+    return int(np.sum(_flips(qdots, dt) > 1))
+
+
 def _motion(qdots: FloatArray, dt: float = DT) -> tuple[int, float, float, float]:
     """(flips in the last second, last second's max |q̇|, its ratio to the first's, rest time)."""
     window = int(1.0 / dt)
-    last = qdots[-window:]
-    moving = np.abs(last) > 1e-6
-    flips = int(np.sum((np.sign(last[1:]) != np.sign(last[:-1])) & moving[1:] & moving[:-1]))
+    flips = int(np.sum(_flips(qdots, dt)))
     speed = np.max(np.abs(qdots), axis=1)
     last_speed = float(np.max(speed[-window:]))
     decay = last_speed / max(float(np.max(speed[:window])), 1e-12)
@@ -118,7 +134,7 @@ def settle_arm(path: Path, trials: int = 3, seed: int = 13) -> SettleFigures:
     points, base = _samples(robot, 2000, seed)
     radius = float(np.max(np.linalg.norm(points - base, axis=1)))
     rng = np.random.default_rng(seed + 1)
-    flips, unreachable, pose_flips, late_flips = 0, 0, 0, 0
+    flips, unreachable, pose_flips, late_flips, alternating = 0, 0, 0, 0, 0
     last_speed, decay, rest, excess, pose_speed, late_speed = 0.0, 0.0, 0.0, -math.inf, 0.0, 0.0
     for _ in range(trials):
         direction = rng.normal(size=3)
@@ -127,13 +143,16 @@ def settle_arm(path: Path, trials: int = 3, seed: int = 13) -> SettleFigures:
         far = base + 1.5 * radius * direction
         controller = Controller.from_robot_file(rf, robot, dt=DT, global_ik=False)
         pose = Goal(position=far, quat_xyzw=quat / np.linalg.norm(quat))
-        f, s, _, _ = _motion(_drive(robot, controller, pose)[0])
+        qdots = _drive(robot, controller, pose)[0]
+        f, s, _, _ = _motion(qdots)
         pose_flips, pose_speed = pose_flips + f, max(pose_speed, s)
+        alternating += _alternating(qdots)
         controller.close()
         controller = Controller.from_robot_file(rf, robot, dt=LATE_DT, global_ik=False)
         qdots = _drive(robot, controller, pose, LATE_DT, LATE_TICKS)[0]
         f, s, _, _ = _motion(qdots, LATE_DT)
         late_flips, late_speed = late_flips + f, max(late_speed, s)
+        alternating += _alternating(qdots, LATE_DT)
         controller.close()
         boundary = points[int(np.argmax((points - base) @ direction))]
         for goal, is_far in ((far, True), (boundary, False)):
@@ -141,6 +160,7 @@ def settle_arm(path: Path, trials: int = 3, seed: int = 13) -> SettleFigures:
             qdots, unreach, error = _drive(robot, controller, Goal(position=goal))
             f, s, d, t = _motion(qdots)
             flips += f
+            alternating += _alternating(qdots)
             last_speed, decay = max(last_speed, s), max(decay, d)
             rest = math.nan if math.isnan(t) or math.isnan(rest) else max(rest, t)
             if is_far:
@@ -161,6 +181,7 @@ def settle_arm(path: Path, trials: int = 3, seed: int = 13) -> SettleFigures:
         pose_speed,
         late_flips,
         late_speed,
+        alternating,
     )
 
 
@@ -179,6 +200,7 @@ def settle_section(rows: list[SettleFigures]) -> str:
         [
             r.arm,
             str(2 * r.trials),
+            str(r.alternating),
             str(r.flips),
             f"{r.last_speed:.2e}",
             f"{r.decay:.1e}",
@@ -195,6 +217,7 @@ def settle_section(rows: list[SettleFigures]) -> str:
     header = [
         "arm",
         "goals",
+        "alternating joints (all runs)",
         "flips (last s)",
         "last |q̇| max",
         "last/first",
