@@ -476,6 +476,12 @@ static int scene_of(PyObject *obj, Py_buffer *b, int n) {
     return 0;
 }
 
+/* Release the first `held` buffers of b; return result (NULL: the error already set). */
+static PyObject *released(Py_buffer *b, int held, PyObject *result) {
+    for (int i = 0; i < held; i++) PyBuffer_Release(&b[i]);
+    return result;
+}
+
 /* args[2..4] as dt [s], moving, orientation; 0, or -1 with an error. */
 static int step_flags(PyObject *const *args, double *dt, int *moving, int *orientation) {
     *dt = PyFloat_AsDouble(args[2]);
@@ -509,27 +515,16 @@ static PyObject *tick_step(PyObject *self, PyObject *const *args, Py_ssize_t nar
     Layout L;
     int code, held = 4, n = plan_and_q(args[0], args[1], b, &L);
     if (n < 0) return NULL;
-    if (contiguous(args[5], &b[2], 1, "d", 3 * n + 25, "out")) goto fail1;
-    if (contiguous(args[6], &b[3], 1, "?", n, "active")) goto fail2;
+    if (contiguous(args[5], &b[2], 1, "d", 3 * n + 25, "out")) return released(b, 2, NULL);
+    if (contiguous(args[6], &b[3], 1, "?", n, "active")) return released(b, 3, NULL);
     if (nargs == 9) {
-        if (scene_of(args[7], &b[4], n)) goto fail3;
-        if (contiguous(args[8], &b[5], 1, "d", 2, "nearest")) goto fail4;
+        if (scene_of(args[7], &b[4], n)) return released(b, 4, NULL);
+        if (contiguous(args[8], &b[5], 1, "d", 2, "nearest")) return released(b, 5, NULL);
         held = 6;
     }
     code = settle(b, &L, n, dt, moving, orientation, (double *)b[2].buf, (char *)b[3].buf,
                   held == 6 ? &b[4] : NULL, held == 6 ? &b[5] : NULL);
-    for (int i = 0; i < held; i++) PyBuffer_Release(&b[i]);
-    return PyLong_FromLong(code);
-fail4:
-    PyBuffer_Release(&b[4]);
-fail3:
-    PyBuffer_Release(&b[3]);
-fail2:
-    PyBuffer_Release(&b[2]);
-fail1:
-    PyBuffer_Release(&b[1]);
-    PyBuffer_Release(&b[0]);
-    return NULL;
+    return released(b, held, PyLong_FromLong(code));
 }
 
 /* A float64 view of `count` (or 4×4 when square) doubles of base at data; NULL with an error. */
@@ -568,8 +563,8 @@ static PyObject *tick_run(PyObject *self, PyObject *const *args, Py_ssize_t narg
     int held = 2, n = plan_and_q(args[0], args[1], b, &L);
     if (n < 0) return NULL;
     if (nargs == 7) {
-        if (scene_of(args[5], &b[2], n)) goto fail1;
-        if (contiguous(args[6], &b[3], 1, "d", 2, "nearest")) goto fail2;
+        if (scene_of(args[5], &b[2], n)) return released(b, 2, NULL);
+        if (contiguous(args[6], &b[3], 1, "d", 2, "nearest")) return released(b, 3, NULL);
         held = 4;
     }
     npy_intp size = 3 * n + 25, joints = n;
@@ -590,14 +585,7 @@ static PyObject *tick_run(PyObject *self, PyObject *const *args, Py_ssize_t narg
     }
     Py_XDECREF(out);
     Py_XDECREF(active);
-    for (int i = 0; i < held; i++) PyBuffer_Release(&b[i]);
-    return result;
-fail2:
-    PyBuffer_Release(&b[2]);
-fail1:
-    PyBuffer_Release(&b[1]);
-    PyBuffer_Release(&b[0]);
-    return NULL;
+    return released(b, held, result);
 }
 
 static PyObject *tick_distances(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
@@ -611,22 +599,16 @@ static PyObject *tick_distances(PyObject *self, PyObject *const *args, Py_ssize_
     Layout L;
     int n = plan_and_q(args[0], args[2], b, &L);
     if (n < 0) return NULL;
-    if (scene_of(args[1], &b[2], n)) goto fail1;
+    if (scene_of(args[1], &b[2], n)) return released(b, 2, NULL);
     const double *scene = (const double *)b[2].buf;
-    if (contiguous(args[3], &b[3], 1, "d", (Py_ssize_t)scene[SCENE_PAIRS], "out")) goto fail2;
+    if (contiguous(args[3], &b[3], 1, "d", (Py_ssize_t)scene[SCENE_PAIRS], "out"))
+        return released(b, 3, NULL);
     Pose F;
     chain_forward((const double *)b[0].buf, &L, n, (const double *)b[1].buf, &F, jacobian,
                   (int)scene[SCENE_BODIES], poses);
     double best;
     Py_ssize_t k = scene_nearest(scene, poses, (double *)b[3].buf, &best);
-    for (int i = 0; i < 4; i++) PyBuffer_Release(&b[i]);
-    return PyLong_FromSsize_t(k);
-fail2:
-    PyBuffer_Release(&b[2]);
-fail1:
-    PyBuffer_Release(&b[1]);
-    PyBuffer_Release(&b[0]);
-    return NULL;
+    return released(b, 4, PyLong_FromSsize_t(k));
 }
 
 static PyObject *tick_kinematics(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
@@ -639,21 +621,15 @@ static PyObject *tick_kinematics(PyObject *self, PyObject *const *args, Py_ssize
     Layout L;
     int n = plan_and_q(args[0], args[1], b, &L);
     if (n < 0) return NULL;
-    if (contiguous(args[2], &b[2], 1, "d", 16, "pose")) goto fail1;
-    if (contiguous(args[3], &b[3], 1, "d", 6 * n, "jacobian")) goto fail2;
+    if (contiguous(args[2], &b[2], 1, "d", 16, "pose")) return released(b, 2, NULL);
+    if (contiguous(args[3], &b[3], 1, "d", 6 * n, "jacobian")) return released(b, 3, NULL);
     Pose F;
     chain_forward((const double *)b[0].buf, &L, n, (const double *)b[1].buf, &F, (double *)b[3].buf,
                   0, NULL);
     double *pose = (double *)b[2].buf;
     write_pose(&F, pose);
-    for (int i = 0; i < 4; i++) PyBuffer_Release(&b[i]);
-    Py_RETURN_NONE;
-fail2:
-    PyBuffer_Release(&b[2]);
-fail1:
-    PyBuffer_Release(&b[1]);
-    PyBuffer_Release(&b[0]);
-    return NULL;
+    Py_INCREF(Py_None);
+    return released(b, 4, Py_None);
 }
 
 static PyObject *tick_log3(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
