@@ -37,8 +37,9 @@ Settled = tuple[
     FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.bool_],
     float, float, float,
 ]  # fmt: skip
-"""`_tick.run`'s answer: q̇, q_next, η [m], ρ [rad], q_rest − q, the frame's 4×4 world pose,
-the active flags (views of one array, as numpy slices are), ‖η‖ [m], ‖ρ‖ [rad], ηᵀJ_v q̇."""
+"""`_tick.run`'s answer: q̇, q_next, η [m], ρ [rad], q_rest − q and the frame's 4×4 world pose
+(views of one new float64 array, as slices of it would be), the active flags (bool, n), then
+‖η‖ [m], ‖ρ‖ [rad] and ηᵀJ_v q̇ [m²/s]."""
 
 # the plan's header, in the order of _tick.c's PLAN_* enum
 (
