@@ -337,19 +337,3 @@ def test_the_c_entry_points_refuse_scenes_that_do_not_fit() -> None:
     step_out, active = np.empty(3 * n + 25), np.empty(n, dtype=bool)
     with pytest.raises(ValueError, match="nearest"):
         _tick.step(plan, q, 0.002, False, True, step_out, active, scene.array, np.empty(1))
-
-
-@pytest.mark.parametrize("bad", [np.nan, np.inf])
-def test_a_non_finite_q_with_collision_on_is_held(bad: float) -> None:
-    """The C tick, tried first, measures a nan pair distance: not settled, the tick holds."""
-    robot, rf = _arm("iiwa14.toml")
-    limit = build_collision_limit(robot, rf)
-    controller = Controller(robot, rf.tasks, collision=limit, global_ik=False)
-    q = np.array(robot.initial_q, dtype=float)
-    goal = Goal(position=np.array([0.4, 0.1, 0.6]))
-    controller.tick(q, goal)
-    q[3] = bad
-    result = controller.tick(q, goal)
-    assert not result.found and "non-finite" in result.message
-    np.testing.assert_array_equal(result.qdot, np.zeros(robot.nq))
-    assert controller.fused_ticks == 1

@@ -231,10 +231,17 @@ def test_with_collision_the_fused_tick_runs_only_while_no_pair_is_near(arm: str)
     assert with_rows > 20 and fused.fused_ticks > 10, (with_rows, fused.fused_ticks)
 
 
+@pytest.mark.parametrize("collision", [False, True], ids=["plain", "collision"])
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
-def test_a_non_finite_q_is_held_by_the_general_tick(bad: float) -> None:
-    """The fused tick, tried first, does not settle a nan or inf q: the tick holds."""
-    robot, fused, _ = _controllers(ROBOTS / "iiwa14.toml")
+def test_a_non_finite_q_is_held_by_the_general_tick(bad: float, collision: bool) -> None:
+    """The fused tick, tried first, does not settle a nan or inf q: the tick holds.
+
+    With collision on, the C tick's pair distance comes out nan, which does not settle either.
+    """
+    robot, rf = load_robot(ROBOTS / "iiwa14.toml")
+    assert isinstance(rf, RobotFile)
+    limit = build_collision_limit(robot, rf) if collision else None
+    fused = Controller(robot, rf.tasks, collision=limit, global_ik=False)
     q = np.array(robot.initial_q, dtype=float)
     goal = Goal(position=np.array([0.4, 0.1, 0.6]))
     fused.tick(q, goal)
