@@ -2,6 +2,8 @@
  *
  *   run(plan, q, dt, moving, orientation[, scene, nearest]) -> None | tuple
  *   step(plan, q, dt, moving, orientation, out, active[, scene, nearest]) -> int
+ *   levels(plan, q, dt, moving, orientation, work[, scene, nearest]) -> int
+ *   finish(plan, q, dt, work, qdot) -> None | tuple
  *   distances(plan, scene, q, out) -> int
  *   kinematics(plan, q, pose, jacobian) -> None
  *
@@ -35,6 +37,12 @@
  * run is step with its own arrays: None where step does not return 0, else the tuple
  * (q̇, q_next, η, ρ, q_rest − q, pose 4×4, active, ‖η‖, ‖ρ‖, ηᵀJ_v q̇), the arrays views of
  * one new out (NumPy's C API: the views cost the Controller no Python slicing per tick).
+ * levels and finish split the tick around step 5 for the daqp and osqp backends: levels does
+ * steps 1-4 into work (work_layout: the errors and pose in run's layout, the stacked level rows
+ * J at fixed offsets (distance 0-2, alignment 3-5, posture from 6), their damped targets v,
+ * the box; work[0], work[1]: aligned, posture) and returns step's codes; finish does step 6
+ * for a q̇ (clipped into the box, as Backend.optimal does; None when not finite) and returns
+ * run's tuple. work is the caller's, so nothing is kept between the two calls.
  * The GIL is held throughout (microseconds), which also guards the solvers' static workspace.
  */
 #define TASKCTL_LM_CORE_ONLY
@@ -303,17 +311,30 @@ static int damp(int K, const double *const *J, const int *rows, double *const *v
     return 1;
 }
 
-/* scene (NULL: none) and nearest: the collision scene (collision/_capsules.h) and its closest
- * pair's index and signed distance [m], written first; NEAR (nothing else done) when that
- * distance is below d_i or nan. */
-static int tick(const double *plan, const Layout *L, int n, const double *q, double dt,
-                int moving, int orientation, double *out, char *active, const double *scene,
-                double *nearest) {
-    static double Jf[6 * MAX_N], Jd[3 * MAX_N], Ja[3 * MAX_N], Jp[MAX_N * MAX_N];
-    static double vp[MAX_N], prior[MAX_N], l[MAX_N], u[MAX_N], info[2 + 2 * MAX_LEVELS];
+/* The levels of one tick, as the hierarchy receives them: the task rows stacked at fixed
+ * offsets (distance rows 0..2, alignment rows 3..5, posture rows 6..6+n−1; row-major, n
+ * columns), their damped targets v at the same offsets, the box l <= q̇ <= u, which levels
+ * are in use, and what the integration needs (J_v: the distance rows of the frame's
+ * Jacobian, unscaled). Work of `levels`/`finish` (a Python array), or _tick's own for `run`. */
+typedef struct {
+    double *J, *v, *l, *u, *Jv;
+    int aligned, posture;
+} Levels;
+
+/* The tick up to the hierarchy (module header, steps 1-4): the errors, the frame's pose and
+ * ‖η‖, ‖ρ‖ into out (run's layout, from 2n on), the levels into lv. scene (NULL: none) and
+ * nearest: the collision scene (collision/_capsules.h) and its closest pair's index and
+ * signed distance [m], written first; NEAR (nothing else done) when that distance is below
+ * d_i or nan. DONE, or NOT_SETTLED (an empty or nan box, a damped step not in closed form). */
+static int front(const double *plan, const Layout *L, int n, const double *q, double dt,
+                 int moving, int orientation, double *out, Levels *lv, const double *scene,
+                 double *nearest) {
+    static double Jf[6 * MAX_N], prior[MAX_N];
     static double poses[12 * (MAX_N + 1)];
-    double *dq = out, *q_next = out + n, *eta = out + 2 * n, *rho = eta + 3, *post = rho + 3;
-    double *pose = post + n, *scalars = pose + 16;
+    double *eta = out + 2 * n, *rho = eta + 3, *post = rho + 3, *pose = post + n;
+    double *scalars = pose + 16, *l = lv->l, *u = lv->u;
+    double *Jd = lv->J, *Ja = lv->J + 3 * n, *Jp = lv->J + 6 * n;
+    double *vd = lv->v, *va = lv->v + 3, *vp = lv->v + 6;
     Pose F;
     chain_forward(plan, L, n, q, &F, Jf, scene ? (int)scene[SCENE_BODIES] : 0,
                   scene ? poses : NULL);
@@ -333,7 +354,6 @@ static int tick(const double *plan, const Layout *L, int n, const double *q, dou
     for (int i = 0; i < n; i++) post[i] = plan[L->rest + i] - q[i];
     int aligned = orientation && plan[PLAN_HAS_ALIGNMENT] != 0.0;
     /* the levels: rows scaled by sqrt(weight), targets gain·e (+ feed-forward) saturated */
-    double vd[3], va[3];
     double wd = plan[PLAN_D_WEIGHT], wa = plan[PLAN_A_WEIGHT], wp = plan[PLAN_P_WEIGHT];
     double sd = wd != 1.0 ? sqrt(wd) : 1.0, sa = wa != 1.0 ? sqrt(wa) : 1.0;
     double sp = wp != 1.0 ? sqrt(wp) : 1.0;
@@ -349,6 +369,7 @@ static int tick(const double *plan, const Layout *L, int n, const double *q, dou
         vd[i] *= sd;
         va[i] *= sa;
         for (int j = 0; j < n; j++) {
+            lv->Jv[i * n + j] = Jf[i * n + j];
             Jd[i * n + j] = sd * Jf[i * n + j];
             Ja[i * n + j] = sa * Jf[(3 + i) * n + j];
         }
@@ -370,6 +391,7 @@ static int tick(const double *plan, const Layout *L, int n, const double *q, dou
     Js[K] = Jd, vs[K] = vd, rows[K] = 3, lams[K++] = lambda[0];
     if (aligned) Js[K] = Ja, vs[K] = va, rows[K] = 3, lams[K++] = lambda[1];
     if (posture) Js[K] = Jp, vs[K] = vp, rows[K] = n, lams[K++] = 0.0;
+    lv->aligned = aligned, lv->posture = posture;
     /* the box */
     double k = plan[PLAN_LIMIT_GAIN] / dt;
     for (int i = 0; i < n; i++) {
@@ -382,36 +404,60 @@ static int tick(const double *plan, const Layout *L, int n, const double *q, dou
     if (!damp(K, Js, rows, vs, lams, n, posture ? prior : NULL, l, u, plan[PLAN_RELEASE],
               plan[PLAN_CAP]))
         return NOT_SETTLED;
-    /* the hierarchy */
+    write_pose(&F, pose);
+    scalars[0] = size_d;
+    scalars[1] = size_a;
+    return DONE;
+}
+
+/* The tick after the hierarchy (step 6) for q̇ = dq: q̇, q_next, the active flags and the
+ * distance task's approach ηᵀ J_v q̇ into out (run's layout; η at 2n, as front left it). */
+static void back(const double *plan, const Layout *L, int n, const double *q, double dt,
+                 const double *dq, const Levels *lv, double *out, char *active) {
+    double *q_next = out + n, *eta = out + 2 * n, *scalars = out + 3 * n + 22;
+    double approach = 0.0;
+    if (out != dq)
+        for (int i = 0; i < n; i++) out[i] = dq[i];
+    for (int r = 0; r < 3; r++) {
+        double s = 0.0;
+        for (int j = 0; j < n; j++) s += lv->Jv[r * n + j] * out[j];
+        approach += eta[r] * s;
+    }
+    for (int i = 0; i < n; i++) {
+        q_next[i] = fmin(fmax(q[i] + out[i] * dt, plan[L->q_min + i]), plan[L->q_max + i]);
+        double room = fmin(out[i] - lv->l[i], lv->u[i] - out[i]);
+        active[i] = (char)(q[i] < plan[L->near_min + i] || q[i] > plan[L->near_max + i] ||
+                           room <= 1e-9);
+    }
+    scalars[2] = approach;
+}
+
+/* The whole tick on the kernel (steps 1-6): front, the certified hierarchy of _hqp.c, back. */
+static int tick(const double *plan, const Layout *L, int n, const double *q, double dt,
+                int moving, int orientation, double *out, char *active, const double *scene,
+                double *nearest) {
+    static double J[(6 + MAX_N) * MAX_N], v[6 + MAX_N], l[MAX_N], u[MAX_N], Jv[3 * MAX_N];
+    static double info[2 + 2 * MAX_LEVELS];
+    Levels lv = {J, v, l, u, Jv, 0, 0};
+    int code = front(plan, L, n, q, dt, moving, orientation, out, &lv, scene, nearest);
+    if (code != DONE) return code;
+    int K = 0, starts[3], rows[3];
+    starts[K] = 0, rows[K++] = 3;
+    if (lv.aligned) starts[K] = 3, rows[K++] = 3;
+    if (lv.posture) starts[K] = 6, rows[K++] = n;
     n_ = n;
     K_ = K;
     off[0] = 0;
     for (int i = 0; i < n; i++) lo[i] = l[i], hi[i] = u[i];
     for (int j = 0; j < K; j++)
-        if (load_level(j, Js[j], n, 1, rows[j], vs[j], 1, Js[j] == Jp) != CERTIFIED)
+        if (load_level(j, J + starts[j] * n, n, 1, rows[j], v + starts[j], 1, starts[j] == 6) !=
+            CERTIFIED)
             return NOT_SETTLED;
     if (!(plan[PLAN_RHO] > 0.0)) return NOT_SETTLED;
     if (solve_loaded(plan[PLAN_RHO], plan[PLAN_RTOL], plan[PLAN_KKT_RTOL], plan[PLAN_ACTIVE_RTOL],
                      info) != CERTIFIED)
         return NOT_SETTLED;
-    /* integration, active flags, the distance task's approach ηᵀ J_v q̇ */
-    double approach = 0.0;
-    for (int i = 0; i < n; i++) dq[i] = x[i];
-    for (int r = 0; r < 3; r++) {
-        double s = 0.0;
-        for (int j = 0; j < n; j++) s += Jf[r * n + j] * dq[j];
-        approach += eta[r] * s;
-    }
-    for (int i = 0; i < n; i++) {
-        q_next[i] = fmin(fmax(q[i] + dq[i] * dt, plan[L->q_min + i]), plan[L->q_max + i]);
-        double room = fmin(dq[i] - l[i], u[i] - dq[i]);
-        active[i] = (char)(q[i] < plan[L->near_min + i] || q[i] > plan[L->near_max + i] ||
-                           room <= 1e-9);
-    }
-    write_pose(&F, pose);
-    scalars[0] = size_d;
-    scalars[1] = size_a;
-    scalars[2] = approach;
+    back(plan, L, n, q, dt, x, &lv, out, active);
     return DONE;
 }
 
@@ -588,6 +634,117 @@ static PyObject *tick_run(PyObject *self, PyObject *const *args, Py_ssize_t narg
     return released(b, held, result);
 }
 
+/* The work array of levels/finish for n joints (offsets in doubles): a header (aligned,
+ * posture), run's out (3n + 25), J_v (3 × n), the stacked rows J ((6 + n) × n), v (6 + n),
+ * l (n), u (n). */
+typedef struct {
+    Py_ssize_t out, Jv, J, v, l, u, size;
+} WorkLayout;
+
+static WorkLayout work_layout_of(Py_ssize_t n) {
+    WorkLayout W;
+    W.out = 8;
+    W.Jv = W.out + 3 * n + 25;
+    W.J = W.Jv + 3 * n;
+    W.v = W.J + (6 + n) * n;
+    W.l = W.v + 6 + n;
+    W.u = W.l + n;
+    W.size = W.u + n;
+    return W;
+}
+
+static Levels levels_in(double *work, const WorkLayout *W) {
+    Levels lv = {work + W->J, work + W->v, work + W->l, work + W->u, work + W->Jv,
+                 work[0] != 0.0, work[1] != 0.0};
+    return lv;
+}
+
+static PyObject *tick_levels(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 6 && nargs != 8) {
+        PyErr_SetString(PyExc_TypeError,
+                        "levels(plan, q, dt, moving, orientation, work[, scene, nearest])");
+        return NULL;
+    }
+    double dt;
+    int moving, orientation;
+    if (step_flags(args, &dt, &moving, &orientation)) return NULL;
+    Py_buffer b[5];
+    Layout L;
+    int held = 3, n = plan_and_q(args[0], args[1], b, &L);
+    if (n < 0) return NULL;
+    WorkLayout W = work_layout_of(n);
+    if (contiguous(args[5], &b[2], 1, "d", W.size, "work")) return released(b, 2, NULL);
+    if (nargs == 8) {
+        if (scene_of(args[6], &b[3], n)) return released(b, 3, NULL);
+        if (contiguous(args[7], &b[4], 1, "d", 2, "nearest")) return released(b, 4, NULL);
+        held = 5;
+    }
+    double *work = (double *)b[2].buf;
+    Levels lv = levels_in(work, &W);
+    int code = NOT_SETTLED;
+    if (dt > 0.0 && isfinite(dt))
+        code = front((const double *)b[0].buf, &L, n, (const double *)b[1].buf, dt, moving,
+                     orientation, work + W.out, &lv, held == 5 ? (const double *)b[3].buf : NULL,
+                     held == 5 ? (double *)b[4].buf : NULL);
+    work[0] = lv.aligned, work[1] = lv.posture;
+    return released(b, held, PyLong_FromLong(code));
+}
+
+static PyObject *tick_finish(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "finish(plan, q, dt, work, qdot)");
+        return NULL;
+    }
+    double dt = PyFloat_AsDouble(args[2]);
+    if (dt == -1.0 && PyErr_Occurred()) return NULL;
+    Py_buffer b[4];
+    Layout L;
+    int n = plan_and_q(args[0], args[1], b, &L);
+    if (n < 0) return NULL;
+    WorkLayout W = work_layout_of(n);
+    if (contiguous(args[3], &b[2], 0, "d", W.size, "work")) return released(b, 2, NULL);
+    if (contiguous(args[4], &b[3], 0, "d", n, "qdot")) return released(b, 3, NULL);
+    const double *qdot = (const double *)b[3].buf;
+    double *work = (double *)b[2].buf, dq[MAX_N];
+    Levels lv = levels_in(work, &W);
+    for (int i = 0; i < n; i++) {
+        if (!isfinite(qdot[i])) {
+            Py_INCREF(Py_None);
+            return released(b, 4, Py_None);
+        }
+        dq[i] = fmin(fmax(qdot[i], lv.l[i]), lv.u[i]); /* the backend's round-off (optimal) */
+    }
+    npy_intp size = 3 * n + 25, joints = n;
+    PyObject *out = PyArray_SimpleNew(1, &size, NPY_DOUBLE);
+    PyObject *active = PyArray_SimpleNew(1, &joints, NPY_BOOL);
+    PyObject *result = NULL;
+    if (out != NULL && active != NULL) {
+        double *o = (double *)PyArray_DATA((PyArrayObject *)out);
+        memcpy(o + 2 * n, work + W.out + 2 * n, (size_t)(n + 25) * sizeof(double));
+        back((const double *)b[0].buf, &L, n, (const double *)b[1].buf, dt, dq, &lv, o,
+             (char *)PyArray_DATA((PyArrayObject *)active));
+        result = outputs(out, active, n);
+    }
+    Py_XDECREF(out);
+    Py_XDECREF(active);
+    return released(b, 4, result);
+}
+
+static PyObject *tick_work_layout(PyObject *self, PyObject *arg) {
+    (void)self;
+    Py_ssize_t n = PyLong_AsSsize_t(arg);
+    if (n == -1 && PyErr_Occurred()) return NULL;
+    if (n < 1 || n > MAX_N) {
+        PyErr_Format(PyExc_ValueError, "_tick: 1 to %d joints, got %zd", MAX_N, n);
+        return NULL;
+    }
+    WorkLayout W = work_layout_of(n);
+    return Py_BuildValue("{sn,sn,sn,sn,sn,sn,sn}", "out", W.out, "Jv", W.Jv, "J", W.J, "v", W.v,
+                         "lower", W.l, "upper", W.u, "size", W.size);
+}
+
 static PyObject *tick_distances(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
     if (nargs != 4) {
@@ -673,6 +830,14 @@ static PyMethodDef methods[] = {
      "rho, posture error, pose, active, |eta|, |rho|, eta.J.qdot): step with its own arrays"},
     {"step", (PyCFunction)(void (*)(void))tick_step, METH_FASTCALL,
      "step(plan, q, dt, moving, orientation, out, active) -> int: one tick (see _tick.c)"},
+    {"levels", (PyCFunction)(void (*)(void))tick_levels, METH_FASTCALL,
+     "levels(plan, q, dt, moving, orientation, work[, scene, nearest]) -> int: the tick up to "
+     "the hierarchy into work (0 done, 1 not settled, 2 a near pair)"},
+    {"finish", (PyCFunction)(void (*)(void))tick_finish, METH_FASTCALL,
+     "finish(plan, q, dt, work, qdot) -> None | run's tuple: the tick after the hierarchy for "
+     "qdot clipped into the box (None: qdot not finite)"},
+    {"work_layout", (PyCFunction)tick_work_layout, METH_O,
+     "work_layout(n) -> dict: the work array's offsets for n joints, and its size"},
     {"distances", (PyCFunction)(void (*)(void))tick_distances, METH_FASTCALL,
      "distances(plan, scene, q, out) -> int: every scene pair's signed distance [m] into out, "
      "the closest pair's index (-1: no pairs)"},

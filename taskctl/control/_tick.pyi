@@ -67,3 +67,23 @@ def log3(R: FloatArray, out: FloatArray) -> None:
 
 def layout(n: int) -> dict[str, int]:
     """The plan's array offsets for n joints, and its size."""
+
+def levels(
+    plan: FloatArray,
+    q: FloatArray,
+    dt: float,
+    moving: bool,
+    orientation: bool,
+    work: FloatArray,
+    scene: FloatArray = ...,
+    nearest: FloatArray = ...,
+) -> int:
+    """The tick up to the hierarchy into work: 0 done, 1 not settled, 2 a near pair."""
+
+def finish(
+    plan: FloatArray, q: FloatArray, dt: float, work: FloatArray, qdot: FloatArray
+) -> Settled | None:
+    """The tick after the hierarchy for qdot (clipped into the box): `run`'s tuple; None: nan."""
+
+def work_layout(n: int) -> dict[str, int]:
+    """The work array's offsets for n joints (out, Jv, J, v, lower, upper), and its size."""

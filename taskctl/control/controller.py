@@ -475,7 +475,8 @@ class Controller:
         if near is None:  # the configuration is not at q yet
             self._stale_q = q.copy()
         self.fused_ticks += 1
-        self.ramp.solver.solves += 1  # type: ignore[attr-defined]  # a KernelBackend
+        if fused.backend is None:  # the kernel's hierarchy solved in C
+            self.ramp.solver.solves += 1  # type: ignore[attr-defined]  # a KernelBackend
         unreachable = False
         if converged:
             self._unreachable.clear()

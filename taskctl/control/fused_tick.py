@@ -1,13 +1,16 @@
-"""FusedTick: the Controller's tick in one C call (`_tick.step`) for the robot file's stack.
+"""FusedTick: the Controller's tick in one C call (`_tick.run`) for the robot file's stack.
 
 The general tick (controller.py) assembles a StackProblem in Python and hands it to the
 solver seam: about 30 NumPy and C calls per tick. For the stack a robot file gives (distance,
-then alignment, then a posture if any, one task per level, on one frame of a serial chain) with the
-Controller's default limits (joint position damper + velocity limit), strict priorities on
-the kernel backend, _tick.c computes the same tick in one call: the chain's kinematics, the
-tasks, the damped targets of solvers/assemble.py, the certified hierarchy of solvers/_hqp.c
-and the integration. Where that call does not settle a tick (an empty box, a step it cannot
-certify) the Controller runs the general tick, which decides (then daqp may answer).
+then alignment, then a posture if any, one task per level, on one frame of a serial chain)
+with the Controller's default limits (joint position damper + velocity limit) and strict
+priorities, _tick.c computes the same tick: the chain's kinematics, the tasks, the damped
+targets of solvers/assemble.py, and the integration. On the kernel backend the certified
+hierarchy of solvers/_hqp.c is solved inside that one call; on daqp and osqp the C call
+writes the levels (`_tick.levels`, the very StackProblem the general tick would build, as
+views of one work array), the backend solves them (`Backend.solve_levels`), and
+`_tick.finish` integrates. Where a tick is not settled (an empty box, a step the kernel cannot
+certify, a backend that fails) the Controller runs the general tick, which decides.
 """
 
 from __future__ import annotations
@@ -24,8 +27,15 @@ from taskctl.control.limits.joint_limit import JointPositionLimit
 from taskctl.control.limits.velocity_limit import VelocityLimit
 from taskctl.control.solvers.assemble import HOLD_CAP, HOLD_RELEASE, Damping
 from taskctl.control.solvers.certificate import ACTIVE_RTOL, KKT_RTOL
+from taskctl.control.solvers.daqp_backend import DaqpBackend
 from taskctl.control.solvers.kernel_backend import KernelBackend
-from taskctl.control.solvers.problem import RESIDUAL_RTOL, Backend
+from taskctl.control.solvers.osqp_backend import OsqpBackend
+from taskctl.control.solvers.problem import (
+    RESIDUAL_RTOL,
+    Backend,
+    LevelProblem,
+    StackProblem,
+)
 from taskctl.control.task_stack import BuiltStack
 from taskctl.control.tasks import AlignmentTask, PositionTask, PostureTask
 from taskctl.control.tick_result import TickResult
@@ -81,6 +91,11 @@ class FusedTick:
 
     out of `step`: q̇ (n), q_next (n), η (3) [m], ρ (3) [rad], q_rest − q (n), the frame's 4×4
     world pose (16, row-major), ‖η‖, ‖ρ‖, ηᵀJ_v q̇ (see _tick.c).
+
+    backend: None for the kernel, whose certified hierarchy is inside the C call; else the
+    daqp or osqp backend, which solves the levels that `_tick.levels` writes into `work`
+    (the StackProblem the general tick would build, as views of work: `problems`), and
+    `_tick.finish` does the rest of the tick.
     """
 
     def __init__(
@@ -90,9 +105,12 @@ class FusedTick:
         distance: PositionTask,
         alignment: AlignmentTask | None,
         posture: PostureTask | None,
+        backend: Backend | None = None,
     ) -> None:
         self.plan = plan
         self.n = n
+        self.backend = backend
+        self.work, self.problems = _work(plan, n, alignment is not None, posture is not None)
         self.out_size = 3 * n + 25
         self.distance = distance
         self.alignment = alignment
@@ -150,10 +168,32 @@ class FusedTick:
         tick's collision rows come from coal); else the closest pair is noted in the limit.
         """
         scene = self.scene
+        backend = self.backend
+        if backend is not None:
+            return self._solved(backend, q, dt, moving, orientation)
         if scene is None:
             return _tick.run(self.plan, q, dt, moving, orientation)
         settled = _tick.run(self.plan, q, dt, moving, orientation, scene.array, scene.nearest)
         if settled is not None and self._collision is not None:
+            self._collision.note_nearest(scene)
+        return settled
+
+    def _solved(
+        self, backend: Backend, q: FloatArray, dt: float, moving: bool, orientation: bool
+    ) -> Settled | None:
+        """`step` through `backend`: _tick.levels, the backend's solve, _tick.finish."""
+        scene, plan, work = self.scene, self.plan, self.work
+        if scene is None:
+            code = _tick.levels(plan, q, dt, moving, orientation, work)
+        else:
+            code = _tick.levels(plan, q, dt, moving, orientation, work, scene.array, scene.nearest)
+        if code:
+            return None
+        qdot = backend.solve_levels(self.problems[work[0] != 0.0])
+        if qdot is None:
+            return None  # the general tick decides (and reports the failure)
+        settled = _tick.finish(plan, q, dt, work, qdot)
+        if settled is not None and self._collision is not None and scene is not None:
             self._collision.note_nearest(scene)
         return settled
 
@@ -186,6 +226,28 @@ class FusedTick:
 _new_tuple = tuple.__new__
 
 
+def _work(
+    plan: FloatArray, n: int, alignment: bool, posture: bool
+) -> tuple[FloatArray, dict[bool, StackProblem]]:
+    """The work array of `_tick.levels` and the StackProblems over views of it, by aligned.
+
+    The levels are those the general tick gives the backend for this stack: distance rows,
+    alignment rows (aligned only), the posture level (J = s·I), over the box, with the plan's ρ.
+    """
+    at = _tick.work_layout(n)
+    work = np.zeros(at["size"])
+    J = work[at["J"] : at["v"]].reshape(6 + n, n)
+    v = work[at["v"] : at["lower"]]
+    lower, upper = work[at["lower"] : at["upper"]], work[at["upper"] : at["size"]]
+    distance = LevelProblem(J[0:3], v[0:3])
+    tail = (LevelProblem(J[6:], v[6:], identity=True),) if posture else ()
+    plain = StackProblem((distance, *tail), lower, upper, regularization=float(plan[RHO]))
+    aligned = plain
+    if alignment:
+        aligned = plain._replace(levels=(distance, LevelProblem(J[3:6], v[3:6]), *tail))
+    return work, {False: plain, True: aligned}
+
+
 def fused_tick(
     robot: RobotModel,
     stack: BuiltStack,
@@ -202,11 +264,16 @@ def fused_tick(
     It applies to levels [distance], [alignment] (optional), [posture] (optional), each of
     exactly that task type, distance and alignment on one frame of a serial chain
     (SerialChain), limits exactly (JointPositionLimit, VelocityLimit), solver "hqp" on an
-    uncertified KernelBackend (the Python certificate is the general tick's), `plain`: no
-    acceleration limit. The caller checks that no ramp is in progress and, with a collision
-    limit, that no pair is near (no rows this tick) or that `scene` measures the pairs.
+    uncertified KernelBackend (the Python certificate is the general tick's; the hierarchy is
+    then solved in C) or on a DaqpBackend or OsqpBackend (which solve the levels C
+    assembles), `plain`: no acceleration limit. The caller checks that no ramp is in
+    progress and, with a collision limit, that no pair is near (no rows this tick) or that
+    `scene` measures the pairs.
     """
-    if solver != "hqp" or type(backend) is not KernelBackend or backend.certify or not plain:
+    kernel = type(backend) is KernelBackend
+    if solver != "hqp" or not plain or (kernel and backend.certify):  # type: ignore[attr-defined]
+        return None
+    if not kernel and type(backend) not in (DaqpBackend, OsqpBackend):
         return None
     levels = [tuple(level) for level in stack.levels]
     if any(len(level) != 1 for level in levels) or not 1 <= len(levels) <= 3:
@@ -274,4 +341,4 @@ def fused_tick(
         values = np.asarray(values, dtype=float).reshape(-1)
         plan[at[name] : at[name] + values.size] = values
     plan[at["goal_r"] : at["goal_r"] + 9] = np.eye(3).reshape(9)
-    return FusedTick(plan, n, distance, alignment, posture)
+    return FusedTick(plan, n, distance, alignment, posture, None if kernel else backend)

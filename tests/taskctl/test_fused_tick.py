@@ -6,6 +6,7 @@ Against Pinocchio, finite differences and the general tick through the solver se
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -148,11 +149,21 @@ def test_fused_tick_is_the_general_tick(path: Path) -> None:
 
 
 def test_other_setups_take_the_general_tick() -> None:
-    """Options the fused tick does not cover never reach it (acceleration cap, daqp, pinv)."""
+    """Options the fused tick does not cover never reach it.
+
+    The acceleration cap, pinv, weighted, the kernel with the Python certificate; daqp and
+    osqp do (tests/taskctl/test_fused_levels.py).
+    """
     path = ROBOTS / "iiwa14.toml"
     robot, rf = load_robot(path)
     goal = Goal(position=np.array([0.4, 0.1, 0.6]))
-    for kw in ({"max_joint_acceleration": 10.0}, {"qp": "daqp"}, {"solver": "pinv"}):
+    others: tuple[dict[str, Any], ...] = (
+        {"max_joint_acceleration": 10.0},
+        {"solver": "pinv"},
+        {"solver": "weighted"},
+        {"certify": True},
+    )
+    for kw in others:
         controller = Controller(robot, rf.tasks, **kw)
         q = np.array(robot.initial_q, dtype=float)
         for _ in range(5):

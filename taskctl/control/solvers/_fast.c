@@ -8,6 +8,9 @@
  *   violation(lower, upper, x)     largest relative violation max((lo − x)/max(1,|lo|), ...)
  *   equalize_rows(J, v, TJ, Tv)    TJ = T J, Tv = T v with T orthogonal and the rows of T J of
  *                                  equal norm (Chan and Li's m − 1 plane rotations)
+ *   null_space(E, out)             an orthonormal basis of {y : E y = 0} (pivoted QR)
+ *   osqp_level(J, v, Z, x, ...)    one osqp level's P, q, A, l, u without inequality rows, in
+ *                                  the workspace's value order (osqp_backend.py's assembly)
  * Everything else of the seam is Python; these run on every tick of every backend.
  */
 #define PY_SSIZE_T_CLEAN
@@ -312,6 +315,181 @@ done:
     return ret;
 }
 
+/* One osqp level's data without inequality rows (osqp_backend.py `_LevelQP`, r = 0, nothing
+ * kept from above): over z = [y; w] (w the anchor), q̇ = x + Z y,
+ *   P = 2ρI + (2/s2)(JZ)ᵀJZ (d × d, then 1 for w), q = 2ρZᵀx + (2/s2)(JZ)ᵀ(Jx − v) (then −1),
+ *   A = [Z 0; 0 1], l = [min(lower − x, slack); 0], u = [max(upper − x, −slack); 0],
+ * slack = OSQP's infinity on the first level, else 0. Px: P's upper triangle column by
+ * column (CSC order), Ax: A column-major (dense CSC), as the workspace's patterns. */
+static PyObject *fast_osqp_level(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 14) {
+        PyErr_SetString(PyExc_TypeError,
+                        "osqp_level(J, v, Z, x, lower, upper, rho, s2, first, Px, q, Ax, l, u)");
+        return NULL;
+    }
+    double rho = PyFloat_AsDouble(args[6]), s2 = PyFloat_AsDouble(args[7]);
+    int first = PyObject_IsTrue(args[8]);
+    if (PyErr_Occurred() || first < 0) return NULL;
+    Py_buffer b[13];
+    int got = 0;
+    PyObject *ret = NULL;
+    double *work = NULL;
+    for (; got < 6; got++)
+        if (view_of(args[got], &b[got], 0, "osqp_level: inputs") != 0) goto done;
+    for (; got < 11; got++)
+        if (view_of(args[got + 3], &b[got], 1, "osqp_level: outputs") != 0) goto done;
+    if (b[0].ndim != 2 || b[2].ndim != 2 || b[1].ndim != 1 || b[3].ndim != 1 || b[4].ndim != 1 ||
+        b[5].ndim != 1) {
+        PyErr_SetString(PyExc_ValueError, "osqp_level: J (m, n), Z (n, d), v, x, lower, upper 1-D");
+        goto done;
+    }
+    Py_ssize_t m = b[0].shape[0], n = b[0].shape[1], d = b[2].shape[1], nz = d + 1, rows = n + 1;
+    if (b[1].shape[0] != m || b[2].shape[0] != n || b[3].shape[0] != n || b[4].shape[0] != n ||
+        b[5].shape[0] != n) {
+        PyErr_SetString(PyExc_ValueError, "osqp_level: shapes do not match");
+        goto done;
+    }
+    Py_ssize_t sizes[5] = {nz * (nz + 1) / 2, nz, rows * nz, rows, rows};
+    for (int i = 0; i < 5; i++)
+        if (b[6 + i].ndim != 1 || b[6 + i].shape[0] != sizes[i] ||
+            b[6 + i].strides[0] != (Py_ssize_t)sizeof(double)) {
+            PyErr_SetString(PyExc_ValueError, "osqp_level: Px, q, Ax, l, u: contiguous, sized "
+                                              "for the level's workspace");
+            goto done;
+        }
+    work = malloc((size_t)(m * d + m + d * d + 1) * sizeof(double));
+    if (work == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    double *JZ = work, *r = JZ + m * d, *H = r + m;
+    double *Px = b[6].buf, *q = b[7].buf, *Ax = b[8].buf, *l = b[9].buf, *u = b[10].buf;
+    const double w = s2 > 0.0 ? 2.0 / s2 : 0.0, slack = first ? 1e30 : 0.0;
+    for (Py_ssize_t i = 0; i < m; i++) { /* JZ and the residual J x − v */
+        double s = 0.0;
+        for (Py_ssize_t k = 0; k < n; k++) s += AT2(b[0], i, k) * AT1(b[3], k);
+        r[i] = s - AT1(b[1], i);
+        for (Py_ssize_t j = 0; j < d; j++) {
+            double t = 0.0;
+            for (Py_ssize_t k = 0; k < n; k++) t += AT2(b[0], i, k) * AT2(b[2], k, j);
+            JZ[i * d + j] = t;
+        }
+    }
+    for (Py_ssize_t j = 0; j < d; j++) {
+        double zx = 0.0, g = 0.0;
+        for (Py_ssize_t k = 0; k < n; k++) zx += AT2(b[2], k, j) * AT1(b[3], k);
+        for (Py_ssize_t i = 0; i < m; i++) g += JZ[i * d + j] * r[i];
+        q[j] = 2.0 * rho * zx + (w > 0.0 ? w * g : 0.0);
+        for (Py_ssize_t i = 0; i <= j; i++) {
+            double h = 0.0;
+            for (Py_ssize_t k = 0; k < m; k++) h += JZ[k * d + i] * JZ[k * d + j];
+            H[i * d + j] = (i == j ? 2.0 * rho : 0.0) + (w > 0.0 ? w * h : 0.0);
+        }
+    }
+    q[d] = -1.0;
+    Py_ssize_t at = 0;
+    for (Py_ssize_t j = 0; j < nz; j++)
+        for (Py_ssize_t i = 0; i <= j; i++) Px[at++] = j < d ? H[i * d + j] : (i == d ? 1.0 : 0.0);
+    for (Py_ssize_t j = 0; j < nz; j++)
+        for (Py_ssize_t i = 0; i < rows; i++)
+            Ax[j * rows + i] = j < d ? (i < n ? AT2(b[2], i, j) : 0.0) : (i == n ? 1.0 : 0.0);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        l[i] = fmin(AT1(b[4], i) - AT1(b[3], i), slack);
+        u[i] = fmax(AT1(b[5], i) - AT1(b[3], i), -slack);
+    }
+    l[n] = u[n] = 0.0;
+    Py_INCREF(Py_None);
+    ret = Py_None;
+done:
+    free(work);
+    for (int i = 0; i < got; i++) PyBuffer_Release(&b[i]);
+    return ret;
+}
+
+/* An orthonormal basis of {y : E y = 0} (E: k × n) into the first d columns of out (n × n,
+ * row-major, contiguous); returns d. By Householder QR of Eᵀ with column pivoting: the rank r
+ * counts the pivots |R_ss| > 1e-10·|R_00| (0 when E is zero), and the basis is columns r..n−1
+ * of Q = H_0 ⋯ H_{r−1} (osqp_backend.py's levels; its numpy reference is by SVD). */
+static PyObject *fast_null_space(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "null_space(E, out)");
+        return NULL;
+    }
+    Py_buffer b[2];
+    int got = 0;
+    PyObject *ret = NULL;
+    double *work = NULL;
+    for (; got < 2; got++)
+        if (view_of(args[got], &b[got], got == 1, got ? "null_space: out" : "null_space: E") != 0)
+            goto done;
+    if (b[0].ndim != 2 || b[1].ndim != 2) {
+        PyErr_SetString(PyExc_ValueError, "null_space: E (k, n), out (n, n)");
+        goto done;
+    }
+    Py_ssize_t k = b[0].shape[0], n = b[0].shape[1];
+    if (b[1].shape[0] != n || b[1].shape[1] != n || b[1].strides[1] != (Py_ssize_t)sizeof(double) ||
+        b[1].strides[0] != n * (Py_ssize_t)sizeof(double)) {
+        PyErr_SetString(PyExc_ValueError, "null_space: out must be a contiguous (n, n) array");
+        goto done;
+    }
+    work = malloc((size_t)(n * k + n * n + n) * sizeof(double));
+    if (work == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    double *A = work, *V = A + n * k, *y = V + n * n, *out = b[1].buf, r00 = 0.0;
+    for (Py_ssize_t j = 0; j < k; j++) /* A = Eᵀ, column j (E's row j) at A + j n */
+        for (Py_ssize_t i = 0; i < n; i++) A[j * n + i] = AT2(b[0], j, i);
+    Py_ssize_t rank = 0, steps = k < n ? k : n;
+    for (Py_ssize_t s = 0; s < steps; s++) {
+        Py_ssize_t p = s;
+        double best = -1.0;
+        for (Py_ssize_t j = s; j < k; j++) { /* the pivot: the largest remaining column */
+            double t = 0.0;
+            for (Py_ssize_t i = s; i < n; i++) t += A[j * n + i] * A[j * n + i];
+            if (t > best) best = t, p = j;
+        }
+        if (p != s)
+            for (Py_ssize_t i = 0; i < n; i++) {
+                double t = A[s * n + i];
+                A[s * n + i] = A[p * n + i], A[p * n + i] = t;
+            }
+        double norm = sqrt(best);
+        if (s == 0) r00 = norm;
+        if (!(norm > 1e-10 * r00) || norm == 0.0) break;
+        double *v = V + s * n, x0 = A[s * n + s];
+        double alpha = x0 >= 0.0 ? -norm : norm, vv = 0.0;
+        for (Py_ssize_t i = 0; i < n; i++) v[i] = i < s ? 0.0 : A[s * n + i];
+        v[s] -= alpha;
+        for (Py_ssize_t i = s; i < n; i++) vv += v[i] * v[i];
+        double scale = vv > 0.0 ? sqrt(vv) : 1.0;
+        for (Py_ssize_t i = s; i < n; i++) v[i] /= scale;
+        for (Py_ssize_t j = s; j < k; j++) { /* A ← (I − 2vvᵀ) A on the remaining columns */
+            double t = 0.0;
+            for (Py_ssize_t i = s; i < n; i++) t += v[i] * A[j * n + i];
+            for (Py_ssize_t i = s; i < n; i++) A[j * n + i] -= 2.0 * t * v[i];
+        }
+        rank = s + 1;
+    }
+    for (Py_ssize_t c = rank; c < n; c++) { /* Q e_c = H_0 ⋯ H_{r−1} e_c */
+        for (Py_ssize_t i = 0; i < n; i++) y[i] = i == c ? 1.0 : 0.0;
+        for (Py_ssize_t s = rank - 1; s >= 0; s--) {
+            const double *v = V + s * n;
+            double t = 0.0;
+            for (Py_ssize_t i = s; i < n; i++) t += v[i] * y[i];
+            for (Py_ssize_t i = s; i < n; i++) y[i] -= 2.0 * t * v[i];
+        }
+        for (Py_ssize_t i = 0; i < n; i++) out[i * n + (c - rank)] = y[i];
+    }
+    ret = PyLong_FromSsize_t(n - rank);
+done:
+    free(work);
+    for (int i = 0; i < got; i++) PyBuffer_Release(&b[i]);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
     {"all_finite", (PyCFunction)(void (*)(void))fast_all_finite, METH_FASTCALL,
      "all_finite(*arrays) -> bool: every entry finite (None arguments skipped)"},
@@ -323,6 +501,11 @@ static PyMethodDef methods[] = {
      "violation(lower, upper, x[, C, c_lower, c_upper]) -> float: largest relative violation"},
     {"equalize_rows", (PyCFunction)(void (*)(void))fast_equalize_rows, METH_FASTCALL,
      "equalize_rows(J, v, TJ, Tv) -> bool: T J, T v with rows of equal norm, T orthogonal"},
+    {"null_space", (PyCFunction)(void (*)(void))fast_null_space, METH_FASTCALL,
+     "null_space(E, out) -> int d: an orthonormal basis of E's null space in out[:, :d]"},
+    {"osqp_level", (PyCFunction)(void (*)(void))fast_osqp_level, METH_FASTCALL,
+     "osqp_level(J, v, Z, x, lower, upper, rho, s2, first, Px, q, Ax, l, u) -> None: one "
+     "osqp level's data without inequality rows (see _fast.c)"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -26,3 +26,24 @@ def violation(
 
 def equalize_rows(J: FloatArray, v: FloatArray, TJ: FloatArray, Tv: FloatArray) -> bool:
     """Write T J into TJ and T v into Tv (T orthogonal, rows of T J of equal norm)."""
+
+def null_space(E: FloatArray, out: FloatArray) -> int:
+    """An orthonormal basis of {y : E y = 0} (E: k × n) into out[:, :d] (out: (n, n)); d."""
+
+def osqp_level(
+    J: FloatArray,
+    v: FloatArray,
+    Z: FloatArray,
+    x: FloatArray,
+    lower: FloatArray,
+    upper: FloatArray,
+    rho: float,
+    s2: float,
+    first: bool,
+    Px: FloatArray,
+    q: FloatArray,
+    Ax: FloatArray,
+    l: FloatArray,
+    u: FloatArray,
+) -> None:
+    """One osqp level's P (upper triangle, CSC order), q, A (column-major), l, u, no rows."""

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from taskctl.control.solvers._fast import equalize_rows as equalize_rows_c
 from taskctl.control.solvers.certificate import CertifiedBackend
-from taskctl.control.solvers.problem import StackProblem, StackSolution, Status
+from taskctl.control.solvers.problem import LevelProblem, StackProblem, StackSolution, Status
 
 FloatArray = NDArray[np.float64]
 
@@ -118,12 +118,7 @@ class _Model:
             np.clip(problem.c_lower, -_INF, _INF, out=bl[n : n + p])
         row = p
         for lv in problem.levels:
-            m = lv.J.shape[0]
-            if lv.identity:
-                A[row : row + m] = lv.J
-                bu[n + row : n + row + m] = lv.v
-            else:  # T J, T v straight into the model's rows
-                equalize_rows_c(lv.J, lv.v, A[row : row + m], bu[n + row : n + row + m])
+            m = self._task_rows(lv, row)
             bl[n + row : n + row + m] = bu[n + row : n + row + m]
             row += m
             if lv.G is not None and lv.g_lower is not None and lv.g_upper is not None:
@@ -132,6 +127,32 @@ class _Model:
                 np.clip(lv.g_upper, -_INF, _INF, out=bu[n + row : n + row + r])
                 np.clip(lv.g_lower, -_INF, _INF, out=bl[n + row : n + row + r])
                 row += r
+        return self._solved()
+
+    def solve_levels(self, problem: StackProblem) -> tuple[FloatArray, int, Any]:
+        """`solve` for levels without hard or inequality rows over a finite box (fused tick)."""
+        n, bu, bl = self.n, self.bu, self.bl
+        bu[:n] = problem.upper
+        bl[:n] = problem.lower
+        row = 0
+        for lv in problem.levels:
+            row += self._task_rows(lv, row)
+        bl[n:] = bu[n:]
+        return self._solved()
+
+    def _task_rows(self, lv: LevelProblem, row: int) -> int:
+        """A level's task rows at `row` of A and their targets into bu; returns their count."""
+        n, m = self.n, lv.J.shape[0]
+        if lv.identity:
+            self.A[row : row + m] = lv.J
+            self.bu[n + row : n + row + m] = lv.v
+        else:  # T J, T v straight into the model's rows
+            equalize_rows_c(lv.J, lv.v, self.A[row : row + m], self.bu[n + row : n + row + m])
+        return int(m)
+
+    def _solved(self) -> tuple[FloatArray, int, Any]:
+        """Set up (first time) or update the model with A, bu, bl, then solve."""
+        n, A, bu, bl = self.n, self.A, self.bu, self.bl
         if not self.ready:
             flag, _ = self.model.setup(np.eye(n), np.zeros(n), A, bu, bl, self.sense, self.breaks)
             if flag < 0:
@@ -163,6 +184,17 @@ class DaqpBackend(CertifiedBackend):
                 self._models.clear()
             model = self._models[key] = _Model(problem.nv, problem.rows, shape)
         return model
+
+    def solve_levels(self, problem: StackProblem) -> FloatArray | None:
+        """The fused tick's levels: one daqp call, no StackSolution (certify: `solve`'s)."""
+        if self.certify:
+            return super().solve_levels(problem)
+        model = self._model(problem)
+        x, flag, _ = model.solve_levels(problem)
+        if flag < 0:
+            model.ready = False
+            return None
+        return x
 
     def _solve(self, problem: StackProblem, start: float) -> StackSolution:
         model = self._model(problem)

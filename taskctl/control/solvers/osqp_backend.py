@@ -28,6 +28,7 @@ import osqp
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from taskctl.control.solvers._fast import null_space, osqp_level
 from taskctl.control.solvers.certificate import CertifiedBackend
 from taskctl.control.solvers.problem import (
     LevelProblem,
@@ -41,6 +42,11 @@ FloatArray = NDArray[np.float64]
 
 _INF = 1e30
 """OSQP's infinity."""
+
+_INFEASIBLE_WHY = "osqp: the box and the hard rows admit no q̇"
+
+_NONE = np.zeros(0)
+"""No rows' bounds."""
 
 SETTINGS: dict[str, Any] = {
     "verbose": False,
@@ -92,6 +98,9 @@ class _LevelQP:
             raise RuntimeError("osqp: sparsity pattern lost entries")
         self.P = np.zeros((nz, nz))
         self.A = np.zeros((rows, nz))
+        self.p_flat = self.p_rows * nz + self.p_cols  # P's values, in CSC order, in P.ravel()
+        self.Px = np.zeros(iu.size)
+        self.Ax = np.zeros(rows * nz)
         self.q = np.zeros(nz)
         self.l = np.zeros(rows)
         self.u = np.zeros(rows)
@@ -110,15 +119,20 @@ class _LevelQP:
         self.solver.setup(P, self.q, A, self.l, self.u, **SETTINGS)
 
     def solve(self) -> tuple[FloatArray | None, Any, Any]:
-        """Update and solve, warm-started; a failed warm start is retried once from zero.
+        """`solve_values` with Px and Ax taken from the dense P and A."""
+        np.take(self.P.ravel(), self.p_flat, out=self.Px)
+        self.Ax[:] = self.A.ravel(order="F")
+        return self.solve_values()
+
+    def solve_values(self) -> tuple[FloatArray | None, Any, Any]:
+        """Update (Px, Ax, q, l, u) and solve, warm-started; retried once from zero on failure.
 
         Calls osqp's extension object (`OSQP._solver`: update_data_vec/mat, warm_start,
         solve, info, solution) directly: the Python wrapper's update and solve cost ~5x
         OSQP's own solve per level here (constant lookups, a derivative cache, an info
         namespace built per solve). l and u are within ±OSQP_INFTY by construction.
         """
-        Px = self.P[self.p_rows, self.p_cols]
-        Ax = self.A.ravel(order="F")
+        Px, Ax = self.Px, self.Ax
         ext = self.solver._solver
         ext.update_data_vec(q=self.q, l=self.l, u=self.u)
         ext.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
@@ -161,6 +175,21 @@ class OsqpBackend(CertifiedBackend):
         return qp
 
     def _solve(self, problem: StackProblem, start: float) -> StackSolution:
+        x, duals, failure = self._hierarchy(problem)
+        if x is None:
+            return self.hold(problem, failure[0], failure[1], start)
+        return self.optimal(problem, x, start, duals=duals)
+
+    def solve_levels(self, problem: StackProblem) -> FloatArray | None:
+        """The fused tick's levels: the hierarchy, no StackSolution (certify: `solve`'s)."""
+        if self.certify:
+            return super().solve_levels(problem)
+        return self._hierarchy(problem)[0]
+
+    def _hierarchy(
+        self, problem: StackProblem
+    ) -> tuple[FloatArray | None, list[FloatArray], tuple[Status, str]]:
+        """q̇ (None: failed), the levels' duals, and the failure's status and why."""
         n, p = problem.nv, problem.rows
         rho = problem.regularization
         # inequality rows kept from above: (matrix, lower, upper); equalities as a basis
@@ -189,58 +218,21 @@ class OsqpBackend(CertifiedBackend):
                 continue  # a zero level, or no freedom left: keeps nothing new
             higher = sum(a.shape[0] for a in kept_A)
             qp = self._qp((n, d, r, higher), d, r, n + higher + r)
-            P, q, A = qp.P, qp.q, qp.A
-            P.fill(0.0)
-            q.fill(0.0)
-            A.fill(0.0)
-            _anchor(P, q, A, qp.l, qp.u)
-            # ‖J(x + Zy) − v‖²/s2 + ρ‖x + Zy‖² + ‖t‖², as ½ zᵀPz + qᵀz
-            P[:d, :d] = (2.0 * rho) * np.eye(d)
-            q[:d] = (2.0 * rho) * (Z.T @ x)
-            if s2 > 0.0:
-                JZ = lv.J @ Z
-                P[:d, :d] += (JZ.T @ JZ) * (2.0 / s2)
-                q[:d] += (JZ.T @ (lv.J @ x - lv.v)) * (2.0 / s2)
-            if r:
-                P[d : d + r, d : d + r] = 2.0 * np.eye(r)
-            A[:n, :d] = Z
-            # below the first level, y = 0 (the point found above) stays feasible: the bounds
-            # are widened by what the levels above missed them by (OSQP's tolerance)
-            slack = _INF if first else 0.0
-            np.minimum(problem.lower - x, slack, out=qp.l[:n])
-            np.maximum(problem.upper - x, -slack, out=qp.u[:n])
-            row = n
-            for Ak, lk, uk in zip(kept_A, kept_l, kept_u, strict=True):
-                h = Ak.shape[0]
-                A[row : row + h, :d] = Ak @ Z
-                c = Ak @ x
-                np.clip(np.minimum(lk - c, slack), -_INF, _INF, out=qp.l[row : row + h])
-                np.clip(np.maximum(uk - c, -slack), -_INF, _INF, out=qp.u[row : row + h])
-                row += h
-            Gn: FloatArray | None = None
-            gl = gu = np.zeros(0)
-            if r and lv.G is not None and lv.g_lower is not None and lv.g_upper is not None:
-                norms = np.linalg.norm(lv.G, axis=1)
-                norms[norms == 0.0] = 1.0
-                Gn = lv.G / norms[:, None]
-                gl, gu = lv.g_lower / norms, lv.g_upper / norms
-                c = Gn @ x
-                A[row : row + r, :d] = Gn @ Z
-                A[row : row + r, d : d + r] = -np.eye(r)
-                np.clip(gl - c, -_INF, _INF, out=qp.l[row : row + r])
-                np.clip(gu - c, -_INF, _INF, out=qp.u[row : row + r])
-            z, y, status = qp.solve()
+            if not r and not higher:  # the common level: its data in one C call
+                osqp_level(
+                    lv.J, lv.v, Z, x, problem.lower, problem.upper, rho, s2, first,
+                    qp.Px, qp.q, qp.Ax, qp.l, qp.u,
+                )  # fmt: skip
+                z, y, status = qp.solve_values()
+                Gn, gl, gu = None, _NONE, _NONE
+            else:
+                z, y, status, Gn, gl, gu = self._assembled(
+                    qp, problem, lv, s2, Z, x, first, (kept_A, kept_l, kept_u)
+                )
             if z is None:
                 if status in _INFEASIBLE and first:  # the first level: the hard rows
-                    return self.hold(
-                        problem,
-                        Status.INFEASIBLE,
-                        "osqp: the box and the hard rows admit no q̇",
-                        start,
-                    )
-                return self.hold(
-                    problem, Status.FAILED, f"osqp: level {k + 1} not solved ({status})", start
-                )
+                    return None, duals, (Status.INFEASIBLE, _INFEASIBLE_WHY)
+                return None, duals, (Status.FAILED, f"osqp: level {k + 1} not solved ({status})")
             first = False
             x = x + Z @ z[:d]
             duals.append(y)
@@ -252,11 +244,78 @@ class OsqpBackend(CertifiedBackend):
                 kept_A.append(Gn)
                 kept_l.append(np.minimum(gl, a))
                 kept_u.append(np.maximum(gu, a))
-        return self.optimal(problem, x, start, duals=duals)
+        return x, duals, (Status.OPTIMAL, "")
+
+    @staticmethod
+    def _assembled(
+        qp: _LevelQP,
+        problem: StackProblem,
+        lv: LevelProblem,
+        s2: float,
+        Z: FloatArray,
+        x: FloatArray,
+        first: bool,
+        kept: tuple[list[FloatArray], list[FloatArray], list[FloatArray]],
+    ) -> tuple[FloatArray | None, Any, Any, FloatArray | None, FloatArray, FloatArray]:
+        """A level with inequality rows (its own, or kept from above) assembled and solved.
+
+        s2: the level's scale r_k² (problem.level_scale2). Returns (z, y, status) of
+        `_LevelQP.solve`, then the level's normalised rows Ĝ (None: none) and their bounds.
+        """
+        n, d, r, rho = problem.nv, Z.shape[1], lv.rows, problem.regularization
+        kept_A, kept_l, kept_u = kept
+        P, q, A = qp.P, qp.q, qp.A
+        P.fill(0.0)
+        q.fill(0.0)
+        A.fill(0.0)
+        _anchor(P, q, A, qp.l, qp.u)
+        # ‖J(x + Zy) − v‖²/s2 + ρ‖x + Zy‖² + ‖t‖², as ½ zᵀPz + qᵀz
+        P[:d, :d] = (2.0 * rho) * np.eye(d)
+        q[:d] = (2.0 * rho) * (Z.T @ x)
+        if s2 > 0.0:
+            JZ = lv.J @ Z
+            P[:d, :d] += (JZ.T @ JZ) * (2.0 / s2)
+            q[:d] += (JZ.T @ (lv.J @ x - lv.v)) * (2.0 / s2)
+        if r:
+            P[d : d + r, d : d + r] = 2.0 * np.eye(r)
+        A[:n, :d] = Z
+        # below the first level, y = 0 (the point found above) stays feasible: the bounds
+        # are widened by what the levels above missed them by (OSQP's tolerance)
+        slack = _INF if first else 0.0
+        np.minimum(problem.lower - x, slack, out=qp.l[:n])
+        np.maximum(problem.upper - x, -slack, out=qp.u[:n])
+        row = n
+        for Ak, lk, uk in zip(kept_A, kept_l, kept_u, strict=True):
+            h = Ak.shape[0]
+            A[row : row + h, :d] = Ak @ Z
+            c = Ak @ x
+            np.clip(np.minimum(lk - c, slack), -_INF, _INF, out=qp.l[row : row + h])
+            np.clip(np.maximum(uk - c, -slack), -_INF, _INF, out=qp.u[row : row + h])
+            row += h
+        Gn: FloatArray | None = None
+        gl = gu = np.zeros(0)
+        if r and lv.G is not None and lv.g_lower is not None and lv.g_upper is not None:
+            norms = np.linalg.norm(lv.G, axis=1)
+            norms[norms == 0.0] = 1.0
+            Gn = lv.G / norms[:, None]
+            gl, gu = lv.g_lower / norms, lv.g_upper / norms
+            c = Gn @ x
+            A[row : row + r, :d] = Gn @ Z
+            A[row : row + r, d : d + r] = -np.eye(r)
+            np.clip(gl - c, -_INF, _INF, out=qp.l[row : row + r])
+            np.clip(gu - c, -_INF, _INF, out=qp.u[row : row + r])
+        z, y, status = qp.solve()
+        return z, y, status, Gn, gl, gu
 
 
 def _null_space(E: FloatArray, n: int) -> FloatArray:
-    """An orthonormal basis (n, d) of {y : E y = 0}; rank by singular values > 1e-10·σ_max."""
+    """An orthonormal basis (n, d) of {y : E y = 0} (`_fast.null_space`: pivoted QR)."""
+    out = np.empty((n, n))
+    return out[:, : null_space(E, out)]
+
+
+def null_space_reference(E: FloatArray, n: int) -> FloatArray:
+    """`_null_space` by SVD: rank by singular values > 1e-10·σ_max (the tests' reference)."""
     _u, s, Vt = np.linalg.svd(E, full_matrices=True)
     rank = int(np.count_nonzero(s > 1e-10 * (float(s[0]) if s.size else 0.0)))
     out: FloatArray = Vt[rank:].T

@@ -199,7 +199,7 @@ def residual_scale(level: LevelProblem, dq_norm: float) -> float:
 def level_scale2(J: FloatArray) -> float:
     """r² = ‖J‖_F² / m, the mean squared row norm (0 for an empty or zero J)."""
     m = J.shape[0]
-    return float(np.sum(J * J)) / m if m else 0.0
+    return float(np.vdot(J, J)) / m if m else 0.0
 
 
 def rows_violation(problem: StackProblem, dq: FloatArray) -> float:
@@ -353,6 +353,15 @@ class Backend(abc.ABC):
                     start,
                 )
         return solution
+
+    def solve_levels(self, problem: StackProblem) -> FloatArray | None:
+        """q̇ for the fused tick's levels (finite, a non-empty box, no hard rows), or None.
+
+        None where the answer is not OPTIMAL (the general tick then decides, and reports).
+        This default is `solve`; a backend may skip the checks those levels do not need.
+        """
+        solution = self.solve(problem)
+        return solution.dq if solution.status is Status.OPTIMAL else None
 
     @abc.abstractmethod
     def _solve(self, problem: StackProblem, start: float) -> StackSolution:

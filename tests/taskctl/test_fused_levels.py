@@ -1,0 +1,231 @@
+"""The fused tick on the daqp and osqp backends: C assembles the levels, the backend solves.
+
+`_tick.levels` writes the levels the general tick would build, `_tick.finish` does the rest
+of the tick for the backend's q̇ (taskctl/control/_tick.c; fused_tick.py `FusedTick._solved`).
+Checked against the general tick through the solver seam, and the osqp backend's C assembly
+(`_fast.osqp_level`, `_fast.null_space`) against its numpy statement.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from numpy.typing import NDArray
+
+from taskctl.control import _tick
+from taskctl.control.controller import Controller
+from taskctl.control.solvers import osqp_backend
+from taskctl.control.solvers._fast import null_space, osqp_level
+from taskctl.control.solvers.problem import (
+    LevelProblem,
+    StackProblem,
+    StackSolution,
+    level_scale2,
+)
+from taskctl.link.messages import Goal
+from taskctl.model.robot_model import RobotModel, load_robot
+from urdf_gen.robot_file import RobotFile
+
+FloatArray = NDArray[np.float64]
+ROBOTS = Path(__file__).resolve().parents[2] / "robots"
+TOLERANCE = {"daqp": 1e-8, "osqp": 1e-5}
+"""q̇ agreement [rad/s] between the fused and the general tick: the backend's own tolerance."""
+
+
+def _controllers(name: str, qp: str) -> tuple[RobotModel, Controller, Controller]:
+    robot, rf = load_robot(ROBOTS / name)
+    assert isinstance(rf, RobotFile)
+    fused = Controller(robot, rf.tasks, qp=qp)
+    general = Controller(robot, rf.tasks, qp=qp, fused=False)
+    return robot, fused, general
+
+
+def _goals(robot: RobotModel, rng: np.random.Generator) -> list[Goal]:
+    """Two reachable poses, a point, and one out of reach with an orientation."""
+    data = robot.model.createData()
+    goals = []
+    for _ in range(2):
+        pin.framesForwardKinematics(robot.model, data, rng.uniform(robot.lower, robot.upper))
+        M = data.oMf[robot.end_effector_id]
+        quat = pin.Quaternion(M.rotation).coeffs()
+        goals.append(Goal(position=np.array(M.translation), quat_xyzw=np.array(quat)))
+    goals.append(Goal(position=np.array(M.translation) * 0.8))
+    goals.append(Goal(position=np.array([0.2, -3.0, 0.5]), quat_xyzw=np.array([0, 0, 0, 1.0])))
+    return goals
+
+
+def _copy(problem: StackProblem) -> list[FloatArray]:
+    """The problem's numbers (the fused levels are views the next tick overwrites)."""
+    arrays = [problem.lower.copy(), problem.upper.copy()]
+    for level in problem.levels:
+        arrays += [level.J.copy(), level.v.copy(), np.array([float(level.identity)])]
+    return arrays
+
+
+@pytest.mark.parametrize("qp", ["daqp", "osqp"])
+@pytest.mark.parametrize("arm", ["iiwa14.toml", "panda.toml", "ur5.dh", "zrobot.dh"])
+def test_the_fused_levels_are_the_general_tick_s_problem_and_answer(arm: str, qp: str) -> None:
+    """Same q and goal: the backend gets the general tick's problem and answers it alike.
+
+    The problem to 1e-10 (the kinematics are ours against Pinocchio's, to 1e-16, and the
+    damped targets amplify that), q̇ to the backend's tolerance; errors, pose, q_next and
+    flags agree; nearly every tick is fused.
+    """
+    robot, fused, general = _controllers(arm, qp)
+    seen: dict[str, list[list[FloatArray]]] = {"fused": [], "general": []}
+    levels_of = fused.ramp.solver.solve_levels
+    solve = general.ramp.solver.solve
+
+    def spy_levels(problem: StackProblem) -> FloatArray | None:
+        seen["fused"].append(_copy(problem))
+        return levels_of(problem)
+
+    def spy_solve(problem: StackProblem) -> StackSolution:
+        seen["general"].append(_copy(problem))
+        return solve(problem)
+
+    fused.ramp.solver.solve_levels = spy_levels  # type: ignore[method-assign]
+    general.ramp.solver.solve = spy_solve  # type: ignore[method-assign]
+    q = np.array(robot.initial_q, dtype=float)
+    ticks = flags = 0
+    for goal in _goals(robot, np.random.default_rng(5)):
+        for _ in range(60):
+            seen["fused"].clear()
+            seen["general"].clear()
+            a, b = fused.tick(q, goal), general.tick(q, goal)
+            ticks += 1
+            assert a.found and b.found
+            if seen["fused"]:  # a fused tick (else the general tick decided it)
+                assert len(seen["general"]) == 1
+                for x, y in zip(seen["fused"][0], seen["general"][0], strict=True):
+                    np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-10)
+            for name, error in b.task_errors.items():
+                np.testing.assert_allclose(a.task_errors[name], error, atol=1e-9)
+            np.testing.assert_allclose(a.end_effector, b.end_effector, atol=1e-12)
+            np.testing.assert_allclose(a.qdot, b.qdot, rtol=0.0, atol=TOLERANCE[qp])
+            q_next = np.clip(q + a.qdot * fused.dt, robot.lower, robot.upper)
+            np.testing.assert_allclose(a.q_next, q_next, atol=1e-15)
+            flags += (a.active_limits != b.active_limits).any() or a.converged != b.converged
+            q = b.q_next
+    assert fused.fused_ticks >= 0.95 * ticks
+    assert flags <= 0.05 * ticks
+
+
+def _kernel_plan(name: str) -> tuple[RobotModel, FloatArray]:
+    robot, rf = load_robot(ROBOTS / name)
+    assert isinstance(rf, RobotFile)
+    controller = Controller(robot, rf.tasks)
+    fused = controller._fused_for(controller.ramp.current)
+    assert fused is not None
+    return robot, fused.plan
+
+
+def test_levels_then_finish_on_run_s_q_dot_is_run() -> None:
+    """`levels`, then `finish` at the kernel's own q̇, give exactly `run`'s tuple."""
+    robot, plan = _kernel_plan("iiwa14.toml")
+    n = robot.nq
+    work = np.zeros(_tick.work_layout(n)["size"])
+    rng = np.random.default_rng(3)
+    compared = 0
+    for _ in range(30):
+        q = rng.uniform(robot.lower, robot.upper)
+        for orientation in (False, True):
+            settled = _tick.run(plan, q, 0.002, False, orientation)
+            code = _tick.levels(plan, q, 0.002, False, orientation, work)
+            if settled is None:
+                continue
+            assert code == 0
+            assert work[0] == float(orientation)  # aligned: the robot file has an alignment
+            again = _tick.finish(plan, q, 0.002, work, settled[0])
+            assert again is not None
+            for x, y in zip(settled, again, strict=True):
+                np.testing.assert_array_equal(x, y)
+            compared += 1
+    assert compared >= 20
+
+
+def test_finish_clips_into_the_box_and_refuses_a_non_finite_q_dot() -> None:
+    """A q̇ past the box is clipped into it (the backend's round-off); nan/inf: None."""
+    robot, plan = _kernel_plan("ur5.dh")
+    n = robot.nq
+    at = _tick.work_layout(n)
+    work = np.zeros(at["size"])
+    q = np.array(robot.initial_q, dtype=float)
+    assert _tick.levels(plan, q, 0.002, False, False, work) == 0
+    lower, upper = work[at["lower"] : at["upper"]], work[at["upper"] :]
+    assert np.all(lower < upper)
+    settled = _tick.finish(plan, q, 0.002, work, upper + 1.0)
+    assert settled is not None
+    np.testing.assert_array_equal(settled[0], upper)
+    np.testing.assert_array_equal(settled[1], np.clip(q + upper * 0.002, robot.lower, robot.upper))
+    assert settled[6].all()  # every joint on its box side: active
+    for bad in (np.nan, np.inf):
+        qdot = np.zeros(n)
+        qdot[2] = bad
+        assert _tick.finish(plan, q, 0.002, work, qdot) is None
+    with pytest.raises(ValueError, match="work"):
+        _tick.levels(plan, q, 0.002, False, False, work[:-1])
+    with pytest.raises(ValueError, match="qdot"):
+        _tick.finish(plan, q, 0.002, work, np.zeros(n - 1))
+    with pytest.raises(ValueError, match="joints"):
+        _tick.work_layout(0)
+    assert _tick.levels(plan, q, -1.0, False, False, work) == 1  # no dt: not settled
+
+
+def test_the_null_space_matches_the_svd_s() -> None:
+    """The pivoted QR's basis against the SVD's, for random, dependent and zero E.
+
+    0-9 rows, 1-11 columns, scaled by 1e±3: the same rank, and the basis is orthonormal, in
+    E's null space and spans the SVD's (equal projectors).
+    """
+    rng = np.random.default_rng(1)
+    for _ in range(500):
+        k, n = int(rng.integers(0, 9)), int(rng.integers(1, 12))
+        E = rng.standard_normal((k, n)) * 10.0 ** rng.uniform(-3, 3)
+        if k > 1 and rng.random() < 0.3:
+            E[-1] = 2.0 * E[0]
+        if rng.random() < 0.1:
+            E[:] = 0.0
+        out = np.empty((n, n))
+        d = null_space(E, out)
+        Z, ref = out[:, :d], osqp_backend.null_space_reference(E, n)
+        assert d == ref.shape[1]
+        if d:
+            np.testing.assert_allclose(Z.T @ Z, np.eye(d), atol=1e-12)
+            np.testing.assert_allclose(
+                E @ Z, 0.0, atol=1e-12 * max(1.0, float(np.abs(E).max(initial=0.0)))
+            )
+            np.testing.assert_allclose(Z @ Z.T, ref @ ref.T, atol=1e-9)
+    with pytest.raises(ValueError, match="out"):
+        null_space(np.zeros((2, 3)), np.empty((3, 2)))
+
+
+@pytest.mark.parametrize("first", [True, False])
+def test_osqp_level_in_c_is_the_numpy_assembly(first: bool) -> None:
+    """`_fast.osqp_level` writes the numbers the numpy assembly writes (`_assembled`)."""
+    rng = np.random.default_rng(2 + first)
+    backend = osqp_backend.OsqpBackend(certify=False)
+    for _ in range(40):
+        n, m = int(rng.integers(2, 9)), int(rng.integers(1, 7))
+        J, v = rng.standard_normal((m, n)), rng.standard_normal(m)
+        E = rng.standard_normal((int(rng.integers(0, n)), n))
+        Z = osqp_backend.null_space_reference(E, n) if E.size else np.eye(n)
+        x = rng.standard_normal(n) * 0.1
+        lower, upper = -rng.uniform(0.5, 2.0, n), rng.uniform(0.5, 2.0, n)
+        problem = StackProblem((), lower, upper, regularization=1e-9)
+        qp = backend._qp((n, Z.shape[1], 0, 0), Z.shape[1], 0, n)
+        level = LevelProblem(J, v)
+        backend._assembled(qp, problem, level, level_scale2(J), Z, x, first, ([], [], []))
+        numpy_side = [a.copy() for a in (qp.Px, qp.q, qp.Ax, qp.l, qp.u)]
+        osqp_level(J, v, Z, x, lower, upper, 1e-9, level_scale2(J), first, *_outputs(qp))
+        for c, ref in zip((qp.Px, qp.q, qp.Ax, qp.l, qp.u), numpy_side, strict=True):
+            np.testing.assert_allclose(c, ref, rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="sized"):
+        osqp_level(J, v, Z, x, lower, upper, 1e-9, 1.0, first, qp.Px[:-1], *_outputs(qp)[1:])
+
+
+def _outputs(qp: osqp_backend._LevelQP) -> tuple[FloatArray, ...]:
+    return qp.Px, qp.q, qp.Ax, qp.l, qp.u
