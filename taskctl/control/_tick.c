@@ -528,6 +528,16 @@ static PyObject *released(Py_buffer *b, int held, PyObject *result) {
     return result;
 }
 
+/* The optional (scene, nearest) at args[0..1] into b[*held], b[*held + 1]; *held counts the
+ * buffers acquired (the caller releases them); 0, or -1 with an error. */
+static int scene_args(PyObject *const *args, Py_buffer *b, int *held, int n) {
+    if (scene_of(args[0], &b[*held], n)) return -1;
+    ++*held;
+    if (contiguous(args[1], &b[*held], 1, "d", 2, "nearest")) return -1;
+    ++*held;
+    return 0;
+}
+
 /* args[2..4] as dt [s], moving, orientation; 0, or -1 with an error. */
 static int step_flags(PyObject *const *args, double *dt, int *moving, int *orientation) {
     *dt = PyFloat_AsDouble(args[2]);
@@ -563,11 +573,7 @@ static PyObject *tick_step(PyObject *self, PyObject *const *args, Py_ssize_t nar
     if (n < 0) return NULL;
     if (contiguous(args[5], &b[2], 1, "d", 3 * n + 25, "out")) return released(b, 2, NULL);
     if (contiguous(args[6], &b[3], 1, "?", n, "active")) return released(b, 3, NULL);
-    if (nargs == 9) {
-        if (scene_of(args[7], &b[4], n)) return released(b, 4, NULL);
-        if (contiguous(args[8], &b[5], 1, "d", 2, "nearest")) return released(b, 5, NULL);
-        held = 6;
-    }
+    if (nargs == 9 && scene_args(args + 7, b, &held, n)) return released(b, held, NULL);
     code = settle(b, &L, n, dt, moving, orientation, (double *)b[2].buf, (char *)b[3].buf,
                   held == 6 ? &b[4] : NULL, held == 6 ? &b[5] : NULL);
     return released(b, held, PyLong_FromLong(code));
@@ -608,11 +614,7 @@ static PyObject *tick_run(PyObject *self, PyObject *const *args, Py_ssize_t narg
     Layout L;
     int held = 2, n = plan_and_q(args[0], args[1], b, &L);
     if (n < 0) return NULL;
-    if (nargs == 7) {
-        if (scene_of(args[5], &b[2], n)) return released(b, 2, NULL);
-        if (contiguous(args[6], &b[3], 1, "d", 2, "nearest")) return released(b, 3, NULL);
-        held = 4;
-    }
+    if (nargs == 7 && scene_args(args + 5, b, &held, n)) return released(b, held, NULL);
     npy_intp size = 3 * n + 25, joints = n;
     PyObject *out = PyArray_SimpleNew(1, &size, NPY_DOUBLE);
     PyObject *active = PyArray_SimpleNew(1, &joints, NPY_BOOL);
@@ -675,11 +677,7 @@ static PyObject *tick_levels(PyObject *self, PyObject *const *args, Py_ssize_t n
     if (n < 0) return NULL;
     WorkLayout W = work_layout_of(n);
     if (contiguous(args[5], &b[2], 1, "d", W.size, "work")) return released(b, 2, NULL);
-    if (nargs == 8) {
-        if (scene_of(args[6], &b[3], n)) return released(b, 3, NULL);
-        if (contiguous(args[7], &b[4], 1, "d", 2, "nearest")) return released(b, 4, NULL);
-        held = 5;
-    }
+    if (nargs == 8 && scene_args(args + 6, b, &held, n)) return released(b, held, NULL);
     double *work = (double *)b[2].buf;
     Levels lv = levels_in(work, &W);
     int code = NOT_SETTLED;
