@@ -84,11 +84,14 @@ static int perm[MAX_ROWS], F[MAX_N], act[MAX_N];
 /* Pivoted Householder QR of A (rows × cols): R above the diagonal, reflectors below, tau and
  * perm (column j of R is column perm[j] of A). Returns the rank: it stops when the largest
  * remaining column norm is at most tol·max(the largest column norm of A, floor). */
+static double qr_first, qr_least; /* qr_pivot's first and smallest accepted pivot norm */
+
 static int qr_pivot(double *A, int rows, int cols, int ld, double tol, double floor, double *tau,
                     int *perm) {
     static double cn[MAX_ROWS + MAX_N], c0[MAX_ROWS + MAX_N]; /* remaining column norms² */
     int kmax = rows < cols ? rows : cols;
     double first = 0.0;
+    qr_least = INFINITY;
     for (int j = 0; j < cols; j++) {
         double s = 0.0;
         for (int i = 0; i < rows; i++) s += A[i + j * ld] * A[i + j * ld];
@@ -108,9 +111,10 @@ static int qr_pivot(double *A, int rows, int cols, int ld, double tol, double fl
             for (int j = k + 1; j < cols; j++)
                 if (cn[j] > cn[best]) best = j;
         }
-        double bn = sqrt(fmax(cn[best], 0.0));
-        if (k == 0) first = bn;
-        if (bn <= tol * fmax(first, floor) || bn == 0.0) return k;
+        double bn = sqrt(cn[best] > 0.0 ? cn[best] : 0.0); /* fmax(cn, 0), nan → 0 */
+        if (k == 0) qr_first = first = bn;
+        if (bn <= tol * (first > floor ? first : floor) || bn == 0.0) return k;
+        if (bn < qr_least) qr_least = bn;
         if (best != k) {
             for (int i = 0; i < rows; i++) {
                 double t = A[i + k * ld];
@@ -222,6 +226,14 @@ static double norm(const double *a, int n) {
 /* ---- the problem ---- */
 
 static int n_, K_, dk;
+static int zk_eye; /* Zk is still the identity (dk == n_): Zk a = a + 0.0, exactly the product */
+
+/* Every entry of a (n) finite: then I·a computed as a sum of products is a + 0.0 exactly. */
+static int finite_all(const double *a, int n) {
+    for (int i = 0; i < n; i++)
+        if (!isfinite(a[i])) return 0;
+    return 1;
+}
 
 /* out = J_k x − v_k (m entries). */
 static void task_error(int k, const double *xx, double *out) {
@@ -255,6 +267,10 @@ static int null_within(const double *A, int dk, int rank, const double *ta, doub
         for (int a = 0; a < dk; a++) q[a] = a == rank + c ? 1.0 : 0.0;
         apply_q(A, dk, MAX_N, rank, ta, q);
         double *z = Z + c * MAX_N;
+        if (zk_eye && finite_all(q, n)) { /* Zk = I */
+            for (int i = 0; i < n; i++) z[i] = q[i] + 0.0;
+            continue;
+        }
         for (int i = 0; i < n; i++) {
             double t = 0.0;
             for (int a = 0; a < dk; a++) t += Zk[i + a * MAX_N] * q[a];
@@ -285,8 +301,13 @@ static int exact_step(int k, int m, int d, const double *Zu, const double *JZu, 
         for (int a = 0; a < d; a++) A[a + r * MAX_N] = JZu[r + a * MAX_ROWS] * sc;
     }
     if (qr_pivot(A, d, m, MAX_N, EXACT_TOL, 0.0, ta, pa) < m) return 0;
+    int eye = Zu == Zk && zk_eye && finite_all(x, n);
     for (int a = 0; a < d; a++) { /* y0 = −Zᵀx: the step to the least-norm x */
         const double *z = Zu + a * MAX_N;
+        if (eye) {
+            y0[a] = 0.0 - x[a];
+            continue;
+        }
         double t = 0.0;
         for (int i = 0; i < n; i++) t -= z[i] * x[i];
         y0[a] = t;
@@ -316,6 +337,10 @@ static int solve_level(int k, double rho, int *iterations) {
             const double *z = Zk + c * MAX_N;
             for (int r = 0; r < m; r++) {
                 const double *row = Jall + (size_t)(off[k] + r) * MAX_N;
+                if (zk_eye) { /* J is finite (load_level) */
+                    JZk[r + c * MAX_ROWS] = row[c] + 0.0;
+                    continue;
+                }
                 double t = 0.0;
                 for (int i = 0; i < n; i++) t += row[i] * z[i];
                 JZk[r + c * MAX_ROWS] = t;
@@ -348,23 +373,25 @@ static int solve_level(int k, double rho, int *iterations) {
             Zu = Z;
             JZu = JZ;
         }
-        half_gradient(k, rho);
+        if (d == 0) half_gradient(k, rho); /* g: the multipliers' (the steps below need none) */
         if (d > 0) {
-            for (int c = 0; c < d; c++) { /* rhs = −Zᵀ g */
-                const double *z = Zu + c * MAX_N;
-                double t = 0.0;
-                for (int i = 0; i < n; i++) t += z[i] * g[i];
-                t3[c] = -t;
-            }
             if (id) { /* y = Zᵀ(v/s − x): the least squares of s·Z y = v − s x */
                 double sj = Jall[(size_t)off[k] * MAX_N];
+                for (int i = 0; i < n; i++) tw[i] = vall[off[k] + i] / sj - x[i];
                 for (int c = 0; c < d; c++) {
                     const double *z = Zu + c * MAX_N;
                     double t = 0.0;
-                    for (int i = 0; i < n; i++) t += z[i] * (vall[off[k] + i] / sj - x[i]);
+                    for (int i = 0; i < n; i++) t += z[i] * tw[i];
                     t3[c] = t;
                 }
             } else if (!exact_step(k, m, d, Zu, JZu, t3)) {
+                half_gradient(k, rho);
+                for (int c = 0; c < d; c++) { /* rhs = −Zᵀ g */
+                    const double *z = Zu + c * MAX_N;
+                    double t = 0.0;
+                    for (int i = 0; i < n; i++) t += z[i] * g[i];
+                    t3[c] = -t;
+                }
                 for (int c = 0; c < d; c++)
                     for (int e = c; e < d; e++) {
                         const double *a = JZu + c * MAX_ROWS, *b = JZu + e * MAX_ROWS;
@@ -378,10 +405,14 @@ static int solve_level(int k, double rho, int *iterations) {
             /* p = Z y into t2; the ratio test over the free joints */
             double alpha = 1.0;
             int block = -1;
-            for (int i = 0; i < n; i++) t2[i] = 0.0;
-            for (int c = 0; c < d; c++) {
-                const double *z = Zu + c * MAX_N;
-                for (int i = 0; i < n; i++) t2[i] += z[i] * t3[c];
+            if (Zu == Zk && zk_eye && finite_all(t3, d)) {
+                for (int i = 0; i < n; i++) t2[i] = t3[i] + 0.0;
+            } else {
+                for (int i = 0; i < n; i++) t2[i] = 0.0;
+                for (int c = 0; c < d; c++) {
+                    const double *z = Zu + c * MAX_N;
+                    for (int i = 0; i < n; i++) t2[i] += z[i] * t3[c];
+                }
             }
             for (int i = 0; i < n; i++) {
                 double s = t2[i];
@@ -409,8 +440,13 @@ static int solve_level(int k, double rho, int *iterations) {
         /* at the working set's optimum: A t = Zkᵀg gives the bound multipliers μ_i = −fixed_i t_i
          * of g + Bλ − Σ t_i e_i = 0 (B: the held rows, Zkᵀ B = 0) */
         if (nw == 0) return 1;
+        int eye = zk_eye && finite_all(g, n);
         for (int a = 0; a < dk; a++) {
             const double *z = Zk + a * MAX_N;
+            if (eye) {
+                zg[a] = g[a] + 0.0;
+                continue;
+            }
             double t = 0.0;
             for (int i = 0; i < n; i++) t += z[i] * g[i];
             zg[a] = t;
@@ -437,7 +473,7 @@ static void hold_level(int k) {
     static int pa[MAX_ROWS];
     int m = off[k + 1] - off[k];
     if (ident[k]) { /* J = s·I holds every direction */
-        dk = 0;
+        dk = zk_eye = 0;
         return;
     }
     for (int r = 0; r < m; r++) { /* A = (J_k Zk)ᵀ, rows normalised: dk × m */
@@ -448,6 +484,7 @@ static void hold_level(int k) {
     int d = null_within(A, dk, rank, ta, Z);
     memcpy(Zk, Z, sizeof(double) * MAX_N * (size_t)d);
     dk = d;
+    zk_eye = 0;
 }
 
 /* Lawson-Hanson NNLS: min ‖A μ − b‖ over μ >= 0, A (p × q, ld MAX_N) kept; 0 on the cap. */
@@ -712,6 +749,7 @@ static int solve_loaded(double rho, double rtol, double kkt_rtol, double active_
         fixed_[i] = lo[i] == hi[i] ? 2 : x[i] > 0.0 ? -1 : x[i] < 0.0 ? 1 : 0;
     }
     dk = n_; /* Zk = I */
+    zk_eye = 1;
     for (int j = 0; j < n_; j++)
         for (int i = 0; i < n_; i++) Zk[i + j * MAX_N] = i == j ? 1.0 : 0.0;
     int iterations = 0, code = CERTIFIED;
