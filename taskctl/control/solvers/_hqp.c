@@ -283,24 +283,36 @@ static int null_within(const double *A, int dk, int rank, const double *ta, doub
 /* The level's step y in Z's coordinates at ρ → 0 (the limit the certificate measures), when
  * J Z is well conditioned: m <= d, the rows met exactly, x + Z y of least norm (the pivoted QR
  * of (J Z)ᵀ, rows normalised); m > d, the least squares (the pivoted QR of J Z). 0: use ρ'. */
+static double EA[MAX_ROWS * MAX_N], eta[MAX_ROWS]; /* exact_step's QR */
+static int epa[MAX_ROWS];
+static int ea_zk, ea_holds; /* EA: the level's (J Zk)ᵀ, full rank; hold_level's QR as well */
+
 static int exact_step(int k, int m, int d, const double *Zu, const double *JZu, double *y) {
-    static double A[MAX_ROWS * MAX_N], ta[MAX_ROWS], c[MAX_ROWS], y0[MAX_N];
-    static int pa[MAX_ROWS];
+    static double c[MAX_ROWS], y0[MAX_N];
+    double *A = EA, *ta = eta;
+    int *pa = epa;
     int n = n_;
     task_error(k, x, t1); /* c = v − J x */
     for (int r = 0; r < m; r++) c[r] = -t1[r];
     if (m > d) {
+        ea_zk = 0;
         for (int a = 0; a < d; a++)
             for (int r = 0; r < m; r++) A[r + a * MAX_ROWS] = JZu[r + a * MAX_ROWS];
         if (qr_pivot(A, m, d, MAX_ROWS, EXACT_TOL, 0.0, ta, pa) < d) return 0;
         qr_solve(A, m, d, MAX_ROWS, d, ta, pa, c, y);
         return 1;
     }
-    for (int r = 0; r < m; r++) {
-        double sc = 1.0 / rnorm[off[k] + r];
-        for (int a = 0; a < d; a++) A[a + r * MAX_N] = JZu[r + a * MAX_ROWS] * sc;
+    if (!(Zu == Zk && ea_zk)) { /* (J Zk)ᵀ's QR is the same at every iteration of the level */
+        for (int r = 0; r < m; r++) {
+            double sc = 1.0 / rnorm[off[k] + r];
+            for (int a = 0; a < d; a++) A[a + r * MAX_N] = JZu[r + a * MAX_ROWS] * sc;
+        }
+        ea_zk = 0;
+        if (qr_pivot(A, d, m, MAX_N, EXACT_TOL, 0.0, ta, pa) < m) return 0;
+        /* hold_level's QR of the same A stops where a pivot is <= DEPENDENT·max(first, 1) */
+        ea_zk = Zu == Zk;
+        ea_holds = qr_least > DEPENDENT * (qr_first > 1.0 ? qr_first : 1.0);
     }
-    if (qr_pivot(A, d, m, MAX_N, EXACT_TOL, 0.0, ta, pa) < m) return 0;
     int eye = Zu == Zk && zk_eye && finite_all(x, n);
     for (int a = 0; a < d; a++) { /* y0 = −Zᵀx: the step to the least-norm x */
         const double *z = Zu + a * MAX_N;
@@ -332,6 +344,7 @@ static int solve_level(int k, double rho, int *iterations) {
     static int pa[MAX_N], W[MAX_N];
     int n = n_, m = off[k + 1] - off[k], last_released = -1, id = ident[k];
     double inv = 1.0 / s2[k];
+    ea_zk = 0;
     if (!id) /* JZk = J_k Zk (m × dk) */
         for (int c = 0; c < dk; c++) {
             const double *z = Zk + c * MAX_N;
@@ -474,6 +487,13 @@ static void hold_level(int k) {
     int m = off[k + 1] - off[k];
     if (ident[k]) { /* J = s·I holds every direction */
         dk = zk_eye = 0;
+        return;
+    }
+    if (ea_zk && ea_holds) { /* the level's last exact step factorised this A, full rank */
+        int d = null_within(EA, dk, m, eta, Z);
+        memcpy(Zk, Z, sizeof(double) * MAX_N * (size_t)d);
+        dk = d;
+        zk_eye = 0;
         return;
     }
     for (int r = 0; r < m; r++) { /* A = (J_k Zk)ᵀ, rows normalised: dk × m */
