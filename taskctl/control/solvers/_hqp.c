@@ -176,9 +176,18 @@ static void apply_q(const double *A, int rows, int ld, int rank, const double *t
 }
 
 /* Least squares A y = b: b ← Qᵀb; y[perm[j]] = (R⁻¹ b)_j for j < rank, 0 beyond (y: cols). */
+static void r_solve(const double *A, int cols, int ld, int rank, const int *perm, const double *b,
+                    double *y);
+
 static void qr_solve(const double *A, int rows, int cols, int ld, int rank, const double *tau,
                      const int *perm, double *b, double *y) {
     apply_qt(A, rows, ld, rank, tau, b);
+    r_solve(A, cols, ld, rank, perm, b, y);
+}
+
+/* The back substitution of qr_solve, b already Qᵀb. */
+static void r_solve(const double *A, int cols, int ld, int rank, const int *perm, const double *b,
+                    double *y) {
     for (int j = 0; j < cols; j++) y[j] = 0.0;
     for (int j = rank - 1; j >= 0; j--) {
         double s = b[j];
@@ -561,9 +570,13 @@ static int nnls(const double *A, int p, int q, const double *b, double *mu) {
 }
 
 /* Level k's certificate at x (see the module doc): its bound into *bound (inf: no KKT). */
+static double Jn[MAX_ROWS * MAX_N]; /* the rows normalised, of the levels with jn_ok */
+static int jn_ok[MAX_LEVELS], jz_level, jz_rank; /* JZ, tau, perm: level jz_level's J QR */
+
 static void certify_level(int k, double kkt_rtol, double active_rtol, double xn, double D,
                           double *bound) {
     static double H[MAX_N * (MAX_ROWS + MAX_N)], tH[MAX_N], Ann[MAX_N * MAX_N], bn[MAX_N];
+    static double tw3[MAX_N];
     static double mu[MAX_N], u[MAX_N], zl[MAX_ROWS + MAX_N];
     static int pH[MAX_ROWS + MAX_N], one[MAX_N];
     int n = n_, m = off[k + 1] - off[k];
@@ -581,37 +594,56 @@ static void certify_level(int k, double kkt_rtol, double active_rtol, double xn,
         for (int i = 0; i < n; i++) g[i] += a[i] * e;
     }
     /* H = [held rows (normalised) | e_i of two-sided active bounds], free multipliers */
-    int cols = 0, q = 0;
-    for (int j = 0; j < k; j++) {
-        if (s2[j] == 0.0) continue;
-        for (int row = off[j]; row < off[j + 1]; row++, cols++)
-            for (int i = 0; i < n; i++) H[i + cols * MAX_N] = Jall[(size_t)row * MAX_N + i] / rnorm[row];
-    }
-    int held = cols;
+    int held = 0, two = 0, q = 0, rH;
+    for (int j = 0; j < k; j++)
+        if (s2[j] != 0.0) held += off[j + 1] - off[j];
     for (int i = 0; i < n; i++) {
-        double su = hi[i] - x[i], sl = x[i] - lo[i];
-        int up = isfinite(hi[i]) && su <= active_rtol * fmax(1.0, fabs(hi[i]));
-        int dn = isfinite(lo[i]) && sl <= active_rtol * fmax(1.0, fabs(lo[i]));
+        double su = hi[i] - x[i], sl = x[i] - lo[i], ah = fabs(hi[i]), al = fabs(lo[i]);
+        int up = isfinite(hi[i]) && su <= active_rtol * (ah > 1.0 ? ah : 1.0);
+        int dn = isfinite(lo[i]) && sl <= active_rtol * (al > 1.0 ? al : 1.0);
         act[i] = up && dn ? 2 : up ? 1 : dn ? -1 : 0;
-        if (act[i] == 2) {
-            for (int l = 0; l < n; l++) H[l + cols * MAX_N] = l == i ? 1.0 : 0.0;
-            F[cols - held] = i;
-            cols++;
-        } else if (act[i]) {
-            one[q++] = i;
-        }
+        if (act[i] == 2) F[two++] = i;
+        else if (act[i]) one[q++] = i;
     }
-    int two = cols - held;
-    int rH = qr_pivot(H, n, cols, MAX_N, RANK_TOL, 0.0, tH, pH), p = n - rH;
+    int cols = held + two;
+    if (k > 0 && two == 0 && jz_level == k - 1 && held == off[k] - off[k - 1]) {
+        /* H is the level above's normalised rows alone: its QR is that level's J's (below) */
+        for (int c = 0; c < held; c++) {
+            memcpy(H + c * MAX_N, JZ + c * MAX_N, sizeof(double) * (size_t)n);
+            pH[c] = perm[c];
+        }
+        memcpy(tH, tau, sizeof(double) * (size_t)jz_rank);
+        rH = jz_rank;
+    } else {
+        for (int j = 0, c = 0; j < k; j++) {
+            if (s2[j] == 0.0) continue;
+            for (int row = off[j]; row < off[j + 1]; row++, c++) {
+                double *h = H + c * MAX_N;
+                if (jn_ok[j]) memcpy(h, Jn + (size_t)row * MAX_N, sizeof(double) * (size_t)n);
+                else
+                    for (int i = 0; i < n; i++) h[i] = Jall[(size_t)row * MAX_N + i] / rnorm[row];
+            }
+        }
+        for (int c = 0; c < two; c++)
+            for (int l = 0; l < n; l++) H[l + (held + c) * MAX_N] = l == F[c] ? 1.0 : 0.0;
+        rH = qr_pivot(H, n, cols, MAX_N, RANK_TOL, 0.0, tH, pH);
+    }
+    int p = n - rH;
     /* J_kᵀ's QR (normalised rows): range and null space of the level's quadratic; rows dropped
      * as dependent leave J's part off the kept span (tail), which moves J x by up to tail·D */
     int rj = 0;
     double tail = 0.0;
+    jz_level = -1;
     if (!ident[k]) {
-        for (int row = 0; row < m; row++)
+        for (int row = 0; row < m; row++) {
+            double *jn = Jn + (size_t)(off[k] + row) * MAX_N;
             for (int i = 0; i < n; i++)
-                JZ[i + row * MAX_N] = Jall[(size_t)(off[k] + row) * MAX_N + i] / rnorm[off[k] + row];
-        rj = qr_pivot(JZ, n, m, MAX_N, RANK_TOL, 0.0, tau, perm);
+                jn[i] = Jall[(size_t)(off[k] + row) * MAX_N + i] / rnorm[off[k] + row];
+            memcpy(JZ + row * MAX_N, jn, sizeof(double) * (size_t)n);
+        }
+        jn_ok[k] = 1;
+        jz_rank = rj = qr_pivot(JZ, n, m, MAX_N, RANK_TOL, 0.0, tau, perm);
+        jz_level = k;
         for (int c = rj; c < m; c++) {
             double t = 0.0;
             for (int i = rj; i < n; i++) t += JZ[i + c * MAX_N] * JZ[i + c * MAX_N];
@@ -639,11 +671,12 @@ static void certify_level(int k, double kkt_rtol, double active_rtol, double xn,
         comp = fmax(comp, mu[c] * slack);
         slack_sum += mu[c] * slack;
     }
-    /* the free multipliers z (H z = −u, least squares) and s = u + H z = Q₂Q₂ᵀu (into t3) */
-    for (int l = 0; l < n; l++) t3[l] = -u[l];
-    qr_solve(H, n, cols, MAX_N, rH, tH, pH, t3, zl);
+    /* the free multipliers z (H z = −u, least squares: Qᵀ(−u) = −Qᵀu exactly) and
+     * s = u + H z = Q₂Q₂ᵀu (into t3) */
     for (int l = 0; l < n; l++) t3[l] = u[l];
     apply_qt(H, n, MAX_N, rH, tH, t3);
+    for (int l = 0; l < rH; l++) tw3[l] = -t3[l];
+    r_solve(H, cols, MAX_N, rH, pH, tw3, zl);
     for (int l = 0; l < rH; l++) t3[l] = 0.0;
     apply_q(H, n, MAX_N, rH, tH, t3);
     for (int c = 0; c < held; c++) size += fabs(zl[c]);
@@ -745,6 +778,8 @@ static int certify_all(double rtol, double kkt_rtol, double active_rtol, double 
     D = sqrt(D);
     int code = CERTIFIED;
     info[1] = -1.0;
+    jz_level = -1;
+    for (int k = 0; k < K_; k++) jn_ok[k] = 0;
     for (int k = 0; k < K_; k++) {
         double bound, r = sqrt(s2[k]);
         certify_level(k, kkt_rtol, active_rtol, xn, D, &bound);
