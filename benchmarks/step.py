@@ -6,8 +6,8 @@ every `switch_every` steps, so that joint limits sometimes activate. Methods are
 blocks of `block` steps, so a load spike on the shared machine hits every method alike.
 
 taskctl's step is `Controller.tick` (FK + Jacobians + task assembly + every QP level +
-integration into q_next; on the kernel backend the fused C tick of taskctl/control/_tick.c,
-and once more with `fused=False`, the general tick through the solver seam); the simulated
+integration into q_next; the fused tick of taskctl/control/_tick.c, and once more with
+`fused=False`, the general tick through the solver seam); the simulated
 robot's step is not timed. Pink's step is
 `pink.solve_ik` + `Configuration.integrate_inplace` (which recomputes FK + Jacobians).
 """
@@ -214,6 +214,12 @@ METHODS: dict[str, MethodFactory] = {
     ),
     "taskctl hqp (kernel, general tick)": lambda robot, rf: OursLoop(
         robot, rf, qp="kernel", name="taskctl hqp (kernel, general tick)", fused=False
+    ),
+    "taskctl hqp (daqp, general tick)": lambda robot, rf: OursLoop(
+        robot, rf, qp="daqp", name="taskctl hqp (daqp, general tick)", fused=False
+    ),
+    "taskctl hqp (osqp, general tick)": lambda robot, rf: OursLoop(
+        robot, rf, qp="osqp", name="taskctl hqp (osqp, general tick)", fused=False
     ),
     "taskctl weighted (daqp)": lambda robot, rf: OursLoop(
         robot, rf, solver="weighted", qp_solver="daqp", name="taskctl weighted (daqp)"
