@@ -269,6 +269,12 @@ SCENARIOS: dict[str, Callable[[Path], list[Row]]] = {
     "flood-rt-all-loud": lambda tmp: goal_flood(
         tmp, serve_args=REALTIME, robot_args=REALTIME, router_priority=45
     ),
+    # the same floods from flooders that put 10 goals per wake-up (the same 4 x 10 kHz): on
+    # this machine the attackers then take less of the 2 cores the defenders run on
+    "flood-burst": lambda tmp: goal_flood(tmp, burst=10),
+    "flood-rt-all-burst": lambda tmp: goal_flood(
+        tmp, serve_args=REALTIME, robot_args=REALTIME, router_priority=45, burst=10
+    ),
 }
 
 

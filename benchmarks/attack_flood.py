@@ -19,7 +19,7 @@ from taskctl.runtime.realtime import set_realtime_threads
 
 FLOODER = """
 import json, sys, time, zenoh
-endpoint, key, k, rate, seconds = json.loads(sys.argv[1])
+endpoint, key, k, rate, seconds, burst = json.loads(sys.argv[1])
 c = zenoh.Config()
 c.insert_json5("mode", '"client"')
 c.insert_json5("connect/endpoints", json.dumps([endpoint]))
@@ -27,11 +27,12 @@ c.insert_json5("scouting/multicast/enabled", "false")
 s = zenoh.open(c)
 pub = s.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP)
 payload = json.dumps({"position": [0.3, 0.2, 0.4 + 0.001 * k], "source": f"f{k}"}).encode()
-period, n, t0 = 1.0 / rate, 0, time.perf_counter()
+period, n, t0 = burst / rate, 0, time.perf_counter()
 nxt = t0
 while time.perf_counter() - t0 < seconds:
-    pub.put(payload)
-    n += 1
+    for _ in range(burst):
+        pub.put(payload)
+    n += burst
     nxt += period
     d = nxt - time.perf_counter()
     if d > 0:
@@ -124,14 +125,17 @@ def goal_flood(
     robot_args: tuple[str, ...] = (),
     estops: int = 20,
     router_priority: int = 0,
+    burst: int = 1,
 ) -> list[Row]:
     """4 x 10 kHz goals from 4 processes: e-stop effect x `estops`, ticks on time, loop rate.
 
     The e-stop's effect, from the put (wall clock, the same machine): serve's first
     zero-velocity command and the robot's first still state, each by its own stamp (when the
     part acted) and by its arrival at the observer (what a watcher sees, the observer's own
-    delays included). `nice`: the flooders' niceness (they stand for other hosts). Each
-    thread's CPU time and run-queue wait during the e-stops go to stderr.
+    delays included). `nice`: the flooders' niceness (they stand for other hosts). `burst`:
+    goals per put loop wake-up (the same rate in bursts: `burst` goals every burst/rate s, a
+    flooder that wakes 10x less often and so takes less of the shared cores). Each thread's
+    CPU time and run-queue wait during the e-stops go to stderr.
     """
     cell = Cell(tmp, serve_args=serve_args, robot_args=robot_args, router_priority=router_priority)
     rows: list[Row] = []
@@ -142,7 +146,7 @@ def goal_flood(
         flooders = [
             subprocess.Popen(
                 [sys.executable, "-c", FLOODER,
-                 json.dumps([cell.endpoint, f"{KEY}/goal", k, rate_hz, seconds])],
+                 json.dumps([cell.endpoint, f"{KEY}/goal", k, rate_hz, seconds, burst])],
                 stdout=subprocess.PIPE,
                 text=True,
                 preexec_fn=(lambda: os.nice(nice)) if nice else None,
@@ -187,6 +191,7 @@ def goal_flood(
         rate = len(commands) / (t_end - t_start)
         received_on_time, serve_on_time, lost, received = _on_time(commands, period)
         niced = f", flooders at nice {nice}" if nice else ""
+        niced += f", in bursts of {burst}" if burst > 1 else ""
         served = f", serve {' '.join(serve_args)}" if serve_args else ""
         robot = f", robot {' '.join(robot_args)}" if robot_args else ""
         robot += f", router at SCHED_FIFO {router_priority}" if router_priority else ""
