@@ -156,7 +156,8 @@ static int qr_pivot(double *A, int rows, int cols, int ld, double tol, double fl
 }
 
 /* b ← H_k b for one reflector of qr_pivot's A. */
-static void reflect(const double *A, int rows, int ld, int k, const double *tau, double *b) {
+static void reflect(const double *restrict A, int rows, int ld, int k, const double *restrict tau,
+                    double *restrict b) {
     const double *a = A + k * ld;
     double d = b[k];
     for (int i = k + 1; i < rows; i++) d += a[i] * b[i];
@@ -270,20 +271,24 @@ static void half_gradient(int k, double rho) {
 /* Z ← Zk·(columns first.. of the Q of qr_pivot's A, dk rows): an orthonormal basis of what the
  * factorised columns leave free, within Zk. Returns its number of columns. */
 static int null_within(const double *A, int dk, int rank, const double *ta, double *Z) {
-    static double q[MAX_N];
+    static double Q[MAX_N * MAX_N]; /* the d columns of Q, reflected together (independent) */
     int d = dk - rank, n = n_;
+    for (int c = 0; c < d; c++)
+        for (int a = 0; a < dk; a++) Q[a + c * MAX_N] = a == rank + c ? 1.0 : 0.0;
+    for (int k = rank - 1; k >= 0; k--)
+        for (int c = 0; c < d; c++) reflect(A, dk, MAX_N, k, ta, Q + c * MAX_N);
     for (int c = 0; c < d; c++) {
-        for (int a = 0; a < dk; a++) q[a] = a == rank + c ? 1.0 : 0.0;
-        apply_q(A, dk, MAX_N, rank, ta, q);
+        const double *q = Q + c * MAX_N;
         double *z = Z + c * MAX_N;
         if (zk_eye && finite_all(q, n)) { /* Zk = I */
             for (int i = 0; i < n; i++) z[i] = q[i] + 0.0;
             continue;
         }
-        for (int i = 0; i < n; i++) {
-            double t = 0.0;
-            for (int a = 0; a < dk; a++) t += Zk[i + a * MAX_N] * q[a];
-            z[i] = t;
+        for (int i = 0; i < n; i++) z[i] = 0.0; /* z = Zk q, each z[i] summed over a in order */
+        for (int a = 0; a < dk; a++) {
+            const double *zk = Zk + a * MAX_N;
+            double qa = q[a];
+            for (int i = 0; i < n; i++) z[i] += zk[i] * qa;
         }
     }
     return d;
@@ -376,7 +381,7 @@ static int solve_level(int k, double rho, int *iterations) {
             if (fixed_[i]) W[nw++] = i;
         for (int c = 0; c < nw; c++)
             for (int a = 0; a < dk; a++) A[a + c * MAX_N] = Zk[W[c] + a * MAX_N];
-        int rw = qr_pivot(A, dk, nw, MAX_N, RANK_TOL, 1.0, ta, pa);
+        int rw = nw ? qr_pivot(A, dk, nw, MAX_N, RANK_TOL, 1.0, ta, pa) : 0;
         const double *Zu = Zk, *JZu = JZk;
         int d = dk;
         if (rw > 0) { /* Z = Zk N, JZ = JZk N */
@@ -805,8 +810,10 @@ static int solve_loaded(double rho, double rtol, double kkt_rtol, double active_
     }
     dk = n_; /* Zk = I */
     zk_eye = 1;
-    for (int j = 0; j < n_; j++)
-        for (int i = 0; i < n_; i++) Zk[i + j * MAX_N] = i == j ? 1.0 : 0.0;
+    for (int j = 0; j < n_; j++) {
+        memset(Zk + j * MAX_N, 0, sizeof(double) * (size_t)n_);
+        Zk[j + j * MAX_N] = 1.0;
+    }
     int iterations = 0, code = CERTIFIED;
     for (int k = 0; k < K_ && code == CERTIFIED && dk > 0; k++) {
         if (s2[k] == 0.0) continue;
