@@ -462,7 +462,7 @@ static int solve_level(int k, double rho, int *iterations) {
                 if (block == last_released && alpha == 0.0) return 1; /* degenerate: accept */
                 continue;
             }
-            half_gradient(k, rho);
+            if (nw > 0) half_gradient(k, rho); /* g at the step's end: the multipliers' */
         }
         /* at the working set's optimum: A t = Zkᵀg gives the bound multipliers μ_i = −fixed_i t_i
          * of g + Bλ − Σ t_i e_i = 0 (B: the held rows, Zkᵀ B = 0) */
@@ -494,6 +494,11 @@ static int solve_level(int k, double rho, int *iterations) {
     return 0;
 }
 
+/* The first n_ entries of d columns (stride MAX_N) of src into dst. */
+static void copy_columns(double *dst, const double *src, int d) {
+    for (int c = 0; c < d; c++) memcpy(dst + c * MAX_N, src + c * MAX_N, sizeof(double) * (size_t)n_);
+}
+
 /* Zk ← the part of Zk that level k's rows (normalised) leave free: the levels below hold them. */
 static void hold_level(int k) {
     static double A[MAX_N * MAX_ROWS], ta[MAX_N], Z[MAX_N * MAX_N];
@@ -505,7 +510,7 @@ static void hold_level(int k) {
     }
     if (ea_zk && ea_holds) { /* the level's last exact step factorised this A, full rank */
         int d = null_within(EA, dk, m, eta, Z);
-        memcpy(Zk, Z, sizeof(double) * MAX_N * (size_t)d);
+        copy_columns(Zk, Z, d);
         dk = d;
         zk_eye = 0;
         return;
@@ -516,7 +521,7 @@ static void hold_level(int k) {
     }
     int rank = qr_pivot(A, dk, m, MAX_N, DEPENDENT, 1.0, ta, pa);
     int d = null_within(A, dk, rank, ta, Z);
-    memcpy(Zk, Z, sizeof(double) * MAX_N * (size_t)d);
+    copy_columns(Zk, Z, d);
     dk = d;
     zk_eye = 0;
 }
@@ -744,12 +749,11 @@ static int load_level(int k, const double *J, Py_ssize_t rs, Py_ssize_t cs, int 
     double fro = 0.0, vv = 0.0;
     for (int r = 0; r < m; r++) {
         double *row = Jall + (size_t)(off[k] + r) * MAX_N, rn = 0.0;
-        for (int i = 0; i < n; i++) {
-            double a = J[r * rs + i * cs];
-            if (!isfinite(a)) return NON_FINITE;
-            row[i] = a;
-            rn += a * a;
-        }
+        int finite = 1;
+        for (int i = 0; i < n; i++) row[i] = J[r * rs + i * cs];
+        for (int i = 0; i < n; i++) finite &= isfinite(row[i]) != 0;
+        if (!finite) return NON_FINITE;
+        for (int i = 0; i < n; i++) rn += row[i] * row[i];
         double b = v[r * vs];
         if (!isfinite(b)) return NON_FINITE;
         vall[off[k] + r] = b;
@@ -763,9 +767,10 @@ static int load_level(int k, const double *J, Py_ssize_t rs, Py_ssize_t cs, int 
     if (identity && m == n && s2[k] > 0.0) { /* J = s·I exactly, else the general path */
         double s = Jall[(size_t)off[k] * MAX_N];
         int ok = 1;
-        for (int r = 0; r < m && ok; r++)
-            for (int i = 0; i < n && ok; i++)
-                ok = Jall[(size_t)(off[k] + r) * MAX_N + i] == (r == i ? s : 0.0);
+        for (int r = 0; r < m; r++) {
+            const double *row = Jall + (size_t)(off[k] + r) * MAX_N;
+            for (int i = 0; i < n; i++) ok &= row[i] == (r == i ? s : 0.0);
+        }
         ident[k] = ok;
     }
     return CERTIFIED;
