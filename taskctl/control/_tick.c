@@ -546,6 +546,19 @@ static int step_flags(PyObject *const *args, double *dt, int *moving, int *orien
     return PyErr_Occurred() || *moving < 0 || *orientation < 0 ? -1 : 0;
 }
 
+/* The arguments common to run, step and levels: `base` of them, or base + 2 with (scene,
+ * nearest); dt, moving, orientation from args[2..4]; the plan and q as b[0], b[1]. n, or -1
+ * with an error (usage: the TypeError's text for a wrong count). */
+static int step_args(PyObject *const *args, Py_ssize_t nargs, Py_ssize_t base, const char *usage,
+                     double *dt, int *moving, int *orientation, Py_buffer *b, Layout *L) {
+    if (nargs != base && nargs != base + 2) {
+        PyErr_SetString(PyExc_TypeError, usage);
+        return -1;
+    }
+    if (step_flags(args, dt, moving, orientation)) return -1;
+    return plan_and_q(args[0], args[1], b, L);
+}
+
 /* The tick on acquired buffers (scene, nearest: NULL without collision): DONE, NOT_SETTLED
  * (also for a dt that is not a positive number) or NEAR. */
 static int settle(const Py_buffer *b, const Layout *L, int n, double dt, int moving,
@@ -559,17 +572,14 @@ static int settle(const Py_buffer *b, const Layout *L, int n, double dt, int mov
 
 static PyObject *tick_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 7 && nargs != 9) {
-        PyErr_SetString(PyExc_TypeError,
-                        "step(plan, q, dt, moving, orientation, out, active[, scene, nearest])");
-        return NULL;
-    }
     double dt;
     int moving, orientation;
-    if (step_flags(args, &dt, &moving, &orientation)) return NULL;
     Py_buffer b[6];
     Layout L;
-    int code, held = 4, n = plan_and_q(args[0], args[1], b, &L);
+    int code, held = 4;
+    int n = step_args(args, nargs, 7,
+                      "step(plan, q, dt, moving, orientation, out, active[, scene, nearest])", &dt,
+                      &moving, &orientation, b, &L);
     if (n < 0) return NULL;
     if (contiguous(args[5], &b[2], 1, "d", 3 * n + 25, "out")) return released(b, 2, NULL);
     if (contiguous(args[6], &b[3], 1, "?", n, "active")) return released(b, 3, NULL);
@@ -603,16 +613,13 @@ static PyObject *outputs(PyObject *out, PyObject *active, int n) {
 
 static PyObject *tick_run(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 5 && nargs != 7) {
-        PyErr_SetString(PyExc_TypeError, "run(plan, q, dt, moving, orientation[, scene, nearest])");
-        return NULL;
-    }
     double dt;
     int moving, orientation;
-    if (step_flags(args, &dt, &moving, &orientation)) return NULL;
     Py_buffer b[4];
     Layout L;
-    int held = 2, n = plan_and_q(args[0], args[1], b, &L);
+    int held = 2;
+    int n = step_args(args, nargs, 5, "run(plan, q, dt, moving, orientation[, scene, nearest])",
+                      &dt, &moving, &orientation, b, &L);
     if (n < 0) return NULL;
     if (nargs == 7 && scene_args(args + 5, b, &held, n)) return released(b, held, NULL);
     npy_intp size = 3 * n + 25, joints = n;
@@ -663,17 +670,14 @@ static Levels levels_in(double *work, const WorkLayout *W) {
 
 static PyObject *tick_levels(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 6 && nargs != 8) {
-        PyErr_SetString(PyExc_TypeError,
-                        "levels(plan, q, dt, moving, orientation, work[, scene, nearest])");
-        return NULL;
-    }
     double dt;
     int moving, orientation;
-    if (step_flags(args, &dt, &moving, &orientation)) return NULL;
     Py_buffer b[5];
     Layout L;
-    int held = 3, n = plan_and_q(args[0], args[1], b, &L);
+    int held = 3;
+    int n = step_args(args, nargs, 6,
+                      "levels(plan, q, dt, moving, orientation, work[, scene, nearest])", &dt,
+                      &moving, &orientation, b, &L);
     if (n < 0) return NULL;
     WorkLayout W = work_layout_of(n);
     if (contiguous(args[5], &b[2], 1, "d", W.size, "work")) return released(b, 2, NULL);
