@@ -19,7 +19,9 @@
  *   2. the errors η = p* − p [m], ρ = log3(R* Rᵀ) [rad] (world axes), q_rest − q, the targets
  *      v = gain·e (+ the feed-forward when `moving`), saturated to max_velocity, rows scaled
  *      by sqrt(weight), each level's λ (assemble.py `level_damping`);
- *   3. the box max(k(q_min − q), −v_max) <= q̇ <= min(k(q_max − q), v_max), k = gain/dt;
+ *   3. the box max(k(q_min − q), −v_max) <= q̇ <= min(k(q_max − q), v_max), k = gain/dt,
+ *      within q̇_prev ± a_max·dt with the acceleration limit (PLAN_ACCELERATION), and the hard
+ *      rows of the end-effector speed caps (the frame's Jacobian rows, ±cap);
  *   4. the damped levels' targets (assemble.py `damp_levels`, _lm.c's closed-form steps);
  *   5. the strict hierarchy over the box, certified (_hqp.c's solver and certificate);
  *   6. q_next = clip(q + q̇·dt, q_min, q_max), the active flags (_kernel.c `integrate`) and
@@ -40,7 +42,8 @@
  * levels and finish split the tick around step 5 for the daqp and osqp backends: levels does
  * steps 1-4 into work (work_layout: the errors and pose in run's layout, the stacked level rows
  * J at fixed offsets (distance 0-2, alignment 3-5, posture from 6), their damped targets v,
- * the box; work[0], work[1]: aligned, posture) and returns step's codes; finish does step 6
+ * the box, the hard rows C, c_lower, c_upper; work[0..2]: aligned, posture, rows) and returns
+ * step's codes; finish does step 6
  * for a q̇ (clipped into the box, as Backend.optimal does; None when not finite) and returns
  * run's tuple. work is the caller's, so nothing is kept between the two calls.
  * The GIL is held throughout (microseconds), which also guards the solvers' static workspace.
@@ -85,13 +88,16 @@ enum {
     PLAN_RELEASE,          /* the soft hold's HOLD_RELEASE and HOLD_CAP */
     PLAN_CAP,
     PLAN_HAS_POSTURE,      /* 1: the stack ends with a posture level */
+    PLAN_ACCELERATION,     /* 1: the acceleration limit's box (a_max, previous q̇ below) */
+    PLAN_LINEAR_CAP,       /* the end-effector speed limit's caps [m/s], [rad/s] (0: none) */
+    PLAN_ANGULAR_CAP,
     PLAN_ARRAYS = 32
 };
 
 /* Offsets of the plan's arrays for n joints (in doubles from the plan's start). */
 typedef struct {
     Py_ssize_t goal_p, goal_r, ff_lin, ff_ang, rest, q_min, q_max, near_min, near_max, lim_min,
-        lim_max, v_max, kind, axis, placement, frame, size;
+        lim_max, v_max, a_max, previous, kind, axis, placement, frame, size;
 } Layout;
 
 static Layout layout_of(Py_ssize_t n) {
@@ -109,6 +115,8 @@ static Layout layout_of(Py_ssize_t n) {
     L.lim_min = at, at += n;     /* the position limit's bounds (the damper's box) */
     L.lim_max = at, at += n;
     L.v_max = at, at += n;       /* velocity limits */
+    L.a_max = at, at += n;       /* acceleration limits (with PLAN_ACCELERATION) */
+    L.previous = at, at += n;    /* the acceleration limit's previous q̇ (the caller's, per tick) */
     L.kind = at, at += n;        /* 0 revolute, 1 prismatic */
     L.axis = at, at += 3 * n;    /* unit axis in the joint frame */
     L.placement = at, at += 12 * n; /* joint placement in its parent: R row-major, then p */
@@ -282,7 +290,8 @@ static double level_lambda(const double *plan, double gain, double weight, doubl
  * 1 when every step settled (then v of each damped level is J q̇ of the last step), else 0. */
 static int damp(int K, const double *const *J, const int *rows, double *const *v,
                 const double *lambda, int n, const double *prior, const double *l,
-                const double *u, double release, double cap) {
+                const double *u, double release, double cap, const double *C, const double *cl,
+                const double *cu, int hard) {
     static double Q[N_MAX * N_MAX], last[N_MAX], step_[N_MAX];
     double none[1] = {0.0}, total = 0.0;
     int held = 0;
@@ -295,6 +304,11 @@ static int damp(int K, const double *const *J, const int *rows, double *const *v
         as_buffer(&vb, v[k], rows[k], 1, 1);
         if (!solve(&Jb.b, &vb.b, total, prior, held ? Q : NULL, last, none, none, 0, l, u, step_))
             return 0;
+        for (int r = 0; r < hard; r++) { /* _lm.c rows_hold: the hard rows only checked */
+            double s = 0.0;
+            for (int j = 0; j < n; j++) s += C[r * n + j] * step_[j];
+            if (!(cl[r] <= s && s <= cu[r])) return 0;
+        }
         add_hold(&Jb.b, n, release, cap, total, Q);
         memcpy(last, step_, (size_t)n * sizeof(double));
         held = 1;
@@ -315,10 +329,12 @@ static int damp(int K, const double *const *J, const int *rows, double *const *v
  * offsets (distance rows 0..2, alignment rows 3..5, posture rows 6..6+n−1; row-major, n
  * columns), their damped targets v at the same offsets, the box l <= q̇ <= u, which levels
  * are in use, and what the integration needs (J_v: the distance rows of the frame's
- * Jacobian, unscaled). Work of `levels`/`finish` (a Python array), or _tick's own for `run`. */
+ * Jacobian, unscaled), and the hard rows cl <= C q̇ <= cu (the end-effector speed limit's:
+ * the frame's linear then angular Jacobian rows, ±cap; `rows` of them, 0, 3 or 6). Work of
+ * `levels`/`finish` (a Python array), or _tick's own for `run`. */
 typedef struct {
-    double *J, *v, *l, *u, *Jv;
-    int aligned, posture;
+    double *J, *v, *l, *u, *Jv, *C, *cl, *cu;
+    int aligned, posture, rows;
 } Levels;
 
 /* The tick up to the hierarchy (module header, steps 1-4): the errors, the frame's pose and
@@ -392,17 +408,37 @@ static int front(const double *plan, const Layout *L, int n, const double *q, do
     if (aligned) Js[K] = Ja, vs[K] = va, rows[K] = 3, lams[K++] = lambda[1];
     if (posture) Js[K] = Jp, vs[K] = vp, rows[K] = n, lams[K++] = 0.0;
     lv->aligned = aligned, lv->posture = posture;
-    /* the box */
+    /* the box (limit.py intersect_bounds: [acceleration], position, velocity; a stage that
+     * would be empty is the general tick's to decide) */
     double k = plan[PLAN_LIMIT_GAIN] / dt;
+    int accelerating = plan[PLAN_ACCELERATION] != 0.0;
     for (int i = 0; i < n; i++) {
         double kq = k * q[i];
-        l[i] = fmax(k * plan[L->lim_min + i] - kq, -plan[L->v_max + i]);
-        u[i] = fmin(k * plan[L->lim_max + i] - kq, plan[L->v_max + i]);
+        double lo = k * plan[L->lim_min + i] - kq, hi = k * plan[L->lim_max + i] - kq;
+        if (accelerating) {
+            double reach = plan[L->a_max + i] * dt, at = plan[L->previous + i];
+            lo = fmax(at - reach, lo);
+            hi = fmin(at + reach, hi);
+            if (!(lo <= hi)) return NOT_SETTLED;
+        }
+        l[i] = fmax(lo, -plan[L->v_max + i]);
+        u[i] = fmin(hi, plan[L->v_max + i]);
         if (!(l[i] <= u[i]) || kq != kq) return NOT_SETTLED; /* the general tick decides */
     }
+    /* the hard rows: the end-effector speed caps on the frame's Jacobian rows */
+    int hard = 0;
+    for (int part = 0; part < 2; part++) {
+        double cap = plan[part ? PLAN_ANGULAR_CAP : PLAN_LINEAR_CAP];
+        if (!(cap > 0.0)) continue;
+        for (int i = 0; i < 3; i++, hard++) {
+            for (int j = 0; j < n; j++) lv->C[hard * n + j] = Jf[(3 * part + i) * n + j];
+            lv->cl[hard] = -cap, lv->cu[hard] = cap;
+        }
+    }
+    lv->rows = hard;
     for (int i = 0; i < n; i++) prior[i] = vp[i] / sp; /* the posture's joint velocity */
     if (!damp(K, Js, rows, vs, lams, n, posture ? prior : NULL, l, u, plan[PLAN_RELEASE],
-              plan[PLAN_CAP]))
+              plan[PLAN_CAP], lv->C, lv->cl, lv->cu, hard))
         return NOT_SETTLED;
     write_pose(&F, pose);
     scalars[0] = size_d;
@@ -437,10 +473,11 @@ static int tick(const double *plan, const Layout *L, int n, const double *q, dou
                 int moving, int orientation, double *out, char *active, const double *scene,
                 double *nearest) {
     static double J[(6 + MAX_N) * MAX_N], v[6 + MAX_N], l[MAX_N], u[MAX_N], Jv[3 * MAX_N];
-    static double info[2 + 2 * MAX_LEVELS];
-    Levels lv = {J, v, l, u, Jv, 0, 0};
+    static double C[6 * MAX_N], cl[6], cu[6], info[2 + 2 * MAX_LEVELS];
+    Levels lv = {J, v, l, u, Jv, C, cl, cu, 0, 0, 0};
     int code = front(plan, L, n, q, dt, moving, orientation, out, &lv, scene, nearest);
     if (code != DONE) return code;
+    if (lv.rows) return NOT_SETTLED; /* _hqp.c's hierarchy has no hard rows: the levels' path */
     int K = 0, starts[3], rows[3];
     starts[K] = 0, rows[K++] = 3;
     if (lv.aligned) starts[K] = 3, rows[K++] = 3;
@@ -647,7 +684,7 @@ static PyObject *tick_run(PyObject *self, PyObject *const *args, Py_ssize_t narg
  * posture), run's out (3n + 25), J_v (3 × n), the stacked rows J ((6 + n) × n), v (6 + n),
  * l (n), u (n). */
 typedef struct {
-    Py_ssize_t out, Jv, J, v, l, u, size;
+    Py_ssize_t out, Jv, J, v, l, u, C, cl, cu, size;
 } WorkLayout;
 
 static WorkLayout work_layout_of(Py_ssize_t n) {
@@ -658,13 +695,17 @@ static WorkLayout work_layout_of(Py_ssize_t n) {
     W.v = W.J + (6 + n) * n;
     W.l = W.v + 6 + n;
     W.u = W.l + n;
-    W.size = W.u + n;
+    W.C = W.u + n;
+    W.cl = W.C + 6 * n;
+    W.cu = W.cl + 6;
+    W.size = W.cu + 6;
     return W;
 }
 
 static Levels levels_in(double *work, const WorkLayout *W) {
-    Levels lv = {work + W->J, work + W->v, work + W->l, work + W->u, work + W->Jv,
-                 work[0] != 0.0, work[1] != 0.0};
+    Levels lv = {work + W->J,  work + W->v,  work + W->l,    work + W->u,
+                 work + W->Jv, work + W->C,  work + W->cl,   work + W->cu,
+                 work[0] != 0.0, work[1] != 0.0, (int)work[2]};
     return lv;
 }
 
@@ -689,7 +730,7 @@ static PyObject *tick_levels(PyObject *self, PyObject *const *args, Py_ssize_t n
         code = front((const double *)b[0].buf, &L, n, (const double *)b[1].buf, dt, moving,
                      orientation, work + W.out, &lv, held == 5 ? (const double *)b[3].buf : NULL,
                      held == 5 ? (double *)b[4].buf : NULL);
-    work[0] = lv.aligned, work[1] = lv.posture;
+    work[0] = lv.aligned, work[1] = lv.posture, work[2] = lv.rows;
     return released(b, held, PyLong_FromLong(code));
 }
 
@@ -743,8 +784,9 @@ static PyObject *tick_work_layout(PyObject *self, PyObject *arg) {
         return NULL;
     }
     WorkLayout W = work_layout_of(n);
-    return Py_BuildValue("{sn,sn,sn,sn,sn,sn,sn}", "out", W.out, "Jv", W.Jv, "J", W.J, "v", W.v,
-                         "lower", W.l, "upper", W.u, "size", W.size);
+    return Py_BuildValue("{sn,sn,sn,sn,sn,sn,sn,sn,sn,sn}", "out", W.out, "Jv", W.Jv, "J", W.J,
+                         "v", W.v, "lower", W.l, "upper", W.u, "C", W.C, "c_lower", W.cl,
+                         "c_upper", W.cu, "size", W.size);
 }
 
 static PyObject *tick_distances(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
@@ -818,11 +860,12 @@ static PyObject *tick_layout(PyObject *self, PyObject *arg) {
         return NULL;
     }
     Layout L = layout_of(n);
-    return Py_BuildValue("{sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn}", "goal_p",
+    return Py_BuildValue("{sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn}", "goal_p",
                          L.goal_p, "goal_r", L.goal_r, "ff_lin", L.ff_lin, "ff_ang", L.ff_ang,
                          "rest", L.rest, "q_min", L.q_min, "q_max", L.q_max, "near_min",
                          L.near_min, "near_max", L.near_max, "lim_min", L.lim_min, "lim_max",
-                         L.lim_max, "v_max", L.v_max, "kind", L.kind, "axis", L.axis,
+                         L.lim_max, "v_max", L.v_max, "a_max", L.a_max, "previous",
+                         L.previous, "kind", L.kind, "axis", L.axis,
                          "placement", L.placement, "frame", L.frame, "size", L.size);
 }
 

@@ -439,7 +439,6 @@ class Controller:
                 self.regularization,
                 solver=self.solver_name,
                 backend=self.ramp.solver,
-                plain=self.acceleration_limit is None,
             )
         return self._fused if self.ramp.outgoing is None else None
 
@@ -477,6 +476,8 @@ class Controller:
         self.fused_ticks += 1
         if fused.backend is None:  # the kernel's hierarchy solved in C
             self.ramp.solver.solves += 1  # type: ignore[attr-defined]  # a KernelBackend
+        if fused.acceleration is not None:
+            fused.acceleration.remember(settled[0])
         unreachable = False
         if converged:
             self._unreachable.clear()

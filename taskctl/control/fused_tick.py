@@ -3,8 +3,8 @@
 The general tick (controller.py) assembles a StackProblem in Python and hands it to the
 solver seam: about 30 NumPy and C calls per tick. For the stack a robot file gives (distance,
 then alignment, then a posture if any, one task per level, on one frame of a serial chain)
-with the Controller's default limits (joint position damper + velocity limit) and strict
-priorities, _tick.c computes the same tick: the chain's kinematics, the tasks, the damped
+with the Controller's limits (joint position damper + velocity limit, and the acceleration
+limit and end-effector speed caps that serve's envelopes set) and strict priorities, _tick.c computes the same tick: the chain's kinematics, the tasks, the damped
 targets of solvers/assemble.py, and the integration. On the kernel backend the certified
 hierarchy of solvers/_hqp.c is solved inside that one call; on daqp and osqp the C call
 writes the levels (`_tick.levels`, the very StackProblem the general tick would build, as
@@ -16,6 +16,7 @@ certify, a backend that fails) the Controller runs the general tick, which decid
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,7 +24,9 @@ from numpy.typing import NDArray
 from taskctl.control import _tick
 from taskctl.control.collision.capsule_scene import CapsuleScene
 from taskctl.control.collision.collision_limit import CollisionLimit
+from taskctl.control.limits.acceleration_limit import AccelerationLimit
 from taskctl.control.limits.joint_limit import JointPositionLimit
+from taskctl.control.limits.speed_limit import EndEffectorSpeedLimit
 from taskctl.control.limits.velocity_limit import VelocityLimit
 from taskctl.control.solvers.assemble import HOLD_CAP, HOLD_RELEASE, Damping
 from taskctl.control.solvers.certificate import ACTIVE_RTOL, KKT_RTOL
@@ -43,6 +46,7 @@ from taskctl.model.robot_model import RobotModel
 from taskctl.model.serial_chain import serial_chain
 
 FloatArray = NDArray[np.float64]
+_L = TypeVar("_L")
 Settled = tuple[
     FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.bool_],
     float, float, float,
@@ -78,7 +82,10 @@ Settled = tuple[
     RELEASE,
     CAP,
     HAS_POSTURE,
-) = range(25)
+    ACCELERATION,
+    LINEAR_CAP,
+    ANGULAR_CAP,
+) = range(28)
 
 
 def _max_velocity(value: float | None) -> float:
@@ -106,11 +113,19 @@ class FusedTick:
         alignment: AlignmentTask | None,
         posture: PostureTask | None,
         backend: Backend | None = None,
+        acceleration: AccelerationLimit | None = None,
+        rows: int = 0,
     ) -> None:
         self.plan = plan
         self.n = n
         self.backend = backend
-        self.work, self.problems = _work(plan, n, alignment is not None, posture is not None)
+        self.acceleration = acceleration
+        """The acceleration limit whose previous q̇ each step copies into the plan (or None)."""
+        self._previous = slice(0, 0)
+        if acceleration is not None:
+            at = _tick.layout(n)["previous"]
+            self._previous = slice(at, at + n)
+        self.work, self.problems = _work(plan, n, alignment is not None, posture is not None, rows)
         self.out_size = 3 * n + 25
         self.distance = distance
         self.alignment = alignment
@@ -169,6 +184,8 @@ class FusedTick:
         """
         scene = self.scene
         backend = self.backend
+        if self.acceleration is not None:  # the box around the last commanded q̇
+            self.plan[self._previous] = self.acceleration.previous
         if backend is not None:
             return self._solved(backend, q, dt, moving, orientation)
         if scene is None:
@@ -227,25 +244,38 @@ _new_tuple = tuple.__new__
 
 
 def _work(
-    plan: FloatArray, n: int, alignment: bool, posture: bool
+    plan: FloatArray, n: int, alignment: bool, posture: bool, rows: int
 ) -> tuple[FloatArray, dict[bool, StackProblem]]:
     """The work array of `_tick.levels` and the StackProblems over views of it, by aligned.
 
     The levels are those the general tick gives the backend for this stack: distance rows,
-    alignment rows (aligned only), the posture level (J = s·I), over the box, with the plan's ρ.
+    alignment rows (aligned only), the posture level (J = s·I), over the box and the `rows`
+    hard rows (the end-effector speed caps), with the plan's ρ.
     """
     at = _tick.work_layout(n)
     work = np.zeros(at["size"])
     J = work[at["J"] : at["v"]].reshape(6 + n, n)
     v = work[at["v"] : at["lower"]]
-    lower, upper = work[at["lower"] : at["upper"]], work[at["upper"] : at["size"]]
+    lower, upper = work[at["lower"] : at["upper"]], work[at["upper"] : at["C"]]
     distance = LevelProblem(J[0:3], v[0:3])
     tail = (LevelProblem(J[6:], v[6:], identity=True),) if posture else ()
-    plain = StackProblem((distance, *tail), lower, upper, regularization=float(plan[RHO]))
+    C = c_lower = c_upper = None
+    if rows:
+        C = work[at["C"] : at["C"] + rows * n].reshape(rows, n)
+        c_lower = work[at["c_lower"] : at["c_lower"] + rows]
+        c_upper = work[at["c_upper"] : at["c_upper"] + rows]
+    plain = StackProblem(
+        (distance, *tail), lower, upper, C, c_lower, c_upper, regularization=float(plan[RHO])
+    )
     aligned = plain
     if alignment:
         aligned = plain._replace(levels=(distance, LevelProblem(J[3:6], v[3:6]), *tail))
     return work, {False: plain, True: aligned}
+
+
+def _exactly(limit: object, kind: type[_L]) -> _L | None:
+    """`limit` when it is exactly of type `kind` (not a subclass), else None."""
+    return limit if type(limit) is kind else None
 
 
 def fused_tick(
@@ -257,21 +287,22 @@ def fused_tick(
     *,
     solver: str,
     backend: Backend,
-    plain: bool,
 ) -> FusedTick | None:
     """The fused tick of `stack` over `limits`, or None where _tick.c does not apply.
 
     It applies to levels [distance], [alignment] (optional), [posture] (optional), each of
     exactly that task type, distance and alignment on one frame of a serial chain
-    (SerialChain), limits exactly (JointPositionLimit, VelocityLimit), solver "hqp" on an
+    (SerialChain), limits exactly [AccelerationLimit], JointPositionLimit, VelocityLimit,
+    [EndEffectorSpeedLimit on that frame] (controller_limits' order), solver "hqp" on an
     uncertified KernelBackend (the Python certificate is the general tick's; the hierarchy is
-    then solved in C) or on a DaqpBackend or OsqpBackend (which solve the levels C
-    assembles), `plain`: no acceleration limit. The caller checks that no ramp is in
-    progress and, with a collision limit, that no pair is near (no rows this tick) or that
-    `scene` measures the pairs.
+    then solved in C, except with the speed limit's hard rows, which _hqp.c does not take:
+    then the kernel backend solves the levels C assembles, as daqp and osqp always do) or on a
+    DaqpBackend or OsqpBackend. The caller checks that no ramp is in progress and, with a
+    collision limit, that no pair is near (no rows this tick) or that `scene` measures the
+    pairs, and hands each settled q̇ to the acceleration limit (`remember`).
     """
     kernel = type(backend) is KernelBackend
-    if solver != "hqp" or not plain or (kernel and backend.certify):  # type: ignore[attr-defined]
+    if solver != "hqp" or (kernel and backend.certify):  # type: ignore[attr-defined]
         return None
     if not kernel and type(backend) not in (DaqpBackend, OsqpBackend):
         return None
@@ -289,6 +320,10 @@ def fused_tick(
         return None
     if stack.distance is not distance or stack.alignment is not alignment:
         return None
+    limits = list(limits)
+    acceleration = _exactly(limits[0], AccelerationLimit) if limits else None
+    speed = _exactly(limits[-1], EndEffectorSpeedLimit) if limits else None
+    limits = limits[acceleration is not None : len(limits) - (speed is not None)]
     if len(limits) != 2 or type(limits[0]) is not JointPositionLimit:
         return None
     position, velocity = limits[0], limits[1]
@@ -296,6 +331,8 @@ def fused_tick(
         return None
     frame = robot.frame_id(distance.frame)
     if alignment is not None and robot.frame_id(alignment.frame) != frame:
+        return None
+    if speed is not None and speed.frame_id != frame:
         return None
     chain = serial_chain(robot, frame)
     n = robot.model.nv
@@ -321,6 +358,11 @@ def fused_tick(
     plan[LIMIT_GAIN], plan[RHO] = position.gain, regularization
     plan[RTOL], plan[KKT], plan[ACTIVE] = RESIDUAL_RTOL, KKT_RTOL, ACTIVE_RTOL
     plan[RELEASE], plan[CAP] = HOLD_RELEASE, HOLD_CAP
+    rows = 0
+    if speed is not None:
+        plan[LINEAR_CAP] = speed.max_linear or 0.0
+        plan[ANGULAR_CAP] = speed.max_angular or 0.0
+        rows = 3 * ((speed.max_linear is not None) + (speed.max_angular is not None))
     margin = position.margin
     arrays = {
         "q_min": robot.lower,
@@ -330,6 +372,7 @@ def fused_tick(
         "lim_min": position.lower,
         "lim_max": position.upper,
         "v_max": velocity.velocity_limit,
+        "a_max": np.zeros(n) if acceleration is None else acceleration.max_acceleration,
         "kind": chain.kinds.astype(float),
         "axis": chain.axes.reshape(-1),
         "placement": np.hstack(
@@ -341,4 +384,9 @@ def fused_tick(
         values = np.asarray(values, dtype=float).reshape(-1)
         plan[at[name] : at[name] + values.size] = values
     plan[at["goal_r"] : at["goal_r"] + 9] = np.eye(3).reshape(9)
-    return FusedTick(plan, n, distance, alignment, posture, None if kernel else backend)
+    if acceleration is not None:
+        plan[ACCELERATION] = 1.0
+    solved_in_c = kernel and not rows
+    return FusedTick(
+        plan, n, distance, alignment, posture, None if solved_in_c else backend, acceleration, rows
+    )

@@ -31,15 +31,33 @@ from urdf_gen.robot_file import RobotFile
 
 FloatArray = NDArray[np.float64]
 ROBOTS = Path(__file__).resolve().parents[2] / "robots"
-TOLERANCE = {"daqp": 1e-8, "osqp": 1e-5}
+TOLERANCE = {"kernel": 1e-8, "daqp": 1e-8, "osqp": 1e-5}
 """q̇ agreement [rad/s] between the fused and the general tick: the backend's own tolerance."""
+FLAGS = {"kernel": 0.05, "daqp": 0.05, "osqp": 0.10}
+"""Share of ticks whose active flags or convergence may differ: a flag is a joint within 1e-9
+of its box side, which osqp's 1e-7 tolerance moves across (most on the acceleration box)."""
 
 
-def _controllers(name: str, qp: str) -> tuple[RobotModel, Controller, Controller]:
+LIMITS: dict[str, dict[str, float]] = {
+    "plain": {},
+    "acceleration": {"max_joint_acceleration": 20.0},
+    "serve": {  # deploy/serve.toml's envelope: the acceleration box and the speed caps' rows
+        "max_joint_acceleration": 20.0,
+        "max_ee_linear_speed": 1.0,
+        "max_ee_angular_speed": 3.0,
+    },
+}
+"""The limit options the fused tick takes beyond the position and velocity limits."""
+
+
+def _controllers(
+    name: str, qp: str, limits: dict[str, float] | None = None
+) -> tuple[RobotModel, Controller, Controller]:
     robot, rf = load_robot(ROBOTS / name)
     assert isinstance(rf, RobotFile)
-    fused = Controller(robot, rf.tasks, qp=qp)
-    general = Controller(robot, rf.tasks, qp=qp, fused=False)
+    options = limits or {}
+    fused = Controller(robot, rf.tasks, qp=qp, **options)  # type: ignore[arg-type]
+    general = Controller(robot, rf.tasks, qp=qp, fused=False, **options)  # type: ignore[arg-type]
     return robot, fused, general
 
 
@@ -60,21 +78,35 @@ def _goals(robot: RobotModel, rng: np.random.Generator) -> list[Goal]:
 def _copy(problem: StackProblem) -> list[FloatArray]:
     """The problem's numbers (the fused levels are views the next tick overwrites)."""
     arrays = [problem.lower.copy(), problem.upper.copy()]
+    if problem.C is not None and problem.c_lower is not None and problem.c_upper is not None:
+        arrays += [problem.C.copy(), problem.c_lower.copy(), problem.c_upper.copy()]
     for level in problem.levels:
         arrays += [level.J.copy(), level.v.copy(), np.array([float(level.identity)])]
     return arrays
 
 
-@pytest.mark.parametrize("qp", ["daqp", "osqp"])
-@pytest.mark.parametrize("arm", ["iiwa14.toml", "panda.toml", "ur5.dh", "zrobot.dh"])
-def test_the_fused_levels_are_the_general_tick_s_problem_and_answer(arm: str, qp: str) -> None:
-    """Same q and goal: the backend gets the general tick's problem and answers it alike.
+CASES = [
+    *[(arm, qp, "plain") for arm in ("iiwa14.toml", "panda.toml", "ur5.dh", "zrobot.dh")
+      for qp in ("daqp", "osqp")],
+    *[("iiwa14.toml", qp, limits) for qp in ("kernel", "daqp", "osqp")
+      for limits in ("acceleration", "serve")],
+    ("ur5.dh", "kernel", "serve"),
+]  # fmt: skip
+"""(arm, backend, limits): the kernel with plain limits is test_fused_tick.py's (in C)."""
 
+
+@pytest.mark.parametrize(("arm", "qp", "limits"), CASES)
+def test_the_fused_levels_are_the_general_tick_s_problem_and_answer(
+    arm: str, qp: str, limits: str
+) -> None:
+    """Same inputs: the backend gets the general tick's problem and answers it alike.
+
+    Inputs: q, the goal and the acceleration limit's previous q̇.
     The problem to 1e-10 (the kinematics are ours against Pinocchio's, to 1e-16, and the
     damped targets amplify that), q̇ to the backend's tolerance; errors, pose, q_next and
     flags agree; nearly every tick is fused.
     """
-    robot, fused, general = _controllers(arm, qp)
+    robot, fused, general = _controllers(arm, qp, LIMITS[limits])
     seen: dict[str, list[list[FloatArray]]] = {"fused": [], "general": []}
     levels_of = fused.ramp.solver.solve_levels
     solve = general.ramp.solver.solve
@@ -95,6 +127,9 @@ def test_the_fused_levels_are_the_general_tick_s_problem_and_answer(arm: str, qp
         for _ in range(60):
             seen["fused"].clear()
             seen["general"].clear()
+            if fused.acceleration_limit is not None and general.acceleration_limit is not None:
+                # the same inputs: the acceleration box around the same previous q̇
+                fused.acceleration_limit.previous[:] = general.acceleration_limit.previous
             a, b = fused.tick(q, goal), general.tick(q, goal)
             ticks += 1
             assert a.found and b.found
@@ -109,9 +144,19 @@ def test_the_fused_levels_are_the_general_tick_s_problem_and_answer(arm: str, qp
             q_next = np.clip(q + a.qdot * fused.dt, robot.lower, robot.upper)
             np.testing.assert_allclose(a.q_next, q_next, atol=1e-15)
             flags += (a.active_limits != b.active_limits).any() or a.converged != b.converged
+            if fused.acceleration_limit is not None and general.acceleration_limit is not None:
+                np.testing.assert_allclose(
+                    fused.acceleration_limit.previous,
+                    general.acceleration_limit.previous,
+                    rtol=0.0,
+                    atol=TOLERANCE.get(qp, 1e-8),
+                )
             q = b.q_next
-    assert fused.fused_ticks >= 0.95 * ticks
-    assert flags <= 0.05 * ticks
+    if limits == "serve":  # a damped step past a speed cap is the general tick's (not C's)
+        assert fused.fused_ticks >= 0.1 * ticks
+    else:
+        assert fused.fused_ticks >= 0.95 * ticks
+    assert flags <= FLAGS[qp] * ticks
 
 
 def _kernel_plan(name: str) -> tuple[RobotModel, FloatArray]:
@@ -155,7 +200,7 @@ def test_finish_clips_into_the_box_and_refuses_a_non_finite_q_dot() -> None:
     work = np.zeros(at["size"])
     q = np.array(robot.initial_q, dtype=float)
     assert _tick.levels(plan, q, 0.002, False, False, work) == 0
-    lower, upper = work[at["lower"] : at["upper"]], work[at["upper"] :]
+    lower, upper = work[at["lower"] : at["upper"]], work[at["upper"] : at["C"]]
     assert np.all(lower < upper)
     settled = _tick.finish(plan, q, 0.002, work, upper + 1.0)
     assert settled is not None

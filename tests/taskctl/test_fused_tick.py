@@ -151,14 +151,13 @@ def test_fused_tick_is_the_general_tick(path: Path) -> None:
 def test_other_setups_take_the_general_tick() -> None:
     """Options the fused tick does not cover never reach it.
 
-    The acceleration cap, pinv, weighted, the kernel with the Python certificate; daqp and
-    osqp do (tests/taskctl/test_fused_levels.py).
+    pinv, weighted, the kernel with the Python certificate; daqp, osqp and the acceleration
+    and speed limits do (tests/taskctl/test_fused_levels.py).
     """
     path = ROBOTS / "iiwa14.toml"
     robot, rf = load_robot(path)
     goal = Goal(position=np.array([0.4, 0.1, 0.6]))
     others: tuple[dict[str, Any], ...] = (
-        {"max_joint_acceleration": 10.0},
         {"solver": "pinv"},
         {"solver": "weighted"},
         {"certify": True},

@@ -190,7 +190,7 @@ class DaqpBackend(CertifiedBackend):
         if self.certify:
             return super().solve_levels(problem)
         model = self._model(problem)
-        x, flag, _ = model.solve_levels(problem)
+        x, flag, _ = model.solve(problem) if problem.rows else model.solve_levels(problem)
         if flag < 0:
             model.ready = False
             return None
