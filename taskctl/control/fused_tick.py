@@ -3,14 +3,16 @@
 The general tick (controller.py) assembles a StackProblem in Python and hands it to the
 solver seam: about 30 NumPy and C calls per tick. For the stack a robot file gives (distance,
 then alignment, then a posture if any, one task per level, on one frame of a serial chain)
-with the Controller's limits (joint position damper + velocity limit, and the acceleration
-limit and end-effector speed caps that serve's envelopes set) and strict priorities, _tick.c computes the same tick: the chain's kinematics, the tasks, the damped
+with the Controller's limits (the joint position damper and the velocity limit, and the
+acceleration limit and end-effector speed caps that serve's envelopes set) and strict
+priorities, _tick.c computes the same tick: the chain's kinematics, the tasks, the damped
 targets of solvers/assemble.py, and the integration. On the kernel backend the certified
-hierarchy of solvers/_hqp.c is solved inside that one call; on daqp and osqp the C call
-writes the levels (`_tick.levels`, the very StackProblem the general tick would build, as
-views of one work array), the backend solves them (`Backend.solve_levels`), and
-`_tick.finish` integrates. Where a tick is not settled (an empty box, a step the kernel cannot
-certify, a backend that fails) the Controller runs the general tick, which decides.
+hierarchy of solvers/_hqp.c is solved inside that one call (without speed caps: _hqp.c has no
+hard rows); otherwise the C call writes the levels (`_tick.levels`, the very StackProblem the
+general tick would build, as views of one work array), the backend solves them
+(`Backend.solve_levels`), and `_tick.finish` integrates. Where a tick is not settled (an empty
+box, a damped step past a speed cap, a step the kernel cannot certify, a backend that fails)
+the Controller runs the general tick, which decides.
 """
 
 from __future__ import annotations
