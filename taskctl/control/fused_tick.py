@@ -102,9 +102,11 @@ class FusedTick:
     world pose (16, row-major), ‖η‖, ‖ρ‖, ηᵀJ_v q̇ (see _tick.c).
 
     backend: None for the kernel, whose certified hierarchy is inside the C call; else the
-    daqp or osqp backend, which solves the levels that `_tick.levels` writes into `work`
-    (the StackProblem the general tick would build, as views of work: `problems`), and
-    `_tick.finish` does the rest of the tick.
+    backend (daqp, osqp, or the kernel with speed caps' hard rows) that solves the levels
+    `_tick.levels` writes into `work` (the StackProblem the general tick would build, as
+    views of work: `problems`); `_tick.finish` does the rest of the tick. acceleration: the
+    limit whose previous q̇ each step copies into the plan; rows: the speed caps' rows (0,
+    3 or 6).
     """
 
     def __init__(
@@ -122,7 +124,6 @@ class FusedTick:
         self.n = n
         self.backend = backend
         self.acceleration = acceleration
-        """The acceleration limit whose previous q̇ each step copies into the plan (or None)."""
         self._previous = slice(0, 0)
         if acceleration is not None:
             at = _tick.layout(n)["previous"]
