@@ -116,6 +116,18 @@ class KernelBackend(Backend):
             return super().solve(problem)
         return self._fall_back(problem, start, code)
 
+    def solve_levels(self, problem: StackProblem) -> FloatArray | None:
+        """The fused tick's levels: with hard rows (the speed caps) straight to daqp.
+
+        The fast path declines hard rows; this counts them as `solve` counts its fallbacks.
+        """
+        if problem.C is None or self.certify:
+            return super().solve_levels(problem)
+        self.solves += 1
+        self.reasons[REASONS.get(DECLINED, "declined (rows or sizes)")] += 1
+        self.fallbacks += 1
+        return self.fallback.solve_levels(problem)
+
     def _fall_back(self, problem: StackProblem, start: float, code: int) -> StackSolution:
         self.reasons[REASONS.get(code, "declined (rows or sizes)")] += 1
         return self._daqp(problem)
