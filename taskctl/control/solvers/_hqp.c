@@ -716,7 +716,7 @@ static void certify_level(int k, double kkt_rtol, double active_rtol, double xn,
         apply_q(JZ, n, MAX_N, rj, tau, t2); /* s_N: its worst over the box, linear */
         for (int i = 0; i < n; i++) {
             double room = t2[i] > 0.0 ? x[i] - lo[i] : hi[i] - x[i];
-            lin += fabs(t2[i]) * (isfinite(room) ? fmin(room, 1e6) : 1e6);
+            lin += fabs(t2[i]) * (isfinite(room) && room < 1e6 ? room : 1e6); /* fmin, inline */
         }
     }
     kkt = kkt && sN <= kkt_rtol * size && comp <= kkt_rtol * size * (1.0 + xn);
@@ -781,7 +781,7 @@ static int certify_all(double rtol, double kkt_rtol, double active_rtol, double 
     double xn = 0.0, D = 0.0; /* D: the box's diagonal, a side at infinity counted 1e6 away */
     for (int i = 0; i < n_; i++) {
         xn += x[i] * x[i];
-        double w = fmin(hi[i] - lo[i], 1e6);
+        double w = hi[i] - lo[i] < 1e6 ? hi[i] - lo[i] : 1e6; /* fmin (nan → 1e6), inline */
         D += isfinite(w) ? w * w : 1e12;
     }
     xn = sqrt(xn);
