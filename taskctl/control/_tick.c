@@ -43,9 +43,9 @@
  * steps 1-4 into work (work_layout: the errors and pose in run's layout, the stacked level rows
  * J at fixed offsets (distance 0-2, alignment 3-5, posture from 6), their damped targets v,
  * the box, the hard rows C, c_lower, c_upper; work[0..2]: aligned, posture, rows) and returns
- * step's codes; finish does step 6
- * for a q̇ (clipped into the box, as Backend.optimal does; None when not finite) and returns
- * run's tuple. work is the caller's, so nothing is kept between the two calls.
+ * step's codes; finish does step 6 for a q̇ (clipped into the box, as Backend.optimal does;
+ * None when not finite) and returns run's tuple. work is the caller's, so nothing is kept
+ * between the two calls.
  * The GIL is held throughout (microseconds), which also guards the solvers' static workspace.
  */
 #define TASKCTL_LM_CORE_ONLY
