@@ -775,14 +775,21 @@ static PyObject *tick_finish(PyObject *self, PyObject *const *args, Py_ssize_t n
     return released(b, 4, result);
 }
 
-static PyObject *tick_work_layout(PyObject *self, PyObject *arg) {
-    (void)self;
+/* A joint count argument (1..MAX_N); -1 with an error. */
+static Py_ssize_t joints_arg(PyObject *arg) {
     Py_ssize_t n = PyLong_AsSsize_t(arg);
-    if (n == -1 && PyErr_Occurred()) return NULL;
+    if (n == -1 && PyErr_Occurred()) return -1;
     if (n < 1 || n > MAX_N) {
         PyErr_Format(PyExc_ValueError, "_tick: 1 to %d joints, got %zd", MAX_N, n);
-        return NULL;
+        return -1;
     }
+    return n;
+}
+
+static PyObject *tick_work_layout(PyObject *self, PyObject *arg) {
+    (void)self;
+    Py_ssize_t n = joints_arg(arg);
+    if (n < 0) return NULL;
     WorkLayout W = work_layout_of(n);
     return Py_BuildValue("{sn,sn,sn,sn,sn,sn,sn,sn,sn,sn}", "out", W.out, "Jv", W.Jv, "J", W.J,
                          "v", W.v, "lower", W.l, "upper", W.u, "C", W.C, "c_lower", W.cl,
@@ -853,12 +860,8 @@ static PyObject *tick_log3(PyObject *self, PyObject *const *args, Py_ssize_t nar
 
 static PyObject *tick_layout(PyObject *self, PyObject *arg) {
     (void)self;
-    Py_ssize_t n = PyLong_AsSsize_t(arg);
-    if (n == -1 && PyErr_Occurred()) return NULL;
-    if (n < 1 || n > MAX_N) {
-        PyErr_Format(PyExc_ValueError, "_tick: 1 to %d joints, got %zd", MAX_N, n);
-        return NULL;
-    }
+    Py_ssize_t n = joints_arg(arg);
+    if (n < 0) return NULL;
     Layout L = layout_of(n);
     return Py_BuildValue("{sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn,sn}", "goal_p",
                          L.goal_p, "goal_r", L.goal_r, "ff_lin", L.ff_lin, "ff_ang", L.ff_ang,

@@ -124,13 +124,17 @@ class KernelBackend(Backend):
         if problem.C is None or self.certify:
             return super().solve_levels(problem)
         self.solves += 1
-        self.reasons[REASONS.get(DECLINED, "declined (rows or sizes)")] += 1
-        self.fallbacks += 1
+        self._count_fallback(DECLINED)
         return self.fallback.solve_levels(problem)
 
     def _fall_back(self, problem: StackProblem, start: float, code: int) -> StackSolution:
+        self._count_fallback(code)
+        return self.fallback.solve(problem)
+
+    def _count_fallback(self, code: int) -> None:
+        """One problem handed to daqp, by the fast path's return code."""
         self.reasons[REASONS.get(code, "declined (rows or sizes)")] += 1
-        return self._daqp(problem)
+        self.fallbacks += 1
 
     def _daqp(self, problem: StackProblem) -> StackSolution:
         self.fallbacks += 1
