@@ -1,6 +1,8 @@
 /* taskctl.control._tick: one whole Controller tick in C, for the robot file's task stack.
  *
  *   run(plan, q, dt, moving, orientation[, scene, nearest]) -> None | tuple
+ *   result(plan, q, dt, moving, orientation, kinds, watch, position_tolerance,
+ *          orientation_tolerance) -> None | TickResult
  *   step(plan, q, dt, moving, orientation, out, active[, scene, nearest]) -> int
  *   levels(plan, q, dt, moving, orientation, work[, scene, nearest]) -> int
  *   finish(plan, q, dt, work, qdot) -> None | tuple
@@ -39,6 +41,12 @@
  * run is step with its own arrays: None where step does not return 0, else the tuple
  * (q̇, q_next, η, ρ, q_rest − q, pose 4×4, active, ‖η‖, ‖ρ‖, ηᵀJ_v q̇), the arrays views of
  * one new out (NumPy's C API: the views cost the Controller no Python slicing per tick).
+ * result is run without a scene that also does the Controller's bookkeeping of a settled tick
+ * (controller.py `_tick_in_c`): the converged test (‖η‖ < position_tolerance [m] and, when
+ * aligned, ‖ρ‖ < orientation_tolerance [rad]), the unreachable watch's update (unreachable.py
+ * UnreachableWatch, its `state` array as watch) and the TickResult itself, an instance of
+ * kinds[0] (a tuple subclass) whose task errors are keyed by kinds[1..3] (the distance,
+ * alignment and posture tasks' names), solve_time_us this call's tick in C.
  * levels and finish split the tick around step 5 for the daqp and osqp backends: levels does
  * steps 1-4 into work (work_layout: the errors and pose in run's layout, the stacked level rows
  * J at fixed offsets (distance 0-2, alignment 3-5, posture from 6), their damped targets v,
@@ -58,6 +66,7 @@
 
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
 #include <numpy/arrayobject.h>
+#include <time.h>
 
 enum { DONE = 0, NOT_SETTLED = 1, NEAR = 2 };
 
@@ -680,6 +689,138 @@ static PyObject *tick_run(PyObject *self, PyObject *const *args, Py_ssize_t narg
     return released(b, held, result);
 }
 
+/* The seconds of CLOCK_MONOTONIC (time.perf_counter's clock on Linux). */
+static double monotonic(void) {
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+static PyObject *empty_message; /* "" (TickResult.message of a settled tick) */
+
+/* The watch (unreachable.py UnreachableWatch.state: slow_s [s], horizon, after [s], the
+ * slow_s before this tick) for a settled tick at ‖η‖ = e_p, ηᵀJ_v q̇ = approach: cleared
+ * when converged, else one more slow tick or none (UnreachableWatch.update). */
+static int watch_update(double *watch, int converged, double approach, double e_p, double gain,
+                        double dt) {
+    watch[3] = watch[0];
+    if (converged) {
+        watch[0] = 0.0;
+        return 0;
+    }
+    int slow = approach * watch[1] <= gain * (e_p * e_p);
+    watch[0] = slow ? watch[0] + dt : 0.0;
+    return watch[0] >= watch[2];
+}
+
+/* A new instance of the tuple subclass `type` (TickResult) holding `items` (stolen; NULL
+ * entries: an error, then all released): tuple.__new__(type, items) without the tuple. */
+static PyObject *new_tuple(PyTypeObject *type, PyObject **items, Py_ssize_t count) {
+    PyObject *t = NULL;
+    int complete = 1;
+    for (Py_ssize_t i = 0; i < count; i++) complete &= items[i] != NULL;
+    if (complete) t = type->tp_alloc(type, count);
+    for (Py_ssize_t i = 0; i < count; i++) {
+        if (t != NULL) PyTuple_SET_ITEM(t, i, items[i]);
+        else Py_XDECREF(items[i]);
+    }
+    return t;
+}
+
+/* The TickResult of a settled tick (see tick_result) over out and active (references kept). */
+static PyObject *settled_result(PyObject *out, PyObject *active, int n, PyObject *kinds,
+                                int aligned, int posture, int converged, int unreachable,
+                                double solve_time) {
+    double *o = (double *)PyArray_DATA((PyArrayObject *)out);
+    PyObject *errors = PyDict_New();
+    if (errors == NULL) return NULL;
+    PyObject *parts[3] = {view_of(out, o + 2 * n, 3, 0), NULL, NULL};
+    PyObject *names[3] = {PyTuple_GET_ITEM(kinds, 1), PyTuple_GET_ITEM(kinds, 2),
+                          PyTuple_GET_ITEM(kinds, 3)};
+    if (aligned) parts[1] = view_of(out, o + 2 * n + 3, 3, 0);
+    if (posture) parts[2] = view_of(out, o + 2 * n + 6, n, 0);
+    int failed = 0;
+    for (int i = 0; i < 3; i++) {
+        if (i > 0 && !(i == 1 ? aligned : posture)) continue;
+        failed |= parts[i] == NULL || PyDict_SetItem(errors, names[i], parts[i]) < 0;
+        Py_XDECREF(parts[i]);
+    }
+    if (failed) {
+        Py_DECREF(errors);
+        return NULL;
+    }
+    Py_INCREF(active);
+    Py_INCREF(empty_message);
+    PyObject *items[12] = {
+        view_of(out, o, n, 0),
+        view_of(out, o + n, n, 0),
+        PyFloat_FromDouble(o[3 * n + 22]),
+        aligned ? PyFloat_FromDouble(o[3 * n + 23]) : Py_NewRef(Py_None),
+        PyBool_FromLong(converged),
+        errors,
+        active,
+        view_of(out, o + 3 * n + 6, 16, 1),
+        PyFloat_FromDouble(solve_time * 1e6),
+        Py_NewRef(Py_True),
+        empty_message,
+        PyBool_FromLong(unreachable),
+    };
+    return new_tuple((PyTypeObject *)PyTuple_GET_ITEM(kinds, 0), items, 12);
+}
+
+static PyObject *tick_result(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    double dt;
+    int moving, orientation;
+    Py_buffer b[3];
+    Layout L;
+    if (nargs != 9) {
+        PyErr_SetString(PyExc_TypeError, "result(plan, q, dt, moving, orientation, kinds, "
+                                         "watch, position_tolerance, orientation_tolerance)");
+        return NULL;
+    }
+    int n = step_args(args, 5, 5, "", &dt, &moving, &orientation, b, &L);
+    if (n < 0) return NULL;
+    PyObject *kinds = args[5];
+    if (!PyTuple_CheckExact(kinds) || PyTuple_GET_SIZE(kinds) != 4 ||
+        !PyType_Check(PyTuple_GET_ITEM(kinds, 0)) ||
+        !PyType_IsSubtype((PyTypeObject *)PyTuple_GET_ITEM(kinds, 0), &PyTuple_Type)) {
+        PyErr_SetString(PyExc_TypeError,
+                        "_tick: kinds: expected (a tuple subclass, distance, alignment, posture "
+                        "names)");
+        return released(b, 2, NULL);
+    }
+    if (contiguous(args[6], &b[2], 1, "d", 4, "watch")) return released(b, 2, NULL);
+    double tolerance_p = PyFloat_AsDouble(args[7]), tolerance_o = PyFloat_AsDouble(args[8]);
+    if (PyErr_Occurred()) return released(b, 3, NULL);
+    const double *plan = (const double *)b[0].buf;
+    npy_intp size = 3 * n + 25, joints = n;
+    PyObject *out = PyArray_SimpleNew(1, &size, NPY_DOUBLE);
+    PyObject *active = PyArray_SimpleNew(1, &joints, NPY_BOOL);
+    PyObject *result = NULL;
+    if (out != NULL && active != NULL) {
+        double *o = (double *)PyArray_DATA((PyArrayObject *)out), start = monotonic();
+        int code = settle(b, &L, n, dt, moving, orientation, o,
+                          (char *)PyArray_DATA((PyArrayObject *)active), NULL, NULL);
+        double solve_time = monotonic() - start;
+        if (code == DONE) {
+            int aligned = orientation && plan[PLAN_HAS_ALIGNMENT] != 0.0;
+            double e_p = o[3 * n + 22];
+            int converged = e_p < tolerance_p && (!aligned || o[3 * n + 23] < tolerance_o);
+            int unreachable = watch_update((double *)b[2].buf, converged, o[3 * n + 24], e_p,
+                                           plan[PLAN_D_GAIN], dt);
+            result = settled_result(out, active, n, kinds, aligned,
+                                    plan[PLAN_HAS_POSTURE] != 0.0, converged, unreachable,
+                                    solve_time);
+        } else {
+            result = Py_NewRef(Py_None);
+        }
+    }
+    Py_XDECREF(out);
+    Py_XDECREF(active);
+    return released(b, 3, result);
+}
+
 /* The work array of levels/finish for n joints (offsets in doubles): a header (aligned,
  * posture), run's out (3n + 25), J_v (3 × n), the stacked rows J ((6 + n) × n), v (6 + n),
  * l (n), u (n). */
@@ -876,6 +1017,10 @@ static PyMethodDef methods[] = {
     {"run", (PyCFunction)(void (*)(void))tick_run, METH_FASTCALL,
      "run(plan, q, dt, moving, orientation[, scene, nearest]) -> None | (qdot, q_next, eta, "
      "rho, posture error, pose, active, |eta|, |rho|, eta.J.qdot): step with its own arrays"},
+    {"result", (PyCFunction)(void (*)(void))tick_result, METH_FASTCALL,
+     "result(plan, q, dt, moving, orientation, kinds, watch, position_tolerance, "
+     "orientation_tolerance) -> None | TickResult: run, then the Controller's converged and "
+     "unreachable tests, as the TickResult of kinds[0]"},
     {"step", (PyCFunction)(void (*)(void))tick_step, METH_FASTCALL,
      "step(plan, q, dt, moving, orientation, out, active) -> int: one tick (see _tick.c)"},
     {"levels", (PyCFunction)(void (*)(void))tick_levels, METH_FASTCALL,
@@ -907,5 +1052,7 @@ static struct PyModuleDef module = {
 
 PyMODINIT_FUNC PyInit__tick(void) {
     import_array();
+    empty_message = PyUnicode_FromString("");
+    if (empty_message == NULL) return NULL;
     return PyModule_Create(&module);
 }

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from taskctl.control import _kernel
+from taskctl.control import _kernel, _tick
 from taskctl.control.collision.collision_limit import CollisionLimit
 from taskctl.control.fused_tick import FusedTick, fused_tick
 from taskctl.control.global_ik import IkSettings, StallRecovery
@@ -278,17 +278,23 @@ class Controller:
     def tick(self, q: FloatArray, goal: Goal | None, dt: float | None = None) -> TickResult:
         """One control step at joint positions q toward `goal` (None: hold, q̇ = 0)."""
         step = self.dt if dt is None else float(dt)
-        if not (math.isfinite(step) and step > 0.0):
+        if not 0.0 < step < math.inf:  # also nan
             raise TaskDefinitionError(f"dt must be a positive number of seconds, got {dt}")
         q = np.asarray(q, dtype=float)
         if q.shape != self._shape:
             raise TaskDefinitionError(f"q has shape {q.shape}, expected ({self.robot.nq},)")
-        fused = self._fused_for(self.ramp.current) if self.fused else None
-        if fused is not None and goal is not None and fused.takes(self.collision):
-            result = self._tick_fused(fused, q, goal, step, None)  # a nan q: not settled
+        fused, ramp = None, self.ramp
+        if self.fused:  # the fused tick built for the stack in force, if it applies
+            current = ramp.current is self._fused_stack and ramp.outgoing is None
+            fused = self._fused if current else self._fused_for(ramp.current)
+        if fused is not None and goal is not None:
+            result = None  # a near pair: coal's rows first (below)
+            if fused.in_c and self.collision is None:
+                result = self._tick_in_c(fused, q, goal, step)  # a nan q: not settled
+            elif fused.takes(self.collision):  # settled, or the general tick decides
+                result, fused = self._tick_fused(fused, q, goal, step, None), None
             if result is not None:
                 return result
-            fused = None  # the general tick decides this one (a near pair: coal's rows)
         if not math.isfinite(q @ q) and not np.isfinite(q).all():  # cheap test first
             return self._hold(q, "q has non-finite entries; holding", found=False)
         if goal is None:
@@ -441,6 +447,40 @@ class Controller:
                 backend=self.ramp.solver,
             )
         return self._fused if self.ramp.outgoing is None else None
+
+    def _tick_in_c(
+        self, fused: FusedTick, q: FloatArray, goal: Goal, step: float
+    ) -> TickResult | None:
+        """`_tick_fused` for the kernel without collision and acceleration (FusedTick.in_c).
+
+        `_tick.result` also does the converged test, the unreachable watch and the TickResult.
+        """
+        held, watch = self._goal, self._unreachable
+        changed = goal is not held.goal or self.ramp.changed
+        moving = self._set_goal(goal) if changed else held.moving
+        posture = fused.posture  # fused.sync, inline
+        if fused.goal_key is not held.key or (
+            posture is not None and fused.rest is not posture.rest_q
+        ):
+            fused.load_targets(held.key)
+        result: TickResult | None = _tick.result(
+            fused.plan, q, step, moving, goal.quat_xyzw is not None, fused.kinds, watch.state,
+            self.position_tolerance, self.orientation_tolerance,
+        )  # fmt: skip
+        if result is None:
+            return None
+        if self.recovery is not None and not moving:
+            e_o = result.orientation_error
+            target = self._recovery_target(
+                q, e_o is not None, result.position_error, e_o, result.converged, step
+            )
+            if target is not None:
+                watch.undo()  # the general tick's own update instead
+                return self._tick_general(q, goal, step, recovery=target)
+        self._stale_q = q.copy()  # the configuration is not at q yet
+        self.fused_ticks += 1
+        self.ramp.solver.solves += 1  # type: ignore[attr-defined]  # a KernelBackend
+        return result
 
     def _tick_fused(
         self, fused: FusedTick, q: FloatArray, goal: Goal, step: float, near: _Near

@@ -133,6 +133,15 @@ class FusedTick:
         self.distance = distance
         self.alignment = alignment
         self.posture = posture
+        self.in_c = backend is None and acceleration is None
+        """Whether `_tick.result` settles the whole tick (Controller._tick_in_c)."""
+        self.kinds: tuple[type, str, str | None, str | None] = (
+            TickResult,
+            distance.name,
+            None if alignment is None else alignment.name,
+            None if posture is None else posture.name,
+        )
+        """`_tick.result`'s kinds: the result's type and the task errors' names."""
         self._layout: dict[str, int] = _tick.layout(n)
         self.goal_key: object = None
         """The Controller's goal key the targets were loaded for (None: not yet)."""
