@@ -5,6 +5,8 @@ from typing import overload
 import numpy as np
 from numpy.typing import NDArray
 
+from taskctl.control.tick_result import TickResult
+
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 Settled = tuple[
@@ -25,6 +27,23 @@ def run(
 
     (q̇, q_next, η, ρ, q_rest − q, the 4×4 pose, active: views of one new array; ‖η‖, ‖ρ‖,
     ηᵀJ_v q̇).
+    """
+
+def result(
+    plan: FloatArray,
+    q: FloatArray,
+    dt: float,
+    moving: bool,
+    orientation: bool,
+    kinds: tuple[type, str, str | None, str | None],
+    watch: FloatArray,
+    position_tolerance: float,
+    orientation_tolerance: float,
+) -> TickResult | None:
+    """`run`, then FusedTick.settle's bookkeeping: its TickResult (an instance of kinds[0]).
+
+    kinds: the result's type and the distance, alignment and posture tasks' names (the task
+    errors' keys); watch: UnreachableWatch.state, updated; the tolerances [m], [rad].
     """
 
 @overload

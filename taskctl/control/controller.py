@@ -288,13 +288,12 @@ class Controller:
             current = ramp.current is self._fused_stack and ramp.outgoing is None
             fused = self._fused if current else self._fused_for(ramp.current)
         if fused is not None and goal is not None:
-            result = None  # a near pair: coal's rows first (below)
-            if fused.in_c and self.collision is None:
-                result = self._tick_in_c(fused, q, goal, step)  # a nan q: not settled
-            elif fused.takes(self.collision):  # settled, or the general tick decides
-                result, fused = self._tick_fused(fused, q, goal, step, None), None
-            if result is not None:
-                return result
+            plain = self.collision is None and fused.scene is None  # fused.takes(None) holds
+            if plain or fused.takes(self.collision):  # a nan q: not settled
+                result = self._tick_fused(fused, q, goal, step, None)
+                if result is not None:
+                    return result
+                fused = None  # the general tick decides this one (a near pair: coal's rows)
         if not math.isfinite(q @ q) and not np.isfinite(q).all():  # cheap test first
             return self._hold(q, "q has non-finite entries; holding", found=False)
         if goal is None:
@@ -448,25 +447,28 @@ class Controller:
             )
         return self._fused if self.ramp.outgoing is None else None
 
-    def _tick_in_c(
-        self, fused: FusedTick, q: FloatArray, goal: Goal, step: float
+    def _tick_fused(
+        self, fused: FusedTick, q: FloatArray, goal: Goal, step: float, near: _Near
     ) -> TickResult | None:
-        """`_tick_fused` for the kernel without collision and acceleration (FusedTick.in_c).
+        """The tick in one C call (fused_tick.py), or None where the general tick must decide.
 
-        `_tick.result` also does the converged test, the unreachable watch and the TickResult.
+        On the kernel without a capsule scene or an acceleration limit (FusedTick.in_c),
+        `_tick.result` also does the converged test, the unreachable watch and the
+        TickResult; elsewhere FusedTick.settle does them in Python. Kept to plain attribute
+        reads: here each line of Python costs about 1 µs.
         """
         held, watch = self._goal, self._unreachable
         changed = goal is not held.goal or self.ramp.changed
         moving = self._set_goal(goal) if changed else held.moving
-        posture = fused.posture  # fused.sync, inline
-        if fused.goal_key is not held.key or (
-            posture is not None and fused.rest is not posture.rest_q
-        ):
-            fused.load_targets(held.key)
-        result: TickResult | None = _tick.result(
-            fused.plan, q, step, moving, goal.quat_xyzw is not None, fused.kinds, watch.state,
-            self.position_tolerance, self.orientation_tolerance,
-        )  # fmt: skip
+        fused.sync(held.key)
+        orientation = goal.quat_xyzw is not None
+        tolerances = self.position_tolerance, self.orientation_tolerance
+        if fused.in_c and fused.scene is None:
+            result: TickResult | None = _tick.result(
+                fused.plan, q, step, moving, orientation, fused.kinds, watch.state, *tolerances
+            )
+        else:
+            result = fused.settle(q, step, moving, orientation, watch, *tolerances)
         if result is None:
             return None
         if self.recovery is not None and not moving:
@@ -476,40 +478,6 @@ class Controller:
             )
             if target is not None:
                 watch.undo()  # the general tick's own update instead
-                return self._tick_general(q, goal, step, recovery=target)
-        self._stale_q = q.copy()  # the configuration is not at q yet
-        self.fused_ticks += 1
-        self.ramp.solver.solves += 1  # type: ignore[attr-defined]  # a KernelBackend
-        return result
-
-    def _tick_fused(
-        self, fused: FusedTick, q: FloatArray, goal: Goal, step: float, near: _Near
-    ) -> TickResult | None:
-        """The tick in one C call (fused_tick.py), or None where the general tick must decide.
-
-        Kept to plain attribute reads: here each line of Python costs about 1 µs.
-        """
-        held = self._goal
-        changed = goal is not held.goal or self.ramp.changed
-        moving = self._set_goal(goal) if changed else held.moving
-        fused.sync(held.key)
-        orientation = goal.quat_xyzw is not None
-        start = _clock()
-        settled = fused.step(q, step, moving, orientation)
-        solve_time = _clock() - start
-        if settled is None:
-            return None
-        aligned = orientation and fused.alignment is not None
-        position_error, size, approach = settled[7:]
-        orientation_error = size if aligned else None
-        converged = position_error < self.position_tolerance and (
-            orientation_error is None or orientation_error < self.orientation_tolerance
-        )
-        if self.recovery is not None and not moving:
-            target = self._recovery_target(
-                q, aligned, position_error, orientation_error, converged, step
-            )
-            if target is not None:
                 return self._tick_general(q, goal, step, recovery=target, near=near)
         if near is None:  # the configuration is not at q yet
             self._stale_q = q.copy()
@@ -517,15 +485,8 @@ class Controller:
         if fused.backend is None:  # the kernel's hierarchy solved in C
             self.ramp.solver.solves += 1  # type: ignore[attr-defined]  # a KernelBackend
         if fused.acceleration is not None:
-            fused.acceleration.remember(settled[0])
-        unreachable = False
-        if converged:
-            self._unreachable.clear()
-        else:
-            unreachable = self._unreachable.update(
-                approach, position_error * position_error, fused.distance.gain, step
-            )
-        return fused.result(settled, orientation_error, converged, solve_time, unreachable)
+            fused.acceleration.remember(result.qdot)
+        return result
 
     def close(self) -> None:
         """Release the background IK worker, if any (the controller still ticks after)."""

@@ -17,6 +17,7 @@ the Controller runs the general tick, which decides.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from typing import TypeVar
 
@@ -44,11 +45,13 @@ from taskctl.control.solvers.problem import (
 from taskctl.control.task_stack import BuiltStack
 from taskctl.control.tasks import AlignmentTask, PositionTask, PostureTask
 from taskctl.control.tick_result import TickResult
+from taskctl.control.unreachable import UnreachableWatch
 from taskctl.model.robot_model import RobotModel
 from taskctl.model.serial_chain import serial_chain
 
 FloatArray = NDArray[np.float64]
 _L = TypeVar("_L")
+_clock = time.perf_counter
 Settled = tuple[
     FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.bool_],
     float, float, float,
@@ -134,7 +137,7 @@ class FusedTick:
         self.alignment = alignment
         self.posture = posture
         self.in_c = backend is None and acceleration is None
-        """Whether `_tick.result` settles the whole tick (Controller._tick_in_c)."""
+        """Whether `_tick.result` can do the tick and `settle`'s bookkeeping (no scene)."""
         self.kinds: tuple[type, str, str | None, str | None] = (
             TickResult,
             distance.name,
@@ -225,6 +228,39 @@ class FusedTick:
         if settled is not None and self._collision is not None and scene is not None:
             self._collision.note_nearest(scene)
         return settled
+
+    def settle(
+        self,
+        q: FloatArray,
+        dt: float,
+        moving: bool,
+        orientation: bool,
+        watch: UnreachableWatch,
+        position_tolerance: float,
+        orientation_tolerance: float,
+    ) -> TickResult | None:
+        """`step`, then the Controller's converged test and unreachable watch: its TickResult.
+
+        Converged: ‖η‖ < position_tolerance [m] and, when aligned, ‖ρ‖ <
+        orientation_tolerance [rad]. The reference of `_tick.result` (see _tick.c).
+        """
+        start = _clock()
+        settled = self.step(q, dt, moving, orientation)
+        solve_time = _clock() - start
+        if settled is None:
+            return None
+        position_error, size, approach = settled[7:]
+        orientation_error = size if orientation and self.alignment is not None else None
+        converged = position_error < position_tolerance and (
+            orientation_error is None or orientation_error < orientation_tolerance
+        )
+        unreachable = False
+        if converged:
+            watch.clear()
+        else:
+            square = position_error * position_error
+            unreachable = watch.update(approach, square, self.distance.gain, dt)
+        return self.result(settled, orientation_error, converged, solve_time, unreachable)
 
     def result(
         self,

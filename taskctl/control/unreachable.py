@@ -17,13 +17,14 @@ class UnreachableWatch:
     when ηᵀJq̇·horizon <= gain·‖η‖². Unreachable once `after` seconds of consecutive ticks
     were slow; a converged goal, a hold or a message resets the count (`clear`).
 
-    This is the reference of the fused tick's copy in C (_tick.c `watch_update`, which reads
-    and writes `state`: slow_s, horizon, after, and the slow_s before its tick, for `undo`).
+    This is the reference of the fused tick's copy in C (_tick.c `watch_update`), which reads
+    and writes `state` as update and clear do: slow_s, horizon, after, and the slow_s before
+    the latest update (for `undo`).
     """
 
     def __init__(self, horizon: float, after: float) -> None:
         self.state: NDArray[np.float64] = np.array([0.0, float(horizon), float(after), 0.0])
-        """slow_s, horizon, after, and slow_s before the C tick's update (SLOW_S...BEFORE)."""
+        """slow_s, horizon, after, and slow_s before the latest update (SLOW_S...BEFORE)."""
 
     @property
     def horizon(self) -> float:
@@ -43,6 +44,7 @@ class UnreachableWatch:
     def update(self, approach: float, square: float, gain: float, step: float) -> bool:
         """One tick of `step` [s], ηᵀJq̇ = approach [m²/s], ‖η‖² = square: now unreachable?"""
         state = self.state
+        state[BEFORE] = state[SLOW_S]
         slow = approach * float(state[HORIZON]) <= gain * square
         slow_s = float(state[SLOW_S]) + step if slow else 0.0
         state[SLOW_S] = slow_s
@@ -50,8 +52,9 @@ class UnreachableWatch:
 
     def clear(self) -> None:
         """The count starts again (a new goal, a converged or held tick)."""
+        self.state[BEFORE] = self.state[SLOW_S]
         self.state[SLOW_S] = 0.0
 
     def undo(self) -> None:
-        """Take back the C tick's update (_tick.c `watch_update`): slow_s as before it."""
+        """Take back the latest `update` or `clear` (or _tick.c's): slow_s as before it."""
         self.state[SLOW_S] = self.state[BEFORE]

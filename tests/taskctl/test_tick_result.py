@@ -1,9 +1,9 @@
 """`_tick.result`: the fused tick's C bookkeeping against its Python reference.
 
-The reference is what the Controller did before (and still does on the backends' path):
-`_tick.run`, the converged test of controller.py, UnreachableWatch.update (unreachable.py) and
+The reference is FusedTick.settle, what the Controller does on the backends' path (and did on
+the kernel's): `_tick.run`, the converged test, UnreachableWatch.update (unreachable.py) and
 FusedTick.result. Every field must be the same bit for bit but the solve time, on random
-sequences of states, goals, tolerances and watch settings.
+sequences of states, tolerances and watch settings.
 """
 
 from __future__ import annotations
@@ -35,34 +35,6 @@ def _fused(name: str) -> tuple[Controller, FusedTick]:
     return controller, fused
 
 
-def _reference(
-    fused: FusedTick,
-    q: np.ndarray,
-    dt: float,
-    moving: bool,
-    orientation: bool,
-    watch: UnreachableWatch,
-    tolerances: tuple[float, float],
-) -> TickResult | None:
-    """The Python of Controller._tick_fused (before the C bookkeeping) for the same tick."""
-    settled = _tick.run(fused.plan, q, dt, moving, orientation)
-    if settled is None:
-        return None
-    aligned = orientation and fused.alignment is not None
-    position_error, size, approach = settled[7:]
-    orientation_error = size if aligned else None
-    converged = position_error < tolerances[0] and (
-        orientation_error is None or orientation_error < tolerances[1]
-    )
-    unreachable = False
-    if converged:
-        watch.clear()
-    else:
-        square = position_error * position_error
-        unreachable = watch.update(approach, square, fused.distance.gain, dt)
-    return fused.result(settled, orientation_error, converged, 1e-6, unreachable)
-
-
 def _same(a: TickResult, b: TickResult) -> None:
     assert type(a) is TickResult and len(a) == len(b)
     for name in TickResult._fields:
@@ -82,7 +54,7 @@ def _same(a: TickResult, b: TickResult) -> None:
 
 @pytest.mark.parametrize("arm", ["iiwa14.toml", "panda.toml", "ur5.dh"])
 def test_result_is_run_then_the_python_bookkeeping(arm: str) -> None:
-    """Random sequences: the same fields and the same watch state as the Python reference."""
+    """Random sequences: the same fields and the same watch state as FusedTick.settle."""
     controller, fused = _fused(arm)
     robot = controller.robot
     rng = np.random.default_rng(5)
@@ -102,7 +74,7 @@ def test_result_is_run_then_the_python_bookkeeping(arm: str) -> None:
             a = _tick.result(
                 fused.plan, q, dt, moving, orientation, fused.kinds, ours.state, *tolerances
             )
-            b = _reference(fused, q, dt, moving, orientation, theirs, tolerances)
+            b = fused.settle(q, dt, moving, orientation, theirs, *tolerances)
             assert (a is None) == (b is None)
             if a is None or b is None:
                 continue
@@ -133,5 +105,5 @@ def test_undo_takes_back_the_tick_and_the_arguments_are_checked() -> None:
     with pytest.raises(ValueError, match="watch"):
         _tick.result(fused.plan, q, 0.002, False, True, fused.kinds, watch.state[:3], 0, 0)
     with pytest.raises(TypeError, match="result"):
-        _tick.result(fused.plan, q, 0.002, False, True, fused.kinds, watch.state)
+        _tick.result(fused.plan, q, 0.002, False, True, fused.kinds, watch.state)  # type: ignore[call-arg]
     assert _tick.result(fused.plan, q, -1.0, False, True, fused.kinds, watch.state, 0, 0) is None
