@@ -19,6 +19,8 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "_equalize.h"
+
 /* A float64 view of any shape (strided); 0 or -1 with an exception set. */
 static int view_of(PyObject *obj, Py_buffer *view, int writable, const char *what) {
     int flags = PyBUF_STRIDES | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
@@ -203,52 +205,6 @@ done:
     return ret;
 }
 
-/* Chan and Li (1983): m − 1 plane rotations of the Gram matrix G = J Jᵀ, each setting one
- * diagonal entry to the mean μ; T accumulates them. Returns 1 when any rotation was made. */
-static int equalize(double *G, double *T, double *d, Py_ssize_t m) {
-    double mu = 0.0;
-    for (Py_ssize_t i = 0; i < m; i++) mu += d[i] = G[i * m + i];
-    mu /= (double)m;
-    double tol = 1e-12 * mu;
-    for (Py_ssize_t i = 0; i < m; i++)
-        for (Py_ssize_t j = 0; j < m; j++) T[i * m + j] = i == j ? 1.0 : 0.0;
-    int rotated = 0;
-    for (Py_ssize_t it = 0; it + 1 < m; it++) {
-        Py_ssize_t i = 0, j = 0; /* the first largest and first smallest diagonal entries */
-        for (Py_ssize_t k = 1; k < m; k++) {
-            if (d[k] > d[i]) i = k;
-            if (d[k] < d[j]) j = k;
-        }
-        double a_i = d[i] - mu, a_j = d[j] - mu;
-        if (a_i <= tol || a_j >= -tol) break;
-        rotated = 1;
-        double g = G[i * m + j];
-        double t = (-g + sqrt(g * g - a_i * a_j)) / a_i;
-        double c = 1.0 / sqrt(1.0 + t * t), s = t * c;
-        double gii = G[i * m + i], gjj = G[j * m + j];
-        for (Py_ssize_t k = 0; k < m; k++) {
-            double gik = G[i * m + k], gjk = G[j * m + k];
-            G[j * m + k] = c * gjk + s * gik;
-            G[i * m + k] = c * gik - s * gjk;
-        }
-        for (Py_ssize_t k = 0; k < m; k++) {
-            G[k * m + j] = G[j * m + k];
-            G[k * m + i] = G[i * m + k];
-        }
-        G[j * m + j] = c * c * gjj + 2.0 * c * s * g + s * s * gii;
-        G[i * m + i] = c * c * gii - 2.0 * c * s * g + s * s * gjj;
-        G[i * m + j] = G[j * m + i] = (c * c - s * s) * g + c * s * (gii - gjj);
-        d[j] = mu;
-        d[i] = G[i * m + i];
-        for (Py_ssize_t k = 0; k < m; k++) {
-            double ti = T[i * m + k], tj = T[j * m + k];
-            T[j * m + k] = c * tj + s * ti;
-            T[i * m + k] = c * ti - s * tj;
-        }
-    }
-    return rotated;
-}
-
 /* equalize_rows(J, v, TJ, Tv) -> bool: writes T J and T v (or J and v when no rotation). */
 static PyObject *fast_equalize_rows(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
@@ -271,43 +227,25 @@ static PyObject *fast_equalize_rows(PyObject *self, PyObject *const *args, Py_ss
         PyErr_SetString(PyExc_ValueError, "equalize_rows: shapes do not match");
         goto done;
     }
-    size_t size = (size_t)(2 * m * m + m + m * n + m + 1);
+    size_t size = (size_t)(2 * m * m + m + 2 * (m * n + m) + 1);
     work = malloc(size * sizeof(double));
     if (work == NULL) {
         PyErr_NoMemory();
         goto done;
     }
-    double *G = work, *T = G + m * m, *d = T + m * m, *Jc = d + m, *vc = Jc + m * n;
+    double *scratch = work, *Jc = scratch + 2 * m * m + m, *vc = Jc + m * n;
+    double *TJ = vc + m, *Tv = TJ + m * n;
     for (Py_ssize_t i = 0; i < m; i++) {
         vc[i] = AT1(b[1], i);
         for (Py_ssize_t j = 0; j < n; j++) Jc[i * n + j] = AT2(b[0], i, j);
     }
-    for (Py_ssize_t i = 0; i < m; i++)
-        for (Py_ssize_t k = i; k < m; k++) {
-            double s = 0.0;
-            for (Py_ssize_t j = 0; j < n; j++) s += Jc[i * n + j] * Jc[k * n + j];
-            G[i * m + k] = G[k * m + i] = s;
-        }
-    int rotated = m >= 2 && equalize(G, T, d, m);
-#define OUT1(i) (*(double *)((char *)b[3].buf + (i) * b[3].strides[0]))
-#define OUT2(i, j) (*(double *)((char *)b[2].buf + (i) * b[2].strides[0] + (j) * b[2].strides[1]))
+    int rotated = equalize_rows_into(Jc, vc, m, n, scratch, TJ, Tv);
     for (Py_ssize_t i = 0; i < m; i++) {
-        if (!rotated) {
-            OUT1(i) = vc[i];
-            for (Py_ssize_t j = 0; j < n; j++) OUT2(i, j) = Jc[i * n + j];
-            continue;
-        }
-        double s = 0.0;
-        for (Py_ssize_t k = 0; k < m; k++) s += T[i * m + k] * vc[k];
-        OUT1(i) = s;
-        for (Py_ssize_t j = 0; j < n; j++) {
-            double a = 0.0;
-            for (Py_ssize_t k = 0; k < m; k++) a += T[i * m + k] * Jc[k * n + j];
-            OUT2(i, j) = a;
-        }
+        *(double *)((char *)b[3].buf + i * b[3].strides[0]) = Tv[i];
+        for (Py_ssize_t j = 0; j < n; j++)
+            *(double *)((char *)b[2].buf + i * b[2].strides[0] + j * b[2].strides[1]) =
+                TJ[i * n + j];
     }
-#undef OUT1
-#undef OUT2
     ret = PyBool_FromLong(rotated);
 done:
     free(work);

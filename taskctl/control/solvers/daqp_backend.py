@@ -4,7 +4,9 @@ daqp solves a hierarchy natively: rows between two `break_points` form one prior
 whose violation is minimised and then held by the levels below (daqp's hierarchical QP,
 Arnström, Bemporad, Axehill 2021). One `daqp.Model` per problem structure is set up once and
 updated each tick (A, bupper, blower); daqp keeps its working set between solves, so every
-solve is warm-started.
+solve is warm-started. The workspace is driven from C (`_daqp.Model`, over daqp's C sources,
+those of the pinned daqp wheel): daqp's Python binding costs more than the solve itself on a
+7-joint tick.
 
 Rows: the box as simple bounds and the hard rows C form the first level; then each level's
 task rows (bupper = blower = v) and its inequality rows. daqp normalises every row (in the
@@ -19,10 +21,10 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import daqp
 import numpy as np
 from numpy.typing import NDArray
 
+from taskctl.control.solvers import _daqp
 from taskctl.control.solvers._fast import equalize_rows as equalize_rows_c
 from taskctl.control.solvers.certificate import CertifiedBackend
 from taskctl.control.solvers.problem import LevelProblem, StackProblem, StackSolution, Status
@@ -32,8 +34,10 @@ FloatArray = NDArray[np.float64]
 _INF = 1e30
 """daqp's infinity."""
 
-_SETTINGS: dict[str, Any] = {"primal_tol": 1e-9, "iter_limit": 2000}
-"""Tight primal tolerance: the levels above hold to 1e-9."""
+PRIMAL_TOL = 1e-9
+"""daqp's primal tolerance: tight, the levels above hold to 1e-9."""
+ITER_LIMIT = 2000
+"""daqp's iteration limit."""
 
 
 def equalize_rows(J: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -88,7 +92,11 @@ def equalize_rows(J: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]
 
 
 class _Model:
-    """A daqp.Model for one structure: n, p hard rows, (m_k, r_k) per level."""
+    """daqp's workspace (`_daqp.Model`) for one structure: n, p hard rows, (m_k, r_k) per level.
+
+    A, bu and bl are the problem's rows and bounds, which `solve` fills from a StackProblem
+    in Python and `solve_levels` (a bound StackProblem of the fused tick) in C.
+    """
 
     def __init__(self, n: int, p: int, shape: tuple[tuple[int, int], ...]) -> None:
         self.n, self.p, self.shape = n, p, shape
@@ -101,11 +109,16 @@ class _Model:
             breaks.append(breaks[-1] + m + r)
         self.breaks = np.array(breaks, dtype=np.intc)
         self.sense = np.zeros(n + rows, dtype=np.intc)
-        self.model = daqp.Model()
-        self.model.settings = dict(_SETTINGS)
-        self.ready = False
+        self.x = np.zeros(n)
+        self.lam = np.zeros(n + rows)
+        self.model = _daqp.Model(
+            self.A, self.bu, self.bl, self.sense, self.breaks, PRIMAL_TOL, ITER_LIMIT
+        )
+        self.bound: StackProblem | None = None
+        """The StackProblem `solve_levels` reads (its arrays are views the fused tick fills)."""
 
-    def solve(self, problem: StackProblem) -> tuple[FloatArray, int, Any]:
+    def solve(self, problem: StackProblem) -> tuple[FloatArray, int, FloatArray]:
+        """q̇, daqp's exit flag and the duals (n + rows) for `problem`."""
         n, p = self.n, self.p
         A, bu, bl = self.A, self.bu, self.bl
         np.clip(problem.upper, -_INF, _INF, out=bu[:n])
@@ -127,18 +140,20 @@ class _Model:
                 np.clip(lv.g_upper, -_INF, _INF, out=bu[n + row : n + row + r])
                 np.clip(lv.g_lower, -_INF, _INF, out=bl[n + row : n + row + r])
                 row += r
-        return self._solved()
+        flag = self.model.solve(self.x, self.lam)
+        return self.x.copy(), flag, self.lam.copy()
 
-    def solve_levels(self, problem: StackProblem) -> tuple[FloatArray, int, Any]:
-        """`solve` for levels without hard or inequality rows over a finite box (fused tick)."""
-        n, bu, bl = self.n, self.bu, self.bl
-        bu[:n] = problem.upper
-        bl[:n] = problem.lower
-        row = 0
-        for lv in problem.levels:
-            row += self._task_rows(lv, row)
-        bl[n:] = bu[n:]
-        return self._solved()
+    def solve_levels(self, problem: StackProblem) -> tuple[FloatArray, int]:
+        """`solve` in C for levels without hard or inequality rows over a finite box.
+
+        `problem` is bound once (the fused tick's StackProblems are views of its work array,
+        refilled each tick); the answer is this model's x, overwritten by the next solve.
+        """
+        if problem is not self.bound:
+            levels = tuple((lv.J, lv.v, lv.identity) for lv in problem.levels)
+            self.model.bind(problem.upper, problem.lower, levels)
+            self.bound = problem
+        return self.x, self.model.solve_levels(self.x)
 
     def _task_rows(self, lv: LevelProblem, row: int) -> int:
         """A level's task rows at `row` of A and their targets into bu; returns their count."""
@@ -150,20 +165,9 @@ class _Model:
             equalize_rows_c(lv.J, lv.v, self.A[row : row + m], self.bu[n + row : n + row + m])
         return int(m)
 
-    def _solved(self) -> tuple[FloatArray, int, Any]:
-        """Set up (first time) or update the model with A, bu, bl, then solve."""
-        n, A, bu, bl = self.n, self.A, self.bu, self.bl
-        if not self.ready:
-            flag, _ = self.model.setup(np.eye(n), np.zeros(n), A, bu, bl, self.sense, self.breaks)
-            if flag < 0:
-                return np.zeros(n), int(flag), None
-            self.ready = True
-        else:
-            flag = self.model.update(A=A, bupper=bu, blower=bl)
-            if flag < 0:
-                return np.zeros(n), int(flag), None
-        x, _f, exitflag, info = self.model.solve()
-        return np.asarray(x, dtype=float), int(exitflag), info.get("lam")
+    def reset(self) -> None:
+        """The next solve sets daqp up afresh (after a failure)."""
+        self.model.reset()
 
 
 class DaqpBackend(CertifiedBackend):
@@ -174,14 +178,18 @@ class DaqpBackend(CertifiedBackend):
     def __init__(self, *, certify: bool = True) -> None:
         super().__init__(certify=certify)
         self._models: dict[tuple[Any, ...], _Model] = {}
+        self._fused: dict[int, tuple[StackProblem, _Model]] = {}
+        """The model of each fused-tick StackProblem (kept: ids are not reused), by id."""
 
     def _model(self, problem: StackProblem) -> _Model:
+        """The model of `problem`'s structure (n, hard rows, rows per level)."""
         shape = tuple((lv.J.shape[0], lv.rows) for lv in problem.levels)
         key = (problem.nv, problem.rows, shape)
         model = self._models.get(key)
         if model is None:
             if len(self._models) > 16:  # structures come and go (goals with/without rows)
                 self._models.clear()
+                self._fused.clear()
             model = self._models[key] = _Model(problem.nv, problem.rows, shape)
         return model
 
@@ -189,10 +197,15 @@ class DaqpBackend(CertifiedBackend):
         """The fused tick's levels: one daqp call, no StackSolution (certify: `solve`'s)."""
         if self.certify:
             return super().solve_levels(problem)
-        model = self._model(problem)
-        x, flag, _ = model.solve(problem) if problem.rows else model.solve_levels(problem)
+        known = self._fused.get(id(problem))
+        if known is not None and known[0] is problem:
+            model = known[1]
+        else:
+            model = self._model(problem)
+            self._fused[id(problem)] = (problem, model)
+        x, flag = model.solve(problem)[:2] if problem.rows else model.solve_levels(problem)
         if flag < 0:
-            model.ready = False
+            model.reset()
             return None
         return x
 
@@ -200,6 +213,6 @@ class DaqpBackend(CertifiedBackend):
         model = self._model(problem)
         x, flag, lam = model.solve(problem)
         if flag < 0 or not bool(np.isfinite(x).all()):
-            model.ready = False  # start the next tick from a fresh setup
+            model.reset()  # start the next tick from a fresh setup
             return self.hold(problem, Status.FAILED, f"daqp: exit flag {flag}", start)
-        return self.optimal(problem, x, start, duals=None if lam is None else np.array(lam))
+        return self.optimal(problem, x, start, duals=lam)
