@@ -6,6 +6,8 @@
  *   step(plan, q, dt, moving, orientation, out, active[, scene, nearest]) -> int
  *   levels(plan, q, dt, moving, orientation, work[, scene, nearest]) -> int
  *   finish(plan, q, dt, work, qdot) -> None | tuple
+ *   solved(plan, q, dt, moving, orientation, work, solve, models[, scene, nearest])
+ *       -> None | tuple
  *   distances(plan, scene, q, out) -> int
  *   kinematics(plan, q, pose, jacobian) -> None
  *
@@ -53,7 +55,10 @@
  * the box, the hard rows C, c_lower, c_upper; work[0..2]: aligned, posture, rows) and returns
  * step's codes; finish does step 6 for a q̇ (clipped into the box, as Backend.optimal does;
  * None when not finite) and returns run's tuple. work is the caller's, so nothing is kept
- * between the two calls.
+ * between the two calls. solved is levels, a C solver and finish in one call, for a solver
+ * that exports its solve through a capsule (solvers/_daqp_api.h: the daqp backend's
+ * _daqp.Model, bound to work's levels, models[aligned]); None also where that solver fails
+ * (or the levels have hard rows, which the bound models do not take).
  * The GIL is held throughout (microseconds), which also guards the solvers' static workspace.
  */
 #define TASKCTL_LM_CORE_ONLY
@@ -63,6 +68,7 @@
 #define TASKCTL_HQP_CORE_ONLY
 #include "solvers/_hqp.c"
 #include "collision/_capsules.h"
+#include "solvers/_daqp_api.h"
 
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
 #include <numpy/arrayobject.h>
@@ -875,6 +881,31 @@ static PyObject *tick_levels(PyObject *self, PyObject *const *args, Py_ssize_t n
     return released(b, held, PyLong_FromLong(code));
 }
 
+/* The tick after the hierarchy for qdot (n, clipped into the box): run's tuple, or None
+ * when qdot is not finite. */
+static PyObject *finished(const double *plan, const Layout *L, int n, const double *q,
+                          double dt, double *work, const WorkLayout *W, const double *qdot) {
+    double dq[MAX_N];
+    Levels lv = levels_in(work, W);
+    for (int i = 0; i < n; i++) {
+        if (!isfinite(qdot[i])) Py_RETURN_NONE;
+        dq[i] = fmin(fmax(qdot[i], lv.l[i]), lv.u[i]); /* the backend's round-off (optimal) */
+    }
+    npy_intp size = 3 * n + 25, joints = n;
+    PyObject *out = PyArray_SimpleNew(1, &size, NPY_DOUBLE);
+    PyObject *active = PyArray_SimpleNew(1, &joints, NPY_BOOL);
+    PyObject *result = NULL;
+    if (out != NULL && active != NULL) {
+        double *o = (double *)PyArray_DATA((PyArrayObject *)out);
+        memcpy(o + 2 * n, work + W->out + 2 * n, (size_t)(n + 25) * sizeof(double));
+        back(plan, L, n, q, dt, dq, &lv, o, (char *)PyArray_DATA((PyArrayObject *)active));
+        result = outputs(out, active, n);
+    }
+    Py_XDECREF(out);
+    Py_XDECREF(active);
+    return result;
+}
+
 static PyObject *tick_finish(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
     if (nargs != 5) {
@@ -890,30 +921,58 @@ static PyObject *tick_finish(PyObject *self, PyObject *const *args, Py_ssize_t n
     WorkLayout W = work_layout_of(n);
     if (contiguous(args[3], &b[2], 0, "d", W.size, "work")) return released(b, 2, NULL);
     if (contiguous(args[4], &b[3], 0, "d", n, "qdot")) return released(b, 3, NULL);
-    const double *qdot = (const double *)b[3].buf;
-    double *work = (double *)b[2].buf, dq[MAX_N];
+    return released(b, 4,
+                    finished((const double *)b[0].buf, &L, n, (const double *)b[1].buf, dt,
+                             (double *)b[2].buf, &W, (const double *)b[3].buf));
+}
+
+/* levels, then the levels solved by a C solver (a SOLVE_LEVELS capsule, solvers/_daqp_api.h)
+ * on models[aligned], then finish: run's tuple, or None where the tick is not settled (the
+ * levels' code is not DONE, or the solver failed). */
+static PyObject *tick_solved(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    double dt;
+    int moving, orientation;
+    Py_buffer b[5];
+    Layout L;
+    int held = 3;
+    int n = step_args(
+        args, nargs, 8,
+        "solved(plan, q, dt, moving, orientation, work, solve, models[, scene, nearest])", &dt,
+        &moving, &orientation, b, &L);
+    if (n < 0) return NULL;
+    WorkLayout W = work_layout_of(n);
+    if (contiguous(args[5], &b[2], 1, "d", W.size, "work")) return released(b, 2, NULL);
+    SolveLevels solve = (SolveLevels)PyCapsule_GetPointer(args[6], SOLVE_LEVELS_NAME);
+    if (solve == NULL) return released(b, 3, NULL);
+    if (!PyTuple_Check(args[7]) || PyTuple_GET_SIZE(args[7]) != 2) {
+        PyErr_SetString(PyExc_TypeError, "solved: models is a tuple (plain, aligned)");
+        return released(b, 3, NULL);
+    }
+    if (nargs == 10 && scene_args(args + 8, b, &held, n)) return released(b, held, NULL);
+    const double *plan = (const double *)b[0].buf, *q = (const double *)b[1].buf;
+    double *work = (double *)b[2].buf, qdot[MAX_N];
     Levels lv = levels_in(work, &W);
-    for (int i = 0; i < n; i++) {
-        if (!isfinite(qdot[i])) {
-            Py_INCREF(Py_None);
-            return released(b, 4, Py_None);
-        }
-        dq[i] = fmin(fmax(qdot[i], lv.l[i]), lv.u[i]); /* the backend's round-off (optimal) */
+    if (!(dt > 0.0 && isfinite(dt)) ||
+        front(plan, &L, n, q, dt, moving, orientation, work + W.out, &lv,
+              held == 5 ? (const double *)b[3].buf : NULL,
+              held == 5 ? (double *)b[4].buf : NULL) != DONE) {
+        work[0] = lv.aligned, work[1] = lv.posture, work[2] = lv.rows;
+        Py_INCREF(Py_None);
+        return released(b, held, Py_None);
     }
-    npy_intp size = 3 * n + 25, joints = n;
-    PyObject *out = PyArray_SimpleNew(1, &size, NPY_DOUBLE);
-    PyObject *active = PyArray_SimpleNew(1, &joints, NPY_BOOL);
-    PyObject *result = NULL;
-    if (out != NULL && active != NULL) {
-        double *o = (double *)PyArray_DATA((PyArrayObject *)out);
-        memcpy(o + 2 * n, work + W.out + 2 * n, (size_t)(n + 25) * sizeof(double));
-        back((const double *)b[0].buf, &L, n, (const double *)b[1].buf, dt, dq, &lv, o,
-             (char *)PyArray_DATA((PyArrayObject *)active));
-        result = outputs(out, active, n);
+    work[0] = lv.aligned, work[1] = lv.posture, work[2] = lv.rows;
+    if (lv.rows) {
+        Py_INCREF(Py_None);
+        return released(b, held, Py_None);
     }
-    Py_XDECREF(out);
-    Py_XDECREF(active);
-    return released(b, 4, result);
+    int flag = solve(PyTuple_GET_ITEM(args[7], lv.aligned ? 1 : 0), qdot);
+    if (flag == SOLVE_LEVELS_ERROR) return released(b, held, NULL);
+    if (flag < 0) {
+        Py_INCREF(Py_None);
+        return released(b, held, Py_None);
+    }
+    return released(b, held, finished(plan, &L, n, q, dt, work, &W, qdot));
 }
 
 /* A joint count argument (1..MAX_N); -1 with an error. */
@@ -1029,6 +1088,9 @@ static PyMethodDef methods[] = {
     {"finish", (PyCFunction)(void (*)(void))tick_finish, METH_FASTCALL,
      "finish(plan, q, dt, work, qdot) -> None | run's tuple: the tick after the hierarchy for "
      "qdot clipped into the box (None: qdot not finite)"},
+    {"solved", (PyCFunction)(void (*)(void))tick_solved, METH_FASTCALL,
+     "solved(plan, q, dt, moving, orientation, work, solve, models[, scene, nearest]) -> "
+     "run's tuple or None: levels, a C solver's q̇ (a capsule), finish"},
     {"work_layout", (PyCFunction)tick_work_layout, METH_O,
      "work_layout(n) -> dict: the work array's offsets for n joints, and its size"},
     {"distances", (PyCFunction)(void (*)(void))tick_distances, METH_FASTCALL,

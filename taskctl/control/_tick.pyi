@@ -104,5 +104,23 @@ def finish(
 ) -> Settled | None:
     """The tick after the hierarchy for qdot (clipped into the box): `run`'s tuple; None: nan."""
 
+def solved(
+    plan: FloatArray,
+    q: FloatArray,
+    dt: float,
+    moving: bool,
+    orientation: bool,
+    work: FloatArray,
+    solve: object,
+    models: tuple[object, object],
+    scene: FloatArray = ...,
+    nearest: FloatArray = ...,
+) -> Settled | None:
+    """levels, a C solver (a SOLVE_LEVELS capsule) on models[aligned], finish: `run`'s tuple.
+
+    None where the tick is not settled: levels' code is not 0, the levels have hard rows, or
+    the solver failed.
+    """
+
 def work_layout(n: int) -> dict[str, int]:
     """The work array's offsets for n joints (out, Jv, J, v, lower, upper), and its size."""

@@ -31,6 +31,8 @@ from taskctl.control.limits.acceleration_limit import AccelerationLimit
 from taskctl.control.limits.joint_limit import JointPositionLimit
 from taskctl.control.limits.speed_limit import EndEffectorSpeedLimit
 from taskctl.control.limits.velocity_limit import VelocityLimit
+from taskctl.control.solvers._daqp import SOLVE_LEVELS
+from taskctl.control.solvers._daqp import Model as CModel
 from taskctl.control.solvers.assemble import HOLD_CAP, HOLD_RELEASE, Damping
 from taskctl.control.solvers.certificate import ACTIVE_RTOL, KKT_RTOL
 from taskctl.control.solvers.daqp_backend import DaqpBackend
@@ -132,6 +134,11 @@ class FusedTick:
             at = _tick.layout(n)["previous"]
             self._previous = slice(at, at + n)
         self.work, self.problems = _work(plan, n, alignment is not None, posture is not None, rows)
+        self._models: tuple[CModel, CModel] | None = None
+        """daqp's C models of `problems` (plain, aligned) for _tick.solved, where it applies."""
+        if type(backend) is DaqpBackend and not backend.certify and not rows:
+            problems = self.problems
+            self._models = (backend.bound(problems[False]), backend.bound(problems[True]))
         self.out_size = 3 * n + 25
         self.distance = distance
         self.alignment = alignment
@@ -213,8 +220,22 @@ class FusedTick:
     def _solved(
         self, backend: Backend, q: FloatArray, dt: float, moving: bool, orientation: bool
     ) -> Settled | None:
-        """`step` through `backend`: _tick.levels, the backend's solve, _tick.finish."""
+        """`step` through `backend`: _tick.levels, the backend's solve, _tick.finish.
+
+        With daqp's C models, the three in one call (_tick.solved).
+        """
         scene, plan, work = self.scene, self.plan, self.work
+        models = self._models
+        if models is not None:
+            if scene is None:
+                return _tick.solved(plan, q, dt, moving, orientation, work, SOLVE_LEVELS, models)
+            settled = _tick.solved(
+                plan, q, dt, moving, orientation, work, SOLVE_LEVELS, models,
+                scene.array, scene.nearest,
+            )  # fmt: skip
+            if settled is not None and self._collision is not None:
+                self._collision.note_nearest(scene)
+            return settled
         if scene is None:
             code = _tick.levels(plan, q, dt, moving, orientation, work)
         else:

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from taskctl.control.solvers import _daqp
+from taskctl.control.solvers._daqp import Model as CModel
 from taskctl.control.solvers.daqp_backend import ITER_LIMIT, PRIMAL_TOL, DaqpBackend, _Model
 from taskctl.control.solvers.problem import LevelProblem, StackProblem
 
@@ -63,7 +63,7 @@ def test_agrees_with_the_daqp_wheel_warm_started(seed: int) -> None:
     for _ in range(50):
         A, bu, bl, sense, breaks = _hierarchy(rng)
         n = A.shape[1]
-        ours = _daqp.Model(A, bu, bl, sense, breaks, PRIMAL_TOL, ITER_LIMIT)
+        ours = CModel(A, bu, bl, sense, breaks, PRIMAL_TOL, ITER_LIMIT)
         wheel = _wheel(A, bu, bl, breaks)
         x = np.zeros(n)
         lam = np.zeros(bu.size)
@@ -86,7 +86,7 @@ def test_an_empty_box_fails_and_a_reset_recovers() -> None:
     rng = np.random.default_rng(7)
     A, bu, bl, sense, breaks = _hierarchy(rng)
     n = A.shape[1]
-    ours = _daqp.Model(A, bu, bl, sense, breaks, PRIMAL_TOL, ITER_LIMIT)
+    ours = CModel(A, bu, bl, sense, breaks, PRIMAL_TOL, ITER_LIMIT)
     x = np.zeros(n)
     assert ours.solve(x) > 0
     good = x.copy()
@@ -147,14 +147,14 @@ def test_bad_arguments_are_refused_with_a_message() -> None:
     bu, bl = np.ones(5), -np.ones(5)
     sense, breaks = np.zeros(5, dtype=np.intc), np.array([3, 5], dtype=np.intc)
     with pytest.raises(ValueError, match="A: expected a C-contiguous float64"):
-        _daqp.Model(np.zeros((3, 2)).T, bu, bl, sense, breaks, 1e-9, 100)
+        CModel(np.zeros((3, 2)).T, bu, bl, sense, breaks, 1e-9, 100)
     with pytest.raises(ValueError, match="bu, bl and sense"):
-        _daqp.Model(A, np.ones(4), bl, sense, breaks, 1e-9, 100)
+        CModel(A, np.ones(4), bl, sense, breaks, 1e-9, 100)
     with pytest.raises(ValueError, match="sense: expected a 1-D int32"):
-        _daqp.Model(A, bu, bl, np.zeros(5), breaks, 1e-9, 100)  # type: ignore[arg-type]
+        CModel(A, bu, bl, np.zeros(5), breaks, 1e-9, 100)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="breaks must rise"):
-        _daqp.Model(A, bu, bl, sense, np.array([5, 3], dtype=np.intc), 1e-9, 100)
-    model = _daqp.Model(A, bu, bl, sense, breaks, 1e-9, 100)
+        CModel(A, bu, bl, sense, np.array([5, 3], dtype=np.intc), 1e-9, 100)
+    model = CModel(A, bu, bl, sense, breaks, 1e-9, 100)
     with pytest.raises(ValueError, match="x \\(n\\)"):
         model.solve(np.zeros(2))
     with pytest.raises(RuntimeError, match="bind the levels first"):

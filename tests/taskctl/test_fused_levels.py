@@ -17,8 +17,13 @@ from numpy.typing import NDArray
 
 from taskctl.control import _tick
 from taskctl.control.controller import Controller
+from taskctl.control.fused_tick import FusedTick
+from taskctl.control.fused_tick import _work as fused_tick_work
 from taskctl.control.solvers import osqp_backend
+from taskctl.control.solvers._daqp import SOLVE_LEVELS
+from taskctl.control.solvers._daqp import Model as CModel
 from taskctl.control.solvers._fast import null_space, osqp_level
+from taskctl.control.solvers.daqp_backend import DaqpBackend
 from taskctl.control.solvers.problem import (
     LevelProblem,
     StackProblem,
@@ -130,9 +135,16 @@ def test_the_fused_levels_are_the_general_tick_s_problem_and_answer(
             if fused.acceleration_limit is not None and general.acceleration_limit is not None:
                 # the same inputs: the acceleration box around the same previous q̇
                 fused.acceleration_limit.previous[:] = general.acceleration_limit.previous
+            before = fused.fused_ticks
             a, b = fused.tick(q, goal), general.tick(q, goal)
             ticks += 1
             assert a.found and b.found
+            fused_tick = fused._fused_for(fused.ramp.current)
+            assert fused_tick is not None
+            if fused.fused_ticks > before and fused_tick._models is not None:
+                # daqp in one C call (_tick.solved): the problem is in the work array's views
+                assert not seen["fused"]
+                seen["fused"].append(_copy(fused_tick.problems[fused_tick.work[0] != 0.0]))
             if seen["fused"]:  # a fused tick (else the general tick decided it)
                 assert len(seen["general"]) == 1
                 for x, y in zip(seen["fused"][0], seen["general"][0], strict=True):
@@ -274,3 +286,68 @@ def test_osqp_level_in_c_is_the_numpy_assembly(first: bool) -> None:
 
 def _outputs(qp: osqp_backend._LevelQP) -> tuple[FloatArray, ...]:
     return qp.Px, qp.q, qp.Ax, qp.l, qp.u
+
+
+def _daqp_fused(name: str) -> tuple[RobotModel, FusedTick]:
+    """The fused tick of `name` on the daqp backend (its C models: _tick.solved)."""
+    robot, rf = load_robot(ROBOTS / name)
+    assert isinstance(rf, RobotFile)
+    controller = Controller(robot, rf.tasks, qp="daqp")
+    fused = controller._fused_for(controller.ramp.current)
+    assert fused is not None and fused._models is not None
+    return robot, fused
+
+
+def test_solved_is_levels_then_the_daqp_backend_then_finish() -> None:
+    """`_tick.solved` (one C call) gives exactly levels + DaqpBackend.solve_levels + finish."""
+    robot, fused = _daqp_fused("iiwa14.toml")
+    backend = fused.backend
+    assert isinstance(backend, DaqpBackend)
+    reference = DaqpBackend(certify=False)
+    plan, n, models = fused.plan, robot.nq, fused._models
+    assert models is not None
+    work, problems = fused_tick_work(plan, n, True, True, 0)  # a second work array
+    rng = np.random.default_rng(11)
+    compared = 0
+    for _ in range(30):
+        q = rng.uniform(robot.lower, robot.upper)
+        for orientation in (False, True):
+            settled = _tick.solved(
+                plan, q, 0.002, False, orientation, fused.work, SOLVE_LEVELS, models
+            )
+            code = _tick.levels(plan, q, 0.002, False, orientation, work)
+            if code:
+                assert settled is None
+                continue
+            problem = problems[work[0] != 0.0]
+            np.testing.assert_array_equal(fused.work, work)  # the same levels written
+            qdot = reference.solve_levels(problem)
+            assert qdot is not None and settled is not None
+            again = _tick.finish(plan, q, 0.002, work, qdot)
+            assert again is not None
+            for x, y in zip(settled, again, strict=True):
+                np.testing.assert_allclose(x, y, rtol=0, atol=1e-12)  # type: ignore[call-overload]
+            compared += 1
+    assert compared >= 40
+
+
+def test_solved_refuses_what_it_cannot_solve() -> None:
+    """A foreign capsule or object, models that are not a pair of bound Models: errors."""
+    robot, fused = _daqp_fused("ur5.dh")
+    plan, work, models = fused.plan, fused.work, fused._models
+    assert models is not None
+    q = np.array(robot.initial_q, dtype=float)
+    assert _tick.solved(plan, q, 0.002, False, False, work, SOLVE_LEVELS, models) is not None
+    with pytest.raises(ValueError):  # not a capsule (or not SOLVE_LEVELS's)
+        _tick.solved(plan, q, 0.002, False, False, work, object(), models)
+    with pytest.raises(TypeError, match="tuple"):
+        _tick.solved(plan, q, 0.002, False, False, work, SOLVE_LEVELS, list(models))  # type: ignore[arg-type]
+    unbound = CModel(
+        np.zeros((3, 6)), np.zeros(9), np.zeros(9), np.zeros(9, dtype=np.intc),
+        np.array([6, 9], dtype=np.intc), 1e-9, 100,
+    )  # fmt: skip
+    with pytest.raises(TypeError, match=r"bound _daqp\.Model"):
+        _tick.solved(plan, q, 0.002, False, False, work, SOLVE_LEVELS, (unbound, unbound))
+    with pytest.raises(TypeError, match=r"bound _daqp\.Model"):
+        _tick.solved(plan, q, 0.002, False, False, work, SOLVE_LEVELS, ("a", "b"))
+    assert _tick.solved(plan, q, -1.0, False, False, work, SOLVE_LEVELS, models) is None

@@ -20,6 +20,8 @@
  *                                  bl[n:] = bu[n:], then `solve` (daqp_backend.py's
  *                                  `_Model.solve_levels`, the fused tick's levels).
  *   reset()                        the next solve sets daqp up afresh.
+ *   SOLVE_LEVELS                   a capsule of solve_levels for C (see _daqp_api.h); like
+ *                                  it, a failed solve (flag < 0) resets the model.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -27,6 +29,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "_daqp_api.h"
 #include "_equalize.h"
 #include "api.h"
 #include "utils.h"
@@ -298,22 +301,9 @@ fail:
 #define AT2(b, i, j) \
     (*(const double *)((const char *)(b).buf + (i) * (b).strides[0] + (j) * (b).strides[1]))
 
-static PyObject *Model_solve_levels(Model *self, PyObject *const *args, Py_ssize_t nargs) {
-    if (nargs != 1) {
-        PyErr_SetString(PyExc_TypeError, "solve_levels(x)");
-        return NULL;
-    }
-    if (!self->bound) {
-        PyErr_SetString(PyExc_RuntimeError, "solve_levels: bind the levels first");
-        return NULL;
-    }
-    Py_buffer x;
-    if (contiguous(args[0], &x, "d", 1, 1, "x") != 0) return NULL;
-    if (x.shape[0] != self->n) {
-        PyBuffer_Release(&x);
-        PyErr_SetString(PyExc_ValueError, "solve_levels: x (n)");
-        return NULL;
-    }
+/* The bound levels into A, bu, bl, then solve into x: daqp's exit flag; after a failure
+ * (flag < 0) the next solve sets daqp up afresh. */
+static int solve_bound(Model *self, double *x) {
     const int n = self->n;
     double *A = self->A.buf, *bu = self->bu.buf, *bl = self->bl.buf;
     for (int i = 0; i < n; i++) {
@@ -341,7 +331,28 @@ static PyObject *Model_solve_levels(Model *self, PyObject *const *args, Py_ssize
         row += m;
     }
     memcpy(bl + n, bu + n, (size_t)self->rows * sizeof(double));
-    int flag = solve_into(self, x.buf, NULL);
+    int flag = solve_into(self, x, NULL);
+    if (flag < 0) self->ready = 0;
+    return flag;
+}
+
+static PyObject *Model_solve_levels(Model *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 1) {
+        PyErr_SetString(PyExc_TypeError, "solve_levels(x)");
+        return NULL;
+    }
+    if (!self->bound) {
+        PyErr_SetString(PyExc_RuntimeError, "solve_levels: bind the levels first");
+        return NULL;
+    }
+    Py_buffer x;
+    if (contiguous(args[0], &x, "d", 1, 1, "x") != 0) return NULL;
+    if (x.shape[0] != self->n) {
+        PyBuffer_Release(&x);
+        PyErr_SetString(PyExc_ValueError, "solve_levels: x (n)");
+        return NULL;
+    }
+    int flag = solve_bound(self, x.buf);
     PyBuffer_Release(&x);
     return PyLong_FromLong(flag);
 }
@@ -374,6 +385,17 @@ static PyTypeObject ModelType = {
     .tp_methods = Model_methods,
 };
 
+/* SOLVE_LEVELS's function: `solve_levels` for C callers (_tick.c's `solved`), x of the
+ * model's n. Returns daqp's exit flag, or SOLVE_LEVELS_ERROR with an exception set when
+ * `model` is not a bound Model. */
+static int solve_levels_c(PyObject *model, double *x) {
+    if (!PyObject_TypeCheck(model, &ModelType) || !((Model *)model)->bound) {
+        PyErr_SetString(PyExc_TypeError, "solved: a bound _daqp.Model expected");
+        return SOLVE_LEVELS_ERROR;
+    }
+    return solve_bound((Model *)model, x);
+}
+
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, "_daqp",
     "daqp's workspace called from C (the daqp backend's solves; see _daqp.c).", -1, NULL,
@@ -387,6 +409,12 @@ PyMODINIT_FUNC PyInit__daqp(void) {
     Py_INCREF(&ModelType);
     if (PyModule_AddObject(m, "Model", (PyObject *)&ModelType) < 0) {
         Py_DECREF(&ModelType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    PyObject *api = PyCapsule_New((void *)solve_levels_c, SOLVE_LEVELS_NAME, NULL);
+    if (api == NULL || PyModule_AddObject(m, "SOLVE_LEVELS", api) < 0) {
+        Py_XDECREF(api);
         Py_DECREF(m);
         return NULL;
     }

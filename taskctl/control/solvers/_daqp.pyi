@@ -41,3 +41,6 @@ class Model:
 
     def reset(self) -> None:
         """The next solve sets daqp up afresh."""
+
+SOLVE_LEVELS: object
+"""A capsule of `Model.solve_levels` for C callers (_tick.solved; see _daqp_api.h)."""

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from taskctl.control.solvers import _daqp
+from taskctl.control.solvers._daqp import Model as CModel
 from taskctl.control.solvers._fast import equalize_rows as equalize_rows_c
 from taskctl.control.solvers.certificate import CertifiedBackend
 from taskctl.control.solvers.problem import LevelProblem, StackProblem, StackSolution, Status
@@ -111,7 +111,7 @@ class _Model:
         self.sense = np.zeros(n + rows, dtype=np.intc)
         self.x = np.zeros(n)
         self.lam = np.zeros(n + rows)
-        self.model = _daqp.Model(
+        self.model = CModel(
             self.A, self.bu, self.bl, self.sense, self.breaks, PRIMAL_TOL, ITER_LIMIT
         )
         self.bound: StackProblem | None = None
@@ -150,10 +150,14 @@ class _Model:
         refilled each tick); the answer is this model's x, overwritten by the next solve.
         """
         if problem is not self.bound:
-            levels = tuple((lv.J, lv.v, lv.identity) for lv in problem.levels)
-            self.model.bind(problem.upper, problem.lower, levels)
-            self.bound = problem
+            self.bind(problem)
         return self.x, self.model.solve_levels(self.x)
+
+    def bind(self, problem: StackProblem) -> None:
+        """Let the C model read `problem`'s box and levels (views it keeps) in solve_levels."""
+        levels = tuple((lv.J, lv.v, lv.identity) for lv in problem.levels)
+        self.model.bind(problem.upper, problem.lower, levels)
+        self.bound = problem
 
     def _task_rows(self, lv: LevelProblem, row: int) -> int:
         """A level's task rows at `row` of A and their targets into bu; returns their count."""
@@ -197,17 +201,28 @@ class DaqpBackend(CertifiedBackend):
         """The fused tick's levels: one daqp call, no StackSolution (certify: `solve`'s)."""
         if self.certify:
             return super().solve_levels(problem)
-        known = self._fused.get(id(problem))
-        if known is not None and known[0] is problem:
-            model = known[1]
-        else:
-            model = self._model(problem)
-            self._fused[id(problem)] = (problem, model)
+        model = self._fused_model(problem)
         x, flag = model.solve(problem)[:2] if problem.rows else model.solve_levels(problem)
         if flag < 0:
             model.reset()
             return None
         return x
+
+    def bound(self, problem: StackProblem) -> CModel:
+        """The C model bound to `problem`'s levels (no hard rows), for _tick.solved."""
+        model = self._fused_model(problem)
+        if problem is not model.bound:
+            model.bind(problem)
+        return model.model
+
+    def _fused_model(self, problem: StackProblem) -> _Model:
+        """The model of a fused-tick StackProblem, by its identity (kept: ids are not reused)."""
+        known = self._fused.get(id(problem))
+        if known is not None and known[0] is problem:
+            return known[1]
+        model = self._model(problem)
+        self._fused[id(problem)] = (problem, model)
+        return model
 
     def _solve(self, problem: StackProblem, start: float) -> StackSolution:
         model = self._model(problem)
