@@ -2,7 +2,7 @@
  *
  *   run(plan, q, dt, moving, orientation[, scene, nearest]) -> None | tuple
  *   result(plan, q, dt, moving, orientation, kinds, watch, position_tolerance,
- *          orientation_tolerance) -> None | TickResult
+ *          orientation_tolerance[, recovery]) -> None | TickResult
  *   step(plan, q, dt, moving, orientation, out, active[, scene, nearest]) -> int
  *   levels(plan, q, dt, moving, orientation, work[, scene, nearest]) -> int
  *   finish(plan, q, dt, work, qdot) -> None | tuple
@@ -48,7 +48,9 @@
  * aligned, ‖ρ‖ < orientation_tolerance [rad]), the unreachable watch's update (unreachable.py
  * UnreachableWatch, its `state` array as watch) and the TickResult itself, an instance of
  * kinds[0] (a tuple subclass) whose task errors are keyed by kinds[1..3] (the distance,
- * alignment and posture tasks' names), solve_time_us this call's tick in C.
+ * alignment and posture tasks' names), solve_time_us this call's tick in C; with a recovery
+ * array (global_ik.py StallRecovery.watch, the caller's while the recovery is `quiet` for its
+ * goal; None: none) also the stall recovery's bookkeeping (`recovery_update`).
  * levels and finish split the tick around step 5 for the daqp and osqp backends: levels does
  * steps 1-4 into work (work_layout: the errors and pose in run's layout, the stacked level rows
  * J at fixed offsets (distance 0-2, alignment 3-5, posture from 6), their damped targets v,
@@ -719,6 +721,23 @@ static int watch_update(double *watch, int converged, double approach, double e_
     return watch[0] >= watch[2];
 }
 
+/* The stall recovery's bookkeeping for a tick that runs the stack at error ε (global_ik.py
+ * StallRecovery.target while `quiet`; R its watch: best ε, seconds since it, progress,
+ * stall_time, tried, ask): R[ASK] = 1 and R untouched where target would start the search,
+ * so that the caller calls it. */
+static void recovery_update(double *R, int converged, double error, double dt) {
+    enum { BEST, SINCE_BEST, PROGRESS, STALL_TIME, TRIED, ASK };
+    R[ASK] = 0.0;
+    if (converged) return;
+    if (error < (1.0 - R[PROGRESS]) * R[BEST]) {
+        R[BEST] = error, R[SINCE_BEST] = 0.0;
+        return;
+    }
+    double since = R[SINCE_BEST] + dt;
+    if (since < R[STALL_TIME] || R[TRIED] != 0.0) R[SINCE_BEST] = since;
+    else R[ASK] = 1.0;
+}
+
 /* A new instance of the tuple subclass `type` (TickResult) holding `items` (stolen; NULL
  * entries: an error, then all released): tuple.__new__(type, items) without the tuple. */
 static PyObject *new_tuple(PyTypeObject *type, PyObject **items, Py_ssize_t count) {
@@ -778,11 +797,12 @@ static PyObject *tick_result(PyObject *self, PyObject *const *args, Py_ssize_t n
     (void)self;
     double dt;
     int moving, orientation;
-    Py_buffer b[3];
+    Py_buffer b[4];
     Layout L;
-    if (nargs != 9) {
+    if (nargs != 9 && nargs != 10) {
         PyErr_SetString(PyExc_TypeError, "result(plan, q, dt, moving, orientation, kinds, "
-                                         "watch, position_tolerance, orientation_tolerance)");
+                                         "watch, position_tolerance, orientation_tolerance"
+                                         "[, recovery])");
         return NULL;
     }
     int n = step_args(args, 5, 5, "", &dt, &moving, &orientation, b, &L);
@@ -799,6 +819,11 @@ static PyObject *tick_result(PyObject *self, PyObject *const *args, Py_ssize_t n
     if (contiguous(args[6], &b[2], 1, "d", 4, "watch")) return released(b, 2, NULL);
     double tolerance_p = PyFloat_AsDouble(args[7]), tolerance_o = PyFloat_AsDouble(args[8]);
     if (PyErr_Occurred()) return released(b, 3, NULL);
+    int held = 3;
+    if (nargs == 10 && args[9] != Py_None) {
+        if (contiguous(args[9], &b[3], 1, "d", 6, "recovery")) return released(b, 3, NULL);
+        held = 4;
+    }
     const double *plan = (const double *)b[0].buf;
     npy_intp size = 3 * n + 25, joints = n;
     PyObject *out = PyArray_SimpleNew(1, &size, NPY_DOUBLE);
@@ -815,6 +840,9 @@ static PyObject *tick_result(PyObject *self, PyObject *const *args, Py_ssize_t n
             int converged = e_p < tolerance_p && (!aligned || o[3 * n + 23] < tolerance_o);
             int unreachable = watch_update((double *)b[2].buf, converged, o[3 * n + 24], e_p,
                                            plan[PLAN_D_GAIN], dt);
+            if (held == 4)
+                recovery_update((double *)b[3].buf, converged,
+                                e_p + 0.1 * (aligned ? o[3 * n + 23] : 0.0), dt);
             result = settled_result(out, active, n, kinds, aligned,
                                     plan[PLAN_HAS_POSTURE] != 0.0, converged, unreachable,
                                     solve_time);
@@ -824,7 +852,7 @@ static PyObject *tick_result(PyObject *self, PyObject *const *args, Py_ssize_t n
     }
     Py_XDECREF(out);
     Py_XDECREF(active);
-    return released(b, 3, result);
+    return released(b, held, result);
 }
 
 /* The work array of levels/finish for n joints (offsets in doubles): a header (aligned,
@@ -1078,7 +1106,7 @@ static PyMethodDef methods[] = {
      "rho, posture error, pose, active, |eta|, |rho|, eta.J.qdot): step with its own arrays"},
     {"result", (PyCFunction)(void (*)(void))tick_result, METH_FASTCALL,
      "result(plan, q, dt, moving, orientation, kinds, watch, position_tolerance, "
-     "orientation_tolerance) -> None | TickResult: run, then the Controller's converged and "
+     "orientation_tolerance[, recovery]) -> None | TickResult: run, then the Controller's converged and "
      "unreachable tests, as the TickResult of kinds[0]"},
     {"step", (PyCFunction)(void (*)(void))tick_step, METH_FASTCALL,
      "step(plan, q, dt, moving, orientation, out, active) -> int: one tick (see _tick.c)"},

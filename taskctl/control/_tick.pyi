@@ -39,11 +39,13 @@ def result(
     watch: FloatArray,
     position_tolerance: float,
     orientation_tolerance: float,
+    recovery: FloatArray | None = ...,
 ) -> TickResult | None:
     """`run`, then FusedTick.settle's bookkeeping: its TickResult (an instance of kinds[0]).
 
     kinds: the result's type and the distance, alignment and posture tasks' names (the task
-    errors' keys); watch: UnreachableWatch.state, updated; the tolerances [m], [rad].
+    errors' keys); watch: UnreachableWatch.state, updated; the tolerances [m], [rad];
+    recovery: StallRecovery.watch while it is quiet for the goal, updated as its target would.
     """
 
 @overload

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from taskctl.control import _kernel, _tick
 from taskctl.control.collision.collision_limit import CollisionLimit
 from taskctl.control.fused_tick import FusedTick, fused_tick
-from taskctl.control.global_ik import IkSettings, StallRecovery
+from taskctl.control.global_ik import ASK, IkSettings, StallRecovery
 from taskctl.control.goal import Goal
 from taskctl.control.goal_in_force import GoalInForce
 from taskctl.control.limits import join_rows
@@ -283,13 +283,12 @@ class Controller:
         q = np.asarray(q, dtype=float)
         if q.shape != self._shape:
             raise TaskDefinitionError(f"q has shape {q.shape}, expected ({self.robot.nq},)")
-        fused, ramp = None, self.ramp
-        if self.fused:  # the fused tick built for the stack in force, if it applies
-            current = ramp.current is self._fused_stack and ramp.outgoing is None
-            fused = self._fused if current else self._fused_for(ramp.current)
+        ramp = self.ramp  # the fused tick built for the stack in force, if it applies
+        built = ramp.current is self._fused_stack and ramp.outgoing is None
+        fused = (self._fused if built else self._fused_for(ramp.current)) if self.fused else None
         if fused is not None and goal is not None:
-            plain = self.collision is None and fused.scene is None  # fused.takes(None) holds
-            if plain or fused.takes(self.collision):  # a nan q: not settled
+            # collision off and no scene: fused.takes(None) holds; a nan q: not settled
+            if (self.collision is None and fused.scene is None) or fused.takes(self.collision):
                 result = self._tick_fused(fused, q, goal, step, None)
                 if result is not None:
                     return result
@@ -350,7 +349,6 @@ class Controller:
             )
         position_error = math.nan if measured[0] is None else measured[0]
         orientation_error = measured[1]
-        orientation = orientation_error is not None
         pose = cfg.end_effector_transform
         if self.distance is None:
             eta = self._goal.position - pose.translation
@@ -361,9 +359,7 @@ class Controller:
         message = ""
         if self.recovery is not None and not moving and self.distance is not None:
             target = (
-                self._recovery_target(
-                    q, orientation, position_error, orientation_error, converged, step
-                )
+                self._recovery_target(q, position_error, orientation_error, converged, step)
                 if recovery is True
                 else recovery
             )
@@ -423,14 +419,15 @@ class Controller:
         )  # fmt: skip
 
     def _recovery_target(
-        self, q: FloatArray, aligned: bool, e_p: float, e_o: float | None, done: bool, dt: float
+        self, q: FloatArray, e_p: float, e_o: float | None, done: bool, dt: float
     ) -> FloatArray | None:
         """The stall recovery's joint target (None: run the stack); e_p [m], e_o [rad]."""
         assert self.recovery is not None
-        alignment = self.ramp.current.alignment
-        rotation = alignment.target if aligned and alignment is not None else None
+        alignment = self.ramp.current.alignment  # aligned: e_o given
+        rotation = alignment.target if e_o is not None and alignment is not None else None
         error = e_p + 0.1 * (e_o or 0.0)
-        return self.recovery.target(q, self._goal.position, rotation, error, done, dt)
+        goal = self._goal
+        return self.recovery.target(q, goal.position, rotation, error, done, dt, goal.key)
 
     def _fused_for(self, stack: BuiltStack) -> FusedTick | None:
         """The fused tick of the stack in force, or None where it does not apply."""
@@ -463,19 +460,21 @@ class Controller:
         fused.sync(held.key)
         orientation = goal.quat_xyzw is not None
         tolerances = self.position_tolerance, self.orientation_tolerance
-        if fused.in_c and fused.scene is None:
+        rec = self.recovery
+        book = None if rec is None or moving or rec.quiet is not held.key else rec.watch
+        if fused.in_c and fused.scene is None:  # book: the recovery's bookkeeping in C too
             result: TickResult | None = _tick.result(
-                fused.plan, q, step, moving, orientation, fused.kinds, watch.state, *tolerances
-            )
+                fused.plan, q, step, moving, orientation, fused.kinds, watch.state, *tolerances,
+                book,
+            )  # fmt: skip
         else:
             result = fused.settle(q, step, moving, orientation, watch, *tolerances)
+            book = None
         if result is None:
             return None
-        if self.recovery is not None and not moving:
-            e_o = result.orientation_error
-            target = self._recovery_target(
-                q, e_o is not None, result.position_error, e_o, result.converged, step
-            )
+        if rec is not None and not moving and (book is None or book[ASK]):
+            e_p, e_o, done = result.position_error, result.orientation_error, result.converged
+            target = self._recovery_target(q, e_p, e_o, done, step)
             if target is not None:
                 watch.undo()  # the general tick's own update instead
                 return self._tick_general(q, goal, step, recovery=target, near=near)

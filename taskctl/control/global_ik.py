@@ -22,6 +22,9 @@ from taskctl.model.robot_model import RobotModel, joint_window
 FloatArray = NDArray[np.float64]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+BEST, SINCE_BEST, PROGRESS, STALL_TIME, TRIED, ASK = range(6)
+"""The entries of StallRecovery.watch."""
+_NOT_QUIET = object()
 
 
 @dataclass(frozen=True)
@@ -179,20 +182,57 @@ class StallRecovery:
         gain: float = 0.0,
     ) -> None:
         self.robot = robot
-        self.progress = max(0.01, 0.1 * (1.0 - math.exp(-gain * stall_time)))
+        progress = max(0.01, 0.1 * (1.0 - math.exp(-gain * stall_time)))
+        self.watch = np.array([np.inf, 0.0, progress, float(stall_time), 0.0, 0.0])
+        """The stall watch (BEST...ASK): the best ε, seconds since it, progress, stall_time,
+        tried (1.0), and _tick.c's request to call `target` (1.0)."""
+        self.quiet: object = _NOT_QUIET
+        """The key of target's last call while it runs the stack, nothing pending or tracked:
+        a caller holding that key may do target's bookkeeping on `watch` itself (_tick.c
+        `recovery_update`) until target would try the search (then it asks, watch[ASK])."""
         self._executor = ThreadPoolExecutor(1, "global-ik") if background else None
         self._pending: Future[IkSolution | None] | None = None
-        self.stall_time = stall_time
         self.arrival = arrival
         self.settings = settings or IkSettings()
         self._goal: tuple[FloatArray, FloatArray | None] | None = None
         self._seen: tuple[object, object] = (None, None)
         """The position and rotation objects of the last call (same objects: same goal)."""
-        self._best = np.inf
-        self._since_best = 0.0
-        self._tried = False
         self._target: FloatArray | None = None
         self.last_solution: IkSolution | None = None
+
+    @property
+    def progress(self) -> float:
+        """The fraction by which ε must fall within stall_time (see the class)."""
+        return float(self.watch[PROGRESS])
+
+    @property
+    def stall_time(self) -> float:
+        """Seconds of ticks without progress before the search [s]."""
+        return float(self.watch[STALL_TIME])
+
+    @property
+    def _best(self) -> float:
+        return float(self.watch[BEST])
+
+    @_best.setter
+    def _best(self, value: float) -> None:
+        self.watch[BEST] = value
+
+    @property
+    def _since_best(self) -> float:
+        return float(self.watch[SINCE_BEST])
+
+    @_since_best.setter
+    def _since_best(self, value: float) -> None:
+        self.watch[SINCE_BEST] = value
+
+    @property
+    def _tried(self) -> bool:
+        return bool(self.watch[TRIED])
+
+    @_tried.setter
+    def _tried(self, value: bool) -> None:
+        self.watch[TRIED] = float(value)
 
     @property
     def approaching(self) -> bool:
@@ -205,6 +245,7 @@ class StallRecovery:
         self._seen = (None, None)
         self._target = None
         self._pending = None
+        self.quiet = _NOT_QUIET
 
     def close(self) -> None:
         """Stop the worker thread (background mode); pending searches are dropped."""
@@ -219,12 +260,29 @@ class StallRecovery:
         error: float,
         converged: bool,
         dt: float,
+        key: object = None,
     ) -> FloatArray | None:
         """The joint configuration to move to this tick, or None to run the task stack.
 
         position and rotation are the goal: while they are the very objects of the last call
         they are taken as unchanged (pass new arrays for a new goal, never mutate them).
+        key: the caller's identity of this goal (None: none), kept as `quiet` when it may.
         """
+        target = self._target_for(q, position, rotation, error, converged, dt)
+        quiet = key is not None and self._pending is None and self._target is None
+        self.quiet = key if quiet else _NOT_QUIET
+        self.watch[ASK] = 0.0
+        return target
+
+    def _target_for(
+        self,
+        q: FloatArray,
+        position: FloatArray,
+        rotation: FloatArray | None,
+        error: float,
+        converged: bool,
+        dt: float,
+    ) -> FloatArray | None:
         if position is not self._seen[0] or rotation is not self._seen[1]:
             # new array objects (the Controller passes the same ones until the goal changes):
             # compare values

@@ -9,19 +9,25 @@ sequences of states, tolerances and watch settings.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from _arms import iiwa
+from numpy.typing import NDArray
+from test_global_ik import POSE, _goal
 
 from taskctl.control import _tick
 from taskctl.control.controller import Controller
 from taskctl.control.fused_tick import FusedTick
+from taskctl.control.global_ik import ASK, StallRecovery
 from taskctl.control.tick_result import TickResult
 from taskctl.control.unreachable import UnreachableWatch
 from taskctl.link.messages import Goal
 from taskctl.model.robot_model import load_robot
 from urdf_gen.robot_file import RobotFile
 
+FloatArray = NDArray[np.float64]
 ROBOTS = Path(__file__).resolve().parents[2] / "robots"
 
 
@@ -107,3 +113,59 @@ def test_undo_takes_back_the_tick_and_the_arguments_are_checked() -> None:
     with pytest.raises(TypeError, match="result"):
         _tick.result(fused.plan, q, 0.002, False, True, fused.kinds, watch.state)  # type: ignore[call-arg]
     assert _tick.result(fused.plan, q, -1.0, False, True, fused.kinds, watch.state, 0, 0) is None
+
+
+def _never_quiet(recovery: StallRecovery) -> None:
+    """Make `recovery` leave every tick's bookkeeping to its Python `target`."""
+    target = recovery.target
+
+    def python_only(*args: Any) -> FloatArray | None:
+        out = target(*args)
+        recovery.quiet = object()
+        return out
+
+    recovery.target = python_only  # type: ignore[method-assign]
+
+
+def test_the_recovery_bookkeeping_in_c_is_stall_recovery_target() -> None:
+    """Two fused controllers, one with the recovery's bookkeeping in C, one all in Python.
+
+    From the same q and goals (first one that stalls the local stack, test_global_ik.py: the
+    stall trips, the search runs, the arm is led to its answer and handed back; then reachable,
+    5 m away, moving) every TickResult and every watch are the same bit for bit but the solve
+    times.
+    """
+    robot = iiwa()
+    kw: dict[str, Any] = {"dt": 0.01, "stall_time": 0.3}
+    ours, theirs = Controller(robot, POSE, **kw), Controller(robot, POSE, **kw)
+    assert ours.recovery is not None and theirs.recovery is not None
+    _never_quiet(theirs.recovery)
+    rng = np.random.default_rng(7)
+    goals = [_goal(robot, rng.uniform(robot.lower, robot.upper)) for _ in range(26)]
+    far = Goal(position=np.array([5.0, 0.0, 0.0]))
+    moving = Goal(position=goals[0].position, linear_velocity=np.array([0.0, 0.0, 0.05]))
+    q = np.array(robot.initial_q, dtype=float)
+    quiet = approaching = 0
+    reached = False
+    for goal, ticks in (
+        (goals[25], 1500),
+        (goals[3], 60),
+        (far, 60),
+        (moving, 40),
+        (goals[1], 60),
+    ):
+        for _ in range(ticks):
+            quiet += ours.recovery.quiet is ours._goal.key
+            a, b = ours.tick(q, goal), theirs.tick(q, goal)
+            _same(a, b)
+            assert a.message == b.message
+            approaching += ours.recovery.approaching
+            np.testing.assert_array_equal(ours.recovery.watch[:ASK], theirs.recovery.watch[:ASK])
+            np.testing.assert_array_equal(ours._unreachable.state, theirs._unreachable.state)
+            q = a.q_next
+            if a.converged and goal is goals[25]:
+                reached = True
+                break
+    assert ours.fused_ticks == theirs.fused_ticks > 300
+    assert quiet > 300 and approaching > 0  # approaching: the search found an answer
+    assert reached  # the stalling goal, through the recovery
