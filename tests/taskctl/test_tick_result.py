@@ -124,7 +124,7 @@ def _never_quiet(recovery: StallRecovery) -> None:
         recovery.quiet = object()
         return out
 
-    recovery.target = python_only  # type: ignore[method-assign]
+    recovery.target = python_only  # type: ignore[method-assign,assignment]
 
 
 def test_the_recovery_bookkeeping_in_c_is_stall_recovery_target() -> None:
