@@ -48,7 +48,8 @@
  * aligned, ‖ρ‖ < orientation_tolerance [rad]), the unreachable watch's update (unreachable.py
  * UnreachableWatch, its `state` array as watch) and the TickResult itself, an instance of
  * kinds[0] (a tuple subclass) whose task errors are keyed by kinds[1..3] (the distance,
- * alignment and posture tasks' names), solve_time_us this call's tick in C; with a recovery
+ * alignment and posture tasks' names), solve_time_us this call's tick in C, and q copied into
+ * kinds[4] (float64, n: FusedTick.seen_q, the q the Controller's configuration is to take); with a recovery
  * array (global_ik.py StallRecovery.watch, the caller's while the recovery is `quiet` for its
  * goal; None: none) also the stall recovery's bookkeeping (`recovery_update`).
  * levels and finish split the tick around step 5 for the daqp and osqp backends: levels does
@@ -807,13 +808,16 @@ static PyObject *tick_result(PyObject *self, PyObject *const *args, Py_ssize_t n
     }
     int n = step_args(args, 5, 5, "", &dt, &moving, &orientation, b, &L);
     if (n < 0) return NULL;
-    PyObject *kinds = args[5];
-    if (!PyTuple_CheckExact(kinds) || PyTuple_GET_SIZE(kinds) != 4 ||
-        !PyType_Check(PyTuple_GET_ITEM(kinds, 0)) ||
-        !PyType_IsSubtype((PyTypeObject *)PyTuple_GET_ITEM(kinds, 0), &PyTuple_Type)) {
+    PyObject *kinds = args[5], *seen = NULL;
+    if (PyTuple_CheckExact(kinds) && PyTuple_GET_SIZE(kinds) == 5) seen = PyTuple_GET_ITEM(kinds, 4);
+    if (seen == NULL || !PyType_Check(PyTuple_GET_ITEM(kinds, 0)) ||
+        !PyType_IsSubtype((PyTypeObject *)PyTuple_GET_ITEM(kinds, 0), &PyTuple_Type) ||
+        !PyArray_CheckExact(seen) || PyArray_TYPE((PyArrayObject *)seen) != NPY_DOUBLE ||
+        !PyArray_IS_C_CONTIGUOUS((PyArrayObject *)seen) ||
+        !PyArray_ISWRITEABLE((PyArrayObject *)seen) || PyArray_SIZE((PyArrayObject *)seen) != n) {
         PyErr_SetString(PyExc_TypeError,
                         "_tick: kinds: expected (a tuple subclass, distance, alignment, posture "
-                        "names)");
+                        "names, a writable float64 array of n)");
         return released(b, 2, NULL);
     }
     if (contiguous(args[6], &b[2], 1, "d", 4, "watch")) return released(b, 2, NULL);
@@ -835,6 +839,7 @@ static PyObject *tick_result(PyObject *self, PyObject *const *args, Py_ssize_t n
                           (char *)PyArray_DATA((PyArrayObject *)active), NULL, NULL);
         double solve_time = monotonic() - start;
         if (code == DONE) {
+            memcpy(PyArray_DATA((PyArrayObject *)seen), b[1].buf, (size_t)n * sizeof(double));
             int aligned = orientation && plan[PLAN_HAS_ALIGNMENT] != 0.0;
             double e_p = o[3 * n + 22];
             int converged = e_p < tolerance_p && (!aligned || o[3 * n + 23] < tolerance_o);

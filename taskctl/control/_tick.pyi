@@ -35,7 +35,7 @@ def result(
     dt: float,
     moving: bool,
     orientation: bool,
-    kinds: tuple[type, str, str | None, str | None],
+    kinds: tuple[type, str, str | None, str | None, FloatArray],
     watch: FloatArray,
     position_tolerance: float,
     orientation_tolerance: float,
@@ -43,9 +43,10 @@ def result(
 ) -> TickResult | None:
     """`run`, then FusedTick.settle's bookkeeping: its TickResult (an instance of kinds[0]).
 
-    kinds: the result's type and the distance, alignment and posture tasks' names (the task
-    errors' keys); watch: UnreachableWatch.state, updated; the tolerances [m], [rad];
-    recovery: StallRecovery.watch while it is quiet for the goal, updated as its target would.
+    kinds: the result's type, the distance, alignment and posture tasks' names (the task
+    errors' keys) and the array q is copied into; watch: UnreachableWatch.state, updated;
+    the tolerances [m], [rad]; recovery: StallRecovery.watch while it is quiet for the goal,
+    updated as its target would.
     """
 
 @overload

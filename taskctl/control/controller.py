@@ -459,15 +459,15 @@ class Controller:
         moving = self._set_goal(goal) if changed else held.moving
         fused.sync(held.key)
         orientation = goal.quat_xyzw is not None
-        tolerances = self.position_tolerance, self.orientation_tolerance
         rec = self.recovery
         book = None if rec is None or moving or rec.quiet is not held.key else rec.watch
         if fused.in_c and fused.scene is None:  # book: the recovery's bookkeeping in C too
             result: TickResult | None = _tick.result(
-                fused.plan, q, step, moving, orientation, fused.kinds, watch.state, *tolerances,
-                book,
+                fused.plan, q, step, moving, orientation, fused.kinds, watch.state,
+                self.position_tolerance, self.orientation_tolerance, book,
             )  # fmt: skip
         else:
+            tolerances = self.position_tolerance, self.orientation_tolerance
             result = fused.settle(q, step, moving, orientation, watch, *tolerances)
             book = None
         if result is None:
@@ -478,8 +478,8 @@ class Controller:
             if target is not None:
                 watch.undo()  # the general tick's own update instead
                 return self._tick_general(q, goal, step, recovery=target, near=near)
-        if near is None:  # the configuration is not at q yet
-            self._stale_q = q.copy()
+        if near is None:  # the configuration is not at q yet (seen_q: till the next tick)
+            self._stale_q = fused.seen_q
         self.fused_ticks += 1
         if fused.backend is None:  # the kernel's hierarchy solved in C
             self.ramp.solver.solves += 1  # type: ignore[attr-defined]  # a KernelBackend

@@ -145,13 +145,16 @@ class FusedTick:
         self.posture = posture
         self.in_c = backend is None and acceleration is None
         """Whether `_tick.result` can do the tick and `settle`'s bookkeeping (no scene)."""
-        self.kinds: tuple[type, str, str | None, str | None] = (
+        self.seen_q = np.zeros(n)
+        """q of the latest tick `settle` or `_tick.result` settled (the caller's to copy)."""
+        self.kinds: tuple[type, str, str | None, str | None, FloatArray] = (
             TickResult,
             distance.name,
             None if alignment is None else alignment.name,
             None if posture is None else posture.name,
+            self.seen_q,
         )
-        """`_tick.result`'s kinds: the result's type and the task errors' names."""
+        """`_tick.result`'s kinds: the result's type, the task errors' names, seen_q."""
         self._layout: dict[str, int] = _tick.layout(n)
         self.goal_key: object = None
         """The Controller's goal key the targets were loaded for (None: not yet)."""
@@ -270,6 +273,7 @@ class FusedTick:
         solve_time = _clock() - start
         if settled is None:
             return None
+        self.seen_q[:] = q
         position_error, size, approach = settled[7:]
         orientation_error = size if orientation and self.alignment is not None else None
         converged = position_error < position_tolerance and (

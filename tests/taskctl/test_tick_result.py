@@ -84,6 +84,7 @@ def test_result_is_run_then_the_python_bookkeeping(arm: str) -> None:
             assert (a is None) == (b is None)
             if a is None or b is None:
                 continue
+            np.testing.assert_array_equal(fused.seen_q, q)  # settle's copy, and result's
             _same(a, b)
             assert ours.slow_s == theirs.slow_s
             checked += 1
@@ -106,8 +107,9 @@ def test_undo_takes_back_the_tick_and_the_arguments_are_checked() -> None:
         watch.undo()
         assert watch.slow_s == before
         watch.update(1.0, 1.0, 1.0, 0.002)  # the reference's own tick instead
-    with pytest.raises(TypeError, match="kinds"):
-        _tick.result(fused.plan, q, 0.002, False, True, (dict, "a", None, None), watch.state, 0, 0)
+    for kinds in ((dict, *fused.kinds[1:]), fused.kinds[:4], (*fused.kinds[:4], q[:-1])):
+        with pytest.raises(TypeError, match="kinds"):
+            _tick.result(fused.plan, q, 0.002, False, True, kinds, watch.state, 0, 0)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="watch"):
         _tick.result(fused.plan, q, 0.002, False, True, fused.kinds, watch.state[:3], 0, 0)
     with pytest.raises(TypeError, match="result"):
