@@ -60,8 +60,8 @@
  * None when not finite) and returns run's tuple. work is the caller's, so nothing is kept
  * between the two calls. solved is levels, a C solver and finish in one call, for a solver
  * that exports its solve through a capsule (solvers/_daqp_api.h: the daqp backend's
- * _daqp.Model, bound to work's levels, models[aligned]); None also where that solver fails
- * (or the levels have hard rows, which the bound models do not take).
+ * _daqp.Model, bound to work's levels and hard rows, models[aligned]); None also where that
+ * solver fails.
  * The GIL is held throughout (microseconds), which also guards the solvers' static workspace.
  */
 #define TASKCTL_LM_CORE_ONLY
@@ -995,11 +995,7 @@ static PyObject *tick_solved(PyObject *self, PyObject *const *args, Py_ssize_t n
         return released(b, held, Py_None);
     }
     work[0] = lv.aligned, work[1] = lv.posture, work[2] = lv.rows;
-    if (lv.rows) {
-        Py_INCREF(Py_None);
-        return released(b, held, Py_None);
-    }
-    int flag = solve(PyTuple_GET_ITEM(args[7], lv.aligned ? 1 : 0), qdot);
+    int flag = solve(PyTuple_GET_ITEM(args[7], lv.aligned ? 1 : 0), lv.rows, qdot);
     if (flag == SOLVE_LEVELS_ERROR) return released(b, held, NULL);
     if (flag < 0) {
         Py_INCREF(Py_None);

@@ -121,8 +121,7 @@ def solved(
 ) -> Settled | None:
     """levels, a C solver (a SOLVE_LEVELS capsule) on models[aligned], finish: `run`'s tuple.
 
-    None where the tick is not settled: levels' code is not 0, the levels have hard rows, or
-    the solver failed.
+    None where the tick is not settled: levels' code is not 0, or the solver failed.
     """
 
 def work_layout(n: int) -> dict[str, int]:

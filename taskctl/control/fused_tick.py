@@ -135,10 +135,16 @@ class FusedTick:
             self._previous = slice(at, at + n)
         self.work, self.problems = _work(plan, n, alignment is not None, posture is not None, rows)
         self._models: tuple[CModel, CModel] | None = None
-        """daqp's C models of `problems` (plain, aligned) for _tick.solved, where it applies."""
-        if type(backend) is DaqpBackend and not backend.certify and not rows:
+        """daqp's C models of `problems` (plain, aligned) for _tick.solved, where it applies:
+        on an uncertified daqp backend, and on the kernel with hard rows (its daqp)."""
+        self._declined: KernelBackend | None = None
+        """The kernel whose levels (with hard rows) its daqp solves: counted per tick."""
+        daqp = backend
+        if type(backend) is KernelBackend and rows:
+            daqp, self._declined = backend.fallback, backend
+        if type(daqp) is DaqpBackend and not daqp.certify:
             problems = self.problems
-            self._models = (backend.bound(problems[False]), backend.bound(problems[True]))
+            self._models = (daqp.bound(problems[False]), daqp.bound(problems[True]))
         self.out_size = 3 * n + 25
         self.distance = distance
         self.alignment = alignment
@@ -230,6 +236,8 @@ class FusedTick:
         scene, plan, work = self.scene, self.plan, self.work
         models = self._models
         if models is not None:
+            if self._declined is not None:
+                self._declined.count_declined()
             if scene is None:
                 return _tick.solved(plan, q, dt, moving, orientation, work, SOLVE_LEVELS, models)
             settled = _tick.solved(

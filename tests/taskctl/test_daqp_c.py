@@ -163,3 +163,44 @@ def test_bad_arguments_are_refused_with_a_message() -> None:
         model.bind(np.ones(3), -np.ones(3), [(np.zeros((1, 3)), np.zeros(1), False)])
     with pytest.raises(ValueError, match="each level is"):
         model.bind(np.ones(3), -np.ones(3), [np.zeros((2, 3))])  # type: ignore[list-item]
+
+
+def test_solve_levels_with_hard_rows_fills_them_as_solve_does() -> None:
+    """Hard rows (the speed caps' C, c_lower, c_upper) first, clipped as Python clips them."""
+    rng = np.random.default_rng(9)
+    for _ in range(30):
+        n, p = int(rng.integers(2, 10)), int(rng.integers(1, 7))
+        base = _problem(rng, n, [3])
+        C = rng.normal(size=(p, n))
+        cap = rng.uniform(0.1, 1.0, p)
+        c_upper = np.where(rng.random(p) < 0.2, np.inf, cap)  # some rows one-sided
+        problem = base._replace(C=C, c_lower=-cap, c_upper=c_upper)
+        shape = tuple((lv.J.shape[0], 0) for lv in problem.levels)
+        in_python, in_c = _Model(n, p, shape), _Model(n, p, shape)
+        x, flag, _ = in_python.solve(problem)
+        x_c, flag_c = in_c.solve_levels(problem)
+        assert flag == flag_c and flag > 0
+        for ours, theirs in ((in_c.A, in_python.A), (in_c.bu, in_python.bu)):
+            assert np.array_equal(ours, theirs)
+        assert np.array_equal(in_c.bl, in_python.bl)
+        np.testing.assert_array_equal(x, x_c)
+        assert np.all(C @ x <= c_upper + 1e-9) and np.all(C @ x >= -cap - 1e-9)
+
+
+def test_bind_takes_exactly_the_model_s_hard_rows() -> None:
+    rng = np.random.default_rng(2)
+    problem = _problem(rng, 4, [3])
+    shape = tuple((lv.J.shape[0], 0) for lv in problem.levels)
+    rows = (np.zeros((2, 4)), -np.ones(2), np.ones(2))
+    levels = [(lv.J, lv.v, lv.identity) for lv in problem.levels]
+    with pytest.raises(ValueError, match="this model has 0 hard rows"):
+        _Model(4, 0, shape).model.bind(problem.upper, problem.lower, levels, rows)
+    with_rows = _Model(4, 2, shape).model
+    with pytest.raises(ValueError, match="this model has 2 hard rows"):
+        with_rows.bind(problem.upper, problem.lower, levels)
+    with pytest.raises(ValueError, match=r"C \(p, n\)"):
+        with_rows.bind(problem.upper, problem.lower, levels, (np.zeros((3, 4)), *rows[1:]))
+    with pytest.raises(ValueError, match="rows is"):
+        with_rows.bind(problem.upper, problem.lower, levels, rows[:2])  # type: ignore[arg-type]
+    with_rows.bind(problem.upper, problem.lower, levels, rows)
+    assert with_rows.solve_levels(np.zeros(4)) > 0

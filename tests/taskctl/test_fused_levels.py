@@ -24,6 +24,7 @@ from taskctl.control.solvers._daqp import SOLVE_LEVELS
 from taskctl.control.solvers._daqp import Model as CModel
 from taskctl.control.solvers._fast import null_space, osqp_level
 from taskctl.control.solvers.daqp_backend import DaqpBackend
+from taskctl.control.solvers.kernel_backend import KernelBackend
 from taskctl.control.solvers.problem import (
     LevelProblem,
     StackProblem,
@@ -351,3 +352,35 @@ def test_solved_refuses_what_it_cannot_solve() -> None:
     with pytest.raises(TypeError, match=r"bound _daqp\.Model"):
         _tick.solved(plan, q, 0.002, False, False, work, SOLVE_LEVELS, ("a", "b"))
     assert _tick.solved(plan, q, -1.0, False, False, work, SOLVE_LEVELS, models) is None
+
+
+def test_solved_refuses_models_bound_without_the_levels_hard_rows() -> None:
+    """Serve's speed caps give the levels hard rows: a model without them is an error."""
+    robot, rf = load_robot(ROBOTS / "iiwa14.toml")
+    assert isinstance(rf, RobotFile)
+    capped = Controller(robot, rf.tasks, qp="daqp", **LIMITS["serve"])  # type: ignore[arg-type]
+    fused = capped._fused_for(capped.ramp.current)
+    assert fused is not None and fused._models is not None
+    _, plain = _daqp_fused("iiwa14.toml")
+    assert plain._models is not None
+    q = np.array(robot.initial_q, dtype=float)
+    args = (fused.plan, q, 0.002, False, False, fused.work, SOLVE_LEVELS)
+    assert _tick.solved(*args, fused._models) is not None
+    with pytest.raises(ValueError, match="the levels have 6 hard rows, the model 0"):
+        _tick.solved(*args, plain._models)
+
+
+def test_the_kernel_counts_the_ticks_its_daqp_solves_for_the_speed_caps() -> None:
+    """Kernel + caps: every fused tick is one problem declined to daqp (in one C call)."""
+    robot, rf = load_robot(ROBOTS / "ur5.dh")
+    assert isinstance(rf, RobotFile)
+    controller = Controller(robot, rf.tasks, qp="kernel", **LIMITS["serve"])  # type: ignore[arg-type]
+    backend = controller.ramp.solver
+    assert isinstance(backend, KernelBackend)
+    q = np.array(robot.initial_q, dtype=float)
+    goal = _goals(robot, np.random.default_rng(1))[0]
+    for _ in range(40):
+        q = controller.tick(q, goal).q_next
+    assert controller.fused_ticks >= 10
+    assert backend.reasons["declined (rows or sizes)"] >= controller.fused_ticks
+    assert backend.fallbacks >= controller.fused_ticks

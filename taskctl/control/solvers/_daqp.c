@@ -14,11 +14,15 @@
  *                                  first solve (and the first after `reset`) sets daqp up;
  *                                  later ones update A, bu, bl and keep the working set
  *                                  (warm start), as daqp.Model.update + solve do.
- *   bind(upper, lower, levels)     levels: ((J, v, identity), ...), task rows only; kept.
- *   solve_levels(x) -> int         bu[:n] = upper, bl[:n] = lower, each level's rows into A
- *                                  and bu (T J, T v: _equalize.h; as given when identity),
- *                                  bl[n:] = bu[n:], then `solve` (daqp_backend.py's
- *                                  `_Model.solve_levels`, the fused tick's levels).
+ *   bind(upper, lower, levels, rows=None)
+ *                                  levels: ((J, v, identity), ...), task rows only; rows:
+ *                                  (C, c_lower, c_upper), the model's p hard rows (breaks[0]
+ *                                  = n + p); all kept.
+ *   solve_levels(x) -> int         bu[:n] = upper, bl[:n] = lower, C, c_upper, c_lower into
+ *                                  A, bu, bl (bounds clipped to daqp's ±1e30), each level's
+ *                                  rows into A and bu (T J, T v: _equalize.h; as given when
+ *                                  identity), bl = bu on them, then `solve` (daqp_backend.py's
+ *                                  `_Model.solve`, for the fused tick's levels).
  *   reset()                        the next solve sets daqp up afresh.
  *   SOLVE_LEVELS                   a capsule of solve_levels for C (see _daqp_api.h); like
  *                                  it, a failed solve (flag < 0) resets the model.
@@ -47,7 +51,8 @@ typedef struct {
     DAQPProblem qp;
     /* bind: the box and the levels' (J, v) */
     Py_buffer upper, lower, J[MAX_LEVELS], v[MAX_LEVELS];
-    int identity[MAX_LEVELS], bound, levels;
+    Py_buffer C, c_lower, c_upper; /* the hard rows (held when hard > 0) */
+    int identity[MAX_LEVELS], bound, levels, hard;
     double *scratch; /* equalize_rows_into's scratch and a contiguous copy of J, v */
 } Model;
 
@@ -59,9 +64,15 @@ static void release_bound(Model *self) {
             PyBuffer_Release(&self->J[k]);
             PyBuffer_Release(&self->v[k]);
         }
+        if (self->hard > 0) {
+            PyBuffer_Release(&self->C);
+            PyBuffer_Release(&self->c_lower);
+            PyBuffer_Release(&self->c_upper);
+        }
     }
     self->bound = 0;
     self->levels = 0;
+    self->hard = 0;
     free(self->scratch);
     self->scratch = NULL;
 }
@@ -235,11 +246,17 @@ static PyObject *Model_solve(Model *self, PyObject *const *args, Py_ssize_t narg
 }
 
 static PyObject *Model_bind(Model *self, PyObject *const *args, Py_ssize_t nargs) {
-    if (nargs != 3) {
-        PyErr_SetString(PyExc_TypeError, "bind(upper, lower, levels)");
+    if (nargs != 3 && nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "bind(upper, lower, levels, rows=None)");
         return NULL;
     }
     release_bound(self);
+    const int *breaks = self->breaks.buf;
+    int hard = self->breaks.shape[0] ? breaks[0] - self->n : -1;
+    if (hard < 0) {
+        PyErr_SetString(PyExc_ValueError, "bind: the first level must hold the box");
+        return NULL;
+    }
     PyObject *levels = PySequence_Fast(args[2], "bind: levels must be a sequence");
     if (levels == NULL) return NULL;
     Py_ssize_t count = PySequence_Fast_GET_SIZE(levels);
@@ -253,7 +270,36 @@ static PyObject *Model_bind(Model *self, PyObject *const *args, Py_ssize_t nargs
         goto fail;
     }
     self->bound = 1;
-    Py_ssize_t rows = 0, widest = 0;
+    PyObject *rows_arg = nargs == 4 ? args[3] : Py_None;
+    if ((rows_arg == Py_None) != (hard == 0)) {
+        PyErr_Format(PyExc_ValueError, "bind: this model has %d hard rows", hard);
+        goto fail;
+    }
+    if (hard > 0) {
+        PyObject *C, *c_lower, *c_upper;
+        if (!PyTuple_Check(rows_arg) ||
+            !PyArg_ParseTuple(rows_arg, "OOO", &C, &c_lower, &c_upper)) {
+            PyErr_SetString(PyExc_ValueError, "bind: rows is (C, c_lower, c_upper)");
+            goto fail;
+        }
+        if (strided(C, &self->C, 2, "C") != 0) goto fail;
+        if (strided(c_lower, &self->c_lower, 1, "c_lower") != 0) {
+            PyBuffer_Release(&self->C);
+            goto fail;
+        }
+        if (strided(c_upper, &self->c_upper, 1, "c_upper") != 0) {
+            PyBuffer_Release(&self->C);
+            PyBuffer_Release(&self->c_lower);
+            goto fail;
+        }
+        self->hard = hard;
+        if (self->C.shape[0] != hard || self->C.shape[1] != self->n ||
+            self->c_lower.shape[0] != hard || self->c_upper.shape[0] != hard) {
+            PyErr_SetString(PyExc_ValueError, "bind: C (p, n), c_lower and c_upper (p)");
+            goto fail;
+        }
+    }
+    Py_ssize_t rows = hard, widest = 0;
     for (Py_ssize_t k = 0; k < count; k++) {
         PyObject *level = PySequence_Fast_GET_ITEM(levels, k);
         PyObject *J, *v;
@@ -301,16 +347,24 @@ fail:
 #define AT2(b, i, j) \
     (*(const double *)((const char *)(b).buf + (i) * (b).strides[0] + (j) * (b).strides[1]))
 
+/* x within daqp's ±infinity (np.clip's: nan stays nan). */
+static double clipped(double x) { return x > DAQP_INF ? DAQP_INF : x < -DAQP_INF ? -DAQP_INF : x; }
+
 /* The bound levels into A, bu, bl, then solve into x: daqp's exit flag; after a failure
  * (flag < 0) the next solve sets daqp up afresh. */
 static int solve_bound(Model *self, double *x) {
-    const int n = self->n;
+    const int n = self->n, p = self->hard;
     double *A = self->A.buf, *bu = self->bu.buf, *bl = self->bl.buf;
     for (int i = 0; i < n; i++) {
-        bu[i] = AT1(self->upper, i);
-        bl[i] = AT1(self->lower, i);
+        bu[i] = clipped(AT1(self->upper, i));
+        bl[i] = clipped(AT1(self->lower, i));
     }
-    int row = 0;
+    for (int i = 0; i < p; i++) {
+        bu[n + i] = clipped(AT1(self->c_upper, i));
+        bl[n + i] = clipped(AT1(self->c_lower, i));
+        for (int j = 0; j < n; j++) A[i * n + j] = AT2(self->C, i, j);
+    }
+    int row = p;
     for (int k = 0; k < self->levels; k++) {
         const Py_buffer *J = &self->J[k], *v = &self->v[k];
         int m = (int)J->shape[0];
@@ -330,7 +384,7 @@ static int solve_bound(Model *self, double *x) {
         }
         row += m;
     }
-    memcpy(bl + n, bu + n, (size_t)self->rows * sizeof(double));
+    memcpy(bl + n + p, bu + n + p, (size_t)(self->rows - p) * sizeof(double));
     int flag = solve_into(self, x, NULL);
     if (flag < 0) self->ready = 0;
     return flag;
@@ -367,7 +421,8 @@ static PyMethodDef Model_methods[] = {
     {"solve", (PyCFunction)(void (*)(void))Model_solve, METH_FASTCALL,
      "solve(x, lam=None) -> int: set up or update, then solve; daqp's exit flag"},
     {"bind", (PyCFunction)(void (*)(void))Model_bind, METH_FASTCALL,
-     "bind(upper, lower, levels): the box and ((J, v, identity), ...) solve_levels reads"},
+     "bind(upper, lower, levels, rows=None): the box, ((J, v, identity), ...) and the hard "
+     "rows (C, c_lower, c_upper) solve_levels reads"},
     {"solve_levels", (PyCFunction)(void (*)(void))Model_solve_levels, METH_FASTCALL,
      "solve_levels(x) -> int: the bound levels into A, bu, bl, then solve"},
     {"reset", (PyCFunction)Model_reset, METH_NOARGS, "reset(): the next solve sets up afresh"},
@@ -387,10 +442,15 @@ static PyTypeObject ModelType = {
 
 /* SOLVE_LEVELS's function: `solve_levels` for C callers (_tick.c's `solved`), x of the
  * model's n. Returns daqp's exit flag, or SOLVE_LEVELS_ERROR with an exception set when
- * `model` is not a bound Model. */
-static int solve_levels_c(PyObject *model, double *x) {
+ * `model` is not a Model bound with `rows` hard rows. */
+static int solve_levels_c(PyObject *model, int rows, double *x) {
     if (!PyObject_TypeCheck(model, &ModelType) || !((Model *)model)->bound) {
         PyErr_SetString(PyExc_TypeError, "solved: a bound _daqp.Model expected");
+        return SOLVE_LEVELS_ERROR;
+    }
+    if (((Model *)model)->hard != rows) {
+        PyErr_Format(PyExc_ValueError, "solved: the levels have %d hard rows, the model %d",
+                     rows, ((Model *)model)->hard);
         return SOLVE_LEVELS_ERROR;
     }
     return solve_bound((Model *)model, x);

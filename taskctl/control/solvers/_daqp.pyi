@@ -33,11 +33,12 @@ class Model:
         upper: FloatArray,
         lower: FloatArray,
         levels: Sequence[tuple[FloatArray, FloatArray, bool]],
+        rows: tuple[FloatArray, FloatArray, FloatArray] | None = None,
     ) -> None:
-        """The box and the levels' (J, v, identity) that `solve_levels` reads (kept)."""
+        """What `solve_levels` reads (kept): the box, the levels, the p hard rows."""
 
     def solve_levels(self, x: FloatArray) -> int:
-        """The bound levels into A, bu, bl (rows equalised), then `solve` into x."""
+        """The bound box, hard rows and levels into A, bu, bl (rows equalised), then solve."""
 
     def reset(self) -> None:
         """The next solve sets daqp up afresh."""

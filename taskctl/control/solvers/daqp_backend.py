@@ -144,7 +144,7 @@ class _Model:
         return self.x.copy(), flag, self.lam.copy()
 
     def solve_levels(self, problem: StackProblem) -> tuple[FloatArray, int]:
-        """`solve` in C for levels without hard or inequality rows over a finite box.
+        """`solve` in C for levels without inequality rows (the fused tick's).
 
         `problem` is bound once (the fused tick's StackProblems are views of its work array,
         refilled each tick); the answer is this model's x, overwritten by the next solve.
@@ -154,9 +154,12 @@ class _Model:
         return self.x, self.model.solve_levels(self.x)
 
     def bind(self, problem: StackProblem) -> None:
-        """Let the C model read `problem`'s box and levels (views it keeps) in solve_levels."""
+        """Let the C model read `problem`'s box, hard rows and levels (views it keeps)."""
         levels = tuple((lv.J, lv.v, lv.identity) for lv in problem.levels)
-        self.model.bind(problem.upper, problem.lower, levels)
+        rows = None
+        if problem.C is not None and problem.c_lower is not None and problem.c_upper is not None:
+            rows = (problem.C, problem.c_lower, problem.c_upper)
+        self.model.bind(problem.upper, problem.lower, levels, rows)
         self.bound = problem
 
     def _task_rows(self, lv: LevelProblem, row: int) -> int:
@@ -202,14 +205,14 @@ class DaqpBackend(CertifiedBackend):
         if self.certify:
             return super().solve_levels(problem)
         model = self._fused_model(problem)
-        x, flag = model.solve(problem)[:2] if problem.rows else model.solve_levels(problem)
+        x, flag = model.solve_levels(problem)
         if flag < 0:
             model.reset()
             return None
         return x
 
     def bound(self, problem: StackProblem) -> CModel:
-        """The C model bound to `problem`'s levels (no hard rows), for _tick.solved."""
+        """The C model bound to `problem`'s box, hard rows and levels, for _tick.solved."""
         model = self._fused_model(problem)
         if problem is not model.bound:
             model.bind(problem)

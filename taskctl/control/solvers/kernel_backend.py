@@ -123,9 +123,13 @@ class KernelBackend(Backend):
         """
         if problem.C is None or self.certify:
             return super().solve_levels(problem)
+        self.count_declined()
+        return self.fallback.solve_levels(problem)
+
+    def count_declined(self) -> None:
+        """One problem with hard rows handed to daqp untried (also by _tick.solved's caller)."""
         self.solves += 1
         self._count_fallback(DECLINED)
-        return self.fallback.solve_levels(problem)
 
     def _fall_back(self, problem: StackProblem, start: float, code: int) -> StackSolution:
         self._count_fallback(code)
