@@ -47,6 +47,7 @@ from urdf_gen.robot_file import RobotFile, TaskSpec
 FloatArray = NDArray[np.float64]
 __all__ = ["Controller", "TickResult"]
 _clock = time.perf_counter
+_F64 = np.dtype(np.float64)
 _Near = tuple[Rows | None] | None  # the collision rows at q once computed (None: not yet)
 _Recovery = FloatArray | bool | None  # the stall recovery's answer (True: not asked yet)
 
@@ -164,7 +165,7 @@ class Controller:
         self.ramp = StackRamp(initial, new_solver(), new_solver)
         self._configuration = Configuration(robot)
         self._stale_q: FloatArray | None = None
-        """q of the last fused tick, not yet applied to the configuration (see `configuration`)."""
+        """q of the last fused tick (FusedTick.seen_q), not yet in the configuration."""
         self.fused = fused
         self.fused_ticks = 0
         """Ticks done by the fused C tick (taskctl/control/fused_tick.py)."""
@@ -252,19 +253,11 @@ class Controller:
         self.reset_motion()
         q_next = np.clip(q, self.robot.lower, self.robot.upper)
         pose = self.configuration.end_effector_transform.homogeneous
+        active = self._position_limit.active(q_next)
         return TickResult(
-            qdot=np.zeros(self.robot.nq),
-            q_next=q_next,
-            position_error=math.nan,
-            orientation_error=None,
-            converged=False,
-            task_errors={},
-            active_limits=self._position_limit.active(q_next),
-            end_effector=np.array(pose),
-            solve_time_us=0.0,
-            found=found,
-            message=message,
-        )
+            np.zeros(self.robot.nq), q_next, math.nan, None, False, {}, active, np.array(pose),
+            0.0, found, message,
+        )  # fmt: skip
 
     def _set_goal(self, goal: Goal) -> bool:
         """Hand the goal to the tasks when it changed (by value); returns whether it moves."""
@@ -280,7 +273,8 @@ class Controller:
         step = self.dt if dt is None else float(dt)
         if not 0.0 < step < math.inf:  # also nan
             raise TaskDefinitionError(f"dt must be a positive number of seconds, got {dt}")
-        q = np.asarray(q, dtype=float)
+        if type(q) is not np.ndarray or q.dtype is not _F64:  # np.asarray: 0.2 µs
+            q = np.asarray(q, dtype=float)
         if q.shape != self._shape:
             raise TaskDefinitionError(f"q has shape {q.shape}, expected ({self.robot.nq},)")
         ramp = self.ramp  # the fused tick built for the stack in force, if it applies
@@ -457,7 +451,11 @@ class Controller:
         held, watch = self._goal, self._unreachable
         changed = goal is not held.goal or self.ramp.changed
         moving = self._set_goal(goal) if changed else held.moving
-        fused.sync(held.key)
+        posture = fused.posture  # fused.sync, inline
+        if fused.goal_key is not held.key or (
+            posture is not None and fused.rest is not posture.rest_q
+        ):
+            fused.load_targets(held.key)
         orientation = goal.quat_xyzw is not None
         rec = self.recovery
         book = None if rec is None or moving or rec.quiet is not held.key else rec.watch
