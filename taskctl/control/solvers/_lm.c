@@ -221,11 +221,12 @@ static void add_hold(const Py_buffer *J, Py_ssize_t n, double release, double ca
     }
     double w = 1.0 / ((release * total) * (release * total));
     if (trace > 0.0 && cap / trace < w) w = cap / trace;
-    for (Py_ssize_t i = 0; i < n; i++)
-        for (Py_ssize_t j = 0; j < n; j++) {
+    for (Py_ssize_t i = 0; i < n; i++) /* (G²)_ji = (G²)_ij bit for bit: G is exactly symmetric */
+        for (Py_ssize_t j = 0; j <= i; j++) {
             double s = 0.0;
             for (Py_ssize_t t = 0; t < n; t++) s += G[i * n + t] * G[t * n + j];
             Q[i * n + j] += w * s;
+            if (j != i) Q[j * n + i] += w * s;
         }
 }
 
