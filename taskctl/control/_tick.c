@@ -518,9 +518,34 @@ static int tick(const double *plan, const Layout *L, int n, const double *q, dou
 
 /* ---- Python interface ---- */
 
+/* Py_buffer's shape and strides are Py_ssize_t, NumPy's npy_intp: the same width here. */
+typedef char npy_intp_is_py_ssize_t[sizeof(npy_intp) == sizeof(Py_ssize_t) ? 1 : -1];
+
+/* obj as a 1-D C-contiguous array of `format` ("d" float64, "?" bool) with at_least entries,
+ * writable if asked, in b (PyBuffer_Release it); -1 with a TypeError or ValueError naming
+ * `what`. */
 static int contiguous(PyObject *obj, Py_buffer *b, int writable, const char *format,
                       Py_ssize_t at_least, const char *what) {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyArray_CheckExact(obj)) { /* an ndarray that fits: its data, without a buffer export */
+        PyArrayObject *a = (PyArrayObject *)obj;
+        int bool_ = format[0] == '?';
+        if (PyArray_NDIM(a) == 1 && PyArray_IS_C_CONTIGUOUS(a) &&
+            PyArray_TYPE(a) == (bool_ ? NPY_BOOL : NPY_DOUBLE) &&
+            (bool_ || PyArray_ISNOTSWAPPED(a)) && (!writable || PyArray_ISWRITEABLE(a)) &&
+            PyArray_DIM(a, 0) >= at_least) {
+            memset(b, 0, sizeof(*b)); /* obj NULL: PyBuffer_Release does nothing */
+            b->buf = PyArray_DATA(a);
+            b->itemsize = PyArray_ITEMSIZE(a);
+            b->len = PyArray_NBYTES(a);
+            b->readonly = !PyArray_ISWRITEABLE(a);
+            b->ndim = 1;
+            b->format = (char *)format;
+            b->shape = (Py_ssize_t *)PyArray_DIMS(a);
+            b->strides = (Py_ssize_t *)PyArray_STRIDES(a);
+            return 0;
+        }
+    }
     if (PyObject_GetBuffer(obj, b, flags) != 0) {
         PyErr_Clear();
         PyErr_Format(PyExc_TypeError, "_tick: %s: expected a contiguous %s array", what,

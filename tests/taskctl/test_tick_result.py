@@ -171,3 +171,35 @@ def test_the_recovery_bookkeeping_in_c_is_stall_recovery_target() -> None:
     assert ours.fused_ticks == theirs.fused_ticks > 300
     assert quiet > 300 and approaching > 0  # approaching: the search found an answer
     assert reached  # the stalling goal, through the recovery
+
+
+class _Array(np.ndarray):
+    """An ndarray subclass: the C entries read it through the buffer protocol."""
+
+
+def test_arrays_are_read_directly_only_where_the_buffer_protocol_would_take_them() -> None:
+    """_tick.c reads a fitting ndarray's data directly; every other array as before.
+
+    The same numbers from a subclass (the buffer protocol's path); a byte-swapped, 2-D,
+    strided or read-only-where-written array is refused as the buffer protocol refuses it.
+    """
+    controller, fused = _fused("panda.toml")
+    plan, n = fused.plan, controller.robot.nq
+    q = np.array(controller.robot.initial_q, dtype=float)
+    out, active = np.empty(3 * n + 25), np.empty(n, dtype=bool)
+    assert _tick.step(plan, q, 0.002, False, True, out, active) == 0
+    again, flags = np.empty(3 * n + 25).view(_Array), np.empty(n, dtype=bool).view(_Array)
+    assert _tick.step(plan, q.view(_Array), 0.002, False, True, again, flags) == 0
+    np.testing.assert_array_equal(again, out)
+    np.testing.assert_array_equal(flags, active)
+    swapped = q.astype(q.dtype.newbyteorder())
+    frozen = out.copy()
+    frozen.setflags(write=False)
+    for bad, error in (
+        ((swapped, out), ValueError),
+        ((q.reshape(1, n), out), ValueError),
+        ((np.repeat(q, 2)[::2], out), TypeError),
+        ((q, frozen), TypeError),
+    ):
+        with pytest.raises(error):
+            _tick.step(plan, bad[0], 0.002, False, True, bad[1], active)
