@@ -914,6 +914,22 @@ static Levels levels_in(double *work, const WorkLayout *W) {
     return lv;
 }
 
+/* steps 1-4 into work on levels' buffers (b: plan, q, work[, scene, nearest]; held of them),
+ * with work[0..2] = aligned, posture, rows: step's code (NOT_SETTLED for a dt that is not a
+ * positive number). */
+static int levels_into(const Py_buffer *b, int held, const Layout *L, const WorkLayout *W,
+                       int n, double dt, int moving, int orientation, Levels *lv) {
+    double *work = (double *)b[2].buf;
+    *lv = levels_in(work, W);
+    int code = NOT_SETTLED;
+    if (dt > 0.0 && isfinite(dt))
+        code = front((const double *)b[0].buf, L, n, (const double *)b[1].buf, dt, moving,
+                     orientation, work + W->out, lv, held == 5 ? (const double *)b[3].buf : NULL,
+                     held == 5 ? (double *)b[4].buf : NULL);
+    work[0] = lv->aligned, work[1] = lv->posture, work[2] = lv->rows;
+    return code;
+}
+
 static PyObject *tick_levels(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
     double dt;
@@ -928,14 +944,8 @@ static PyObject *tick_levels(PyObject *self, PyObject *const *args, Py_ssize_t n
     WorkLayout W = work_layout_of(n);
     if (contiguous(args[5], &b[2], 1, "d", W.size, "work")) return released(b, 2, NULL);
     if (nargs == 8 && scene_args(args + 6, b, &held, n)) return released(b, held, NULL);
-    double *work = (double *)b[2].buf;
-    Levels lv = levels_in(work, &W);
-    int code = NOT_SETTLED;
-    if (dt > 0.0 && isfinite(dt))
-        code = front((const double *)b[0].buf, &L, n, (const double *)b[1].buf, dt, moving,
-                     orientation, work + W.out, &lv, held == 5 ? (const double *)b[3].buf : NULL,
-                     held == 5 ? (double *)b[4].buf : NULL);
-    work[0] = lv.aligned, work[1] = lv.posture, work[2] = lv.rows;
+    Levels lv;
+    int code = levels_into(b, held, &L, &W, n, dt, moving, orientation, &lv);
     return released(b, held, PyLong_FromLong(code));
 }
 
@@ -1008,25 +1018,21 @@ static PyObject *tick_solved(PyObject *self, PyObject *const *args, Py_ssize_t n
         return released(b, 3, NULL);
     }
     if (nargs == 10 && scene_args(args + 8, b, &held, n)) return released(b, held, NULL);
-    const double *plan = (const double *)b[0].buf, *q = (const double *)b[1].buf;
-    double *work = (double *)b[2].buf, qdot[MAX_N];
-    Levels lv = levels_in(work, &W);
-    if (!(dt > 0.0 && isfinite(dt)) ||
-        front(plan, &L, n, q, dt, moving, orientation, work + W.out, &lv,
-              held == 5 ? (const double *)b[3].buf : NULL,
-              held == 5 ? (double *)b[4].buf : NULL) != DONE) {
-        work[0] = lv.aligned, work[1] = lv.posture, work[2] = lv.rows;
+    Levels lv;
+    if (levels_into(b, held, &L, &W, n, dt, moving, orientation, &lv) != DONE) {
         Py_INCREF(Py_None);
         return released(b, held, Py_None);
     }
-    work[0] = lv.aligned, work[1] = lv.posture, work[2] = lv.rows;
+    double qdot[MAX_N];
     int flag = solve(PyTuple_GET_ITEM(args[7], lv.aligned ? 1 : 0), lv.rows, qdot);
     if (flag == SOLVE_LEVELS_ERROR) return released(b, held, NULL);
     if (flag < 0) {
         Py_INCREF(Py_None);
         return released(b, held, Py_None);
     }
-    return released(b, held, finished(plan, &L, n, q, dt, work, &W, qdot));
+    return released(b, held,
+                    finished((const double *)b[0].buf, &L, n, (const double *)b[1].buf, dt,
+                             (double *)b[2].buf, &W, qdot));
 }
 
 /* A joint count argument (1..MAX_N); -1 with an error. */
