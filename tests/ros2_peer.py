@@ -496,9 +496,9 @@ def main(argv: list[str] | None = None) -> int:
         print("ready", flush=True)
         peer.run(stop)
     finally:
-        stats = peer.snapshot()
+        # the statistics first: a Zenoh close can take seconds on a busy machine (or time out)
+        print(json.dumps(peer.snapshot()), flush=True)
         peer.close()
-    print(json.dumps(stats), flush=True)
     return 0
 
 
