@@ -819,71 +819,6 @@ static PyObject *settled_result(PyObject *out, PyObject *active, int n, PyObject
     return new_tuple((PyTypeObject *)PyTuple_GET_ITEM(kinds, 0), items, 12);
 }
 
-static PyObject *tick_result(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
-    (void)self;
-    double dt;
-    int moving, orientation;
-    Py_buffer b[4];
-    Layout L;
-    if (nargs != 9 && nargs != 10) {
-        PyErr_SetString(PyExc_TypeError, "result(plan, q, dt, moving, orientation, kinds, "
-                                         "watch, position_tolerance, orientation_tolerance"
-                                         "[, recovery])");
-        return NULL;
-    }
-    int n = step_args(args, 5, 5, "", &dt, &moving, &orientation, b, &L);
-    if (n < 0) return NULL;
-    PyObject *kinds = args[5], *seen = NULL;
-    if (PyTuple_CheckExact(kinds) && PyTuple_GET_SIZE(kinds) == 5) seen = PyTuple_GET_ITEM(kinds, 4);
-    if (seen == NULL || !PyType_Check(PyTuple_GET_ITEM(kinds, 0)) ||
-        !PyType_IsSubtype((PyTypeObject *)PyTuple_GET_ITEM(kinds, 0), &PyTuple_Type) ||
-        !PyArray_CheckExact(seen) || PyArray_TYPE((PyArrayObject *)seen) != NPY_DOUBLE ||
-        !PyArray_IS_C_CONTIGUOUS((PyArrayObject *)seen) ||
-        !PyArray_ISWRITEABLE((PyArrayObject *)seen) || PyArray_SIZE((PyArrayObject *)seen) != n) {
-        PyErr_SetString(PyExc_TypeError,
-                        "_tick: kinds: expected (a tuple subclass, distance, alignment, posture "
-                        "names, a writable float64 array of n)");
-        return released(b, 2, NULL);
-    }
-    if (contiguous(args[6], &b[2], 1, "d", 4, "watch")) return released(b, 2, NULL);
-    double tolerance_p = PyFloat_AsDouble(args[7]), tolerance_o = PyFloat_AsDouble(args[8]);
-    if (PyErr_Occurred()) return released(b, 3, NULL);
-    int held = 3;
-    if (nargs == 10 && args[9] != Py_None) {
-        if (contiguous(args[9], &b[3], 1, "d", 6, "recovery")) return released(b, 3, NULL);
-        held = 4;
-    }
-    const double *plan = (const double *)b[0].buf;
-    npy_intp size = 3 * n + 25, joints = n;
-    PyObject *out = PyArray_SimpleNew(1, &size, NPY_DOUBLE);
-    PyObject *active = PyArray_SimpleNew(1, &joints, NPY_BOOL);
-    PyObject *result = NULL;
-    if (out != NULL && active != NULL) {
-        double *o = (double *)PyArray_DATA((PyArrayObject *)out), start = monotonic();
-        int code = settle(b, &L, n, dt, moving, orientation, o,
-                          (char *)PyArray_DATA((PyArrayObject *)active), NULL, NULL);
-        double solve_time = monotonic() - start;
-        if (code == DONE) {
-            memcpy(PyArray_DATA((PyArrayObject *)seen), b[1].buf, (size_t)n * sizeof(double));
-            int aligned = orientation && plan[PLAN_HAS_ALIGNMENT] != 0.0;
-            double e_p = o[3 * n + 22];
-            int converged = e_p < tolerance_p && (!aligned || o[3 * n + 23] < tolerance_o);
-            int unreachable = watch_update((double *)b[2].buf, converged, o[3 * n + 24], e_p,
-                                           plan[PLAN_D_GAIN], dt);
-            if (held == 4)
-                recovery_update((double *)b[3].buf, converged,
-                                e_p + 0.1 * (aligned ? o[3 * n + 23] : 0.0), dt);
-            result = settled_result(out, active, n, kinds, aligned,
-                                    plan[PLAN_HAS_POSTURE] != 0.0, converged, unreachable,
-                                    solve_time);
-        } else {
-            result = Py_NewRef(Py_None);
-        }
-    }
-    Py_XDECREF(out);
-    Py_XDECREF(active);
-    return released(b, held, result);
-}
 
 /* The work array of levels/finish for n joints (offsets in doubles): a header (aligned,
  * posture), run's out (3n + 25), J_v (3 × n), the stacked rows J ((6 + n) × n), v (6 + n),
@@ -949,25 +884,36 @@ static PyObject *tick_levels(PyObject *self, PyObject *const *args, Py_ssize_t n
     return released(b, held, PyLong_FromLong(code));
 }
 
-/* The tick after the hierarchy for qdot (n, clipped into the box): run's tuple, or None
- * when qdot is not finite. */
-static PyObject *finished(const double *plan, const Layout *L, int n, const double *q,
-                          double dt, double *work, const WorkLayout *W, const double *qdot) {
+/* The tick after the hierarchy for qdot (n, clipped into the box) into o (run's out, 3n + 25)
+ * and active: DONE, or NOT_SETTLED (nothing written) when qdot is not finite. */
+static int finish_into(const double *plan, const Layout *L, int n, const double *q, double dt,
+                       double *work, const WorkLayout *W, const double *qdot, double *o,
+                       char *active) {
     double dq[MAX_N];
     Levels lv = levels_in(work, W);
     for (int i = 0; i < n; i++) {
-        if (!isfinite(qdot[i])) Py_RETURN_NONE;
+        if (!isfinite(qdot[i])) return NOT_SETTLED;
         dq[i] = fmin(fmax(qdot[i], lv.l[i]), lv.u[i]); /* the backend's round-off (optimal) */
     }
+    memcpy(o + 2 * n, work + W->out + 2 * n, (size_t)(n + 25) * sizeof(double));
+    back(plan, L, n, q, dt, dq, &lv, o, active);
+    return DONE;
+}
+
+/* finish_into with run's tuple (new arrays), or None when qdot is not finite. */
+static PyObject *finished(const double *plan, const Layout *L, int n, const double *q,
+                          double dt, double *work, const WorkLayout *W, const double *qdot) {
     npy_intp size = 3 * n + 25, joints = n;
     PyObject *out = PyArray_SimpleNew(1, &size, NPY_DOUBLE);
     PyObject *active = PyArray_SimpleNew(1, &joints, NPY_BOOL);
     PyObject *result = NULL;
     if (out != NULL && active != NULL) {
-        double *o = (double *)PyArray_DATA((PyArrayObject *)out);
-        memcpy(o + 2 * n, work + W->out + 2 * n, (size_t)(n + 25) * sizeof(double));
-        back(plan, L, n, q, dt, dq, &lv, o, (char *)PyArray_DATA((PyArrayObject *)active));
-        result = outputs(out, active, n);
+        if (finish_into(plan, L, n, q, dt, work, W, qdot,
+                        (double *)PyArray_DATA((PyArrayObject *)out),
+                        (char *)PyArray_DATA((PyArrayObject *)active)) == DONE)
+            result = outputs(out, active, n);
+        else
+            result = Py_NewRef(Py_None);
     }
     Py_XDECREF(out);
     Py_XDECREF(active);
@@ -994,9 +940,37 @@ static PyObject *tick_finish(PyObject *self, PyObject *const *args, Py_ssize_t n
                              (double *)b[2].buf, &W, (const double *)b[3].buf));
 }
 
-/* levels, then the levels solved by a C solver (a SOLVE_LEVELS capsule, solvers/_daqp_api.h)
- * on models[aligned], then finish: run's tuple, or None where the tick is not settled (the
- * levels' code is not DONE, or the solver failed). */
+/* levels, the levels solved by a C solver (`solve`, a SOLVE_LEVELS capsule's function:
+ * solvers/_daqp_api.h) on models[aligned], then finish into o and active: DONE, NOT_SETTLED
+ * (levels did not settle, the solver failed, or a non-finite q̇), NEAR, or
+ * SOLVE_LEVELS_ERROR with an exception set. b: plan, q, work[, scene, nearest]. */
+static int solved_into(const Py_buffer *b, int held, const Layout *L, const WorkLayout *W,
+                       int n, double dt, int moving, int orientation, SolveLevels solve,
+                       PyObject *models, double *o, char *active) {
+    Levels lv;
+    int code = levels_into(b, held, L, W, n, dt, moving, orientation, &lv);
+    if (code != DONE) return code;
+    double qdot[MAX_N];
+    int flag = solve(PyTuple_GET_ITEM(models, lv.aligned ? 1 : 0), lv.rows, qdot);
+    if (flag == SOLVE_LEVELS_ERROR) return flag;
+    if (flag < 0) return NOT_SETTLED;
+    return finish_into((const double *)b[0].buf, L, n, (const double *)b[1].buf, dt,
+                       (double *)b[2].buf, W, qdot, o, active);
+}
+
+/* The solver arguments of solved and result (work, solve, models) checked: the capsule's
+ * function, or NULL with an error. */
+static SolveLevels solver_of(PyObject *solve, PyObject *models) {
+    SolveLevels f = (SolveLevels)PyCapsule_GetPointer(solve, SOLVE_LEVELS_NAME);
+    if (f == NULL) return NULL;
+    if (!PyTuple_Check(models) || PyTuple_GET_SIZE(models) != 2) {
+        PyErr_SetString(PyExc_TypeError, "_tick: models is a tuple (plain, aligned)");
+        return NULL;
+    }
+    return f;
+}
+
+/* levels, a C solver (see solved_into), finish: run's tuple, or None where not settled. */
 static PyObject *tick_solved(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
     double dt;
@@ -1011,28 +985,123 @@ static PyObject *tick_solved(PyObject *self, PyObject *const *args, Py_ssize_t n
     if (n < 0) return NULL;
     WorkLayout W = work_layout_of(n);
     if (contiguous(args[5], &b[2], 1, "d", W.size, "work")) return released(b, 2, NULL);
-    SolveLevels solve = (SolveLevels)PyCapsule_GetPointer(args[6], SOLVE_LEVELS_NAME);
+    SolveLevels solve = solver_of(args[6], args[7]);
     if (solve == NULL) return released(b, 3, NULL);
-    if (!PyTuple_Check(args[7]) || PyTuple_GET_SIZE(args[7]) != 2) {
-        PyErr_SetString(PyExc_TypeError, "solved: models is a tuple (plain, aligned)");
-        return released(b, 3, NULL);
-    }
     if (nargs == 10 && scene_args(args + 8, b, &held, n)) return released(b, held, NULL);
-    Levels lv;
-    if (levels_into(b, held, &L, &W, n, dt, moving, orientation, &lv) != DONE) {
-        Py_INCREF(Py_None);
-        return released(b, held, Py_None);
+    npy_intp size = 3 * n + 25, joints = n;
+    PyObject *out = PyArray_SimpleNew(1, &size, NPY_DOUBLE);
+    PyObject *active = PyArray_SimpleNew(1, &joints, NPY_BOOL);
+    PyObject *result = NULL;
+    if (out != NULL && active != NULL) {
+        int code = solved_into(b, held, &L, &W, n, dt, moving, orientation, solve, args[7],
+                               (double *)PyArray_DATA((PyArrayObject *)out),
+                               (char *)PyArray_DATA((PyArrayObject *)active));
+        if (code == DONE)
+            result = outputs(out, active, n);
+        else if (code != SOLVE_LEVELS_ERROR)
+            result = Py_NewRef(Py_None);
     }
-    double qdot[MAX_N];
-    int flag = solve(PyTuple_GET_ITEM(args[7], lv.aligned ? 1 : 0), lv.rows, qdot);
-    if (flag == SOLVE_LEVELS_ERROR) return released(b, held, NULL);
-    if (flag < 0) {
-        Py_INCREF(Py_None);
-        return released(b, held, Py_None);
+    Py_XDECREF(out);
+    Py_XDECREF(active);
+    return released(b, held, result);
+}
+
+static PyObject *tick_result(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    double dt;
+    int moving, orientation;
+    Py_buffer b[7]; /* plan, q, watch, recovery, previous, work, plan (writable) */
+    Layout L;
+    if (nargs < 9 || nargs > 12) {
+        PyErr_SetString(PyExc_TypeError, "result(plan, q, dt, moving, orientation, kinds, "
+                                         "watch, position_tolerance, orientation_tolerance"
+                                         "[, recovery[, previous[, solver]]])");
+        return NULL;
     }
-    return released(b, held,
-                    finished((const double *)b[0].buf, &L, n, (const double *)b[1].buf, dt,
-                             (double *)b[2].buf, &W, qdot));
+    int n = step_args(args, 5, 5, "", &dt, &moving, &orientation, b, &L);
+    if (n < 0) return NULL;
+    PyObject *kinds = args[5], *seen = NULL;
+    if (PyTuple_CheckExact(kinds) && PyTuple_GET_SIZE(kinds) == 5) seen = PyTuple_GET_ITEM(kinds, 4);
+    if (seen == NULL || !PyType_Check(PyTuple_GET_ITEM(kinds, 0)) ||
+        !PyType_IsSubtype((PyTypeObject *)PyTuple_GET_ITEM(kinds, 0), &PyTuple_Type) ||
+        !PyArray_CheckExact(seen) || PyArray_TYPE((PyArrayObject *)seen) != NPY_DOUBLE ||
+        !PyArray_IS_C_CONTIGUOUS((PyArrayObject *)seen) ||
+        !PyArray_ISWRITEABLE((PyArrayObject *)seen) || PyArray_SIZE((PyArrayObject *)seen) != n) {
+        PyErr_SetString(PyExc_TypeError,
+                        "_tick: kinds: expected (a tuple subclass, distance, alignment, posture "
+                        "names, a writable float64 array of n)");
+        return released(b, 2, NULL);
+    }
+    if (contiguous(args[6], &b[2], 1, "d", 4, "watch")) return released(b, 2, NULL);
+    double tolerance_p = PyFloat_AsDouble(args[7]), tolerance_o = PyFloat_AsDouble(args[8]);
+    if (PyErr_Occurred()) return released(b, 3, NULL);
+    /* b[3..5]: recovery, previous, work, each empty where not given (released as a no-op) */
+    const int held = 6;
+    memset(b + 3, 0, 4 * sizeof(Py_buffer));
+    if (nargs >= 10 && args[9] != Py_None &&
+        contiguous(args[9], &b[3], 1, "d", 6, "recovery"))
+        return released(b, held, NULL);
+    int recovery = b[3].buf != NULL, accelerated = nargs >= 11 && args[10] != Py_None;
+    if (accelerated) { /* the acceleration limit's previous q̇ into the plan (FusedTick.step) */
+        if (contiguous(args[10], &b[4], 1, "d", n, "previous") ||
+            contiguous(args[0], &b[6], 1, "d", L.size, "plan"))
+            return released(b, held, NULL);
+        memcpy((double *)b[6].buf + L.previous, b[4].buf, (size_t)n * sizeof(double));
+        PyBuffer_Release(&b[6]);
+    }
+    SolveLevels solve = NULL;
+    PyObject *models = NULL;
+    WorkLayout W = work_layout_of(n);
+    if (nargs == 12 && args[11] != Py_None) { /* (work, solve, models): the levels' solver */
+        PyObject *solver = args[11];
+        if (!PyTuple_Check(solver) || PyTuple_GET_SIZE(solver) != 3) {
+            PyErr_SetString(PyExc_TypeError, "_tick: solver is (work, solve, models)");
+            return released(b, held, NULL);
+        }
+        models = PyTuple_GET_ITEM(solver, 2);
+        if (contiguous(PyTuple_GET_ITEM(solver, 0), &b[5], 1, "d", W.size, "work") ||
+            (solve = solver_of(PyTuple_GET_ITEM(solver, 1), models)) == NULL)
+            return released(b, held, NULL);
+    }
+    const double *plan = (const double *)b[0].buf;
+    npy_intp size = 3 * n + 25, joints = n;
+    PyObject *out = PyArray_SimpleNew(1, &size, NPY_DOUBLE);
+    PyObject *active = PyArray_SimpleNew(1, &joints, NPY_BOOL);
+    PyObject *result = NULL;
+    if (out != NULL && active != NULL) {
+        double *o = (double *)PyArray_DATA((PyArrayObject *)out), start = monotonic();
+        char *flags = (char *)PyArray_DATA((PyArrayObject *)active);
+        int code;
+        if (solve != NULL) {
+            Py_buffer levels[3] = {b[0], b[1], b[5]};
+            code = solved_into(levels, 3, &L, &W, n, dt, moving, orientation, solve, models, o,
+                               flags);
+        } else {
+            code = settle(b, &L, n, dt, moving, orientation, o, flags, NULL, NULL);
+        }
+        double solve_time = monotonic() - start;
+        if (code == DONE) {
+            memcpy(PyArray_DATA((PyArrayObject *)seen), b[1].buf, (size_t)n * sizeof(double));
+            if (accelerated) /* AccelerationLimit.remember: the box's next centre */
+                memcpy(b[4].buf, o, (size_t)n * sizeof(double));
+            int aligned = orientation && plan[PLAN_HAS_ALIGNMENT] != 0.0;
+            double e_p = o[3 * n + 22];
+            int converged = e_p < tolerance_p && (!aligned || o[3 * n + 23] < tolerance_o);
+            int unreachable = watch_update((double *)b[2].buf, converged, o[3 * n + 24], e_p,
+                                           plan[PLAN_D_GAIN], dt);
+            if (recovery)
+                recovery_update((double *)b[3].buf, converged,
+                                e_p + 0.1 * (aligned ? o[3 * n + 23] : 0.0), dt);
+            result = settled_result(out, active, n, kinds, aligned,
+                                    plan[PLAN_HAS_POSTURE] != 0.0, converged, unreachable,
+                                    solve_time);
+        } else if (code != SOLVE_LEVELS_ERROR) {
+            result = Py_NewRef(Py_None);
+        }
+    }
+    Py_XDECREF(out);
+    Py_XDECREF(active);
+    return released(b, held, result);
 }
 
 /* A joint count argument (1..MAX_N); -1 with an error. */

@@ -40,13 +40,17 @@ def result(
     position_tolerance: float,
     orientation_tolerance: float,
     recovery: FloatArray | None = ...,
+    previous: FloatArray | None = ...,
+    solver: tuple[FloatArray, object, tuple[object, object]] | None = ...,
 ) -> TickResult | None:
-    """`run`, then FusedTick.settle's bookkeeping: its TickResult (an instance of kinds[0]).
+    """`run` (or `solved`), then FusedTick.settle's bookkeeping: its TickResult (kinds[0]).
 
     kinds: the result's type, the distance, alignment and posture tasks' names (the task
     errors' keys) and the array q is copied into; watch: UnreachableWatch.state, updated;
     the tolerances [m], [rad]; recovery: StallRecovery.watch while it is quiet for the goal,
-    updated as its target would.
+    updated as its target would; previous: the acceleration limit's previous q̇, copied into
+    the plan first and replaced by the tick's q̇ (AccelerationLimit.remember); solver: (work,
+    SOLVE_LEVELS, models), the tick through `solved` instead of `run`.
     """
 
 @overload

@@ -462,7 +462,8 @@ class Controller:
         if fused.in_c and fused.scene is None:  # book: the recovery's bookkeeping in C too
             result: TickResult | None = _tick.result(
                 fused.plan, q, step, moving, orientation, fused.kinds, watch.state,
-                self.position_tolerance, self.orientation_tolerance, book,
+                self.position_tolerance, self.orientation_tolerance, book, fused.previous,
+                fused.solver,
             )  # fmt: skip
         else:
             tolerances = self.position_tolerance, self.orientation_tolerance
@@ -475,14 +476,15 @@ class Controller:
             target = self._recovery_target(q, e_p, e_o, done, step)
             if target is not None:
                 watch.undo()  # the general tick's own update instead
+                fused.undo()
                 return self._tick_general(q, goal, step, recovery=target, near=near)
         if near is None:  # the configuration is not at q yet (seen_q: till the next tick)
             self._stale_q = fused.seen_q
         self.fused_ticks += 1
         if fused.backend is None:  # the kernel's hierarchy solved in C
             self.ramp.solver.solves += 1  # type: ignore[attr-defined]  # a KernelBackend
-        if fused.acceleration is not None:
-            fused.acceleration.remember(result.qdot)
+        elif fused.declined is not None:  # the kernel's daqp solved (the speed caps' rows)
+            fused.declined.count_declined()
         return result
 
     def close(self) -> None:

@@ -137,11 +137,12 @@ class FusedTick:
         self._models: tuple[CModel, CModel] | None = None
         """daqp's C models of `problems` (plain, aligned) for _tick.solved, where it applies:
         on an uncertified daqp backend, and on the kernel with hard rows (its daqp)."""
-        self._declined: KernelBackend | None = None
-        """The kernel whose levels (with hard rows) its daqp solves: counted per tick."""
+        self.declined: KernelBackend | None = None
+        """The kernel whose levels (with hard rows) its daqp solves: the Controller counts
+        each settled tick (KernelBackend.count_declined)."""
         daqp = backend
         if type(backend) is KernelBackend and rows:
-            daqp, self._declined = backend.fallback, backend
+            daqp, self.declined = backend.fallback, backend
         if type(daqp) is DaqpBackend and not daqp.certify:
             problems = self.problems
             self._models = (daqp.bound(problems[False]), daqp.bound(problems[True]))
@@ -149,8 +150,13 @@ class FusedTick:
         self.distance = distance
         self.alignment = alignment
         self.posture = posture
-        self.in_c = backend is None and acceleration is None
-        """Whether `_tick.result` can do the tick and `settle`'s bookkeeping (no scene)."""
+        self.in_c = backend is None or self._models is not None
+        """Whether `_tick.result` can do the tick and `settle`'s bookkeeping (no scene): the
+        kernel's hierarchy in C, or the levels and daqp's C models (`solver`)."""
+        self.previous = None if acceleration is None else acceleration.previous
+        """The acceleration limit's previous q̇, which `_tick.result` reads and updates."""
+        self.solver = None if self._models is None else (self.work, SOLVE_LEVELS, self._models)
+        """`_tick.result`'s levels solver (work, the capsule, the models); None: the kernel."""
         self.seen_q = np.zeros(n)
         """q of the latest tick `settle` or `_tick.result` settled (the caller's to copy)."""
         self.kinds: tuple[type, str, str | None, str | None, FloatArray] = (
@@ -236,8 +242,6 @@ class FusedTick:
         scene, plan, work = self.scene, self.plan, self.work
         models = self._models
         if models is not None:
-            if self._declined is not None:
-                self._declined.count_declined()
             if scene is None:
                 return _tick.solved(plan, q, dt, moving, orientation, work, SOLVE_LEVELS, models)
             settled = _tick.solved(
@@ -261,6 +265,14 @@ class FusedTick:
             self._collision.note_nearest(scene)
         return settled
 
+    def undo(self) -> None:
+        """Give the acceleration limit back the q̇ before the last settled tick (see settle).
+
+        The plan kept it; the recovery hands that tick to the general tick.
+        """
+        if self.acceleration is not None:
+            self.acceleration.previous[:] = self.plan[self._previous]
+
     def settle(
         self,
         q: FloatArray,
@@ -274,7 +286,8 @@ class FusedTick:
         """`step`, then the Controller's converged test and unreachable watch: its TickResult.
 
         Converged: ‖η‖ < position_tolerance [m] and, when aligned, ‖ρ‖ <
-        orientation_tolerance [rad]. The reference of `_tick.result` (see _tick.c).
+        orientation_tolerance [rad]. The acceleration limit remembers the tick's q̇ (`undo`
+        takes it back). The reference of `_tick.result` (see _tick.c).
         """
         start = _clock()
         settled = self.step(q, dt, moving, orientation)
@@ -282,6 +295,8 @@ class FusedTick:
         if settled is None:
             return None
         self.seen_q[:] = q
+        if self.acceleration is not None:  # as `_tick.result` updates `previous`
+            self.acceleration.remember(settled[0])
         position_error, size, approach = settled[7:]
         orientation_error = size if orientation and self.alignment is not None else None
         converged = position_error < position_tolerance and (

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from _arms import iiwa
 from numpy.typing import NDArray
@@ -203,3 +204,62 @@ def test_arrays_are_read_directly_only_where_the_buffer_protocol_would_take_them
     ):
         with pytest.raises(error):
             _tick.step(plan, bad[0], 0.002, False, True, bad[1], active)
+
+
+SETUPS = [
+    ("iiwa14.toml", "daqp", {}),
+    ("iiwa14.toml", "kernel", {"max_joint_acceleration": 20.0}),
+    ("panda.toml", "daqp", {"max_joint_acceleration": 20.0}),
+    ("iiwa14.toml", "daqp", SERVE := {
+        "max_joint_acceleration": 20.0, "max_ee_linear_speed": 1.0, "max_ee_angular_speed": 3.0,
+    }),
+    ("ur5.dh", "kernel", SERVE),
+]  # fmt: skip
+"""(arm, backend, limits) where `_tick.result` takes `previous` or `solver` (or both)."""
+
+
+@pytest.mark.parametrize(("arm", "qp", "limits"), SETUPS)
+def test_result_with_the_acceleration_limit_and_daqp_is_settle(
+    arm: str, qp: str, limits: dict[str, float]
+) -> None:
+    """Two controllers, one through `_tick.result`, one through settle: the same ticks.
+
+    Bit for bit: every field, the acceleration limit's previous q̇ (also after `undo`), and
+    the kernel's daqp counts with the speed caps.
+    """
+    robot, rf = load_robot(ROBOTS / arm)
+    assert isinstance(rf, RobotFile)
+    pair = [Controller(robot, rf.tasks, qp=qp, global_ik=False, **limits) for _ in range(2)]  # type: ignore[arg-type]
+    q = np.array(robot.initial_q, dtype=float)
+    in_c, python = pair
+    for controller in pair:
+        controller.tick(q, Goal(position=np.zeros(3)))
+    fused_c, fused_py = in_c._fused, python._fused
+    assert fused_c is not None and fused_py is not None and fused_c.in_c
+    assert fused_c.previous is not None or fused_c.solver is not None
+    fused_py.in_c = False  # the Python reference: FusedTick.settle
+    rng = np.random.default_rng(8)
+    data = robot.model.createData()
+    ticks = 0
+    for _ in range(4):
+        pin.framesForwardKinematics(robot.model, data, rng.uniform(robot.lower, robot.upper))
+        M = data.oMf[robot.end_effector_id]
+        goal = Goal(position=M.translation.copy(), quat_xyzw=pin.Quaternion(M.rotation).coeffs())
+        for _ in range(40):
+            a, b = in_c.tick(q, goal), python.tick(q, goal)
+            _same(a, b)
+            if in_c.acceleration_limit is not None and python.acceleration_limit is not None:
+                np.testing.assert_array_equal(
+                    in_c.acceleration_limit.previous, python.acceleration_limit.previous
+                )
+                np.testing.assert_array_equal(in_c.acceleration_limit.previous, a.qdot)
+            q = a.q_next
+            ticks += 1
+    assert in_c.fused_ticks >= 0.9 * ticks and python.fused_ticks == in_c.fused_ticks
+    solvers = in_c.ramp.solver, python.ramp.solver
+    assert getattr(solvers[0], "reasons", None) == getattr(solvers[1], "reasons", None)
+    if fused_c.previous is not None:
+        before = fused_c.previous.copy()
+        assert in_c.tick(q, goal).found
+        fused_c.undo()
+        np.testing.assert_array_equal(fused_c.previous, before)
