@@ -273,8 +273,8 @@ class Controller:
         step = self.dt if dt is None else float(dt)
         if not 0.0 < step < math.inf:  # also nan
             raise TaskDefinitionError(f"dt must be a positive number of seconds, got {dt}")
-        if type(q) is not np.ndarray or q.dtype is not _F64:  # np.asarray: 0.2 µs
-            q = np.asarray(q, dtype=float)
+        if type(q) is not np.ndarray or q.dtype is not _F64 or not q.flags.c_contiguous:
+            q = np.array(q, dtype=float)  # a C-contiguous float64 copy (the C tick reads it)
         if q.shape != self._shape:
             raise TaskDefinitionError(f"q has shape {q.shape}, expected ({self.robot.nq},)")
         ramp = self.ramp  # the fused tick built for the stack in force, if it applies

@@ -190,3 +190,22 @@ def test_random_reachable_pose_goals_converge(path: Path) -> None:
         assert within
         converged += ok
     assert converged >= 198, f"{path.name}: {converged}/200 converged"
+
+
+def test_q_of_any_layout_or_type_gives_the_same_tick() -> None:
+    """A strided view, a list, float32 or read-only q: the tick of the contiguous float64 q."""
+    robot = iiwa()
+    q = np.array(robot.initial_q, dtype=float) + 0.05
+    goal = _goal_at(robot, q + 0.1)
+    wide = np.zeros(2 * robot.nq)
+    wide[::2] = q
+    frozen = q.copy()
+    frozen.setflags(write=False)
+    reference = Controller(robot, POSE_TASKS, dt=0.01).tick(q.copy(), goal)
+    for given in (wide[::2], q.tolist(), frozen, q[::-1][::-1]):
+        r = Controller(robot, POSE_TASKS, dt=0.01).tick(given, goal)
+        assert r.found
+        np.testing.assert_array_equal(r.qdot, reference.qdot)
+        np.testing.assert_array_equal(r.q_next, reference.q_next)
+    r = Controller(robot, POSE_TASKS, dt=0.01).tick(q.astype(np.float32), goal)
+    np.testing.assert_allclose(r.qdot, reference.qdot, atol=1e-5)
