@@ -2,11 +2,11 @@
 
 daqp solves a hierarchy natively: rows between two `break_points` form one priority level,
 whose violation is minimised and then held by the levels below (daqp's hierarchical QP,
-Arnström, Bemporad, Axehill 2021). One `daqp.Model` per problem structure is set up once and
-updated each tick (A, bupper, blower); daqp keeps its working set between solves, so every
+Arnström, Bemporad, Axehill 2021). One daqp workspace per problem structure is set up once
+and updated each tick (A, bupper, blower); daqp keeps its working set between solves, so every
 solve is warm-started. The workspace is driven from C (`_daqp.Model`, over daqp's C sources,
-those of the pinned daqp wheel): daqp's Python binding costs more than the solve itself on a
-7-joint tick.
+those of the pinned daqp wheel, as daqp's own `daqp.Model` drives it): daqp's Python binding
+costs more than the solve itself on a 7-joint tick.
 
 Rows: the box as simple bounds and the hard rows C form the first level; then each level's
 task rows (bupper = blower = v) and its inequality rows. daqp normalises every row (in the
