@@ -443,10 +443,10 @@ class Controller:
     ) -> TickResult | None:
         """The tick in one C call (fused_tick.py), or None where the general tick must decide.
 
-        On the kernel without a capsule scene or an acceleration limit (FusedTick.in_c),
-        `_tick.result` also does the converged test, the unreachable watch and the
-        TickResult; elsewhere FusedTick.settle does them in Python. Kept to plain attribute
-        reads: here each line of Python costs about 1 µs.
+        Where FusedTick.in_c (the kernel's hierarchy or daqp's C models) and no capsule scene,
+        `_tick.result` also does the converged test, the watches, the acceleration limit's
+        q̇ and the TickResult; elsewhere FusedTick.settle does them in Python. Kept to plain
+        attribute reads: here each line of Python costs about 1 µs.
         """
         held, watch = self._goal, self._unreachable
         changed = goal is not held.goal or self.ramp.changed
