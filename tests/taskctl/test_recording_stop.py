@@ -211,8 +211,10 @@ def test_a_starved_recorder_costs_bounded_memory_and_marks_the_gap(
 ) -> None:
     """With the child stopped, at most MAX_QUEUED buffers wait; later ones are dropped, counted.
 
-    One warning line says so; once the child runs again and the queue is short, a WARN event
-    marks the gap in the recording, and close() counts exactly the dropped ticks.
+    One warning line says so; once the queue is short again, a WARN event marks the gap in
+    the recording, and close() counts exactly the dropped ticks. The sender thread may still
+    move batches from the queue into the pipe after the stop (on a busy machine, late), so
+    one stop can leave more than one gap: each is marked by its own event.
     """
     path = tmp_path / "starved.rrd"
     recorder = RecorderProcess(arm, path=path, flush_every=10)
@@ -251,15 +253,22 @@ def test_a_starved_recorder_costs_bounded_memory_and_marks_the_gap(
     np.testing.assert_allclose(t[-20:], 0.002 * np.arange(k - 20, k), atol=1e-9)
     _, rows = data.column("events", "TextLog:text")
     gaps = [text for row in rows for text in row if "batches behind" in text]
+    runs = _gaps(t, k)
+    assert runs and sum(count for count, _, _ in runs) == recorder.dropped_ticks
     assert gaps == [
-        f"recording: {recorder.dropped_ticks} ticks at sim time {t_first:.3f}-{t_last:.3f} s "
+        f"recording: {count} ticks at sim time {t_first:.3f}-{t_last:.3f} s "
         f"not written: the recorder was {MAX_QUEUED} batches behind"
-        for t_first, t_last in [_gap(t, k)]
+        for count, t_first, t_last in runs
     ]
 
 
-def _gap(t: np.ndarray[Any, Any], k: int) -> tuple[float, float]:
-    """First and last sim time [s] of the ticks 0..k-1 (0.002 s apart) missing from t."""
+def _gaps(t: np.ndarray[Any, Any], k: int) -> list[tuple[int, float, float]]:
+    """Each run of the ticks 0..k-1 (0.002 s apart) missing from t: count, first, last [s]."""
     missing = sorted(set(range(k)) - {round(x / 0.002) for x in t})
-    assert missing == list(range(missing[0], missing[-1] + 1))  # one run
-    return 0.002 * missing[0], 0.002 * missing[-1]
+    runs: list[list[int]] = []
+    for tick in missing:
+        if runs and tick == runs[-1][-1] + 1:
+            runs[-1].append(tick)
+        else:
+            runs.append([tick])
+    return [(len(run), 0.002 * run[0], 0.002 * run[-1]) for run in runs]
