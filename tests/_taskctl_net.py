@@ -119,15 +119,27 @@ class Proc:
 
         For serve: its recording process (taskctl.record.recording_process).
         """
-        pid = self.popen.pid
         total = 0
-        for task in Path(f"/proc/{pid}/task").iterdir():
-            for child in (task / "children").read_text().split():
-                try:
-                    total += _rss_kib(int(child))
-                except (FileNotFoundError, ProcessLookupError):
-                    pass  # it exited meanwhile
+        for child in children_of(self.popen.pid):
+            try:
+                total += _rss_kib(child)
+            except (FileNotFoundError, ProcessLookupError):
+                pass  # it exited meanwhile
         return total
+
+
+def children_of(pid: int) -> list[int]:
+    """The pids of the children of every thread of `pid` (/proc).
+
+    Threads that end meanwhile (serve's come and go) are skipped.
+    """
+    children: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            children += [int(c) for c in (task / "children").read_text().split()]
+        except (FileNotFoundError, ProcessLookupError):
+            continue
+    return children
 
 
 def _rss_kib(pid: int) -> int:

@@ -15,7 +15,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _taskctl_net import ROBOTS, PlainClient, Proc, Procs, free_endpoint, wait_until
+from _taskctl_net import (
+    ROBOTS,
+    PlainClient,
+    Proc,
+    Procs,
+    children_of,
+    free_endpoint,
+    wait_until,
+)
 from rerun.chunk import RrdReader
 
 from taskctl.errors import ConfigError
@@ -40,12 +48,7 @@ def _start(procs: Procs, clients: list[PlainClient], record: Path) -> tuple[Proc
 
 def _recording_child(serve: Proc) -> int:
     """The pid of serve's recording process (its other child is multiprocessing's tracker)."""
-    pid = serve.popen.pid
-    children = [
-        int(c)
-        for t in Path(f"/proc/{pid}/task").iterdir()
-        for c in (t / "children").read_text().split()
-    ]
+    children = children_of(serve.popen.pid)
     spawned = [c for c in children if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
     assert len(spawned) == 1, children
     return spawned[0]
@@ -73,7 +76,8 @@ def test_sigint_stops_serve_within_the_bound_and_the_recording_is_complete(
     status = client.watch("taskctl/ur5/status")
     assert wait_until(lambda: status.get("robot_alive") is True, 20), serve.output()
     first = _ticks(status)
-    assert wait_until(lambda: _ticks(status) > first + 500, 20), status.snapshot()
+    # 700 ticks run, 500 asked of the file: a busy machine may drop the last ones at the stop
+    assert wait_until(lambda: _ticks(status) > first + 700, 20), status.snapshot()
     serve.signal(signal.SIGINT)
     rc = serve.wait(STOP_BOUND_S + EXIT_MARGIN_S)
     assert rc == 0, serve.output()
