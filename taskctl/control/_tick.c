@@ -44,6 +44,7 @@
  * (q̇, q_next, η, ρ, q_rest − q, pose 4×4, active, ‖η‖, ‖ρ‖, ηᵀJ_v q̇), the arrays views of
  * one new out (NumPy's C API: the views cost the Controller no Python slicing per tick).
  * result is run without a scene that also does the Controller's bookkeeping of a settled tick
+ * (None also for a q that is not a 1-D C-contiguous float64 ndarray of exactly n entries)
  * (controller.py `_tick_in_c`): the converged test (‖η‖ < position_tolerance [m] and, when
  * aligned, ‖ρ‖ < orientation_tolerance [rad]), the unreachable watch's update (unreachable.py
  * UnreachableWatch, its `state` array as watch) and the TickResult itself, an instance of
@@ -562,6 +563,15 @@ static int contiguous(PyObject *obj, Py_buffer *b, int writable, const char *for
     return 0;
 }
 
+/* Whether obj is an ndarray of float64 (native order) in one C-contiguous row of n entries
+ * (n < 0: of any length): the q that `result` ticks at without a copy. */
+static int exact_vector(PyObject *obj, Py_ssize_t n) {
+    if (!PyArray_CheckExact(obj)) return 0;
+    PyArrayObject *a = (PyArrayObject *)obj;
+    return PyArray_NDIM(a) == 1 && PyArray_IS_C_CONTIGUOUS(a) && PyArray_TYPE(a) == NPY_DOUBLE &&
+           PyArray_ISNOTSWAPPED(a) && (n < 0 || PyArray_DIM(a, 0) == n);
+}
+
 /* The plan's n and layout, checked against its size; -1 with an error. */
 static int plan_of(const Py_buffer *p, Layout *L) {
     double nd = p->shape[0] > PLAN_N ? ((const double *)p->buf)[PLAN_N] : 0.0;
@@ -1018,8 +1028,10 @@ static PyObject *tick_result(PyObject *self, PyObject *const *args, Py_ssize_t n
                                          "[, recovery[, previous[, solver]]])");
         return NULL;
     }
+    if (!exact_vector(args[1], -1)) Py_RETURN_NONE; /* the caller checks (or copies) such a q */
     int n = step_args(args, 5, 5, "", &dt, &moving, &orientation, b, &L);
     if (n < 0) return NULL;
+    if (!exact_vector(args[1], n)) return released(b, 2, Py_NewRef(Py_None));
     PyObject *kinds = args[5], *seen = NULL;
     if (PyTuple_CheckExact(kinds) && PyTuple_GET_SIZE(kinds) == 5) seen = PyTuple_GET_ITEM(kinds, 4);
     if (seen == NULL || !PyType_Check(PyTuple_GET_ITEM(kinds, 0)) ||

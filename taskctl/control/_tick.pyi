@@ -45,6 +45,9 @@ def result(
 ) -> TickResult | None:
     """`run` (or `solved`), then FusedTick.settle's bookkeeping: its TickResult (kinds[0]).
 
+    None where `run` returns None, and for a q that is not a 1-D C-contiguous float64
+    ndarray of exactly n entries (nothing is updated then).
+
     kinds: the result's type, the distance, alignment and posture tasks' names (the task
     errors' keys) and the array q is copied into; watch: UnreachableWatch.state, updated;
     the tolerances [m], [rad]; recovery: StallRecovery.watch while it is quiet for the goal,

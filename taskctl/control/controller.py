@@ -7,52 +7,31 @@ read.
 from __future__ import annotations
 
 import math
-import time
-from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from taskctl.control import _kernel, _tick
-from taskctl.control.collision.collision_limit import CollisionLimit
-from taskctl.control.fused_tick import FusedTick, fused_tick
-from taskctl.control.global_ik import ASK, IkSettings, StallRecovery
+from taskctl.control.controller_setup import _UNSET, ControllerSetup
+from taskctl.control.fused_tick import FusedTick
+from taskctl.control.global_ik import ASK
 from taskctl.control.goal import Goal
-from taskctl.control.goal_in_force import GoalInForce
 from taskctl.control.limits import join_rows
-from taskctl.control.limits.controller_limits import controller_limits
 from taskctl.control.limits.limit import Rows
-from taskctl.control.solvers import (
-    DEFAULT_QP,
-    REGULARIZATION,
-    Backend,
-    LevelProblem,
-    StackProblem,
-    check_solver_choice,
-    make_solver,
-)
-from taskctl.control.solvers.assemble import Damping, LimitConstraints, damp_levels
+from taskctl.control.solvers import LevelProblem, StackProblem
+from taskctl.control.solvers.assemble import damp_levels
 from taskctl.control.stack_levels import stack_levels
-from taskctl.control.stack_ramp import StackRamp
-from taskctl.control.task_stack import BuiltStack, robot_file_stack
-from taskctl.control.tasks import AlignmentTask, PositionTask, Task
 from taskctl.control.tick_result import TickResult
-from taskctl.control.unreachable import UnreachableWatch
 from taskctl.errors import TaskDefinitionError
-from taskctl.model.configuration import Configuration
-from taskctl.model.robot_model import RobotModel
-from urdf_gen.robot_file import RobotFile, TaskSpec
 
 FloatArray = NDArray[np.float64]
 __all__ = ["Controller", "TickResult"]
-_clock = time.perf_counter
 _F64 = np.dtype(np.float64)
 _Near = tuple[Rows | None] | None  # the collision rows at q once computed (None: not yet)
 _Recovery = FloatArray | bool | None  # the stall recovery's answer (True: not asked yet)
 
 
-class Controller:
+class Controller(ControllerSetup):
     """Task-priority IK: from q and a goal, one tick's q̇ (pure: no I/O, no clock but timing).
 
     Priorities follow `tasks` (a robot file's TaskSpecs): each task is one level in the file's
@@ -93,184 +72,18 @@ class Controller:
     Extra keyword options go to the solver (e.g. svo_threshold, certify=True: off by default).
     """
 
-    def __init__(
-        self,
-        robot: RobotModel,
-        tasks: Sequence[TaskSpec],
-        *,
-        solver: str = "hqp",
-        qp: str = DEFAULT_QP,
-        dt: float = 0.002,
-        damping: float = 1e-6,
-        regularization: float = REGULARIZATION,
-        singularity_damping: Damping | None = Damping(),  # noqa: B008 - a frozen tuple
-        unreachable_time: float = 20.0,
-        qp_solver: str | None = None,
-        limit_gain: float = 0.5,
-        limit_margin: float = 0.02,
-        max_joint_acceleration: float | Sequence[float] | FloatArray | None = None,
-        max_linear_velocity: float | None = None,
-        max_angular_velocity: float | None = None,
-        max_ee_linear_speed: float | None = None,
-        max_ee_angular_speed: float | None = None,
-        position_tolerance: float = 1e-4,
-        orientation_tolerance: float = 1e-3,
-        global_ik: bool = True,
-        stall_time: float = 1.0,
-        approach_gain: float = 2.0,
-        ik_settings: IkSettings | None = None,
-        ik_in_background: bool = False,
-        collision: CollisionLimit | None = None,
-        fused: bool = True,
-        **solver_options: Any,
-    ) -> None:
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise TaskDefinitionError(f"dt must be a positive number of seconds, got {dt}")
-        check_solver_choice(solver, qp, qp_solver)
-        if qp_solver is not None:
-            solver_options["qp_solver"] = qp_solver
-        self.robot = robot
-        self.dt = float(dt)
-        self.solver_name = solver
-        self.qp_name = qp
-        self.regularization = float(regularization)
-        self.singularity_damping = singularity_damping
-        self.unreachable_time = float(unreachable_time)
-        self._unreachable = UnreachableWatch(unreachable_time, stall_time / 4.0)
-        self.position_tolerance = position_tolerance
-        self.orientation_tolerance = orientation_tolerance
-        self.max_linear_velocity = max_linear_velocity
-        self.max_angular_velocity = max_angular_velocity
-        initial = robot_file_stack(
-            robot,
-            tasks,
-            max_linear_velocity=max_linear_velocity,
-            max_angular_velocity=max_angular_velocity,
-        )
-        self.limits, self._position_limit, self.acceleration_limit = controller_limits(
-            robot,
-            limit_gain=limit_gain,
-            limit_margin=limit_margin,
-            max_joint_acceleration=max_joint_acceleration,
-            max_ee_linear_speed=max_ee_linear_speed,
-            max_ee_angular_speed=max_ee_angular_speed,
-        )
-        self._limit_constraints = LimitConstraints(self.limits)
-        self.collision = collision
-        solver_options = {"certify": False, **solver_options}  # it costs more than a tick
-
-        def new_solver() -> Backend:
-            return make_solver(solver, qp=qp, damping=damping, **solver_options)
-
-        self.ramp = StackRamp(initial, new_solver(), new_solver)
-        self._configuration = Configuration(robot)
-        self._stale_q: FloatArray | None = None
-        """q of the last fused tick (FusedTick.seen_q), not yet in the configuration."""
-        self.fused = fused
-        self.fused_ticks = 0
-        """Ticks done by the fused C tick (taskctl/control/fused_tick.py)."""
-        self._fused_stack: BuiltStack | None = None
-        self._fused: FusedTick | None = None
-        self.approach_gain = approach_gain
-        self.recovery: StallRecovery | None = (
-            StallRecovery(
-                robot,
-                stall_time=stall_time,
-                settings=ik_settings,
-                background=ik_in_background,
-                gain=initial.distance.gain,
-            )
-            if global_ik and initial.distance is not None
-            else None
-        )
-        self._eye = np.eye(robot.nq)
-        self._eye.setflags(write=False)
-        self._shape = (robot.nq,)
-        self._goal = GoalInForce()
-        margin = self._position_limit.margin
-        near = (self._position_limit.lower + margin, self._position_limit.upper - margin)
-        self._joint_window = (robot.lower, robot.upper, *near)
-
-    @property
-    def configuration(self) -> Configuration:
-        """The configuration at the latest tick's q (FK and Jacobians computed on first use)."""
-        if self._stale_q is not None:
-            q, self._stale_q = self._stale_q, None
-            self._configuration.update(q)
-        return self._configuration
-
-    @property
-    def solver(self) -> Backend:
-        """The backend solving the stack in force."""
-        return self.ramp.solver
-
-    @property
-    def stack(self) -> BuiltStack:
-        """The task stack in force (the newest one while it ramps in)."""
-        return self.ramp.current
-
-    @property
-    def tasks(self) -> list[Task]:
-        """The tasks of the stack in force, level by level."""
-        return list(self.ramp.current.tasks)
-
-    @property
-    def distance(self) -> PositionTask | None:
-        """The distance task of the stack in force (None: none)."""
-        return self.ramp.current.distance
-
-    @property
-    def alignment(self) -> AlignmentTask | None:
-        """The alignment task of the stack in force (None: none)."""
-        return self.ramp.current.alignment
-
-    @property
-    def has_alignment(self) -> bool:
-        """Whether the stack in force aligns the end effector with the goal's orientation."""
-        return self.ramp.current.alignment is not None
-
-    def set_stack(self, stack: BuiltStack) -> BuiltStack:
-        """Bring in a new task stack (call between ticks; ramps over stack.spec.ramp_s)."""
-        return self.ramp.offer(stack)
-
-    @classmethod
-    def from_robot_file(
-        cls, rf: RobotFile, robot: RobotModel | None = None, **kw: Any
-    ) -> Controller:
-        """Controller for a parsed robot file (builds the model unless given)."""
-        return cls(robot or RobotModel.from_robot_file(rf), rf.tasks, **kw)
-
-    def reset_motion(self) -> None:
-        """The robot is held (q̇ = 0): the next tick starts from rest, any stack change done.
-
-        At rest there is no q̇ to blend: a ramp in progress ends (StackRamp.finish).
-        """
-        if self.acceleration_limit is not None:
-            self.acceleration_limit.reset()
-        self.ramp.finish()
-
-    def _hold(self, q: FloatArray, message: str, found: bool = True) -> TickResult:
-        self.reset_motion()
-        q_next = np.clip(q, self.robot.lower, self.robot.upper)
-        pose = self.configuration.end_effector_transform.homogeneous
-        active = self._position_limit.active(q_next)
-        return TickResult(
-            np.zeros(self.robot.nq), q_next, math.nan, None, False, {}, active, np.array(pose),
-            0.0, found, message,
-        )  # fmt: skip
-
-    def _set_goal(self, goal: Goal) -> bool:
-        """Hand the goal to the tasks when it changed (by value); returns whether it moves."""
-        if self.ramp.changed:  # a new stack: its goal tasks need the goal in force
-            self.ramp.changed = False
-            self._goal.forget()
-        if self._goal.set(goal, self.ramp.stacks):
-            self._unreachable.clear()
-        return self._goal.moving
-
     def tick(self, q: FloatArray, goal: Goal | None, dt: float | None = None) -> TickResult:
-        """One control step at joint positions q toward `goal` (None: hold, q̇ = 0)."""
+        """One control step at joint positions q toward `goal` (None: hold, q̇ = 0).
+
+        A tick toward the last tick's goal object, when that tick was one C call and nothing
+        it depends on changed since (`_steady`), goes straight to `_tick_steady`.
+        """
         step = self.dt if dt is None else float(dt)
+        if goal is self._steady and self.collision is None:  # as the last tick: one C call
+            result = self._tick_steady(q, goal, step)  # type: ignore[arg-type]  # not None
+            if result is not None:
+                return result
+        self._steady = _UNSET
         if not 0.0 < step < math.inf:  # also nan
             raise TaskDefinitionError(f"dt must be a positive number of seconds, got {dt}")
         if type(q) is not np.ndarray or q.dtype is not _F64 or not q.flags.c_contiguous:
@@ -285,6 +98,8 @@ class Controller:
             if (self.collision is None and fused.scene is None) or fused.takes(self.collision):
                 result = self._tick_fused(fused, q, goal, step, None)
                 if result is not None:
+                    if built and fused.in_c and fused.scene is None and not self._goal.moving:
+                        self._steady = goal  # the next tick toward it: _tick_steady
                     return result
                 fused = None  # the general tick decides this one (a near pair: coal's rows)
         if not math.isfinite(q @ q) and not np.isfinite(q).all():  # cheap test first
@@ -412,32 +227,6 @@ class Controller:
             pose.homogeneous, solve_time * 1e6, found, message, unreachable,
         )  # fmt: skip
 
-    def _recovery_target(
-        self, q: FloatArray, e_p: float, e_o: float | None, done: bool, dt: float
-    ) -> FloatArray | None:
-        """The stall recovery's joint target (None: run the stack); e_p [m], e_o [rad]."""
-        assert self.recovery is not None
-        alignment = self.ramp.current.alignment  # aligned: e_o given
-        rotation = alignment.target if e_o is not None and alignment is not None else None
-        error = e_p + 0.1 * (e_o or 0.0)
-        goal = self._goal
-        return self.recovery.target(q, goal.position, rotation, error, done, dt, goal.key)
-
-    def _fused_for(self, stack: BuiltStack) -> FusedTick | None:
-        """The fused tick of the stack in force, or None where it does not apply."""
-        if stack is not self._fused_stack:
-            self._fused_stack = stack
-            self._fused = fused_tick(
-                self.robot,
-                stack,
-                self.limits,
-                self.singularity_damping,
-                self.regularization,
-                solver=self.solver_name,
-                backend=self.ramp.solver,
-            )
-        return self._fused if self.ramp.outgoing is None else None
-
     def _tick_fused(
         self, fused: FusedTick, q: FloatArray, goal: Goal, step: float, near: _Near
     ) -> TickResult | None:
@@ -446,7 +235,7 @@ class Controller:
         Where FusedTick.in_c (the kernel's hierarchy or daqp's C models) and no capsule scene,
         `_tick.result` also does the converged test, the watches, the acceleration limit's
         q̇ and the TickResult; elsewhere FusedTick.settle does them in Python. Kept to plain
-        attribute reads: here each line of Python costs about 1 µs.
+        attribute reads (each costs 20-150 ns here, of a tick of about 20 µs).
         """
         held, watch = self._goal, self._unreachable
         changed = goal is not held.goal or self.ramp.changed
@@ -471,11 +260,55 @@ class Controller:
             book = None
         if result is None:
             return None
-        if rec is not None and not moving and (book is None or book[ASK]):
+        return self._fused_done(fused, q, goal, step, near, result, book)
+
+    def _tick_steady(self, q: FloatArray, goal: Goal, step: float) -> TickResult | None:
+        """`_tick_fused` while `_steady` holds, or None (nothing done) where C declines.
+
+        The goal, the stack and the fused tick are the last tick's, in C, not moving: only the
+        posture's rest_q and the recovery's quiet key are checked again. On None, tick's full
+        path decides (a q to copy or check, an empty box, a new rest_q).
+        """
+        fused = self._fused
+        assert fused is not None
+        posture, rec = fused.posture, self.recovery
+        if posture is not None and fused.rest is not posture.rest_q:
+            return None  # a new rest_q: _tick_fused loads it
+        book = None if rec is None or rec.quiet is not fused.goal_key else rec.watch
+        result: TickResult | None = _tick.result(
+            fused.plan, q, step, False, goal.quat_xyzw is not None, fused.kinds,
+            self._unreachable.state, self.position_tolerance, self.orientation_tolerance, book,
+            fused.previous, fused.solver,
+        )  # fmt: skip
+        if result is None:
+            return None
+        if rec is not None and (book is None or book[ASK]):  # the recovery's word first
+            return self._fused_done(fused, q, goal, step, None, result, book)
+        self._stale_q = fused.seen_q  # _fused_done, inline
+        self.fused_ticks += 1
+        if fused.backend is None:
+            self.ramp.solver.solves += 1  # type: ignore[attr-defined]  # a KernelBackend
+        elif fused.declined is not None:
+            fused.declined.count_declined()
+        return result
+
+    def _fused_done(
+        self,
+        fused: FusedTick,
+        q: FloatArray,
+        goal: Goal,
+        step: float,
+        near: _Near,
+        result: TickResult,
+        book: FloatArray | None,
+    ) -> TickResult:
+        """A fused tick's result after the stall recovery's word, and its counts."""
+        rec = self.recovery
+        if rec is not None and not self._goal.moving and (book is None or book[ASK]):
             e_p, e_o, done = result.position_error, result.orientation_error, result.converged
             target = self._recovery_target(q, e_p, e_o, done, step)
             if target is not None:
-                watch.undo()  # the general tick's own update instead
+                self._unreachable.undo()  # the general tick's own update instead
                 fused.undo()
                 return self._tick_general(q, goal, step, recovery=target, near=near)
         if near is None:  # the configuration is not at q yet (seen_q: till the next tick)
@@ -486,14 +319,3 @@ class Controller:
         elif fused.declined is not None:  # the kernel's daqp solved (the speed caps' rows)
             fused.declined.count_declined()
         return result
-
-    def close(self) -> None:
-        """Release the background IK worker, if any (the controller still ticks after)."""
-        if self.recovery is not None:
-            self.recovery.close()
-
-    def __repr__(self) -> str:
-        return (
-            f"Controller(robot={self.robot.name!r}, tasks={[t.name for t in self.tasks]}, "
-            f"solver={self.solver!r}, dt={self.dt})"
-        )
