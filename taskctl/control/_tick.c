@@ -311,7 +311,7 @@ static int damp(int K, const double *const *J, const int *rows, double *const *v
                 const double *lambda, int n, const double *prior, const double *l,
                 const double *u, double release, double cap, const double *C, const double *cl,
                 const double *cu, int hard) {
-    static double Q[N_MAX * N_MAX], last[N_MAX], step_[N_MAX];
+    static double Q[N_MAX * N_MAX], G[N_MAX * N_MAX], last[N_MAX], step_[N_MAX];
     double none[1] = {0.0}, total = 0.0;
     int held = 0;
     for (int i = 0; i < n * n; i++) Q[i] = 0.0;
@@ -321,14 +321,16 @@ static int damp(int K, const double *const *J, const int *rows, double *const *v
         Matrix Jb, vb;
         as_buffer(&Jb, J[k], rows[k], n, 2);
         as_buffer(&vb, v[k], rows[k], 1, 1);
-        if (!solve(&Jb.b, &vb.b, total, prior, held ? Q : NULL, last, none, none, 0, l, u, step_))
+        gram(&Jb.b, n, G);
+        if (!solve(&Jb.b, G, &vb.b, total, prior, held ? Q : NULL, last, none, none, 0, l, u,
+                   step_))
             return 0;
         for (int r = 0; r < hard; r++) { /* _lm.c rows_hold: the hard rows only checked */
             double s = 0.0;
             for (int j = 0; j < n; j++) s += C[r * n + j] * step_[j];
             if (!(cl[r] <= s && s <= cu[r])) return 0;
         }
-        add_hold(&Jb.b, n, release, cap, total, Q);
+        add_hold(G, n, release, cap, total, Q);
         memcpy(last, step_, (size_t)n * sizeof(double));
         held = 1;
     }

@@ -128,13 +128,28 @@ static int solve_free(const double *H, const double *g, const double *A, const d
     return 1;
 }
 
+/* G = JᵀJ (n × n, row-major, exactly symmetric): what `solve` and `add_hold` of one level
+ * share. */
+static void gram(const Py_buffer *J, Py_ssize_t n, double *restrict G) {
+    Py_ssize_t m = J->shape[0], rs = J->strides[0], cs = J->strides[1];
+    const char *base = (const char *)J->buf;
+    for (Py_ssize_t i = 0; i < n; i++)
+        for (Py_ssize_t j = 0; j <= i; j++) {
+            const char *a = base + i * cs, *b = base + j * cs; /* columns i and j */
+            double s = 0.0;
+            for (Py_ssize_t t = 0; t < m; t++)
+                s += *(const double *)(a + t * rs) * *(const double *)(b + t * rs);
+            G[i * n + j] = G[j * n + i] = s;
+        }
+}
+
 /* The step with the box by an active set on the bounds, one change per round: the free
  * joint furthest outside its bound is fixed at it; when none is outside, the fixed joint
  * whose multiplier is most negative is freed; when neither, the KKT conditions hold (the
  * answer is certified: 1). 0 where that does not happen in 4n + 4 rounds. */
-static int solve(const Py_buffer *J, const Py_buffer *v, double lam, const double *p,
-                 const double *Q, const double *x0, const double *A, const double *b, int k,
-                 const double *l, const double *u, double *x) {
+static int solve(const Py_buffer *J, const double *G, const Py_buffer *v, double lam,
+                 const double *p, const double *Q, const double *x0, const double *A,
+                 const double *b, int k, const double *l, const double *u, double *x) {
     int m = (int)J->shape[0], n = (int)J->shape[1];
     static double H[N_MAX * N_MAX];
     double g[N_MAX], mu[N_MAX], prior[N_MAX];
@@ -160,8 +175,7 @@ static int solve(const Py_buffer *J, const Py_buffer *v, double lam, const doubl
     double scale = 0.0; /* of the gradient, for the multipliers' sign test */
     for (int i = 0; i < n; i++) {
         for (int j = 0; j <= i; j++) {
-            double s = 0.0;
-            for (int t = 0; t < m; t++) s += AT2(*J, t, i) * AT2(*J, t, j);
+            double s = G[i * n + j]; /* JᵀJ (gram) */
             if (Q) s += Q[i * n + j];
             H[i * n + j] = H[j * n + i] = s;
         }
@@ -204,27 +218,19 @@ static int solve(const Py_buffer *J, const Py_buffer *v, double lam, const doubl
     return 0;
 }
 
-/* Q ← Q + w (JᵀJ)², w = min(1/(release·total)², cap/tr(JᵀJ)): a damped level's soft hold
- * (assemble.py `hold_matrix`). */
-static void add_hold(const Py_buffer *J, Py_ssize_t n, double release, double cap, double total,
+/* Q ← Q + w G², w = min(1/(release·total)², cap/tr(G)), G = JᵀJ (gram): a damped level's
+ * soft hold (assemble.py `hold_matrix`). */
+static void add_hold(const double *G, Py_ssize_t n, double release, double cap, double total,
                      double *Q) {
-    static double G[N_MAX * N_MAX];
-    Py_ssize_t m = J->shape[0];
     double trace = 0.0;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        for (Py_ssize_t j = 0; j <= i; j++) {
-            double s = 0.0;
-            for (Py_ssize_t t = 0; t < m; t++) s += AT2(*J, t, i) * AT2(*J, t, j);
-            G[i * n + j] = G[j * n + i] = s;
-        }
-        trace += G[i * n + i];
-    }
+    for (Py_ssize_t i = 0; i < n; i++) trace += G[i * n + i];
     double w = 1.0 / ((release * total) * (release * total));
     if (trace > 0.0 && cap / trace < w) w = cap / trace;
     for (Py_ssize_t i = 0; i < n; i++) /* (G²)_ji = (G²)_ij bit for bit: G is exactly symmetric */
         for (Py_ssize_t j = 0; j <= i; j++) {
+            const double *gi = G + i * n, *gj = G + j * n; /* G_tj = G_jt, exactly */
             double s = 0.0;
-            for (Py_ssize_t t = 0; t < n; t++) s += G[i * n + t] * G[t * n + j];
+            for (Py_ssize_t t = 0; t < n; t++) s += gi[t] * gj[t];
             Q[i * n + j] += w * s;
             if (j != i) Q[j * n + i] += w * s;
         }
@@ -317,7 +323,7 @@ static PyObject *lm_closed(PyObject *self, PyObject *const *args, Py_ssize_t nar
     }
     int solved = 0;
     double x[N_MAX], prior[N_MAX], l[N_MAX], u[N_MAX], bb[N_MAX], x0[N_MAX];
-    static double AA[N_MAX * N_MAX], Q[N_MAX * N_MAX];
+    static double AA[N_MAX * N_MAX], Q[N_MAX * N_MAX], G[N_MAX * N_MAX];
     if (lam > 0.0 && n > 0 && n <= N_MAX && k <= N_MAX) {
         for (Py_ssize_t i = 0; i < n; i++) {
             l[i] = AT1(*lo, i);
@@ -332,7 +338,8 @@ static PyObject *lm_closed(PyObject *self, PyObject *const *args, Py_ssize_t nar
             bb[c] = AT1(*b, c);
             for (Py_ssize_t i = 0; i < n; i++) AA[c * n + i] = AT2(*A, c, i);
         }
-        solved = solve(J, v, lam, have[3] ? prior : NULL, have[6] ? Q : NULL, x0, AA, bb,
+        gram(J, n, G);
+        solved = solve(J, G, v, lam, have[3] ? prior : NULL, have[6] ? Q : NULL, x0, AA, bb,
                        (int)k, l, u, x) &&
                  rows_hold(&bufs[10], &bufs[11], &bufs[12], rows, n, x);
     }
@@ -448,7 +455,7 @@ static PyObject *damp_closed(PyObject *self, PyObject *const *args, Py_ssize_t n
         }
         rows = b[2].shape[0];
     }
-    static double Q[N_MAX * N_MAX];
+    static double Q[N_MAX * N_MAX], G[N_MAX * N_MAX];
     double l[N_MAX], u[N_MAX], x[N_MAX], last[N_MAX], prior[N_MAX], none[1] = {0.0};
     double lambdas[N_MAX];
     if (n <= 0 || n > N_MAX || K > N_MAX) goto answer;
@@ -467,12 +474,13 @@ static PyObject *damp_closed(PyObject *self, PyObject *const *args, Py_ssize_t n
         if (ok && lam > 0.0) {
             total += lam;
             int found = posture_below(levels, k, n, prior);
+            if (found >= 0) gram(&J, n, G);
             ok = found >= 0 &&
-                 solve(&J, &v, total, found ? prior : NULL, held ? Q : NULL, last, none, none,
-                       0, l, u, x) &&
+                 solve(&J, G, &v, total, found ? prior : NULL, held ? Q : NULL, last, none,
+                       none, 0, l, u, x) &&
                  rows_hold(&b[2], &b[3], &b[4], rows, n, x);
             if (ok) {
-                add_hold(&J, n, release, cap, total, Q);
+                add_hold(G, n, release, cap, total, Q);
                 memcpy(last, x, (size_t)n * sizeof(double));
                 held = 1;
             }
