@@ -126,7 +126,7 @@ def test_the_stall_recovery_still_takes_over() -> None:
 
 
 def test_a_q_the_c_call_cannot_read_goes_the_full_path() -> None:
-    """Lists, float32, strided views are copied and ticked; a wrong shape is still refused."""
+    """Lists, float32, strided views are copied and ticked; a wrong shape or dt is refused."""
     robot, _, steady, full = _pair("iiwa14.toml", "kernel")
     rng = np.random.default_rng(4)
     goal = _reachable(robot, rng)
@@ -142,6 +142,11 @@ def test_a_q_the_c_call_cannot_read_goes_the_full_path() -> None:
         run.run(goal, 2)  # steady again
         with pytest.raises(TaskDefinitionError, match="shape"):
             steady.tick(bad, goal)
+    for dt in (-0.002, 0.0, float("nan"), float("inf")):  # C declines: the full path's error
+        run.run(goal, 2)
+        assert steady._steady is goal
+        with pytest.raises(TaskDefinitionError, match="dt must be"):
+            steady.tick(run.q, goal, dt)
 
 
 def test_result_declines_a_q_it_cannot_read_in_place() -> None:
