@@ -489,6 +489,30 @@ static void back(const double *plan, const Layout *L, int n, const double *q, do
     scalars[2] = approach;
 }
 
+/* _hqp.c's load_level for J = s·I (n × n) and v (n, contiguous): what it computes for such a
+ * J, bit for bit, without reading J (the posture level, as front writes it). */
+static int load_identity(int k, double s, const double *v) {
+    int n = n_;
+    off[k + 1] = off[k] + n;
+    if (!isfinite(s)) return NON_FINITE;
+    double rn = s * s, fro = 0.0, vv = 0.0; /* a row's Σ J_ri²: s² plus exact zeros */
+    for (int r = 0; r < n; r++) {
+        double *row = Jall + (size_t)(off[k] + r) * MAX_N;
+        for (int i = 0; i < n; i++) row[i] = 0.0;
+        row[r] = s;
+        double b = v[r];
+        if (!isfinite(b)) return NON_FINITE;
+        vall[off[k] + r] = b;
+        vv += b * b;
+        fro += rn;
+        rnorm[off[k] + r] = rn > 0.0 ? sqrt(rn) : 1.0;
+    }
+    s2[k] = fro / n;
+    vnorm[k] = sqrt(vv);
+    ident[k] = s2[k] > 0.0;
+    return CERTIFIED;
+}
+
 /* The whole tick on the kernel (steps 1-6): front, the certified hierarchy of _hqp.c, back. */
 static int tick(const double *plan, const Layout *L, int n, const double *q, double dt,
                 int moving, int orientation, double *out, char *active, const double *scene,
@@ -507,8 +531,9 @@ static int tick(const double *plan, const Layout *L, int n, const double *q, dou
     K_ = K;
     off[0] = 0;
     for (int i = 0; i < n; i++) lo[i] = l[i], hi[i] = u[i];
-    for (int j = 0; j < K; j++)
-        if (load_level(j, J + starts[j] * n, n, 1, rows[j], v + starts[j], 1, starts[j] == 6) !=
+    for (int j = 0; j < K; j++) /* the posture's rows are exactly J[6 + i][i] = s·I (front) */
+        if ((starts[j] == 6 ? load_identity(j, J[6 * n], v + 6)
+                            : load_level(j, J + starts[j] * n, n, 1, rows[j], v + starts[j], 1, 0)) !=
             CERTIFIED)
             return NOT_SETTLED;
     if (!(plan[PLAN_RHO] > 0.0)) return NOT_SETTLED;
