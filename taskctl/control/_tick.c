@@ -44,15 +44,15 @@
  * (q̇, q_next, η, ρ, q_rest − q, pose 4×4, active, ‖η‖, ‖ρ‖, ηᵀJ_v q̇), the arrays views of
  * one new out (NumPy's C API: the views cost the Controller no Python slicing per tick).
  * result is run without a scene that also does the Controller's bookkeeping of a settled tick
- * (None also for a q that is not a 1-D C-contiguous float64 ndarray of exactly n entries)
- * (controller.py `_tick_in_c`): the converged test (‖η‖ < position_tolerance [m] and, when
- * aligned, ‖ρ‖ < orientation_tolerance [rad]), the unreachable watch's update (unreachable.py
- * UnreachableWatch, its `state` array as watch) and the TickResult itself, an instance of
- * kinds[0] (a tuple subclass) whose task errors are keyed by kinds[1..3] (the distance,
- * alignment and posture tasks' names), solve_time_us this call's tick in C, and q copied into
- * kinds[4] (float64, n: FusedTick.seen_q, the q the Controller's configuration is to take); with a recovery
- * array (global_ik.py StallRecovery.watch, the caller's while the recovery is `quiet` for its
- * goal; None: none) also the stall recovery's bookkeeping (`recovery_update`).
+ * (controller.py `_tick_fused`, `_tick_steady`; None also for a q that is not a 1-D C-contiguous
+ * native float64 ndarray of exactly n entries): the converged test (‖η‖ < position_tolerance [m]
+ * and, when aligned, ‖ρ‖ < orientation_tolerance [rad]), the unreachable watch's update
+ * (unreachable.py UnreachableWatch, its `state` array as watch) and the TickResult itself, an
+ * instance of kinds[0] (a tuple subclass) whose task errors are keyed by kinds[1..3] (the
+ * distance, alignment and posture tasks' names), solve_time_us this call's tick in C, and q copied
+ * into kinds[4] (float64, n: FusedTick.seen_q, the q the Controller's configuration is to take);
+ * with a recovery array (global_ik.py StallRecovery.watch, the caller's while the recovery is
+ * `quiet` for its goal; None: none) also the stall recovery's bookkeeping (`recovery_update`).
  * levels and finish split the tick around step 5 for the daqp and osqp backends: levels does
  * steps 1-4 into work (work_layout: the errors and pose in run's layout, the stacked level rows
  * J at fixed offsets (distance 0-2, alignment 3-5, posture from 6), their damped targets v,
@@ -531,11 +531,12 @@ static int tick(const double *plan, const Layout *L, int n, const double *q, dou
     K_ = K;
     off[0] = 0;
     for (int i = 0; i < n; i++) lo[i] = l[i], hi[i] = u[i];
-    for (int j = 0; j < K; j++) /* the posture's rows are exactly J[6 + i][i] = s·I (front) */
-        if ((starts[j] == 6 ? load_identity(j, J[6 * n], v + 6)
-                            : load_level(j, J + starts[j] * n, n, 1, rows[j], v + starts[j], 1, 0)) !=
-            CERTIFIED)
-            return NOT_SETTLED;
+    for (int j = 0; j < K; j++) { /* the posture's rows are exactly J[6 + i][i] = s·I (front) */
+        const double *Jj = J + starts[j] * n, *vj = v + starts[j];
+        int loaded = starts[j] == 6 ? load_identity(j, Jj[0], vj)
+                                    : load_level(j, Jj, n, 1, rows[j], vj, 1, 0);
+        if (loaded != CERTIFIED) return NOT_SETTLED;
+    }
     if (!(plan[PLAN_RHO] > 0.0)) return NOT_SETTLED;
     if (solve_loaded(plan[PLAN_RHO], plan[PLAN_RTOL], plan[PLAN_KKT_RTOL], plan[PLAN_ACTIVE_RTOL],
                      info) != CERTIFIED)
