@@ -205,6 +205,31 @@ def test_levels_then_finish_on_run_s_q_dot_is_run() -> None:
     assert compared >= 20
 
 
+def test_run_s_hierarchy_is_the_kernel_backend_s_on_levels_bit_for_bit() -> None:
+    """`run`'s q̇ is exactly `_hqp.solve`'s on the levels `levels` writes.
+
+    run loads the posture level by _tick.c's `load_identity` (J = s·I known), the backend by
+    _hqp.c's `load_level` (J read and checked): the same hierarchy to the last bit.
+    """
+    robot, plan = _kernel_plan("iiwa14.toml")
+    n = robot.nq
+    work, problems = fused_tick_work(plan, n, True, True, 0)
+    backend = KernelBackend()
+    rng = np.random.default_rng(9)
+    compared = 0
+    for _ in range(40):
+        q = rng.uniform(robot.lower, robot.upper)
+        for orientation in (False, True):
+            settled = _tick.run(plan, q, 0.002, False, orientation)
+            if settled is None or _tick.levels(plan, q, 0.002, False, orientation, work) != 0:
+                continue
+            solution = backend.solve(problems[orientation])
+            assert solution.found and not any(backend.reasons.values())  # the kernel's own
+            np.testing.assert_array_equal(settled[0], solution.dq)
+            compared += 1
+    assert compared >= 40
+
+
 def test_finish_clips_into_the_box_and_refuses_a_non_finite_q_dot() -> None:
     """A q̇ past the box is clipped into it (the backend's round-off); nan/inf: None."""
     robot, plan = _kernel_plan("ur5.dh")
